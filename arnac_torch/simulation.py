@@ -1,0 +1,243 @@
+"""Batched closed-loop rollout (SPEC §2) and the RMSE of eq. 31.
+
+Per control step k (t_k = k·dt): read the state, compute τ_k, hold it over the step
+(zero-order hold), integrate the plant over [t_k, t_k + dt] with RK4 (or semi-implicit Euler),
+and let the controller advance its own state (the eq. 22 Euler update). Samples are taken at
+t = 0, dt, …, T (T/dt + 1 of them).
+
+A batch of B robots is one set of tensors ``[B, ...]``; elements never interact, so a diverging
+robot is flagged at its time of divergence, its state is zeroed from then on, and the others are
+untouched.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .controllers import Controller, tracking_errors
+from .dynamics import Scenario, TwoLinkArm
+from .trajectory import Trajectory, paper_trajectory
+
+PAPER_Q0 = (0.6, 0.4)  # Table 1
+
+
+def rk4_step(arm, q, qd, tau, m2, disturbance, dt, friction):
+    """Classic RK4 over one step with τ held; ``disturbance [3, 2]`` is u at t, t+dt/2, t+dt."""
+    half = 0.5 * dt
+
+    def accel(q_, qd_, u):
+        return arm.forward_dynamics(q_, qd_, tau, m2, u, friction)
+
+    a1 = accel(q, qd, disturbance[0])
+    v2 = qd + half * a1
+    a2 = accel(q + half * qd, v2, disturbance[1])
+    v3 = qd + half * a2
+    a3 = accel(q + half * v2, v3, disturbance[1])
+    v4 = qd + dt * a3
+    a4 = accel(q + dt * v3, v4, disturbance[2])
+    sixth = dt / 6.0
+    q_next = q + sixth * (qd + 2 * v2 + 2 * v3 + v4)
+    qd_next = qd + sixth * (a1 + 2 * a2 + 2 * a3 + a4)
+    return q_next, qd_next
+
+
+def semi_implicit_euler_step(arm, q, qd, tau, m2, disturbance, dt, friction):
+    """Symplectic Euler: velocity first, then position with the new velocity."""
+    qd_next = qd + dt * arm.forward_dynamics(q, qd, tau, m2, disturbance[0], friction)
+    return q + dt * qd_next, qd_next
+
+
+INTEGRATORS: dict[str, Callable] = {"rk4": rk4_step, "euler": semi_implicit_euler_step}
+
+
+def _integrator(name: str) -> Callable:
+    try:
+        return INTEGRATORS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown integrator {name!r}; valid names: {', '.join(INTEGRATORS)}"
+        ) from None
+
+
+@dataclass
+class Rollout:
+    """What a rollout returns. ``S = T/dt + 1`` samples; recorded arrays are ``[B, S, 2]``.
+
+    ``diverged_at [B]`` is the time the element left the envelope (``inf`` if never); for such
+    an element ``rmse`` and ``objective`` are ``inf``.
+    """
+
+    times: Tensor  # [S]
+    rmse: Tensor  # [B, 2], eq. 31
+    objective: Tensor  # [B], mean over samples of ‖ε‖²/2 (SPEC §4)
+    diverged_at: Tensor  # [B]
+    reference: Tensor | None = None  # [S, 3, 2]
+    q: Tensor | None = None
+    qd: Tensor | None = None
+    tau: Tensor | None = None
+    error: Tensor | None = None
+    y_hat: Tensor | None = None  # network estimate (adaptive controllers only)
+    y_true: Tensor | None = None  # y(ϑ) of eq. 12 on the true plant (adaptive controllers only)
+
+    @property
+    def diverged(self) -> Tensor:
+        return torch.isfinite(self.diverged_at)
+
+    def running_rmse(self) -> Tensor:
+        """RMSE over the samples so far, ``[B, S, 2]`` (what TensorBoard plots)."""
+        count = torch.arange(1, self.times.numel() + 1, dtype=self.error.dtype)
+        return (self.error.square().cumsum(1) / count[:, None]).sqrt()
+
+
+def rmse(error: Tensor, dim: int = -2) -> Tensor:
+    """Eq. 31: sqrt of the mean squared error over the sample dimension ``dim``."""
+    return error.square().mean(dim).sqrt()
+
+
+def true_nonlinearity(arm, scenario, lam, q, qd, reference, m2):
+    """y(ϑ) of eq. 12 on the true plant: M(q̈_d + Λε̇) + C(q̇_d + Λε) + G + F. ``[..., 2]``."""
+    e, ed = tracking_errors(q, qd, reference)
+    inertial = (arm.mass_matrix(q, m2) @ (reference[..., 2, :] + lam * ed)[..., None])[..., 0]
+    coriolis = (arm.coriolis(q, qd, m2) @ (reference[..., 1, :] + lam * e)[..., None])[..., 0]
+    y = inertial + coriolis + arm.gravity(q, m2)
+    return y + arm.friction(qd) if scenario.friction else y
+
+
+def _closed_loop_step(
+    controller, arm, integrate, friction, limit, dt, carry, ref_k, m2_k, u_k, t_k
+):
+    """One control period for the whole batch; ``carry`` = (q, qd, ctrl_state, alive, diverged_at, sq_err)."""
+    q, qd, state, alive, diverged_at, sq_err = carry
+    tau, state, y_hat = controller.step(state, q, qd, ref_k, dt)
+    e = ref_k[..., 0, :] - q
+    sq_err = sq_err + e * e
+    q, qd = integrate(arm, q, qd, tau, m2_k, u_k, dt, friction)
+    # NaN fails every comparison, so non-finite states count as outside the envelope.
+    inside = (q.abs() <= limit).all(-1) & (qd.abs() <= limit).all(-1)
+    diverged_at = torch.where(alive & ~inside, t_k + dt, diverged_at)
+    alive = alive & inside
+    q = torch.where(alive[:, None], q, 0.0)
+    qd = torch.where(alive[:, None], qd, 0.0)
+    state = tuple(torch.where(alive.reshape(-1, *(1,) * (s.dim() - 1)), s, 0.0) for s in state)
+    return (q, qd, state, alive, diverged_at, sq_err), tau, y_hat
+
+
+def simulate(
+    controller: Controller,
+    *,
+    arm: TwoLinkArm | None = None,
+    scenario: Scenario | None = None,
+    trajectory: Trajectory | None = None,
+    T: float = 10.0,
+    dt: float = 1e-3,
+    batch: int = 1,
+    integrator: str = "rk4",
+    q0: tuple[float, float] | Tensor = PAPER_Q0,
+    qd0: tuple[float, float] | Tensor = (0.0, 0.0),
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str = "cpu",
+    record: bool = True,
+    divergence_limit: float = 1e3,
+    progress: Callable[[int], None] | None = None,
+    progress_every: int = 500,
+) -> Rollout:
+    """Run ``batch`` robots under ``controller`` for ``T`` seconds (SPEC §2).
+
+    ``record=False`` keeps only the RMSE/objective accumulators (for thousands of molecules).
+    ``progress(n)`` is called with the number of steps done every ``progress_every`` steps.
+    The controller is moved to ``dtype``/``device`` in place.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    if not dt <= T:
+        raise ValueError(f"T must be >= dt, got T={T}, dt={dt}")
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    integrate = _integrator(integrator)
+    arm = arm or TwoLinkArm()
+    scenario = scenario or Scenario()
+    trajectory = trajectory or paper_trajectory()
+    steps = round(T / dt)
+    if not math.isclose(steps * dt, T, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"T={T} is not a whole number of steps dt={dt}")
+    controller.to(device=device, dtype=dtype)
+
+    # Everything that depends on time alone is computed once, for the whole horizon.
+    times = torch.arange(steps + 1, dtype=dtype, device=device) * dt
+    reference = trajectory(times)  # [S, 3, 2]
+    tip_mass = scenario.tip_mass(arm, times)  # [S]
+    stage_times = times[:-1, None] + torch.tensor([0.0, 0.5, 1.0], dtype=dtype, device=device) * dt
+    disturbance = scenario.disturbance(stage_times, times[:-1, None].expand_as(stage_times))
+
+    as_state = lambda v: torch.as_tensor(v, dtype=dtype, device=device).expand(batch, 2).clone()  # noqa: E731
+    carry = (
+        as_state(q0),
+        as_state(qd0),
+        controller.init_state(batch, dtype, device),
+        torch.ones(batch, dtype=torch.bool, device=device),
+        torch.full((batch,), math.inf, dtype=dtype, device=device),
+        torch.zeros(batch, 2, dtype=dtype, device=device),
+    )
+    if record:
+        recorded = {
+            k: torch.empty(batch, steps + 1, 2, dtype=dtype, device=device)
+            for k in ("q", "qd", "tau", "y_hat")
+        }
+    has_estimate = False
+    for k in range(steps + 1):
+        ref_k = reference[k : k + 1]
+        if record:
+            recorded["q"][:, k] = carry[0]
+            recorded["qd"][:, k] = carry[1]
+        if k == steps:  # last sample: measure, do not integrate
+            tau, _, y_hat = controller.step(carry[2], carry[0], carry[1], ref_k, dt)
+            e = ref_k[..., 0, :] - carry[0]
+            carry = (*carry[:5], carry[5] + e * e)
+        else:
+            carry, tau, y_hat = _closed_loop_step(
+                controller,
+                arm,
+                integrate,
+                scenario.friction,
+                divergence_limit,
+                dt,
+                carry,
+                ref_k,
+                tip_mass[k],
+                disturbance[k],
+                times[k],
+            )
+        if record:
+            recorded["tau"][:, k] = tau
+            if y_hat is not None:
+                has_estimate = True
+                recorded["y_hat"][:, k] = y_hat
+        if progress is not None and (k + 1) % progress_every == 0:
+            progress(progress_every)
+    if progress is not None and (steps + 1) % progress_every:
+        progress((steps + 1) % progress_every)
+
+    _, _, _, alive, diverged_at, sq_err = carry
+    mean_sq = sq_err / (steps + 1)
+    inf = torch.full_like(mean_sq, math.inf)
+    result = Rollout(
+        times=times,
+        rmse=torch.where(alive[:, None], mean_sq.sqrt(), inf),
+        objective=torch.where(alive, 0.5 * mean_sq.sum(-1), inf[:, 0]),
+        diverged_at=diverged_at,
+    )
+    if record:
+        result.reference = reference
+        result.q, result.qd, result.tau = recorded["q"], recorded["qd"], recorded["tau"]
+        result.error = reference[:, 0] - result.q
+        if has_estimate:
+            result.y_hat = recorded["y_hat"]
+            result.y_true = true_nonlinearity(
+                arm, scenario, controller.lam, result.q, result.qd, reference, tip_mass
+            )
+    return result
