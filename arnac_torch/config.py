@@ -1,0 +1,346 @@
+"""The experiment's configuration: typed sections with their defaults in one place.
+
+Defaults are the paper's experiment (SPEC §1–§6). A YAML file overrides any subset; unknown keys,
+wrong types and out-of-range values raise :class:`ConfigError` with one readable line that names
+the key (and the closest valid key for a typo).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import difflib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .controllers import CONTROLLERS
+from .simulation import INTEGRATORS
+from .trajectory import TRAJECTORIES
+
+Pair = tuple[float, float]
+
+
+class ConfigError(ValueError):
+    """A configuration the experiment cannot run; the message is meant for the user."""
+
+
+@dataclass
+class SimConfig:
+    T: float = 10.0  # s, the paper's figures
+    dt: float = 1e-3  # s, control period (SPEC §2)
+    integrator: str = "rk4"
+    divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
+
+
+@dataclass
+class PlantConfig:  # Table 1 and eq. 28
+    m1: float = 2.0
+    m2: float = 1.0
+    l1: float = 0.8
+    l2: float = 1.0
+    g: float = 9.81
+    viscous: Pair = (10.0, 3.0)
+    coulomb: Pair = (0.4, 0.1)
+    q0: Pair = (0.6, 0.4)
+
+
+@dataclass
+class ScenarioConfig:  # eqs. 28–30; null switches an event off
+    friction: bool = True
+    mass_change_time: float | None = 3.0
+    m2_after: float = 1.5
+    disturbance_time: float | None = 6.0
+    trajectory: str = "paper"
+
+
+@dataclass
+class GainsConfig:  # eqs. 33, 35, 36 (SPEC §3)
+    kc: Pair = (60.0, 80.0)
+    kt: Pair = (15.0, 35.0)
+    kp: Pair = (1400.0, 800.0)
+    kd: Pair = (35.0, 20.0)
+    lam: Pair = (10.0, 5.0)
+    k: Pair = (55.0, 40.0)
+    adaptation_rate: float = 20.0  # X, a scalar (SPEC §3)
+    k_sigma: float = 0.5
+    k_u: float = 0.5
+
+
+@dataclass
+class NetworkConfig:
+    hidden: int = 10  # r
+    width_floor: float = 1e-3
+    width_range: Pair = (-10.0, 10.0)  # b (eq. 36 text)
+    centre_range: Pair = (-1.0, 1.0)  # Z
+    weight_range: Pair = (-5.0, 5.0)  # W
+
+
+@dataclass
+class BaselinesConfig:
+    controllers: list[str] = field(default_factory=lambda: ["ctc", "pd", "nnbc"])
+    nnbc_seeds: int = 10  # nnbc is random: report mean ± std over this many draws
+
+
+@dataclass
+class PretrainConfig:
+    horizon: float = 3.0  # s, the stage before the first change (SPEC §4)
+
+
+@dataclass
+class AcroaConfig:
+    enabled: bool = True
+    reac_num: int = 50
+    iterations: int = 100
+    seeds: int = 3
+    init: str = "uniform"
+    patience: int | None = None
+
+
+@dataclass
+class GradConfig:
+    enabled: bool = True
+    starts: int = 8
+    steps: int = 50
+    lr: float = 0.05
+    seeds: int = 3
+
+
+@dataclass
+class OutputConfig:
+    tensorboard: bool = True
+    figures: bool = True
+    log_every: int = 10  # simulation steps between TensorBoard points (10 ms at dt = 1 ms)
+
+
+@dataclass
+class Config:
+    name: str = "paper"
+    seed: int = 0
+    device: str = "cpu"
+    dtype: str = "float64"
+    sim: SimConfig = field(default_factory=SimConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    acroa: AcroaConfig = field(default_factory=AcroaConfig)
+    grad: GradConfig = field(default_factory=GradConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dataclasses.asdict(self))
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+# -- parsing -----------------------------------------------------------------------------------
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        (inner,) = [t for t in options if t is not type(None)]
+        return _coerce(value, inner, key)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key '{key}' must be a mapping of settings, got {value!r}")
+        return _build(tp, value, key)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(
+                f"config key '{key}' must be a list of {len(args)} numbers, got {value!r}"
+            )
+        return tuple(
+            _coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
+    if origin is list:
+        (inner,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"config key '{key}' must be a list, got {value!r}")
+        return [_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"config key '{key}' must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"config key '{key}' must be an integer, got {value!r}")
+        return value
+    if tp is bool or tp is str:
+        if not isinstance(value, tp):
+            raise ConfigError(f"config key '{key}' must be a {_type_name(tp)}, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {tp!r} for {key}")  # internal: a new field type
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in data.items():
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if key not in hints:
+            raise ConfigError(_unknown_key(full, key, names, prefix))
+        kwargs[key] = _coerce(value, hints[key], full)
+    return cls(**kwargs)
+
+
+def _unknown_key(full: str, key: Any, names: list[str], prefix: str) -> str:
+    close = difflib.get_close_matches(str(key), names, n=1)
+    where = f" in '{prefix}'" if prefix else ""
+    hint = f"; did you mean '{(prefix + '.') if prefix else ''}{close[0]}'?" if close else ""
+    return f"unknown config key '{full}'{hint} (valid keys{where}: {', '.join(names)})"
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    if not isinstance(data, dict):
+        raise ConfigError(f"a config must be a mapping of settings, got {type(data).__name__}")
+    config = _build(Config, data)
+    validate(config)
+    return config
+
+
+def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
+    """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"YAML syntax error in {path}{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a config must be a mapping of settings")
+    data.setdefault("name", path.stem)
+    for item in overrides:
+        apply_override(data, item)
+    return from_dict(data)
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    key, sep, raw = item.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from None
+    *parents, leaf = key.strip().split(".")
+    node = data
+    for part in parents:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: '{part}' is not a section")
+    node[leaf] = value
+
+
+# -- validation --------------------------------------------------------------------------------
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def _check_choice(key: str, value: str, valid) -> None:
+    _check(value in valid, f"config key '{key}': unknown name {value!r}; valid: {', '.join(valid)}")
+
+
+def _whole_steps(duration: float, dt: float) -> bool:
+    steps = round(duration / dt)
+    return math.isclose(steps * dt, duration, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def validate(c: Config) -> None:
+    """Range checks the types alone cannot express."""
+    s = c.sim
+    _check(s.dt > 0, f"config key 'sim.dt' must be > 0, got {s.dt}")
+    _check(s.T >= s.dt, f"config key 'sim.T' must be >= sim.dt ({s.dt}), got {s.T}")
+    _check(
+        s.divergence_limit > 0,
+        f"config key 'sim.divergence_limit' must be > 0, got {s.divergence_limit}",
+    )
+    _check(
+        _whole_steps(s.T, s.dt),
+        f"config key 'sim.T' ({s.T}) must be a whole number of steps of sim.dt ({s.dt})",
+    )
+    _check_choice("sim.integrator", s.integrator, list(INTEGRATORS))
+    _check_choice("dtype", c.dtype, ["float64", "float32"])
+    _check_choice("scenario.trajectory", c.scenario.trajectory, sorted(TRAJECTORIES))
+    _check(
+        c.device == "cpu" or c.device.startswith("cuda") or c.device == "mps",
+        f"config key 'device': unknown device {c.device!r}; use cpu, cuda or cuda:N",
+    )
+    for name in ("m1", "m2", "l1", "l2"):
+        value = getattr(c.plant, name)
+        _check(value > 0, f"config key 'plant.{name}' must be > 0, got {value}")
+    _check(
+        c.scenario.m2_after > 0,
+        f"config key 'scenario.m2_after' must be > 0, got {c.scenario.m2_after}",
+    )
+    for name in ("kc", "kt", "kp", "kd", "lam", "k"):
+        value = getattr(c.gains, name)
+        _check(min(value) > 0, f"config key 'gains.{name}' must be positive, got {list(value)}")
+    for name in ("adaptation_rate", "k_sigma", "k_u"):
+        value = getattr(c.gains, name)
+        _check(value >= 0, f"config key 'gains.{name}' must be >= 0, got {value}")
+    n = c.network
+    _check(n.hidden >= 1, f"config key 'network.hidden' (r) must be >= 1, got {n.hidden}")
+    _check(n.width_floor > 0, f"config key 'network.width_floor' must be > 0, got {n.width_floor}")
+    for name in ("width_range", "centre_range", "weight_range"):
+        lo, hi = getattr(n, name)
+        _check(lo < hi, f"config key 'network.{name}': lower bound {lo} must be < upper bound {hi}")
+    for name in c.baselines.controllers:
+        _check_choice("baselines.controllers", name, ["ctc", "pd", "nnbc"])
+    _check(
+        c.baselines.nnbc_seeds >= 1,
+        f"config key 'baselines.nnbc_seeds' must be >= 1, got {c.baselines.nnbc_seeds}",
+    )
+    h = c.pretrain.horizon
+    _check(
+        s.dt <= h <= s.T,
+        f"config key 'pretrain.horizon' must lie in [sim.dt, sim.T] = [{s.dt}, {s.T}], got {h}",
+    )
+    _check(
+        _whole_steps(h, s.dt),
+        f"config key 'pretrain.horizon' ({h}) must be a whole number of steps of sim.dt ({s.dt})",
+    )
+    a = c.acroa
+    _check(a.reac_num >= 2, f"config key 'acroa.reac_num' must be >= 2, got {a.reac_num}")
+    _check(a.iterations >= 1, f"config key 'acroa.iterations' must be >= 1, got {a.iterations}")
+    _check(a.seeds >= 1, f"config key 'acroa.seeds' must be >= 1, got {a.seeds}")
+    _check_choice("acroa.init", a.init, ["uniform", "sobol"])
+    _check(
+        a.patience is None or a.patience >= 1,
+        f"config key 'acroa.patience' must be >= 1 or null, got {a.patience}",
+    )
+    g = c.grad
+    for name in ("starts", "steps", "seeds"):
+        value = getattr(g, name)
+        _check(value >= 1, f"config key 'grad.{name}' must be >= 1, got {value}")
+    _check(g.lr > 0, f"config key 'grad.lr' must be > 0, got {g.lr}")
+    _check(
+        c.output.log_every >= 1,
+        f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",
+    )
+    assert set(CONTROLLERS) >= {"ctc", "pd", "nnbc", "arnac", "grad"}

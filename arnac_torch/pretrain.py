@@ -1,0 +1,247 @@
+"""Finding the RBFNN's initial parameters (b, Z, Ŵ(0)) before deployment (paper §3.3).
+
+A *molecule* is the parameter vector [b, vec(Z), vec(W)] (D = r(1+p+n) = 130 for the paper).
+Its objective (SPEC §4) is one closed-loop run of the adaptive law (eqs. 20 + 22) started from
+that network on the *design model* — the plant with friction but without the mass change and the
+disturbance, which the designer cannot know in advance — over the pretraining horizon:
+J = mean over samples of ‖ε‖²/2. A whole batch of molecules is one batched rollout, and a
+diverging molecule gets J = +inf without touching the others.
+
+Two optimisers use the same objective: ACROA (:func:`pretrain_acroa`, the paper's method) and
+Adam with back-propagation through the rollout (:func:`pretrain_gradient`, the baseline).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from . import acroa
+from .controllers import AdaptiveRBF
+from .dynamics import Scenario, TwoLinkArm
+from .rbfnn import RBFNN, WIDTH_FLOOR
+from .simulation import simulate
+from .trajectory import Trajectory, paper_trajectory
+
+
+@dataclass(frozen=True)
+class AdaptiveGains:
+    """The eq. 36 parameters shared by `nnbc`, `arnac` and `grad`."""
+
+    lam: tuple[float, float] = (10.0, 5.0)
+    k: tuple[float, float] = (55.0, 40.0)
+    adaptation_rate: float = 20.0
+    k_sigma: float = 0.5
+    k_u: float = 0.5
+
+    def controller(self, rbf: RBFNN, differentiable: bool = False) -> AdaptiveRBF:
+        return AdaptiveRBF(
+            rbf,
+            lam=self.lam,
+            k=self.k,
+            adaptation_rate=self.adaptation_rate,
+            k_sigma=self.k_sigma,
+            k_u=self.k_u,
+            differentiable=differentiable,
+        )
+
+
+@dataclass(frozen=True)
+class PretrainProblem:
+    """Everything a molecule's objective depends on (SPEC §4)."""
+
+    arm: TwoLinkArm = field(default_factory=TwoLinkArm)
+    scenario: Scenario = field(default_factory=Scenario.design_model)
+    trajectory: Trajectory = field(default_factory=paper_trajectory)
+    gains: AdaptiveGains = field(default_factory=AdaptiveGains)
+    horizon: float = 3.0
+    dt: float = 1e-3
+    integrator: str = "rk4"
+    hidden: int = 10
+    width_floor: float = WIDTH_FLOOR
+    width_range: tuple[float, float] = (-10.0, 10.0)
+    centre_range: tuple[float, float] = (-1.0, 1.0)
+    weight_range: tuple[float, float] = (-5.0, 5.0)
+    dtype: torch.dtype = torch.float64
+    device: str = "cpu"
+
+    inputs = 10  # ϑ of eq. 13
+    outputs = 2
+
+    @property
+    def dimension(self) -> int:
+        return RBFNN.vector_size(self.inputs, self.hidden, self.outputs)
+
+    def bounds(self) -> tuple[Tensor, Tensor]:
+        lower, upper = RBFNN.bounds(
+            self.inputs,
+            self.hidden,
+            self.outputs,
+            width=self.width_range,
+            centre=self.centre_range,
+            weight=self.weight_range,
+            dtype=self.dtype,
+        )
+        return lower.to(self.device), upper.to(self.device)
+
+    def network(self, molecules: Tensor) -> RBFNN:
+        """Molecules ``[D]`` or ``[B, D]`` as an RBFNN (a population for ``[B, D]``)."""
+        return RBFNN.from_vector(
+            molecules.to(self.dtype),
+            self.inputs,
+            self.hidden,
+            self.outputs,
+            width_floor=self.width_floor,
+        )
+
+    def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
+        """J ``[B]`` of a population network, one batched rollout."""
+        run = simulate(
+            self.gains.controller(rbf, differentiable),
+            arm=self.arm,
+            scenario=self.scenario,
+            trajectory=self.trajectory,
+            T=self.horizon,
+            dt=self.dt,
+            batch=rbf.population,
+            integrator=self.integrator,
+            dtype=self.dtype,
+            device=self.device,
+            record=False,
+        )
+        return run.objective
+
+    def __call__(self, molecules: Tensor) -> Tensor:
+        """The batched objective f(X [B, D]) -> J [B] that ACROA minimises."""
+        if molecules.dim() != 2 or molecules.shape[1] != self.dimension:
+            raise ValueError(
+                f"molecules must be [B, {self.dimension}], got {tuple(molecules.shape)}"
+            )
+        with torch.no_grad():
+            return self.rollout_objective(self.network(molecules))
+
+
+@dataclass
+class PretrainResult:
+    """Best molecule of a pretraining method, with its cost (SPEC §6 side-by-side report)."""
+
+    method: str
+    x: Tensor  # [D]
+    objective: float
+    evaluations: int
+    seconds: float
+    history: list[float]  # best J so far, per ACROA iteration / per gradient step
+
+    def network(self, problem: PretrainProblem) -> RBFNN:
+        return problem.network(self.x)
+
+
+Status = dict
+Callback = Callable[[Status], object]
+
+
+def pretrain_acroa(
+    problem: PretrainProblem,
+    *,
+    reac_num: int = 50,
+    iterations: int = 100,
+    generator: torch.Generator | None = None,
+    callback: Callback | None = None,
+    **options,
+) -> PretrainResult:
+    """ARNAC's pretraining: ACROA over the paper's box (ReacNum = 50, 100 iterations)."""
+    lower, upper = problem.bounds()
+    start = time.perf_counter()
+    result = acroa.minimize(
+        problem,
+        lower,
+        upper,
+        reac_num=reac_num,
+        iterations=iterations,
+        generator=generator,
+        callback=callback,
+        **options,
+    )
+    return PretrainResult(
+        method="acroa",
+        x=result.x,
+        objective=result.fun,
+        evaluations=result.evaluations,
+        seconds=time.perf_counter() - start,
+        history=list(result.history_best),
+    )
+
+
+def pretrain_gradient(
+    problem: PretrainProblem,
+    *,
+    starts: int = 8,
+    steps: int = 50,
+    lr: float = 0.05,
+    generator: torch.Generator | None = None,
+    callback: Callback | None = None,
+) -> PretrainResult:
+    """The baseline the paper lacks: Adam on J by back-propagation through the rollout.
+
+    ``starts`` molecules are drawn uniformly in the box like ACROA's initial reactants and
+    optimised together: they are one population network, J.sum() separates into independent
+    per-start gradients, and Adam's moments are element-wise, so each start has its own
+    optimiser state. After each step the parameters are projected back onto the box. The
+    adaptive law stays inside the graph (``AdaptiveRBF(differentiable=True)``): the gradient
+    accounts for how Ŵ(0) shapes the whole adaptation. sgn has zero derivative almost
+    everywhere; that is the law's true gradient and it is kept.
+    """
+    if starts < 1 or steps < 1:
+        raise ValueError(f"starts and steps must be >= 1, got starts={starts}, steps={steps}")
+    if not lr > 0:
+        raise ValueError(f"lr must be > 0, got {lr}")
+    lower, upper = problem.bounds()
+    u = torch.rand(starts, lower.numel(), generator=generator, dtype=lower.dtype)
+    net = problem.network(lower + u.to(lower.device) * (upper - lower))
+    lo_parts = RBFNN.split_vector(lower, problem.inputs, problem.hidden, problem.outputs)
+    hi_parts = RBFNN.split_vector(upper, problem.inputs, problem.hidden, problem.outputs)
+    params = (net.widths, net.centres, net.weights)
+    optimiser = torch.optim.Adam(params, lr=lr)
+
+    best_x, best_j, history = net.to_vector()[0].detach().clone(), math.inf, []
+    start = time.perf_counter()
+    for step in range(1, steps + 1):
+        optimiser.zero_grad(set_to_none=True)
+        objective = problem.rollout_objective(net, differentiable=True)
+        finite = torch.isfinite(objective)
+        if finite.any():
+            objective[finite].sum().backward()
+        for p in params:  # a diverged start has no usable gradient; it must not poison Adam
+            if p.grad is not None:
+                torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
+        values = objective.detach()
+        i = int(torch.argmin(values))
+        if values[i] < best_j:  # best of the parameters *evaluated*, before this step moves them
+            best_j, best_x = float(values[i]), net.to_vector()[i].detach().clone()
+        optimiser.step()
+        with torch.no_grad():
+            for p, lo, hi in zip(params, lo_parts, hi_parts, strict=True):
+                p.copy_(torch.maximum(torch.minimum(p, hi), lo))
+        history.append(best_j)
+        if callback is not None and callback(
+            {
+                "iteration": step,
+                "best_objective": best_j,
+                "evaluations": step * starts,
+                "median_objective": float(values.median()),
+            }
+        ):
+            break
+    return PretrainResult(
+        method="grad",
+        x=best_x,
+        objective=best_j,
+        evaluations=len(history) * starts,
+        seconds=time.perf_counter() - start,
+        history=history,
+    )

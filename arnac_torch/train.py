@@ -1,0 +1,379 @@
+"""The main job: ``python -m arnac_torch.train --config configs/paper.yaml``.
+
+In order: the baselines (ctc, pd, nnbc over several seeds), ACROA pretraining → arnac, gradient
+pretraining → grad, all deployed on the full scenario, then the run directory of SPEC §7.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from contextlib import nullcontext
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+from . import __version__
+from ._files import atomic_write_text
+from .config import Config, ConfigError, load_config
+from .controllers import PD, ComputedTorque, Controller
+from .dynamics import Scenario, TwoLinkArm
+from .pretrain import (
+    AdaptiveGains,
+    PretrainProblem,
+    PretrainResult,
+    pretrain_acroa,
+    pretrain_gradient,
+)
+from .rbfnn import RBFNN
+from .reporting import TensorBoardLog, results_markdown, summary_table
+from .simulation import Rollout, simulate
+from .trajectory import make_trajectory
+
+INCOMPLETE_MARKER = "INCOMPLETE"
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class Experiment:
+    """The objects a config describes, built once."""
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        p, s = config.plant, config.scenario
+        self.dtype = getattr(torch, config.dtype)
+        self.device = config.device
+        self.arm = TwoLinkArm(p.m1, p.m2, p.l1, p.l2, p.g, p.viscous, p.coulomb)
+        events = {"friction": s.friction, "m2_after": s.m2_after}
+        self.scenario = Scenario(
+            **events, mass_change_time=s.mass_change_time, disturbance_time=s.disturbance_time
+        )
+        self.trajectory = make_trajectory(s.trajectory)
+        g = config.gains
+        self.gains = AdaptiveGains(g.lam, g.k, g.adaptation_rate, g.k_sigma, g.k_u)
+        n = config.network
+        self.problem = PretrainProblem(
+            arm=self.arm,
+            scenario=Scenario.design_model(friction=s.friction),
+            trajectory=self.trajectory,
+            gains=self.gains,
+            horizon=config.pretrain.horizon,
+            dt=config.sim.dt,
+            integrator=config.sim.integrator,
+            hidden=n.hidden,
+            width_floor=n.width_floor,
+            width_range=n.width_range,
+            centre_range=n.centre_range,
+            weight_range=n.weight_range,
+            dtype=self.dtype,
+            device=self.device,
+        )
+
+    def deploy(self, controller: Controller, batch: int, progress=None) -> Rollout:
+        """Run a controller on the full scenario (SPEC §1), recording everything."""
+        sim = self.config.sim
+        with torch.no_grad():
+            return simulate(
+                controller,
+                arm=self.arm,
+                scenario=self.scenario,
+                trajectory=self.trajectory,
+                T=sim.T,
+                dt=sim.dt,
+                batch=batch,
+                integrator=sim.integrator,
+                q0=self.config.plant.q0,
+                dtype=self.dtype,
+                device=self.device,
+                divergence_limit=sim.divergence_limit,
+                progress=progress,
+            )
+
+    def random_networks(self, seeds: list[int]) -> RBFNN:
+        """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
+        lower, upper = self.problem.bounds()
+        draws = [
+            torch.rand(lower.numel(), generator=torch.Generator().manual_seed(s), dtype=lower.dtype)
+            for s in seeds
+        ]
+        return self.problem.network(lower + torch.stack(draws).to(lower.device) * (upper - lower))
+
+
+def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict[str, Any]:
+    """RMSE per joint; for several seeds the mean ± std over the seeds that did not diverge."""
+    finite = ~rollout.diverged
+    diverged_at = [None if math.isinf(t) else round(t, 6) for t in rollout.diverged_at.tolist()]
+    entry: dict[str, Any] = {"diverged_at": diverged_at}
+    ok = rollout.rmse[finite]
+    entry["rmse"] = ok.mean(0).tolist() if len(ok) else None
+    if seeds is not None:
+        entry["seeds"] = seeds
+        entry["rmse_std"] = ok.std(0).tolist() if len(ok) > 1 else None
+        entry["rmse_per_seed"] = [
+            r if f else None for r, f in zip(rollout.rmse.tolist(), finite.tolist(), strict=True)
+        ]
+    return entry
+
+
+class Progress:
+    """tqdm bars, or nothing under ``--quiet``."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+
+    def bar(self, total: int, desc: str, unit: str):
+        if self.quiet:
+            return nullcontext(None)
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
+
+
+def _chain(*callbacks):
+    def call(status):
+        for cb in callbacks:
+            if cb is not None:
+                cb(status)
+
+    return call
+
+
+def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]:
+    """Run the experiment into an existing, empty ``run_dir`` and return ``metrics``."""
+    exp = Experiment(config)
+    progress = Progress(quiet)
+    steps = round(config.sim.T / config.sim.dt) + 1
+    tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
+    rollouts: dict[str, Rollout] = {}
+    metrics: dict[str, Any] = {"controllers": {}, "pretrain": {}, "timings": {}}
+    timings = metrics["timings"]
+    histories: dict[str, list[float]] = {}
+
+    def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
+        with progress.bar(steps, f"simulate {name}", "step") as bar:
+            rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
+        rollouts[name] = rollout
+        metrics["controllers"][name] = controller_metrics(rollout, seeds)
+        if tb:
+            tb.rollout(name, rollout)
+
+    t0 = time.perf_counter()
+    g, base = config.gains, config.baselines
+    if "ctc" in base.controllers:
+        nominal = TwoLinkArm(
+            config.plant.m1, config.plant.m2, config.plant.l1, config.plant.l2, config.plant.g
+        )
+        deploy("ctc", ComputedTorque(g.kc, g.kt, model=nominal), 1)
+    if "pd" in base.controllers:
+        deploy("pd", PD(g.kp, g.kd), 1)
+    if "nnbc" in base.controllers:
+        seeds = [config.seed + i for i in range(base.nnbc_seeds)]
+        deploy("nnbc", exp.gains.controller(exp.random_networks(seeds)), len(seeds), seeds)
+    timings["baselines"] = time.perf_counter() - t0
+
+    def pretrain(method: str, runs: int, optimise) -> None:
+        t = time.perf_counter()
+        seeds = [config.seed + i for i in range(runs)]
+        results: list[PretrainResult] = []
+        for index, seed in enumerate(seeds):
+            generator = torch.Generator().manual_seed(seed)
+            total = config.acroa.iterations if method == "acroa" else config.grad.steps
+            with progress.bar(total, f"{method} run {index + 1}/{runs}", "it") as bar:
+                log = tb.pretrain_callback(method, index) if tb else None
+                tick = (lambda s: bar.update(1) if s["iteration"] > 0 else None) if bar else None
+                results.append(optimise(generator, _chain(log, tick)))
+        best = min(results, key=lambda r: r.objective)
+        histories[method] = best.history
+        population = exp.problem.network(torch.stack([r.x for r in results]))
+        metrics["pretrain"][method] = {
+            "best_objective": best.objective,
+            "evaluations": sum(r.evaluations for r in results),
+            "seconds": sum(r.seconds for r in results),
+            "objective_per_seed": [r.objective for r in results],
+            "evaluations_per_seed": [r.evaluations for r in results],
+            "seeds": seeds,
+        }
+        name = "arnac" if method == "acroa" else "grad"
+        deploy(name, exp.gains.controller(population), len(seeds), seeds)
+        metadata = {
+            "method": method,
+            "seed": seeds[results.index(best)],
+            "objective": best.objective,
+            "config": config.to_dict(),
+        }
+        best.network(exp.problem).save(run_dir / f"rbf_{name}.pt", metadata)
+        timings[method] = time.perf_counter() - t
+
+    if config.acroa.enabled:
+        a = config.acroa
+        pretrain(
+            "acroa",
+            a.seeds,
+            lambda gen, cb: pretrain_acroa(
+                exp.problem,
+                reac_num=a.reac_num,
+                iterations=a.iterations,
+                generator=gen,
+                callback=cb,
+                init=a.init,
+                patience=a.patience,
+            ),
+        )
+    if config.grad.enabled:
+        gc = config.grad
+        pretrain(
+            "grad",
+            gc.seeds,
+            lambda gen, cb: pretrain_gradient(
+                exp.problem, starts=gc.starts, steps=gc.steps, lr=gc.lr, generator=gen, callback=cb
+            ),
+        )
+
+    t = time.perf_counter()
+    metrics["sim"] = {
+        "T": config.sim.T,
+        "dt": config.sim.dt,
+        "integrator": config.sim.integrator,
+        "dtype": config.dtype,
+    }
+    metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}
+    if config.output.figures:
+        from .plots import make_figures
+
+        table = {
+            k: {"rmse": v["rmse"], "rmse_std": v.get("rmse_std")}
+            for k, v in metrics["controllers"].items()
+            if v["rmse"] is not None
+        }
+        figures = make_figures(
+            rollouts, run_dir / "figures", pretrain_history=histories, rmse_table=table
+        )
+        if tb:
+            tb.figures(figures)
+    atomic_write_text(run_dir / "results.md", results_markdown(metrics, run_dir.name))
+    if tb:
+        final = {
+            f"rmse_{k}_joint{j + 1}": v["rmse"][j]
+            for k, v in metrics["controllers"].items()
+            if v["rmse"]
+            for j in range(2)
+        }
+        hparams = {
+            "seed": config.seed,
+            "T": config.sim.T,
+            "dt": config.sim.dt,
+            "hidden": config.network.hidden,
+            "reac_num": config.acroa.reac_num,
+            "iterations": config.acroa.iterations,
+            "grad_steps": config.grad.steps,
+        }
+        tb.hparams(hparams, final)
+        tb.close()
+    timings["outputs"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    atomic_write_text(
+        run_dir / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n"
+    )
+    return metrics
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m arnac_torch.train",
+        description="Reproduce the ARNAC experiment: CTC, PD, NNBC, ACROA-pretrained ARNAC and "
+        "the gradient-pretrained baseline on the two-link arm, with TensorBoard logs, figures, "
+        "an RMSE table and reusable RBF checkpoints.",
+        epilog="example: python -m arnac_torch.train --config configs/quick.yaml "
+        "--set acroa.iterations=5 --out runs/try",
+    )
+    parser.add_argument("--config", required=True, help="YAML config (see configs/)")
+    parser.add_argument("--out", help="run directory (default runs/<config-name>-<timestamp>)")
+    parser.add_argument("--seed", type=int, help="base seed (overrides the config's seed)")
+    parser.add_argument("--device", help="cpu, cuda or cuda:N (overrides the config)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. acroa.iterations=10",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="allow writing into an existing --out directory (replacing its files)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    return parser.parse_args(argv)
+
+
+def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
+    """Config and run directory from the command line; raises ConfigError for bad input."""
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    if args.device is not None:
+        overrides.append(f"device={args.device}")
+    config = load_config(args.config, overrides)
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device {config.device!r} requested but CUDA is not available here")
+    if args.out:
+        run_dir = Path(args.out)
+        if run_dir.exists() and not args.overwrite:
+            raise ConfigError(
+                f"run directory {run_dir} already exists; pass --overwrite to reuse it"
+            )
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"--out {run_dir} exists and is not a directory")
+    else:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir = Path("runs") / f"{config.name}-{stamp}"
+        suffix = 1
+        while run_dir.exists():
+            suffix += 1
+            run_dir = Path("runs") / f"{config.name}-{stamp}-{suffix}"
+    return config, run_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        config, run_dir = resolve(args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    run_dir.mkdir(parents=True, exist_ok=True)
+    marker = run_dir / INCOMPLETE_MARKER
+    marker.write_text("run in progress\n")
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(config.to_dict(), sort_keys=False))
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        metrics = run(config, run_dir, quiet=args.quiet)
+    except KeyboardInterrupt:
+        marker.write_text("interrupted: this run directory is incomplete\n")
+        print(f"\ninterrupted; {run_dir} is marked incomplete", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ValueError as exc:  # bad settings only the running experiment can detect
+        marker.write_text(f"failed: {exc}\n")
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    marker.unlink()
+    print(summary_table(metrics))
+    for method, p in metrics["pretrain"].items():
+        print(
+            f"pretrain {method}: best J = {p['best_objective']:.4e}, "
+            f"{p['evaluations']} evaluations, {p['seconds']:.1f} s"
+        )
+    print(f"total {metrics['timings']['total']:.1f} s; results in {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+# The paper's full experiment (SPEC.md §1–§6). Every key and its default lives in
+# arnac_torch/config.py; this file spells out the values that define the experiment.
+name: paper
+seed: 0
+device: cpu
+dtype: float64
+
+sim:
+  T: 10.0            # s (the paper's figures; events at 3 s and 6 s)
+  dt: 0.001          # s, control period; ZOH torque, RK4 plant
+  integrator: rk4
+
+scenario:
+  friction: true         # eq. 28, from t = 0
+  mass_change_time: 3.0  # eq. 29: m2 -> m2_after
+  m2_after: 1.5
+  disturbance_time: 6.0  # eq. 30
+  trajectory: paper
+
+gains:
+  kc: [60, 80]       # CTC, eq. 33
+  kt: [15, 35]
+  kp: [1400, 800]    # PD, eq. 35
+  kd: [35, 20]
+  lam: [10, 5]       # NNBC / ARNAC / grad, eq. 36
+  k: [55, 40]
+  adaptation_rate: 20
+  k_sigma: 0.5
+  k_u: 0.5
+
+network:
+  hidden: 10                  # r
+  width_range: [-10, 10]      # b
+  centre_range: [-1, 1]       # Z
+  weight_range: [-5, 5]       # W
+
+baselines:
+  controllers: [ctc, pd, nnbc]
+  nnbc_seeds: 10
+
+pretrain:
+  horizon: 3.0       # s, on the design model (friction, no mass change, no disturbance)
+
+acroa:               # the paper: ReacNum = 50, 100 iterations
+  reac_num: 50
+  iterations: 100
+  seeds: 3
+
+grad:
+  starts: 8
+  steps: 50
+  lr: 0.05
+  seeds: 3

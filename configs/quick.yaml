@@ -1,0 +1,20 @@
+# Same scenario, time step and gains as paper.yaml (so ctc/pd numbers are identical), with a
+# small pretraining budget: a first look in about a minute on 2 cores.
+name: quick
+seed: 0
+
+baselines:
+  nnbc_seeds: 3
+
+pretrain:
+  horizon: 0.5
+
+acroa:
+  reac_num: 10
+  iterations: 5
+  seeds: 1
+
+grad:
+  starts: 4
+  steps: 3
+  seeds: 1
