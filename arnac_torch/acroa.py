@@ -21,7 +21,7 @@ Design choices where the spec was open:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 import torch
@@ -149,8 +149,7 @@ def _as_bounds(lower, upper) -> tuple[Tensor, Tensor]:
     return lower, upper
 
 
-def minimize(
-    objective: Callable[[Tensor], Tensor],
+def _search(
     lower,
     upper,
     *,
@@ -162,14 +161,9 @@ def minimize(
     init: str = "uniform",
     sigma: float = 0.1,
     chaos_c0: float = 0.7,
-) -> AcroaResult:
-    """Minimise ``objective(X: [B, D]) -> [B]`` over the box ``[lower, upper]`` with ACROA.
-
-    ``callback(status)`` receives ``{"iteration", "best_objective", "median_objective",
-    "evaluations", "best_x"}`` after the initial evaluation (iteration 0) and after every
-    iteration; returning a truthy value stops early. ``patience`` stops after that many consecutive
-    iterations without a strict improvement of the best objective.
-    """
+) -> Generator[Tensor, Tensor, AcroaResult]:
+    """One ACROA run as a coroutine: it yields the points it needs evaluated ``[B, D]``, is sent
+    their objective values ``[B]``, and returns the :class:`AcroaResult`."""
     lower, upper = _as_bounds(lower, upper)
     if reac_num < 2:
         raise ValueError(f"reac_num must be >= 2, got {reac_num}")
@@ -197,7 +191,7 @@ def minimize(
         reactants = lower + span * unit.to(lower.device)
     else:
         reactants = uniform((n, d), lower, upper, generator, lower)
-    objective_values = _evaluate(objective, reactants)
+    objective_values = yield reactants
     order = torch.argsort(objective_values, stable=True)
     reactants, objective_values = reactants[order], objective_values[order]
     evaluations, c, stall, done = n, chaos_c0, 0, 0
@@ -245,7 +239,7 @@ def minimize(
             else:
                 products.extend(redox2(x, y, generator))
         products = clip_to_box(torch.cat(products), lower, upper)
-        product_values = _evaluate(objective, products)
+        product_values = yield products
         evaluations += products.shape[0]
         done += 1
 
@@ -267,3 +261,65 @@ def minimize(
         population=reactants,
         population_objective=objective_values,
     )
+
+
+def minimize(
+    objective: Callable[[Tensor], Tensor],
+    lower,
+    upper,
+    *,
+    generator: torch.Generator | None = None,
+    callback: Callable[[dict], bool | None] | None = None,
+    **options,
+) -> AcroaResult:
+    """Minimise ``objective(X: [B, D]) -> [B]`` over the box ``[lower, upper]`` with ACROA.
+
+    Options: ``reac_num=50``, ``iterations=100``, ``patience=None``, ``init="uniform"``
+    (or ``"sobol"``), ``sigma=0.1``, ``chaos_c0=0.7``. ``callback(status)`` receives
+    ``{"iteration", "best_objective", "median_objective", "evaluations", "best_x"}`` after the
+    initial evaluation (iteration 0) and after every iteration; returning a truthy value stops
+    early. ``patience`` stops after that many consecutive iterations without a strict
+    improvement of the best objective.
+    """
+    (result,) = minimize_many(
+        objective, lower, upper, generators=[generator], callbacks=[callback], **options
+    )
+    return result
+
+
+def minimize_many(
+    objective: Callable[[Tensor], Tensor],
+    lower,
+    upper,
+    *,
+    generators: list[torch.Generator | None],
+    callbacks: list[Callable[[dict], bool | None] | None] | None = None,
+    **options,
+) -> list[AcroaResult]:
+    """Independent ACROA runs, one per generator, advanced in lockstep.
+
+    Each round, the points every live run asks for are concatenated into ONE objective call, so
+    several seeds cost little more than one when the objective is overhead-bound (a batched
+    rollout is). Each run sees exactly the values of its own rows; with an objective whose rows
+    are independent, every run is the run :func:`minimize` would make with that generator.
+    """
+    callbacks = callbacks or [None] * len(generators)
+    if len(callbacks) != len(generators):
+        raise ValueError(f"got {len(generators)} generators but {len(callbacks)} callbacks")
+    runs = [
+        _search(lower, upper, generator=g, callback=cb, **options)
+        for g, cb in zip(generators, callbacks, strict=True)
+    ]
+    requests = {i: next(run) for i, run in enumerate(runs)}
+    results: list[AcroaResult | None] = [None] * len(runs)
+    while requests:
+        live = list(requests)
+        points = torch.cat([requests[i] for i in live])
+        values = _evaluate(objective, points).split([requests[i].shape[0] for i in live])
+        for i, value in zip(live, values, strict=True):
+            try:
+                requests[i] = runs[i].send(value)
+            except StopIteration as finished:
+                results[i] = finished.value
+                del requests[i]
+    return results

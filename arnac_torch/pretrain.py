@@ -141,74 +141,99 @@ class PretrainResult:
         return problem.network(self.x)
 
 
-Status = dict
-Callback = Callable[[Status], object]
+Callback = Callable[[int, dict], object]  # (run index, optimiser status) -> stop?
+
+
+def _generators(seeds) -> list[torch.Generator]:
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("need at least one seed")
+    return [torch.Generator().manual_seed(int(s)) for s in seeds]
 
 
 def pretrain_acroa(
     problem: PretrainProblem,
     *,
+    seeds=(0,),
     reac_num: int = 50,
     iterations: int = 100,
-    generator: torch.Generator | None = None,
     callback: Callback | None = None,
     **options,
-) -> PretrainResult:
-    """ARNAC's pretraining: ACROA over the paper's box (ReacNum = 50, 100 iterations)."""
+) -> list[PretrainResult]:
+    """ARNAC's pretraining: ACROA over the paper's box (ReacNum = 50, 100 iterations).
+
+    One independent run per seed; the runs advance in lockstep so that each round's products of
+    all runs are one batched rollout (:func:`arnac_torch.acroa.minimize_many`). ``seconds`` is
+    the wall time of all runs together, shared equally among them.
+    """
     lower, upper = problem.bounds()
+    generators = _generators(seeds)
+    callbacks = [
+        None if callback is None else (lambda status, i=i: callback(i, status))
+        for i in range(len(generators))
+    ]
     start = time.perf_counter()
-    result = acroa.minimize(
+    results = acroa.minimize_many(
         problem,
         lower,
         upper,
+        generators=generators,
+        callbacks=callbacks,
         reac_num=reac_num,
         iterations=iterations,
-        generator=generator,
-        callback=callback,
         **options,
     )
-    return PretrainResult(
-        method="acroa",
-        x=result.x,
-        objective=result.fun,
-        evaluations=result.evaluations,
-        seconds=time.perf_counter() - start,
-        history=list(result.history_best),
-    )
+    seconds = (time.perf_counter() - start) / len(results)
+    return [
+        PretrainResult(
+            method="acroa",
+            x=r.x,
+            objective=r.fun,
+            evaluations=r.evaluations,
+            seconds=seconds,
+            history=list(r.history_best),
+        )
+        for r in results
+    ]
 
 
 def pretrain_gradient(
     problem: PretrainProblem,
     *,
+    seeds=(0,),
     starts: int = 8,
     steps: int = 50,
     lr: float = 0.05,
-    generator: torch.Generator | None = None,
     callback: Callback | None = None,
-) -> PretrainResult:
+) -> list[PretrainResult]:
     """The baseline the paper lacks: Adam on J by back-propagation through the rollout.
 
-    ``starts`` molecules are drawn uniformly in the box like ACROA's initial reactants and
-    optimised together: they are one population network, J.sum() separates into independent
-    per-start gradients, and Adam's moments are element-wise, so each start has its own
-    optimiser state. After each step the parameters are projected back onto the box. The
-    adaptive law stays inside the graph (``AdaptiveRBF(differentiable=True)``): the gradient
-    accounts for how Ŵ(0) shapes the whole adaptation. sgn has zero derivative almost
-    everywhere; that is the law's true gradient and it is kept.
+    Per seed, ``starts`` molecules are drawn uniformly in the box like ACROA's initial
+    reactants. All starts of all seeds are one population network: J.sum() separates into
+    independent per-start gradients and Adam's moments are element-wise, so each start has its
+    own optimiser state (a shared step count and learning rate aside). After each step the
+    parameters are projected back onto the box. The adaptive law stays inside the graph
+    (``AdaptiveRBF(differentiable=True)``): the gradient accounts for how Ŵ(0) shapes the whole
+    adaptation. sgn has zero derivative almost everywhere; that is the law's true gradient and
+    it is kept. A run's result is the best *evaluated* molecule among its starts.
     """
     if starts < 1 or steps < 1:
         raise ValueError(f"starts and steps must be >= 1, got starts={starts}, steps={steps}")
     if not lr > 0:
         raise ValueError(f"lr must be > 0, got {lr}")
+    generators = _generators(seeds)
+    runs = len(generators)
     lower, upper = problem.bounds()
-    u = torch.rand(starts, lower.numel(), generator=generator, dtype=lower.dtype)
-    net = problem.network(lower + u.to(lower.device) * (upper - lower))
+    draws = [torch.rand(starts, lower.numel(), generator=g, dtype=lower.dtype) for g in generators]
+    net = problem.network(lower + torch.cat(draws).to(lower.device) * (upper - lower))
     lo_parts = RBFNN.split_vector(lower, problem.inputs, problem.hidden, problem.outputs)
     hi_parts = RBFNN.split_vector(upper, problem.inputs, problem.hidden, problem.outputs)
     params = (net.widths, net.centres, net.weights)
     optimiser = torch.optim.Adam(params, lr=lr)
 
-    best_x, best_j, history = net.to_vector()[0].detach().clone(), math.inf, []
+    best_j = [math.inf] * runs
+    best_x = [net.to_vector()[i * starts].detach().clone() for i in range(runs)]
+    histories: list[list[float]] = [[] for _ in range(runs)]
     start = time.perf_counter()
     for step in range(1, steps + 1):
         optimiser.zero_grad(set_to_none=True)
@@ -219,29 +244,37 @@ def pretrain_gradient(
         for p in params:  # a diverged start has no usable gradient; it must not poison Adam
             if p.grad is not None:
                 torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
-        values = objective.detach()
-        i = int(torch.argmin(values))
-        if values[i] < best_j:  # best of the parameters *evaluated*, before this step moves them
-            best_j, best_x = float(values[i]), net.to_vector()[i].detach().clone()
+        values = objective.detach().view(runs, starts)
+        vectors = net.to_vector().detach().view(runs, starts, -1)
+        stop = False
+        for r in range(runs):  # best of the parameters evaluated, before this step moves them
+            i = int(torch.argmin(values[r]))
+            if values[r, i] < best_j[r]:
+                best_j[r], best_x[r] = float(values[r, i]), vectors[r, i].clone()
+            histories[r].append(best_j[r])
+            if callback is not None:
+                status = {
+                    "iteration": step,
+                    "best_objective": best_j[r],
+                    "median_objective": float(values[r].median()),
+                    "evaluations": step * starts,
+                }
+                stop = bool(callback(r, status)) or stop
         optimiser.step()
         with torch.no_grad():
             for p, lo, hi in zip(params, lo_parts, hi_parts, strict=True):
                 p.copy_(torch.maximum(torch.minimum(p, hi), lo))
-        history.append(best_j)
-        if callback is not None and callback(
-            {
-                "iteration": step,
-                "best_objective": best_j,
-                "evaluations": step * starts,
-                "median_objective": float(values.median()),
-            }
-        ):
+        if stop:
             break
-    return PretrainResult(
-        method="grad",
-        x=best_x,
-        objective=best_j,
-        evaluations=len(history) * starts,
-        seconds=time.perf_counter() - start,
-        history=history,
-    )
+    seconds = (time.perf_counter() - start) / runs
+    return [
+        PretrainResult(
+            method="grad",
+            x=best_x[r],
+            objective=best_j[r],
+            evaluations=len(histories[r]) * starts,
+            seconds=seconds,
+            history=histories[r],
+        )
+        for r in range(runs)
+    ]

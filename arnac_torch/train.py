@@ -178,33 +178,37 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         deploy("nnbc", exp.gains.controller(exp.random_networks(seeds)), len(seeds), seeds)
     timings["baselines"] = time.perf_counter() - t0
 
-    def pretrain(method: str, runs: int, optimise) -> None:
+    def pretrain(method: str, runs: int, total_steps: int, optimise) -> None:
         t = time.perf_counter()
         seeds = [config.seed + i for i in range(runs)]
-        results: list[PretrainResult] = []
-        for index, seed in enumerate(seeds):
-            generator = torch.Generator().manual_seed(seed)
-            total = config.acroa.iterations if method == "acroa" else config.grad.steps
-            with progress.bar(total, f"{method} run {index + 1}/{runs}", "it") as bar:
-                log = tb.pretrain_callback(method, index) if tb else None
-                tick = (lambda s: bar.update(1) if s["iteration"] > 0 else None) if bar else None
-                results.append(optimise(generator, _chain(log, tick)))
-        best = min(results, key=lambda r: r.objective)
+        logs = [tb.pretrain_callback(method, i) if tb else None for i in range(runs)]
+        with progress.bar(total_steps * runs, f"pretrain {method} ({runs} runs)", "it") as bar:
+
+            def report(run_index: int, status: dict) -> None:
+                if logs[run_index]:
+                    logs[run_index](status)
+                if bar is not None and status["iteration"] > 0:
+                    bar.update(1)
+
+            results: list[PretrainResult] = optimise(seeds, report)
+        # The checkpoint is chosen by pretraining J (what a designer knows), not by deployed RMSE.
+        best_index = min(range(runs), key=lambda i: results[i].objective)
+        best = results[best_index]
         histories[method] = best.history
-        population = exp.problem.network(torch.stack([r.x for r in results]))
         metrics["pretrain"][method] = {
             "best_objective": best.objective,
             "evaluations": sum(r.evaluations for r in results),
-            "seconds": sum(r.seconds for r in results),
+            "seconds": time.perf_counter() - t,
             "objective_per_seed": [r.objective for r in results],
             "evaluations_per_seed": [r.evaluations for r in results],
             "seeds": seeds,
         }
         name = "arnac" if method == "acroa" else "grad"
+        population = exp.problem.network(torch.stack([r.x for r in results]))
         deploy(name, exp.gains.controller(population), len(seeds), seeds)
         metadata = {
             "method": method,
-            "seed": seeds[results.index(best)],
+            "seed": seeds[best_index],
             "objective": best.objective,
             "config": config.to_dict(),
         }
@@ -216,11 +220,12 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         pretrain(
             "acroa",
             a.seeds,
-            lambda gen, cb: pretrain_acroa(
+            a.iterations,
+            lambda seeds, cb: pretrain_acroa(
                 exp.problem,
+                seeds=seeds,
                 reac_num=a.reac_num,
                 iterations=a.iterations,
-                generator=gen,
                 callback=cb,
                 init=a.init,
                 patience=a.patience,
@@ -231,8 +236,9 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         pretrain(
             "grad",
             gc.seeds,
-            lambda gen, cb: pretrain_gradient(
-                exp.problem, starts=gc.starts, steps=gc.steps, lr=gc.lr, generator=gen, callback=cb
+            gc.steps,
+            lambda seeds, cb: pretrain_gradient(
+                exp.problem, seeds=seeds, starts=gc.starts, steps=gc.steps, lr=gc.lr, callback=cb
             ),
         )
 
@@ -364,6 +370,9 @@ def main(argv: list[str] | None = None) -> int:
         marker.write_text(f"failed: {exc}\n")
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BaseException as exc:  # a bug: keep the traceback, but never leave the dir unmarked
+        marker.write_text(f"failed: {type(exc).__name__}: {exc}\n")
+        raise
     marker.unlink()
     print(summary_table(metrics))
     for method, p in metrics["pretrain"].items():

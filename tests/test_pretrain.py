@@ -99,9 +99,8 @@ def test_gradient_flows_through_the_adaptive_law():
 
 def test_acroa_pretraining_is_reproducible_and_improves(problem):
     def run(seed):
-        return pretrain_acroa(
-            problem, reac_num=6, iterations=3, generator=torch.Generator().manual_seed(seed)
-        )
+        (result,) = pretrain_acroa(problem, seeds=[seed], reac_num=6, iterations=3)
+        return result
 
     a, b, c = run(0), run(0), run(1)
     assert torch.equal(a.x, b.x) and a.history == b.history
@@ -114,9 +113,7 @@ def test_acroa_pretraining_is_reproducible_and_improves(problem):
 
 def test_gradient_pretraining_stays_in_box_and_reports_evaluations():
     problem = PretrainProblem(horizon=0.05, weight_range=(-0.5, 0.5))
-    result = pretrain_gradient(
-        problem, starts=3, steps=4, lr=1.0, generator=torch.Generator().manual_seed(0)
-    )
+    (result,) = pretrain_gradient(problem, seeds=[0], starts=3, steps=4, lr=1.0)
     lower, upper = problem.bounds()
     assert bool(((result.x >= lower) & (result.x <= upper)).all())
     assert result.evaluations == 12
@@ -131,3 +128,19 @@ def test_gradient_pretraining_rejects_bad_arguments(problem):
         pretrain_gradient(problem, starts=0)
     with pytest.raises(ValueError, match="lr must be > 0"):
         pretrain_gradient(problem, lr=0.0)
+
+
+def test_lockstep_runs_equal_separate_runs(problem):
+    together = pretrain_acroa(problem, seeds=[3, 4], reac_num=5, iterations=2)
+    alone = [pretrain_acroa(problem, seeds=[s], reac_num=5, iterations=2)[0] for s in (3, 4)]
+    for a, b in zip(together, alone, strict=True):
+        torch.testing.assert_close(a.x, b.x, rtol=0, atol=0)
+        assert a.history == pytest.approx(b.history, rel=1e-12)
+
+
+def test_gradient_seeds_are_independent():
+    problem = PretrainProblem(horizon=0.03)
+    together = pretrain_gradient(problem, seeds=[0, 1], starts=2, steps=2)
+    alone = pretrain_gradient(problem, seeds=[1], starts=2, steps=2)[0]
+    torch.testing.assert_close(together[1].x, alone.x, rtol=1e-10, atol=1e-12)
+    assert together[1].objective == pytest.approx(alone.objective, rel=1e-10)
