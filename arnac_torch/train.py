@@ -258,9 +258,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             for k, v in metrics["controllers"].items()
             if v["rmse"] is not None
         }
-        figures = make_figures(
-            rollouts, run_dir / "figures", pretrain_history=histories, rmse_table=table
-        )
+        figures = make_figures(rollouts, run_dir, pretrain_history=histories, rmse_table=table)
         if tb:
             tb.figures(figures)
     atomic_write_text(run_dir / "results.md", results_markdown(metrics, run_dir.name))
