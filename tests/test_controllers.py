@@ -1,0 +1,287 @@
+"""Control laws of SPEC §3: CTC (eq. 32), PD (eq. 34), adaptive RBF (eqs. 20, 22)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from arnac_torch import (
+    CONTROLLERS,
+    PD,
+    RBFNN,
+    AdaptiveRBF,
+    ComputedTorque,
+    Controller,
+    TwoLinkArm,
+    make_controller,
+)
+
+D64 = torch.float64
+DT = 1e-3
+
+
+def rand(shape, seed, low=-1.0, high=1.0):
+    g = torch.Generator().manual_seed(seed)
+    return low + (high - low) * torch.rand(shape, generator=g, dtype=D64)
+
+
+def random_states(batch, seed):
+    """q, q̇ and a per-robot reference [B, 3, 2] (q_d, q̇_d, q̈_d)."""
+    return (
+        rand((batch, 2), seed, -2, 2),
+        rand((batch, 2), seed + 1, -3, 3),
+        rand((batch, 3, 2), seed + 2, -2, 2),
+    )
+
+
+def random_rbf(seed, **kwargs):
+    return RBFNN.random(generator=torch.Generator().manual_seed(seed), **kwargs)
+
+
+def hand_features(theta, centres, widths):
+    """eq. 4 for one input ϑ [p] and one network: [r]."""
+    return torch.stack(
+        [
+            torch.exp(-((theta - centres[j]) ** 2).sum() / (2 * widths[j] ** 2))
+            for j in range(centres.shape[0])
+        ]
+    )
+
+
+# -- CTC ------------------------------------------------------------------------------------------
+def test_ctc_matches_eq32_by_hand():
+    arm = TwoLinkArm()
+    ctc = ComputedTorque()
+    q, qd, ref = random_states(6, 0)
+    tau, state, y_hat = ctc.step((), q, qd, ref, DT)
+    assert state == () and y_hat is None
+    kc, kt = torch.tensor([60.0, 80.0], dtype=D64), torch.tensor([15.0, 35.0], dtype=D64)
+    for i in range(6):
+        e, ed = ref[i, 0] - q[i], ref[i, 1] - qd[i]
+        v = ref[i, 2] + kt * ed + kc * e
+        expected = arm.mass_matrix(q[i]) @ v + arm.coriolis(q[i], qd[i]) @ qd[i] + arm.gravity(q[i])
+        torch.testing.assert_close(tau[i], expected, rtol=1e-13, atol=1e-12)
+
+
+def test_ctc_uses_its_nominal_model_without_friction():
+    q, qd, ref = random_states(4, 3)
+    model = TwoLinkArm(m2=1.5)
+    ctc = ComputedTorque(kc=(5.0, 6.0), kt=(7.0, 8.0), model=model)
+    tau, _, _ = ctc.step((), q, qd, ref, DT)
+    e, ed = ref[:, 0] - q, ref[:, 1] - qd
+    v = ref[:, 2] + torch.tensor([7.0, 8.0], dtype=D64) * ed + torch.tensor([5.0, 6.0]) * e
+    expected = model.inverse_dynamics(q, qd, v, friction=False)
+    torch.testing.assert_close(tau, expected, rtol=1e-14, atol=1e-13)
+    # the nominal model of the default CTC is the Table 1 arm (m2 = 1), never the changed one
+    default = ComputedTorque().step((), q, qd, ref, DT)[0]
+    assert (default - tau).abs().max() > 1e-3
+    assert ComputedTorque().model == TwoLinkArm()
+
+
+# -- PD -------------------------------------------------------------------------------------------
+def test_pd_matches_eq34_by_hand():
+    pd = PD()
+    q, qd, ref = random_states(7, 4)
+    tau, state, y_hat = pd.step((), q, qd, ref, DT)
+    assert state == () and y_hat is None
+    for i in range(7):
+        e, ed = ref[i, 0] - q[i], ref[i, 1] - qd[i]
+        expected = [1400 * e[0] + 35 * ed[0], 800 * e[1] + 20 * ed[1]]
+        torch.testing.assert_close(tau[i], torch.stack(expected), rtol=1e-15, atol=1e-12)
+    # a shared reference [1, 3, 2] broadcasts over the batch
+    tau1, _, _ = pd.step((), q, qd, ref[:1], DT)
+    tau_rep, _, _ = pd.step((), q, qd, ref[:1].expand(7, 3, 2), DT)
+    assert torch.equal(tau1, tau_rep)
+
+
+# -- adaptive RBF law -----------------------------------------------------------------------------
+def test_adaptive_zero_weights_zero_rate_reduces_to_robust_pd_exactly():
+    rbf = random_rbf(5)
+    with torch.no_grad():
+        rbf.weights.zero_()
+    ctrl = AdaptiveRBF(rbf, adaptation_rate=0.0)
+    q, qd, ref = random_states(8, 6)
+    q[0], qd[0] = ref[0, 0], ref[0, 1]  # δ = 0 exactly for robot 0: sgn 0 = 0
+    state = ctrl.init_state(8, D64, "cpu")
+    (w0,) = state
+    assert w0.shape == (8, 10, 2) and bool((w0 == 0).all())
+    lam, k = torch.tensor([10.0, 5.0], dtype=D64), torch.tensor([55.0, 40.0], dtype=D64)
+    for _ in range(3):
+        tau, state, y_hat = ctrl.step(state, q, qd, ref, DT)
+        e, ed = ref[:, 0] - q, ref[:, 1] - qd
+        delta = ed + lam * e
+        assert torch.equal(tau, k * delta + (0.5 + 0.5) * torch.sign(delta))
+        assert torch.equal(y_hat, torch.zeros_like(y_hat))
+        assert torch.equal(state[0], w0)
+    assert torch.equal(tau[0], torch.zeros(2, dtype=D64))
+
+
+def test_adaptive_one_step_of_eq22_by_hand():
+    rbf = random_rbf(7)
+    rate = 20.0
+    ctrl = AdaptiveRBF(rbf, adaptation_rate=rate)
+    q, qd, ref = random_states(5, 8)
+    state = ctrl.init_state(5, D64, "cpu")
+    tau, (w1,), y_hat = ctrl.step(state, q, qd, ref, DT)
+    lam, k = torch.tensor([10.0, 5.0], dtype=D64), torch.tensor([55.0, 40.0], dtype=D64)
+    w0 = rbf.weights.detach()
+    for i in range(5):
+        e, ed = ref[i, 0] - q[i], ref[i, 1] - qd[i]
+        theta = torch.cat((e, ed, ref[i, 0], ref[i, 1], ref[i, 2]))  # ϑ of eq. 13
+        phi = hand_features(theta, rbf.centres.detach(), rbf.widths.detach())
+        delta = ed + lam * e
+        torch.testing.assert_close(y_hat[i].detach(), w0.T @ phi, rtol=1e-13, atol=1e-13)
+        expected_tau = w0.T @ phi + k * delta + torch.sign(delta)
+        torch.testing.assert_close(tau[i].detach(), expected_tau, rtol=1e-13, atol=1e-12)
+        expected_w1 = w0 + DT * rate * torch.outer(phi, delta)  # Ŵ ← Ŵ + dt·X φ δᵀ
+        torch.testing.assert_close(w1[i], expected_w1, rtol=1e-14, atol=1e-14)
+    assert (w1 - w0).abs().max() > 0
+    # the network's own weights are the initial state, never modified in place
+    assert torch.equal(rbf.weights.detach(), w0)
+
+
+def test_adaptive_population_uses_one_network_per_robot():
+    pop = random_rbf(9, population=4)
+    ctrl = AdaptiveRBF(pop)
+    q, qd, ref = random_states(4, 10)
+    tau, (w1,), y_hat = ctrl.step(ctrl.init_state(4, D64, "cpu"), q, qd, ref, DT)
+    for i in range(4):
+        single = AdaptiveRBF(RBFNN.from_vector(pop.to_vector()[i].detach()))
+        s_tau, (s_w1,), s_y = single.step(
+            single.init_state(1, D64, "cpu"), q[i : i + 1], qd[i : i + 1], ref[i : i + 1], DT
+        )
+        torch.testing.assert_close(tau[i], s_tau[0], rtol=1e-14, atol=1e-13)
+        torch.testing.assert_close(y_hat[i], s_y[0], rtol=1e-14, atol=1e-13)
+        torch.testing.assert_close(w1[i], s_w1[0], rtol=1e-14, atol=1e-14)
+    with pytest.raises(ValueError, match="population 4 != batch size 3"):
+        ctrl.init_state(3, D64, "cpu")
+
+
+def test_adaptive_init_state_is_a_private_copy():
+    rbf = random_rbf(11)
+    ctrl = AdaptiveRBF(rbf)
+    (w,) = ctrl.init_state(3, D64, "cpu")
+    assert w.shape == (3, 10, 2)
+    assert torch.equal(w, rbf.weights.detach().expand(3, 10, 2))
+    w.add_(1.0)
+    assert not torch.equal(w[0], rbf.weights.detach())
+    (w32,) = ctrl.init_state(2, torch.float32, "cpu")
+    assert w32.dtype == torch.float32
+
+
+def test_adaptive_update_without_grad_unless_differentiable():
+    rbf = random_rbf(12)
+    assert all(p.requires_grad for p in rbf.parameters())
+    q, qd, ref = random_states(3, 13)
+
+    plain = AdaptiveRBF(rbf)
+    state = plain.init_state(3, D64, "cpu")
+    assert state[0].grad_fn is None and not state[0].requires_grad
+    _, state, _ = plain.step(state, q, qd, ref, DT)
+    _, state, _ = plain.step(state, q, qd, ref, DT)
+    assert state[0].grad_fn is None and not state[0].requires_grad
+
+    diff = AdaptiveRBF(rbf, differentiable=True)
+    state = diff.init_state(3, D64, "cpu")
+    tau, (w1,), _ = diff.step(state, q, qd, ref, DT)
+    assert w1.grad_fn is not None
+    # τ = Ŵᵀφ + ...: ∂Σ_b τ_b,i / ∂Ŵ_ji = Σ_b φ_b,j
+    (dtau,) = torch.autograd.grad(tau.sum(), rbf.weights, retain_graph=True)
+    theta = torch.cat((ref[:, 0] - q, ref[:, 1] - qd, ref.flatten(1)), -1)
+    phi = rbf.features(theta).detach()
+    torch.testing.assert_close(dtau, phi.sum(0)[:, None].expand(10, 2))
+    w1.sum().backward()
+    # ∂ΣŴ1/∂Ŵ0 = 1 for each of the 3 robots sharing the network; φ depends on the centres.
+    torch.testing.assert_close(rbf.weights.grad, torch.full_like(rbf.weights, 3.0))
+    assert rbf.centres.grad is not None and rbf.centres.grad.abs().max() > 0
+    assert rbf.widths.grad is not None and rbf.widths.grad.abs().max() > 0
+
+    # the global no_grad context wins even for a differentiable controller
+    with torch.no_grad():
+        _, (w1,), _ = diff.step(diff.init_state(3, D64, "cpu"), q, qd, ref, DT)
+    assert w1.grad_fn is None
+
+
+def test_differentiable_update_gradient_is_correct():
+    """gradcheck of two adaptation steps with respect to the centres and widths."""
+    rbf = RBFNN.random(10, 3, 2, generator=torch.Generator().manual_seed(14))
+    q, qd, ref = random_states(2, 15)
+
+    def two_steps(centres, widths):
+        net = RBFNN(10, 3, 2, dtype=D64)
+        ctrl = AdaptiveRBF(net, differentiable=True)
+        for name, value in (("centres", centres), ("widths", widths), ("weights", rbf.weights)):
+            delattr(net, name)  # plain tensors in place of the parameters
+            setattr(net, name, value.detach() if name == "weights" else value)
+        state = ctrl.init_state(2, D64, "cpu")
+        _, state, _ = ctrl.step(state, q, qd, ref, DT)
+        tau, state, _ = ctrl.step(state, q + 0.01, qd, ref, DT)
+        return state[0], tau
+
+    centres = rbf.centres.detach().clone().requires_grad_(True)
+    widths = rbf.widths.detach().clone().requires_grad_(True)
+    assert all(out.requires_grad for out in two_steps(centres, widths))  # gradcheck skips others
+    assert torch.autograd.gradcheck(two_steps, (centres, widths))
+
+
+# -- registry and validation ----------------------------------------------------------------------
+def test_make_controller_builds_registered_laws():
+    assert set(CONTROLLERS) == {"ctc", "pd", "nnbc", "arnac", "grad"}
+    assert isinstance(make_controller("ctc"), ComputedTorque)
+    pd = make_controller("pd", kp=(1.0, 2.0), kd=(3.0, 4.0))
+    assert isinstance(pd, PD) and pd.kp.tolist() == [1.0, 2.0] and pd.kd.tolist() == [3.0, 4.0]
+    for name in ("nnbc", "arnac", "grad"):
+        ctrl = make_controller(name, rbf=random_rbf(16), adaptation_rate=3.0)
+        assert isinstance(ctrl, AdaptiveRBF) and ctrl.adaptation_rate == 3.0
+    with pytest.raises(ValueError, match="valid names: ctc, pd, nnbc, arnac, grad") as info:
+        make_controller("lqr")
+    assert "'lqr'" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("factory", "gain"),
+    [
+        (lambda: ComputedTorque(kc=(0.0, 80.0)), "kc"),
+        (lambda: ComputedTorque(kt=(15.0, -35.0)), "kt"),
+        (lambda: PD(kp=(-1.0, 800.0)), "kp"),
+        (lambda: PD(kd=(35.0, 0.0)), "kd"),
+        (lambda: AdaptiveRBF(random_rbf(0), lam=(0.0, 5.0)), "lam"),
+        (lambda: AdaptiveRBF(random_rbf(0), k=(55.0, -40.0)), "k"),
+        (lambda: AdaptiveRBF(random_rbf(0), adaptation_rate=-1.0), "adaptation_rate"),
+        (lambda: AdaptiveRBF(random_rbf(0), k_sigma=-0.5), "k_sigma"),
+        (lambda: AdaptiveRBF(random_rbf(0), k_u=-0.5), "k_u"),
+        (lambda: PD(kp=(1.0, 2.0, 3.0)), "kp"),
+        (lambda: ComputedTorque(kc=(math.nan, 1.0)), "kc"),
+    ],
+    ids=lambda v: v if isinstance(v, str) else "law",
+)
+def test_invalid_gain_raises_naming_the_gain(factory, gain):
+    with pytest.raises(ValueError, match=rf"\b{gain}\b"):
+        factory()
+
+
+def test_adaptive_needs_10_inputs_2_outputs():
+    with pytest.raises(ValueError, match="10 inputs and 2 outputs"):
+        AdaptiveRBF(RBFNN(8, 10, 2))
+    with pytest.raises(ValueError, match="10 inputs and 2 outputs"):
+        AdaptiveRBF(RBFNN(10, 10, 3))
+
+
+def test_gains_are_buffers_that_follow_dtype():
+    pd = PD().to(torch.float32)
+    assert pd.kp.dtype == torch.float32
+    assert set(dict(pd.named_buffers())) == {"kp", "kd"}
+    ctrl = AdaptiveRBF(random_rbf(17)).to(torch.float32)
+    assert ctrl.lam.dtype == torch.float32 and ctrl.rbf.weights.dtype == torch.float32
+    q, qd, ref = (x.float() for x in random_states(2, 18))
+    tau, (w,), _ = ctrl.step(ctrl.init_state(2, torch.float32, "cpu"), q, qd, ref, DT)
+    assert tau.dtype == torch.float32 and w.dtype == torch.float32
+
+
+def test_base_controller_is_memoryless_and_abstract():
+    base = Controller()
+    assert base.init_state(3, D64, "cpu") == ()
+    with pytest.raises(NotImplementedError):
+        base.step((), None, None, None, DT)
