@@ -17,6 +17,7 @@ from arnac_torch import (
     ComputedTorque,
     Controller,
     Scenario,
+    SineSum,
     TwoLinkArm,
     paper_trajectory,
     rmse,
@@ -151,6 +152,27 @@ def test_ctc_on_exact_model_follows_the_linear_error_dynamics(sim):
     wrong = sim(ComputedTorque(), arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), T=1.0)
     expected = linear_error(wrong.times, ref0[0] - q0, ref0[1], kc, kt)
     assert (wrong.error[0] - expected).abs().max().item() > 10 * residual[1e-3]
+
+
+def test_ctc_on_exact_model_regulates_to_below_1e_6(sim):
+    """Feedback linearisation is exact: at a set point (where the zero-order hold costs nothing)
+    the error decays as the linear law says, to < 1e-6 once the transient has passed.
+
+    Stiffer gains than the paper's (double pole at s = -20) keep the transient short; the
+    claim under test is the exactness of the linearisation, not the paper's tuning.
+    """
+    half_pi = math.pi / 2
+    setpoint = SineSum(amplitude=((0.2, -0.3),), frequency=((0.0, 0.0),),
+                       phase=((half_pi, half_pi),))
+    ctc = ComputedTorque(kc=(400.0, 400.0), kt=(40.0, 40.0))
+    r = sim(ctc, scenario=Scenario.nominal(), trajectory=setpoint, T=1.5)
+    assert r.error[0, 0].abs().min() > 0.3  # starts far from the set point
+    after = r.times > 1.0
+    assert r.error[0, after].abs().max() < 1e-6
+    # The wrong model (plant m2 = 1.5) leaves a steady gravity error far above that.
+    wrong = sim(ctc, arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), trajectory=setpoint,
+                T=1.5)
+    assert wrong.error[0, after].abs().max() > 1e-3
 
 
 # -- energy ---------------------------------------------------------------------------------------

@@ -1,0 +1,355 @@
+"""RBFNN checkpoints (SPEC §7): round trip, weights-only loading, clear errors, atomic writes."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import random
+import re
+
+import pytest
+import torch
+
+import arnac_torch
+from arnac_torch import RBFNN, CheckpointError, load_rbf
+from arnac_torch.rbfnn import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
+
+D64 = torch.float64
+
+
+def random_net(seed: int = 0, **kwargs) -> RBFNN:
+    return RBFNN.random(generator=torch.Generator().manual_seed(seed), **kwargs)
+
+
+def batch(shape, seed: int = 1, dtype=D64) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return 2 * torch.rand(shape, generator=g, dtype=dtype) - 1
+
+
+def outputs(net: RBFNN, x: torch.Tensor) -> torch.Tensor:
+    with torch.no_grad():
+        return net(x)
+
+
+def names_file(path: os.PathLike) -> str:
+    return re.escape(str(path))
+
+
+def leftovers(directory: pathlib.Path) -> list[str]:
+    """Temporary files an atomic write may have left behind."""
+    return sorted(p.name for p in directory.iterdir() if p.name.endswith(".tmp"))
+
+
+@pytest.fixture
+def saved(tmp_path):
+    """A real checkpoint on disk, its network and its path."""
+    net = random_net(0)
+    path = tmp_path / "net.pt"
+    net.save(path, {"method": "test", "seed": 0})
+    return net, path
+
+
+def payload_of(path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def payload_of_new_checkpoint(tmp_path) -> dict:
+    path = tmp_path / "base.pt"
+    random_net(1).save(path)
+    return payload_of(path)
+
+
+# -- round trip -----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"population": 3},
+        {"inputs": 3, "hidden": 7, "outputs": 4},
+        {"dtype": torch.float32},
+        {"width_floor": 0.05},
+    ],
+    ids=["plain", "population", "shapes", "float32", "width_floor"],
+)
+def test_save_load_round_trip(tmp_path, kwargs):
+    net = random_net(3, **kwargs)
+    path = tmp_path / "net.pt"
+    metadata = {"method": "acroa", "seed": 7, "objective": 0.125, "config": {"a": [1, 2.5, None]}}
+    net.save(path, metadata)
+    loaded = load_rbf(path)
+    assert isinstance(loaded, RBFNN)
+    assert (loaded.inputs, loaded.hidden, loaded.outputs, loaded.population) == (
+        net.inputs,
+        net.hidden,
+        net.outputs,
+        net.population,
+    )
+    assert loaded.width_floor == net.width_floor
+    assert loaded.weights.dtype == net.weights.dtype
+    for name, tensor in net.state_dict().items():
+        assert torch.equal(loaded.state_dict()[name], tensor), name
+    lead = (3,) if net.population else ()
+    x = batch((*lead, 6, net.inputs), dtype=net.weights.dtype)
+    assert torch.equal(outputs(loaded, x), outputs(net, x))
+    payload = load_checkpoint(path)
+    assert payload["metadata"] == metadata
+    assert payload["format"] == CHECKPOINT_FORMAT
+    assert payload["format_version"] == CHECKPOINT_VERSION
+    assert payload["package_version"] == arnac_torch.__version__
+
+
+def test_checkpoint_is_plain_weights_only_data(saved):
+    """Loadable with plain ``torch.load(weights_only=True)``: nothing but tensors and plain data."""
+    net, path = saved
+    payload = payload_of(path)
+    assert set(payload["state_dict"]) == {"centres", "widths", "weights"}
+    assert payload["shapes"] == {"inputs": 10, "hidden": 10, "outputs": 2, "population": None}
+
+
+def test_from_checkpoint_and_map_location(saved):
+    net, path = saved
+    loaded = RBFNN.from_checkpoint(path, map_location="cpu")
+    assert loaded.weights.device.type == "cpu"
+    x = batch((4, 10))
+    assert torch.equal(outputs(loaded, x), outputs(net, x))
+
+
+def test_metadata_is_json_round_tripped(tmp_path):
+    path = tmp_path / "net.pt"
+    random_net().save(path, {"pair": (1, 2)})
+    assert load_checkpoint(path)["metadata"] == {"pair": [1, 2]}
+
+
+def test_save_refuses_non_plain_metadata_and_writes_nothing(tmp_path):
+    path = tmp_path / "net.pt"
+    with pytest.raises(ValueError, match="metadata"):
+        random_net().save(path, {"tensor": object()})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_save_accepts_str_path_and_no_metadata(tmp_path):
+    path = tmp_path / "net.pt"
+    random_net().save(str(path))
+    assert load_checkpoint(path)["metadata"] == {}
+
+
+# -- files that are not loadable checkpoints ------------------------------------------------------
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.pt"
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*no such checkpoint file"):
+        load_rbf(path)
+
+
+def test_directory_is_not_a_checkpoint(tmp_path):
+    with pytest.raises(CheckpointError, match=names_file(tmp_path)):
+        load_rbf(tmp_path)
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.1, 0.9, 0.0])
+def test_truncated_file(saved, fraction):
+    _, path = saved
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*truncated or corrupt"):
+        load_rbf(path)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: a text file starting with 't' (pickle TUPLE opcode) makes torch.load raise "
+    "IndexError, which rbfnn.load_checkpoint does not turn into CheckpointError",
+)
+def test_text_file(tmp_path):
+    path = tmp_path / "notes.pt"
+    path.write_text("these are not the weights you are looking for\n" * 20)
+    with pytest.raises(CheckpointError, match=names_file(path)):
+        load_rbf(path)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: rbfnn.load_checkpoint lets IndexError/KeyError from torch.load escape on some "
+    "random byte strings (seeds 2, 14, 20 below) instead of raising CheckpointError",
+)
+def test_random_bytes(tmp_path):
+    path = tmp_path / "random.pt"
+    escaped = {}
+    for seed in range(40):
+        path.write_bytes(random.Random(seed).randbytes(4096))
+        try:
+            load_rbf(path)
+        except CheckpointError as exc:
+            assert str(path) in str(exc)
+        except Exception as exc:  # collect what escaped, report all at once
+            escaped[seed] = f"{type(exc).__name__}: {exc}"
+        else:
+            escaped[seed] = "loaded"
+    assert escaped == {}
+
+
+def test_random_bytes_first_seed(tmp_path):
+    """The common case (most random byte strings) already gives a CheckpointError."""
+    path = tmp_path / "random.pt"
+    path.write_bytes(random.Random(0).randbytes(4096))
+    with pytest.raises(CheckpointError, match=names_file(path)):
+        load_rbf(path)
+
+
+@pytest.mark.parametrize(
+    "obj",
+    [{"a": 1}, {"format": "something.else", "format_version": 1}, torch.zeros(3), [1, 2]],
+    ids=["dict", "other-format", "tensor", "list"],
+)
+def test_valid_torch_file_that_is_not_a_checkpoint(tmp_path, obj):
+    path = tmp_path / "other.pt"
+    torch.save(obj, path)
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*not an arnac_torch RBFNN"):
+        load_rbf(path)
+
+
+@pytest.mark.parametrize("version", [999, 0, None, "1"])
+def test_wrong_format_version(saved, version):
+    _, path = saved
+    payload = payload_of(path)
+    if version is None:
+        del payload["format_version"]
+    else:
+        payload["format_version"] = version
+    torch.save(payload, path)
+    with pytest.raises(
+        CheckpointError, match=names_file(path) + f".*format version {re.escape(repr(version))}"
+    ):
+        load_rbf(path)
+
+
+def _mismatch(path, how: str) -> None:
+    payload = payload_of(path)
+    if how == "weights-shape":
+        payload["state_dict"]["weights"] = torch.zeros(5, 2, dtype=D64)
+    elif how == "declared-hidden":
+        payload["shapes"]["hidden"] = 7
+    elif how == "missing-tensor":
+        del payload["state_dict"]["centres"]
+    elif how == "missing-state-dict":
+        del payload["state_dict"]
+    elif how == "missing-shapes":
+        del payload["shapes"]
+    torch.save(payload, path)
+
+
+@pytest.mark.parametrize(
+    "how",
+    ["weights-shape", "declared-hidden", "missing-tensor", "missing-state-dict", "missing-shapes"],
+)
+def test_shape_mismatch(saved, how):
+    _, path = saved
+    _mismatch(path, how)
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*do not match"):
+        load_rbf(path)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: the shape-mismatch message keeps only the first line of torch's error "
+    "('Error(s) in loading state_dict for RBFNN:'), dropping which tensor and which shapes",
+)
+def test_shape_mismatch_message_names_tensor_and_shapes(saved):
+    _, path = saved
+    _mismatch(path, "weights-shape")
+    with pytest.raises(CheckpointError) as info:
+        load_rbf(path)
+    message = str(info.value)
+    assert "weights" in message
+    assert "5, 2" in message and "10, 2" in message  # found vs declared
+
+
+# -- weights-only: a malicious pickle never runs ---------------------------------------------------
+class _TouchOnUnpickle:
+    """Unpickling this calls ``Path.touch(sentinel)``: arbitrary code in a checkpoint file."""
+
+    def __init__(self, sentinel: pathlib.Path) -> None:
+        self.sentinel = sentinel
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.sentinel,))
+
+
+class _SystemOnUnpickle:
+    def __init__(self, sentinel: pathlib.Path) -> None:
+        self.sentinel = sentinel
+
+    def __reduce__(self):
+        return (os.system, (f"touch '{self.sentinel}'",))
+
+
+@pytest.mark.parametrize("payload", [_TouchOnUnpickle, _SystemOnUnpickle], ids=["touch", "system"])
+def test_malicious_pickle_is_refused_and_never_runs(tmp_path, payload):
+    sentinel = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    good = payload_of_new_checkpoint(tmp_path)
+    good["metadata"] = {"x": payload(sentinel)}  # otherwise a perfectly valid checkpoint
+    torch.save(good, path)
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*refused"):
+        load_rbf(path)
+    with pytest.raises(CheckpointError, match="refused"):
+        load_checkpoint(path)
+    assert not sentinel.exists()
+    # the file really is armed: unrestricted unpickling runs the payload
+    torch.load(path, weights_only=False)
+    assert sentinel.exists()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: the refusal message is the first line of torch's text: it carries ANSI escape "
+    "codes and stops mid-sentence, without the forbidden global",
+)
+def test_malicious_pickle_message_is_readable(tmp_path):
+    path = tmp_path / "evil.pt"
+    torch.save({"x": _TouchOnUnpickle(tmp_path / "pwned")}, path)
+    with pytest.raises(CheckpointError) as info:
+        load_rbf(path)
+    message = str(info.value)
+    assert "\x1b" not in message
+    assert "getattr" in message or "touch" in message  # what was refused
+
+
+# -- atomic writes --------------------------------------------------------------------------------
+def test_save_leaves_no_temporary_files(tmp_path):
+    path = tmp_path / "net.pt"
+    random_net(0).save(path)
+    random_net(1).save(path)  # over an existing file too
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["net.pt"]
+    assert torch.equal(load_rbf(path).weights, random_net(1).weights)
+
+
+@pytest.mark.parametrize("error", [OSError("disk full"), KeyboardInterrupt()], ids=repr)
+def test_failing_writer_keeps_previous_checkpoint(saved, monkeypatch, error):
+    old, path = saved
+    before = path.read_bytes()
+    real_save = torch.save
+
+    def half_then_fail(obj, f, *args, **kwargs):
+        f.write(b"PK\x03\x04 half a zip")  # some bytes reach the file, then the writer dies
+        raise error
+
+    monkeypatch.setattr(torch, "save", half_then_fail)
+    with pytest.raises(type(error)):
+        random_net(5).save(path)
+    monkeypatch.setattr(torch, "save", real_save)
+    assert path.read_bytes() == before
+    x = batch((4, 10))
+    assert torch.equal(outputs(load_rbf(path), x), outputs(old, x))
+    assert leftovers(path.parent) == []
+    assert sorted(p.name for p in path.parent.iterdir()) == ["net.pt"]
+
+
+def test_failing_first_write_leaves_nothing(tmp_path, monkeypatch):
+    def fail(obj, f, *args, **kwargs):
+        f.write(b"junk")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", fail)
+    with pytest.raises(OSError, match="disk full"):
+        random_net().save(tmp_path / "net.pt")
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,551 @@
+"""The CLI ``python -m arnac_torch.train`` end to end: bad input, the run directory of SPEC §7,
+reproducibility, checkpoints in another process, Ctrl-C.
+
+One completed run of tests/configs/tiny.yaml (figures on) is shared by the tests of the run
+directory; a second, cheaper one (no figures, no TensorBoard) by the reproducibility tests.
+In-process runs go through ``train.main``; a real process is used only where the test is about
+one (exit code and stderr of the entry point, SIGINT, loading a checkpoint elsewhere).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+import arnac_torch
+from arnac_torch import RBFNN, load_rbf, train
+from arnac_torch.config import load_config
+from arnac_torch.rbfnn import load_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "tests" / "configs" / "tiny.yaml"
+CONTROLLERS = ("ctc", "pd", "nnbc", "arnac", "grad")
+NO_OUTPUTS = ["--set", "output.figures=false", "--set", "output.tensorboard=false"]
+TIMING_KEYS = {"seconds", "timings"}
+
+
+def run_main(argv: list[str]) -> tuple[int, str, str]:
+    """``train.main(argv)`` in this process: (exit code, stdout, stderr).
+
+    ``main`` installs a SIGTERM handler for its run; put the test process's back afterwards.
+    """
+    out, err = io.StringIO(), io.StringIO()
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = train.main([str(a) for a in argv])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return code, out.getvalue(), err.getvalue()
+
+
+def entry_point(argv: list[str]) -> list[str]:
+    return [sys.executable, "-m", "arnac_torch.train", *[str(a) for a in argv]]
+
+
+def subprocess_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    env.setdefault("OMP_NUM_THREADS", "1")
+    return env
+
+
+def without_timings(value):
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items() if k not in TIMING_KEYS}
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value
+
+
+def strict_json(path: Path) -> dict:
+    def reject(name):
+        raise AssertionError(f"{path} holds {name}, which is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=reject)
+
+
+def is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+# == 1. bad input: exit 2, one readable line, nothing written ====================================
+# (case id, YAML text of the config or None for tiny.yaml, extra CLI arguments, expected parts)
+BAD_INPUT = [
+    ("missing-config-file", "MISSING", [], ["config file not found", "nope.yaml"]),
+    (
+        "yaml-syntax-error",
+        "sim:\n  T: 0.2\n dt: 0.001\n",
+        [],
+        ["YAML syntax error", "bad.yaml", "line 3"],
+    ),
+    (
+        "unknown-key",
+        "acroa:\n  iteratons: 5\n",
+        [],
+        ["unknown config key 'acroa.iteratons'", "did you mean 'acroa.iterations'?"],
+    ),
+    (
+        "unknown-key-set",
+        None,
+        ["--set", "acroa.iteratons=5"],
+        ["unknown config key 'acroa.iteratons'", "did you mean 'acroa.iterations'?"],
+    ),
+    (
+        "unknown-top-level-key",
+        "acroaa:\n  reac_num: 5\n",
+        [],
+        ["unknown config key 'acroaa'", "did you mean 'acroa'?"],
+    ),
+    ("unknown-top-level-key-no-match", "optimizer: adam\n", [], ["unknown config key 'optimizer'"]),
+    ("wrong-type-float", "sim:\n  dt: fast\n", [], ["'sim.dt'", "must be a number", "'fast'"]),
+    (
+        "wrong-type-int",
+        "acroa:\n  reac_num: 2.5\n",
+        [],
+        ["'acroa.reac_num'", "must be an integer", "2.5"],
+    ),
+    ("wrong-type-pair", "gains:\n  k: 55\n", [], ["'gains.k'", "list of 2 numbers"]),
+    ("dt-zero", "sim:\n  dt: 0\n", [], ["'sim.dt'", "> 0"]),
+    ("dt-negative", "sim:\n  dt: -0.001\n", [], ["'sim.dt'", "> 0", "-0.001"]),
+    ("T-below-dt", "sim:\n  T: 0.0005\n", [], ["'sim.T'", ">= sim.dt", "0.0005"]),
+    ("hidden-zero", "network:\n  hidden: 0\n", [], ["'network.hidden'", ">= 1"]),
+    *[
+        (f"gain-{name}", f"gains:\n  {name}: {value}\n", [], [f"'gains.{name}'", "positive"])
+        for name, value in [
+            ("k", "[0, 40]"),
+            ("lam", "[-10, 5]"),
+            ("kp", "[1400, -800]"),
+            ("kd", "[0, 0]"),
+            ("kc", "[-60, 80]"),
+            ("kt", "[15, 0]"),
+        ]
+    ],
+    (
+        "adaptation-rate-negative",
+        "gains:\n  adaptation_rate: -20\n",
+        [],
+        ["'gains.adaptation_rate'", ">= 0"],
+    ),
+    (
+        "box-lower-above-upper",
+        "network:\n  weight_range: [5, -5]\n",
+        [],
+        ["'network.weight_range'", "lower bound 5.0 must be < upper bound -5.0"],
+    ),
+    (
+        "box-empty",
+        "network:\n  width_range: [1, 1]\n",
+        [],
+        ["'network.width_range'", "lower bound 1.0 must be < upper bound 1.0"],
+    ),
+    ("reac-num-below-2", "acroa:\n  reac_num: 1\n", [], ["'acroa.reac_num'", ">= 2"]),
+    ("iterations-zero", "acroa:\n  iterations: 0\n", [], ["'acroa.iterations'", ">= 1"]),
+    (
+        "unknown-controller",
+        "baselines:\n  controllers: [ctc, pid]\n",
+        [],
+        ["'baselines.controllers'", "'pid'", "ctc, pd, nnbc"],
+    ),
+    (
+        "unknown-integrator",
+        "sim:\n  integrator: rk5\n",
+        [],
+        ["'sim.integrator'", "'rk5'", "rk4", "euler"],
+    ),
+    (
+        "set-without-equals",
+        None,
+        ["--set", "acroa.iterations"],
+        ["--set expects key=value", "'acroa.iterations'"],
+    ),
+    ("set-without-key", None, ["--set", "=5"], ["--set expects key=value", "'=5'"]),
+    ("set-unparsable-value", None, ["--set", "acroa.iterations=[1,"], ["cannot parse value"]),
+    ("set-into-a-value", None, ["--set", "sim.T.x=1"], ["'T' is not a section"]),
+    ("set-wrong-type", None, ["--set", "acroa.iterations=many"], ["must be an integer"]),
+    ("unknown-device", None, ["--device", "tpu"], ["unknown device 'tpu'"]),
+]
+
+
+def _check_refused(code: int, stderr: str, parts: list[str]) -> None:
+    assert code == train.EXIT_USAGE
+    assert "Traceback" not in stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("error: ")
+    for part in parts:
+        assert part in lines[0], f"{part!r} not in {lines[0]!r}"
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "parts"), [case[1:] for case in BAD_INPUT], ids=[c[0] for c in BAD_INPUT]
+)
+def test_bad_input_is_refused_and_writes_nothing(tmp_path, monkeypatch, text, extra, parts):
+    monkeypatch.chdir(tmp_path)
+    if text == "MISSING":
+        config = tmp_path / "nope.yaml"
+    elif text is None:
+        config = TINY
+    else:
+        config = tmp_path / "bad.yaml"
+        config.write_text(text)
+    before = sorted(os.listdir(tmp_path))
+    out = tmp_path / "out"
+    code, stdout, stderr = run_main(["--config", config, "--out", out, "--quiet", *extra])
+    _check_refused(code, stderr, parts)
+    assert stdout == ""
+    assert not out.exists()
+    assert not (tmp_path / "runs").exists()
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_cuda_requested_without_cuda_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, stderr = run_main(["--config", TINY, "--out", tmp_path / "out", "--device", "cuda"])
+    _check_refused(code, stderr, ["'cuda'", "CUDA is not available"])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_existing_out_is_refused_and_left_untouched(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("earlier results\n")
+    (out / "metrics.json").write_text("{}\n")
+    code, stdout, stderr = run_main(["--config", TINY, "--out", out, "--quiet"])
+    _check_refused(code, stderr, [str(out), "already exists", "--overwrite"])
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt", "metrics.json"]
+    assert (out / "keep.txt").read_text() == "earlier results\n"
+    assert (out / "metrics.json").read_text() == "{}\n"
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_input_through_the_real_entry_point(tmp_path):
+    config = tmp_path / "bad.yaml"
+    config.write_text("acroa:\n  iteratons: 5\n")
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        entry_point(["--config", config, "--out", out]),
+        cwd=tmp_path,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    _check_refused(proc.returncode, proc.stderr, ["did you mean 'acroa.iterations'?"])
+    assert sorted(os.listdir(tmp_path)) == ["bad.yaml"]
+
+
+# == 3. one complete run ==========================================================================
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """tiny.yaml with every output on; records the networks the run saved, as objects."""
+    run_dir = tmp_path_factory.mktemp("e2e") / "run"
+    networks: dict[str, RBFNN] = {}
+    real_save = RBFNN.save
+
+    def spy(self, path, metadata=None):
+        networks[Path(path).name] = copy.deepcopy(self)
+        return real_save(self, path, metadata)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(RBFNN, "save", spy)
+        code, stdout, stderr = run_main(["--config", TINY, "--out", run_dir, "--quiet"])
+    assert code == 0, stderr
+    return {"dir": run_dir, "networks": networks, "stdout": stdout, "stderr": stderr}
+
+
+@pytest.fixture(scope="module")
+def plain_run(tmp_path_factory):
+    """tiny.yaml without figures and TensorBoard: the reference of the reproducibility tests."""
+    run_dir = tmp_path_factory.mktemp("plain") / "run"
+    code, _, stderr = run_main(["--config", TINY, "--out", run_dir, "--quiet", *NO_OUTPUTS])
+    assert code == 0, stderr
+    return run_dir
+
+
+def test_run_writes_the_section_7_files(full_run):
+    d = full_run["dir"]
+    for name in ("config.yaml", "metrics.json", "rbf_arnac.pt", "rbf_grad.pt", "results.md"):
+        assert (d / name).is_file(), name
+        assert (d / name).stat().st_size > 0, name
+    assert list(d.glob("events.out.tfevents.*")), "no TensorBoard event file"
+    assert not (d / train.INCOMPLETE_MARKER).exists()
+    assert not [p.name for p in d.rglob("*.tmp")], "temporary files left behind"
+    assert f"results in {d}" in full_run["stdout"]
+
+
+SPEC_FIGURES = [
+    *[f"{name}_tracking.png" for name in CONTROLLERS],  # Figs. 6, 9, 11, 13
+    *[f"{name}_torque_rmse.png" for name in CONTROLLERS],  # Figs. 7, 10, 12, 14
+    "approximation_error.png",  # Fig. 15
+    "end_effector_path.png",
+]
+
+
+def test_run_writes_figures(full_run):
+    figures = full_run["dir"] / "figures"
+    written = sorted(p.name for p in figures.glob("*.png"))
+    for name in SPEC_FIGURES:
+        assert name in written, name
+    for name in written:
+        assert (figures / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert not (figures / "figures").exists()
+    # TensorBoard holds the same figures as images
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(full_run["dir"]), size_guidance={"images": 1})
+    events.Reload()
+    images = set(events.Tags()["images"])
+    for name in SPEC_FIGURES:
+        assert f"figures/{name.removesuffix('.png')}" in images, name
+
+
+def test_config_yaml_is_the_resolved_config(full_run):
+    assert load_config(full_run["dir"] / "config.yaml") == load_config(TINY)
+
+
+def test_metrics_json_has_the_documented_keys(full_run):
+    m = strict_json(full_run["dir"] / "metrics.json")
+    assert set(m["controllers"]) == set(CONTROLLERS)
+    for name in CONTROLLERS:
+        rmse = m["controllers"][name]["rmse"]
+        assert len(rmse) == 2 and all(is_number(r) and r >= 0 for r in rmse), (name, rmse)
+    nnbc = m["controllers"]["nnbc"]
+    assert nnbc["seeds"] == [0, 1]
+    assert len(nnbc["rmse_std"]) == 2 and all(is_number(s) and s >= 0 for s in nnbc["rmse_std"])
+    for method in ("acroa", "grad"):
+        p = m["pretrain"][method]
+        assert is_number(p["best_objective"]) and p["best_objective"] >= 0
+        assert isinstance(p["evaluations"], int) and p["evaluations"] >= 1
+        assert is_number(p["seconds"]) and p["seconds"] >= 0
+    assert m["sim"] == {"T": 0.2, "dt": 0.001, "integrator": "rk4", "dtype": "float64"}
+    assert m["timings"] and all(is_number(v) for v in m["timings"].values())
+
+
+def test_results_md_has_the_rmse_table(full_run):
+    m = strict_json(full_run["dir"] / "metrics.json")
+    text = (full_run["dir"] / "results.md").read_text()
+    assert "RMSE" in text
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    for title in ("CTC", "PD", "NNBC", "ARNAC", "grad"):
+        assert any(title in line for line in table), title
+    ctc = m["controllers"]["ctc"]["rmse"]
+    assert f"{ctc[0]:.5f}" in text and f"{ctc[1]:.5f}" in text
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: reporting.results_markdown hard-codes 'm2 → 1.5 kg at 3 s, disturbance from 6 s' "
+    "whatever the scenario (metrics.json carries no scenario to describe)",
+)
+def test_results_md_describes_the_configured_scenario(tmp_path):
+    out = tmp_path / "run"
+    scenario = ["--set", "scenario.mass_change_time=0.1", "--set", "scenario.m2_after=2.5"]
+    scenario += ["--set", "scenario.disturbance_time=null"]
+    pretraining_off = ["--set", "acroa.enabled=false", "--set", "grad.enabled=false"]
+    argv = ["--config", TINY, "--out", out, "--quiet", *NO_OUTPUTS, *pretraining_off, *scenario]
+    code, _, stderr = run_main(argv)
+    assert code == 0, stderr
+    text = (out / "results.md").read_text()
+    assert "disturbance from 6 s" not in text
+    assert "at 3 s" not in text
+    assert "2.5 kg" in text
+
+
+def test_tensorboard_has_rmse_and_pretraining_curves(full_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(full_run["dir"]), size_guidance={"scalars": 0})
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    m = strict_json(full_run["dir"] / "metrics.json")
+    for name in CONTROLLERS:
+        for joint in (1, 2):
+            tag = f"rmse/{name}/joint{joint}"
+            assert tag in tags, tag
+            series = events.Scalars(tag)
+            assert series[0].step == 0 and len(series) >= 2
+            assert all(math.isfinite(s.value) for s in series)
+    # the last point of the running RMSE is the final RMSE (batch mean for nnbc)
+    last = events.Scalars("rmse/ctc/joint1")[-1]
+    assert last.step == round(0.2 / 0.001)
+    assert last.value == pytest.approx(m["controllers"]["ctc"]["rmse"][0], rel=1e-6)
+    for tag in (
+        "pretrain/acroa/best_objective",
+        "pretrain/acroa/median_objective",
+        "pretrain/grad/best_objective",
+    ):
+        assert tag in tags, tag
+    best = [s.value for s in events.Scalars("pretrain/acroa/best_objective")]
+    assert all(b <= a * (1 + 1e-6) for a, b in zip(best, best[1:], strict=False)), best
+    assert best[-1] == pytest.approx(m["pretrain"]["acroa"]["best_objective"], rel=1e-6)
+
+
+# the other process loads the checkpoints and writes its outputs on the given batch
+_LOAD_ELSEWHERE = """
+import sys, torch, arnac_torch
+x = torch.load(sys.argv[1], weights_only=True)
+out = {}
+for path in sys.argv[3:]:
+    net = arnac_torch.load_rbf(path)
+    assert isinstance(net, arnac_torch.RBFNN)
+    with torch.no_grad():
+        out[path] = net(x)
+torch.save(out, sys.argv[2])
+"""
+
+
+def test_checkpoints_load_in_another_process_with_same_outputs(full_run, tmp_path):
+    d, networks = full_run["dir"], full_run["networks"]
+    assert set(networks) == {"rbf_arnac.pt", "rbf_grad.pt"}
+    x = torch.rand(7, 10, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    x = 4 * x - 2
+    torch.save(x, tmp_path / "x.pt")
+    paths = [str(d / name) for name in sorted(networks)]
+    script = tmp_path / "load.py"
+    script.write_text(_LOAD_ELSEWHERE)
+    proc = subprocess.run(
+        [sys.executable, script, tmp_path / "x.pt", tmp_path / "y.pt", *paths],
+        cwd=tmp_path,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    elsewhere = torch.load(tmp_path / "y.pt", weights_only=True)
+    for name, path in zip(sorted(networks), paths, strict=True):
+        with torch.no_grad():
+            here = networks[name](x)
+        assert elsewhere[path].dtype == here.dtype == torch.float64
+        assert torch.equal(elsewhere[path], here), name
+
+
+def test_checkpoint_metadata_matches_the_run(full_run):
+    d = full_run["dir"]
+    m = strict_json(d / "metrics.json")
+    for name, method in (("rbf_arnac.pt", "acroa"), ("rbf_grad.pt", "grad")):
+        meta = load_checkpoint(d / name)["metadata"]
+        assert meta["method"] == method
+        assert meta["objective"] == m["pretrain"][method]["best_objective"]
+        assert meta["seed"] in m["pretrain"][method]["seeds"]
+        assert meta["config"] == load_config(TINY).to_dict()
+
+
+def test_readme_example_loads_a_checkpoint(full_run):
+    """README.md, "Using a pretrained network in your own code", line by line."""
+    net = arnac_torch.load_rbf(full_run["dir"] / "rbf_arnac.pt")
+    theta = torch.zeros(5, 10, dtype=torch.float64)
+    y_hat = net(theta)
+    controller = arnac_torch.AdaptiveRBF(net)
+    assert isinstance(net, torch.nn.Module)
+    assert y_hat.shape == (5, 2)
+    assert torch.isfinite(y_hat).all()
+    assert controller.rbf is net
+
+
+def test_same_config_and_seed_give_identical_metrics(plain_run, tmp_path):
+    again = tmp_path / "again"
+    code, _, stderr = run_main(["--config", TINY, "--out", again, "--quiet", *NO_OUTPUTS])
+    assert code == 0, stderr
+    first = without_timings(strict_json(plain_run / "metrics.json"))
+    second = without_timings(strict_json(again / "metrics.json"))
+    assert first == second
+    assert (plain_run / "config.yaml").read_text() == (again / "config.yaml").read_text()
+    for name in ("rbf_arnac.pt", "rbf_grad.pt"):
+        a, b = load_rbf(plain_run / name), load_rbf(again / name)
+        assert torch.equal(a.to_vector(), b.to_vector()), name
+
+
+def test_seed_changes_nnbc_and_default_run_dir(plain_run, tmp_path, monkeypatch):
+    """--seed 1 draws nnbc seeds [1, 2]; without --out the run goes to runs/<name>-<stamp>."""
+    monkeypatch.chdir(tmp_path)
+    pretraining_off = ["--set", "acroa.enabled=false", "--set", "grad.enabled=false"]
+    code, _, stderr = run_main(
+        ["--config", TINY, "--seed", "1", "--quiet", *NO_OUTPUTS, *pretraining_off]
+    )
+    assert code == 0, stderr
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("tiny-")
+    assert load_config(run_dir / "config.yaml").seed == 1
+    base = strict_json(plain_run / "metrics.json")["controllers"]
+    other = strict_json(run_dir / "metrics.json")["controllers"]
+    assert base["nnbc"]["seeds"] == [0, 1]
+    assert other["nnbc"]["seeds"] == [1, 2]
+    assert other["nnbc"]["rmse"] != base["nnbc"]["rmse"]
+    assert other["nnbc"]["rmse_std"] != base["nnbc"]["rmse_std"]
+    # a draw depends on its seed only: seed 1 is the same network in both runs
+    assert other["nnbc"]["rmse_per_seed"][0] == pytest.approx(
+        base["nnbc"]["rmse_per_seed"][1], rel=1e-9
+    )
+    # the deterministic baselines do not depend on the seed
+    assert other["ctc"]["rmse"] == base["ctc"]["rmse"]
+    assert other["pd"]["rmse"] == base["pd"]["rmse"]
+    assert set(other) == {"ctc", "pd", "nnbc"}
+
+
+# == 4. Ctrl-C ====================================================================================
+def _default_sigint():
+    # a background shell may start children with SIGINT ignored; then Python installs no
+    # KeyboardInterrupt handler. Restore the default so the test sees what a terminal user sees.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_ctrl_c_marks_the_run_incomplete(tmp_path):
+    out = tmp_path / "run"
+    argv = ["--config", TINY, "--out", out, "--quiet"]
+    argv += ["--set", "sim.T=3", "--set", "acroa.iterations=50"]
+    proc = subprocess.Popen(
+        entry_point(argv),
+        cwd=tmp_path,
+        env=subprocess_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
+    )
+    try:
+        marker = out / train.INCOMPLETE_MARKER
+        deadline = time.monotonic() + 90
+        # started means: marker written and the experiment running (its TensorBoard file open)
+        while not (marker.exists() and list(out.glob("events.out.tfevents.*"))):
+            assert proc.poll() is None, f"exited early ({proc.returncode}): {proc.stderr.read()}"
+            assert time.monotonic() < deadline, "the run never started"
+            time.sleep(0.05)
+        assert "progress" in marker.read_text()
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=30)
+        assert time.monotonic() - sent < 30
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == train.EXIT_INTERRUPTED, stderr
+    assert "Traceback" not in stderr
+    assert "interrupted" in stderr and str(out) in stderr
+    assert marker.exists()
+    assert "interrupted" in marker.read_text()
+    assert not (out / "metrics.json").exists()  # an interrupted run never looks complete
+    assert (out / "config.yaml").is_file()
+    for checkpoint in out.glob("rbf_*.pt"):
+        load_rbf(checkpoint)  # any checkpoint that exists is whole
+    assert not [p.name for p in out.rglob("*.tmp")], "temporary files left behind"
+    assert not [p.name for p in out.glob(".rbf_*")]
