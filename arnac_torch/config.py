@@ -8,8 +8,9 @@ the key (and the closest valid key for a typo).
 from __future__ import annotations
 
 import dataclasses
-import math
 import difflib
+import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -147,6 +148,38 @@ def _plain(value: Any) -> Any:
 
 
 # -- parsing -----------------------------------------------------------------------------------
+class _Loader(yaml.SafeLoader):
+    """YAML 1.2 floats (PyYAML alone reads ``1e-3`` as a string) and no duplicate keys."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                line = key_node.start_mark.line + 1
+                raise ConfigError(f"duplicate config key '{key}' at line {line}")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def _parse_yaml(text: str):
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp)).replace("typing.", "")
 
@@ -160,6 +193,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         (inner,) = [t for t in options if t is not type(None)]
         return _coerce(value, inner, key)
     if dataclasses.is_dataclass(tp):
+        if value is None:  # a section whose settings are all commented out
+            value = {}
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{key}' must be a mapping of settings, got {value!r}")
         return _build(tp, value, key)
@@ -225,7 +260,7 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = _parse_yaml(path.read_text()) or {}
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -244,7 +279,7 @@ def apply_override(data: dict[str, Any], item: str) -> None:
     if not sep or not key.strip():
         raise ConfigError(f"--set expects key=value, got {item!r}")
     try:
-        value = yaml.safe_load(raw)
+        value = _parse_yaml(raw)
     except yaml.YAMLError:
         raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from None
     *parents, leaf = key.strip().split(".")
@@ -275,7 +310,7 @@ def validate(c: Config) -> None:
     """Range checks the types alone cannot express."""
     s = c.sim
     _check(s.dt > 0, f"config key 'sim.dt' must be > 0, got {s.dt}")
-    _check(s.T >= s.dt, f"config key 'sim.T' must be >= sim.dt ({s.dt}), got {s.T}")
+    _check(s.dt <= s.T, f"config key 'sim.T' must be >= sim.dt ({s.dt}), got {s.T}")
     _check(
         s.divergence_limit > 0,
         f"config key 'sim.divergence_limit' must be > 0, got {s.divergence_limit}",

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -113,10 +114,10 @@ class RBFNN(nn.Module):
         sizes = (hidden, hidden * inputs, hidden * outputs)
         ranges = (width, centre, weight)
         lower = torch.cat(
-            [torch.full((s,), float(r[0]), dtype=dtype) for s, r in zip(sizes, ranges)]
+            [torch.full((s,), float(r[0]), dtype=dtype) for s, r in zip(sizes, ranges, strict=True)]
         )
         upper = torch.cat(
-            [torch.full((s,), float(r[1]), dtype=dtype) for s, r in zip(sizes, ranges)]
+            [torch.full((s,), float(r[1]), dtype=dtype) for s, r in zip(sizes, ranges, strict=True)]
         )
         return lower, upper
 
@@ -236,23 +237,34 @@ class RBFNN(nn.Module):
         return load_rbf(path, map_location)
 
 
+def _first_line(exc: BaseException) -> str:
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """The raw checkpoint dictionary, loaded weights-only (never runs pickled code)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    if not zipfile.is_zipfile(path):
+        raise CheckpointError(
+            f"{path}: not a torch checkpoint: not a zip archive (truncated or corrupt?)"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unpickling failed"
+        text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
+        forbidden = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
+        what = f" (it references {forbidden.group(1)})" if forbidden else f": {_first_line(exc)}"
         raise CheckpointError(
             f"{path}: refused to load — the file holds objects other than tensors and plain "
-            f"data (weights-only loading): {first}"
+            f"data, which weights-only loading never executes{what}"
         ) from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
+    except Exception as exc:  # torch raises many types for a damaged archive
         raise CheckpointError(
             f"{path}: not a readable torch checkpoint (truncated or corrupt?): "
-            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+            f"{type(exc).__name__}: {_first_line(exc)}"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not an arnac_torch RBFNN checkpoint")
@@ -281,8 +293,8 @@ def load_rbf(path: str | os.PathLike, map_location: str | torch.device | None = 
         )
         net.load_state_dict(state)
     except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        detail = " ".join(re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).split()) or repr(exc)
         raise CheckpointError(
-            f"{path}: checkpoint contents do not match its declared shapes: "
-            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+            f"{path}: checkpoint contents do not match its declared shapes: {detail}"
         ) from None
     return net.to(map_location) if map_location is not None else net

@@ -98,6 +98,22 @@ def rmse_rows(metrics: dict[str, Any]) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+def describe_scenario(scenario: dict[str, Any], horizon: float) -> str:
+    """One line on the perturbations that actually act within ``horizon``."""
+    parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
+    t_mass, t_dist = scenario.get("mass_change_time"), scenario.get("disturbance_time")
+    if t_mass is not None and t_mass <= horizon:
+        parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
+    else:
+        parts.append("no mass change")
+    parts.append(
+        f"disturbance from {t_dist} s"
+        if t_dist is not None and t_dist <= horizon
+        else "no disturbance"
+    )
+    return ", ".join(parts)
+
+
 def results_markdown(metrics: dict[str, Any], run_name: str) -> str:
     """The paper's Table 2 (which prints no numbers) plus the pretraining comparison."""
     sim = metrics["sim"]
@@ -105,7 +121,7 @@ def results_markdown(metrics: dict[str, Any], run_name: str) -> str:
         f"# Results — {run_name}",
         "",
         f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
-        f"{sim['dtype']}; friction from 0 s, m2 → 1.5 kg at 3 s, disturbance from 6 s.",
+        f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",
         "",
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",

@@ -7,8 +7,10 @@ pretraining → grad, all deployed on the full scenario, then the run directory 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
+import shutil
 import signal
 import sys
 import time
@@ -152,7 +154,12 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     steps = round(config.sim.T / config.sim.dt) + 1
     tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
     rollouts: dict[str, Rollout] = {}
-    metrics: dict[str, Any] = {"controllers": {}, "pretrain": {}, "timings": {}}
+    metrics: dict[str, Any] = {
+        "controllers": {},
+        "pretrain": {},
+        "timings": {},
+        "scenario": dataclasses.asdict(config.scenario),
+    }
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
@@ -288,6 +295,29 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     return metrics
 
 
+OUTPUT_PATTERNS = (
+    "config.yaml",
+    "metrics.json",
+    "results.md",
+    "rbf_*.pt",
+    "events.out.tfevents.*",
+    INCOMPLETE_MARKER,
+)
+
+
+def remove_outputs(run_dir: Path) -> None:
+    """Before ``--overwrite``: remove an earlier run's outputs (only files this tool writes), so
+    that no stale checkpoint or figure survives into the new run."""
+    if not run_dir.is_dir():
+        return
+    for pattern in OUTPUT_PATTERNS:
+        for path in run_dir.glob(pattern):
+            path.unlink()
+    for folder in ("figures", "hparams"):
+        if (run_dir / folder).is_dir():
+            shutil.rmtree(run_dir / folder)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m arnac_torch.train",
@@ -353,12 +383,15 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.overwrite:
+        remove_outputs(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     marker = run_dir / INCOMPLETE_MARKER
-    marker.write_text("run in progress\n")
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(config.to_dict(), sort_keys=False))
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    previous_sigterm = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
+        marker.write_text("run in progress\n")
+        config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
+        atomic_write_text(run_dir / "config.yaml", config_text)
         metrics = run(config, run_dir, quiet=args.quiet)
     except KeyboardInterrupt:
         marker.write_text("interrupted: this run directory is incomplete\n")
@@ -371,6 +404,8 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException as exc:  # a bug: keep the traceback, but never leave the dir unmarked
         marker.write_text(f"failed: {type(exc).__name__}: {exc}\n")
         raise
+    finally:
+        signal.signal(signal.SIGTERM, previous_sigterm)
     marker.unlink()
     print(summary_table(metrics))
     for method, p in metrics["pretrain"].items():

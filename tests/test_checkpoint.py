@@ -154,11 +154,6 @@ def test_truncated_file(saved, fraction):
         load_rbf(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: a text file starting with 't' (pickle TUPLE opcode) makes torch.load raise "
-    "IndexError, which rbfnn.load_checkpoint does not turn into CheckpointError",
-)
 def test_text_file(tmp_path):
     path = tmp_path / "notes.pt"
     path.write_text("these are not the weights you are looking for\n" * 20)
@@ -166,11 +161,6 @@ def test_text_file(tmp_path):
         load_rbf(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: rbfnn.load_checkpoint lets IndexError/KeyError from torch.load escape on some "
-    "random byte strings (seeds 2, 14, 20 below) instead of raising CheckpointError",
-)
 def test_random_bytes(tmp_path):
     path = tmp_path / "random.pt"
     escaped = {}
@@ -248,11 +238,6 @@ def test_shape_mismatch(saved, how):
         load_rbf(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: the shape-mismatch message keeps only the first line of torch's error "
-    "('Error(s) in loading state_dict for RBFNN:'), dropping which tensor and which shapes",
-)
 def test_shape_mismatch_message_names_tensor_and_shapes(saved):
     _, path = saved
     _mismatch(path, "weights-shape")
@@ -299,11 +284,6 @@ def test_malicious_pickle_is_refused_and_never_runs(tmp_path, payload):
     assert sentinel.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: the refusal message is the first line of torch's text: it carries ANSI escape "
-    "codes and stops mid-sentence, without the forbidden global",
-)
 def test_malicious_pickle_message_is_readable(tmp_path):
     path = tmp_path / "evil.pt"
     torch.save({"x": _TouchOnUnpickle(tmp_path / "pwned")}, path)

@@ -349,11 +349,6 @@ def test_results_md_has_the_rmse_table(full_run):
     assert f"{ctc[0]:.5f}" in text and f"{ctc[1]:.5f}" in text
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: reporting.results_markdown hard-codes 'm2 → 1.5 kg at 3 s, disturbance from 6 s' "
-    "whatever the scenario (metrics.json carries no scenario to describe)",
-)
 def test_results_md_describes_the_configured_scenario(tmp_path):
     out = tmp_path / "run"
     scenario = ["--set", "scenario.mass_change_time=0.1", "--set", "scenario.m2_after=2.5"]

@@ -227,11 +227,6 @@ def test_yaml_top_level_must_be_a_mapping(tmp_path):
         load_config(write(tmp_path, "- a\n- b\n"))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: PyYAML (YAML 1.1) reads 1e-3 / 5e-4 as strings, so `dt: 1e-3` or "
-    "`--set sim.dt=5e-4` is rejected with \"must be a number, got '1e-3'\"",
-)
 @pytest.mark.parametrize("how", ["file", "set"])
 def test_exponent_floats_are_numbers(tmp_path, how):
     if how == "file":
