@@ -151,20 +151,20 @@ class AdaptiveRBF(Controller):
 
     def step(self, state, q, qd, reference, dt):
         (weights,) = state
+        rbf = self.rbf
+        centres, widths = rbf.centres, rbf.widths
+        if not self.differentiable:  # b and Z are fixed online: no autograd graph through them
+            centres, widths = centres.detach(), widths.detach()
         e, ed = tracking_errors(q, qd, reference)
         delta = self.filtered_error(e, ed)
-        phi = rbf_features(
-            network_input(e, ed, reference),
-            self.rbf.centres,
-            self.rbf.widths,
-            self.rbf.width_floor,
-        )
+        phi = rbf_features(network_input(e, ed, reference), centres, widths, rbf.width_floor)
         y_hat = (phi.unsqueeze(-1) * weights).sum(-2)
-        tau = y_hat + self.k * delta + self.robust_gain * torch.sign(delta)
+        tau = (y_hat + self.k * delta).add_(torch.sign(delta).mul_(self.robust_gain))
+        # Eq. 22 by explicit Euler. Outside pretraining this runs under no_grad (weights are
+        # detached by init_state, so nothing here records a graph).
+        gain = dt * self.adaptation_rate
         with torch.set_grad_enabled(self.differentiable and torch.is_grad_enabled()):
-            weights = weights + (dt * self.adaptation_rate) * phi.unsqueeze(-1) * delta.unsqueeze(
-                -2
-            )
+            weights = weights + (gain * phi).unsqueeze(-1) * delta.unsqueeze(-2)
         return tau, (weights,), y_hat
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from . import _compiled
 from .controllers import Controller, tracking_errors
 from .dynamics import Scenario, TwoLinkArm
 from .trajectory import Trajectory, paper_trajectory
@@ -111,7 +112,10 @@ def true_nonlinearity(arm, scenario, lam, q, qd, reference, m2):
 def _closed_loop_step(
     controller, arm, integrate, friction, limit, dt, carry, ref_k, m2_k, u_k, t_k
 ):
-    """One control period for the whole batch; ``carry`` = (q, qd, ctrl_state, alive, diverged_at, sq_err)."""
+    """One control period for the whole batch.
+
+    ``carry`` = (q, qd, ctrl_state, alive, diverged_at, sq_err).
+    """
     q, qd, state, alive, diverged_at, sq_err = carry
     tau, state, y_hat = controller.step(state, q, qd, ref_k, dt)
     e = ref_k[..., 0, :] - q
@@ -145,12 +149,23 @@ def simulate(
     divergence_limit: float = 1e3,
     progress: Callable[[int], None] | None = None,
     progress_every: int = 500,
+    compile: bool | str = "auto",
+    chunk: int | None = None,
 ) -> Rollout:
     """Run ``batch`` robots under ``controller`` for ``T`` seconds (SPEC §2).
 
     ``record=False`` keeps only the RMSE/objective accumulators (for thousands of molecules).
     ``progress(n)`` is called with the number of steps done every ``progress_every`` steps.
     The controller is moved to ``dtype``/``device`` in place.
+
+    ``compile`` selects the fast path (:mod:`arnac_torch._compiled`: chunks of ``chunk`` steps,
+    default 16, fused by ``torch.compile``; same results to rounding): ``True`` forces it,
+    ``False`` forces the eager loop, ``"auto"`` (default) uses it when no gradient is needed
+    (not ``torch.is_grad_enabled()`` with a ``differentiable`` controller or ``q0``/``qd0``
+    requiring grad), the controller is a built-in one (``ctc``/``pd``/``AdaptiveRBF``), and
+    either this configuration is already compiled in this process or the job is big enough to
+    pay for compiling it (``batch * steps >= 50_000`` and ``steps >= 500``). The fast path runs
+    without autograd: its outputs carry no graph.
     """
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt}")
@@ -166,6 +181,27 @@ def simulate(
     if not math.isclose(steps * dt, T, rel_tol=1e-9, abs_tol=1e-12):
         raise ValueError(f"T={T} is not a whole number of steps dt={dt}")
     controller.to(device=device, dtype=dtype)
+    if chunk is None:
+        chunk = _compiled.DEFAULT_CHUNK
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
+    fast = _use_fast_path(
+        compile,
+        controller,
+        arm,
+        scenario,
+        integrator,
+        dt,
+        divergence_limit,
+        record,
+        chunk,
+        batch,
+        steps,
+        dtype,
+        device,
+        q0,
+        qd0,
+    )
 
     # Everything that depends on time alone is computed once, for the whole horizon.
     times = torch.arange(steps + 1, dtype=dtype, device=device) * dt
@@ -189,7 +225,41 @@ def simulate(
             for k in ("q", "qd", "tau", "y_hat")
         }
     has_estimate = False
-    for k in range(steps + 1):
+    if fast is not None and fast[0] == "native":
+        with torch.no_grad():
+            q, qd, _, alive, diverged_at, sq_err = carry
+            series = _compiled.pack_series(reference, tip_mass, disturbance, times, final=True)
+            _compiled.run_native(
+                fast[1],
+                controller,
+                (q, qd, alive, diverged_at, sq_err),
+                series,
+                steps,
+                recorded if record else None,
+                progress,
+                progress_every,
+            )
+            carry = (q, qd, (), alive, diverged_at, sq_err)
+            has_estimate = fast[1].kind == "nnbc"
+    elif fast is not None:
+        with torch.no_grad():
+            carry, has_estimate = _run_fast(
+                fast[1],
+                controller,
+                carry,
+                reference,
+                tip_mass,
+                disturbance,
+                times,
+                steps,
+                batch,
+                dtype,
+                device,
+                recorded if record else None,
+                progress,
+                progress_every,
+            )
+    for k in range(steps + 1 if fast is None else 0):
         ref_k = reference[k : k + 1]
         if record:
             recorded["q"][:, k] = carry[0]
@@ -241,3 +311,144 @@ def simulate(
                 arm, scenario, controller.lam, result.q, result.qd, reference, tip_mass
             )
     return result
+
+
+def _needs_grad(controller, q0, qd0) -> bool:
+    if not torch.is_grad_enabled():
+        return False
+    if getattr(controller, "differentiable", False):
+        return True
+    return any(isinstance(v, Tensor) and v.requires_grad for v in (q0, qd0))
+
+
+def _use_fast_path(
+    compile,
+    controller,
+    arm,
+    scenario,
+    integrator,
+    dt,
+    limit,
+    record,
+    chunk,
+    batch,
+    steps,
+    dtype,
+    device,
+    q0,
+    qd0,
+):
+    """``(backend, plan)`` of the fast path to run (backend ``"native"`` or ``"inductor"``), or
+    ``None`` for the eager loop."""
+    if compile not in (True, False, "auto", "native", "inductor"):
+        raise ValueError(
+            f"compile must be True, False, 'auto', 'native' or 'inductor', got {compile!r}"
+        )
+    if compile is False:
+        return None
+    forced = compile is not True and compile != "auto"
+    if not _compiled.supported(controller):
+        if compile != "auto":
+            raise ValueError(
+                f"compile={compile!r}: no fast path for controller {type(controller).__name__} "
+                "(supported: ComputedTorque, PD, AdaptiveRBF)"
+            )
+        return None
+    if _needs_grad(controller, q0, qd0):
+        if compile != "auto":
+            raise ValueError(
+                f"compile={compile!r}: the fast path does not track gradients; run under "
+                "torch.no_grad() or use compile=False / 'auto' for a differentiable rollout"
+            )
+        return None
+    plan = _compiled.make_plan(controller, arm, scenario, integrator, dt, limit, record, chunk)
+    native_ok = _compiled.native_supported(controller, device, dtype)
+    if compile == "native" or (not forced and native_ok):
+        if native_ok and _compiled.native_kernel(dtype) is not None:
+            return "native", plan
+        if compile == "native":
+            raise ValueError(
+                "compile='native': needs a CPU float64/float32 rollout, an RBFNN with at most "
+                f"{_compiled.NATIVE_MAX_HIDDEN} hidden units and a working C compiler"
+            )
+    if compile != "auto":
+        return "inductor", plan
+    device_type = torch.device(device).type
+    if steps >= chunk and (
+        _compiled.is_compiled(plan, device_type, dtype) or steps >= _compiled.steps_for_auto(batch)
+    ):
+        return "inductor", plan
+    return None
+
+
+def _run_fast(
+    plan,
+    controller,
+    carry,
+    reference,
+    tip_mass,
+    disturbance,
+    times,
+    steps,
+    batch,
+    dtype,
+    device,
+    recorded,
+    progress,
+    progress_every,
+):
+    """The rollout loop of :func:`simulate` on the fast path; returns (carry, has_estimate)."""
+    q, qd, _, alive, diverged_at, sq_err = carry
+    soa, net = _compiled.initial_carry(
+        controller, q, qd, alive, diverged_at, sq_err, batch, dtype, device
+    )
+    fn = _compiled.compiled_chunk(plan, torch.device(device).type, dtype)
+    K = plan.chunk
+    done = 0  # samples whose step has run (progress counts samples)
+
+    def report(n_before, n_after):
+        if progress is not None:
+            for _ in range(n_after // progress_every - n_before // progress_every):
+                progress(progress_every)
+
+    def store(k0, rec):
+        if recorded is None or not rec:
+            return
+        n = rec[0].shape[0]
+        for name, (a, b) in (("q", (0, 1)), ("qd", (2, 3)), ("tau", (4, 5)), ("y_hat", (6, 7))):
+            if b < len(rec):
+                recorded[name][:, k0 : k0 + n] = torch.stack((rec[a], rec[b]), -1).transpose(0, 1)
+
+    series = _compiled.pack_series(reference, tip_mass, disturbance, times)
+    full = steps // K
+    chunks = series[: full * K].reshape(full, K, series.shape[-1]).unbind(0)
+    for i, part in enumerate(chunks):
+        if i == 0:
+            _compiled.mark_batch_dynamic((soa, net), batch)
+        soa, rec = fn(soa, net, part)
+        store(i * K, rec)
+        report(done, done + K)
+        done += K
+    if full * K < steps:  # the last, partial chunk: the same maths, eagerly
+        soa, rec = _compiled.run_chunk(plan, soa, net, series[full * K :])
+        store(full * K, rec)
+        report(done, steps)
+        done = steps
+    tau1, tau2, y1, y2, soa = _compiled.measure(plan, soa, net, reference[steps])
+    if recorded is not None:
+        recorded["q"][:, steps] = torch.stack((soa[0], soa[1]), -1)
+        recorded["qd"][:, steps] = torch.stack((soa[2], soa[3]), -1)
+        recorded["tau"][:, steps] = torch.stack((tau1, tau2), -1)
+        if y1 is not None:
+            recorded["y_hat"][:, steps] = torch.stack((y1, y2), -1)
+    report(done, done + 1)
+    q1, q2, qd1, qd2, _, _, alive, diverged_at, s1, s2 = soa
+    carry = (
+        torch.stack((q1, q2), -1),
+        torch.stack((qd1, qd2), -1),
+        (),
+        alive,
+        diverged_at,
+        torch.stack((s1, s2), -1),
+    )
+    return carry, plan.kind == "nnbc"

@@ -379,12 +379,6 @@ def test_invalid_arguments_raise(sim):
         sim(PD(), T=0.01, batch=0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: AdaptiveRBF.step (controllers.py:156-163) computes φ and τ with grad enabled "
-    "from centres/widths that require grad, so a differentiable=False rollout builds an "
-    "autograd graph through the whole horizon (memory grows with T, ~3x slower)",
-)
 def test_non_differentiable_adaptive_rollout_builds_no_graph(sim):
     rbf = population(6, 2)
     assert all(p.requires_grad for p in rbf.parameters())
