@@ -183,7 +183,7 @@ class Scenario:
         ).to(t_k.dtype)
 
     def disturbance(self, t: Tensor, t_k: Tensor | None = None) -> Tensor:
-        """u(t) of eq. 30: ``[..., 2]``, zero before the step ``t_k`` (default ``t``) switches it on."""
+        """u(t) of eq. 30 ``[..., 2]``; zero before the step ``t_k`` (default ``t``) turns it on."""
         a1, a2 = self.disturbance_amplitude
         w = self.disturbance_frequency
         u = torch.stack((a1 * torch.cos(w * t), a2 * torch.sin(w * t)), dim=-1)

@@ -203,6 +203,8 @@ def simulate(
         qd0,
     )
 
+    step_fn = _differentiable_step(compile, controller, q0, qd0, steps)
+
     # Everything that depends on time alone is computed once, for the whole horizon.
     times = torch.arange(steps + 1, dtype=dtype, device=device) * dt
     reference = trajectory(times)  # [S, 3, 2]
@@ -269,7 +271,7 @@ def simulate(
             e = ref_k[..., 0, :] - carry[0]
             carry = (*carry[:5], carry[5] + e * e)
         else:
-            carry, tau, y_hat = _closed_loop_step(
+            carry, tau, y_hat = step_fn(
                 controller,
                 arm,
                 integrate,
@@ -311,6 +313,32 @@ def simulate(
                 arm, scenario, controller.lam, result.q, result.qd, reference, tip_mass
             )
     return result
+
+
+#: Back-propagation through the rollout (the gradient baseline) runs the eager loop, whose
+#: per-step work is then one ``torch.compile``d forward/backward pair instead of ~300 autograd
+#: nodes: about 6x faster. Compiling costs seconds (cached on disk by inductor), so "auto" uses it
+#: only for horizons of at least this many steps (a pretraining run repeats its rollout).
+DIFFERENTIABLE_COMPILE_MIN_STEPS = 1000
+_compiled_step = None
+
+
+def _differentiable_step(compile, controller, q0, qd0, steps: int):
+    """The per-step function of the eager loop: compiled when gradients flow and it pays."""
+    global _compiled_step
+    wanted = (
+        compile is True
+        or compile == "inductor"
+        or (compile == "auto" and steps >= DIFFERENTIABLE_COMPILE_MIN_STEPS)
+    )
+    if not (wanted and _needs_grad(controller, q0, qd0)):
+        return _closed_loop_step
+    if _compiled_step is None:
+        # Inner dimensions of size 2 make inductor's vector code masked and slow: scalar loops.
+        _compiled_step = torch.compile(
+            _closed_loop_step, fullgraph=True, dynamic=False, options={"cpp.simdlen": 1}
+        )
+    return _compiled_step
 
 
 def _needs_grad(controller, q0, qd0) -> bool:
@@ -355,12 +383,12 @@ def _use_fast_path(
             )
         return None
     if _needs_grad(controller, q0, qd0):
-        if compile != "auto":
+        if compile == "native":
             raise ValueError(
-                f"compile={compile!r}: the fast path does not track gradients; run under "
-                "torch.no_grad() or use compile=False / 'auto' for a differentiable rollout"
+                "compile='native': the native kernel does not track gradients; run under "
+                "torch.no_grad() or use compile=False / True / 'auto' for a differentiable rollout"
             )
-        return None
+        return None  # the eager loop, with a compiled autograd step (_differentiable_step)
     plan = _compiled.make_plan(controller, arm, scenario, integrator, dt, limit, record, chunk)
     native_ok = _compiled.native_supported(controller, device, dtype)
     if compile == "native" or (not forced and native_ok):

@@ -139,7 +139,20 @@ def test_auto_uses_eager_when_gradients_are_needed():
     result.objective.sum().backward()
     assert net.centres.grad is not None and net.centres.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="gradients"):
-        simulate(ctrl, batch=2, T=0.02, compile=True)
+        simulate(ctrl, batch=2, T=0.02, compile="native")
+
+
+def test_compiled_autograd_step_matches_eager_gradients():
+    """compile=True with gradients: the eager loop with a torch.compile'd step, same J and ∂J."""
+    grads = {}
+    for mode in (False, True):
+        net = RBFNN.random(population=2, generator=torch.Generator().manual_seed(3))
+        ctrl = AdaptiveRBF(net, differentiable=True)
+        j = simulate(ctrl, batch=2, T=0.05, record=False, compile=mode).objective
+        j.sum().backward()
+        grads[mode] = (j.detach(), net.widths.grad, net.centres.grad, net.weights.grad)
+    for eager, compiled in zip(grads[False], grads[True], strict=True):
+        torch.testing.assert_close(compiled, eager, rtol=1e-10, atol=1e-12)
 
 
 def test_auto_takes_the_fast_path_without_grad():

@@ -162,16 +162,18 @@ def test_ctc_on_exact_model_regulates_to_below_1e_6(sim):
     claim under test is the exactness of the linearisation, not the paper's tuning.
     """
     half_pi = math.pi / 2
-    setpoint = SineSum(amplitude=((0.2, -0.3),), frequency=((0.0, 0.0),),
-                       phase=((half_pi, half_pi),))
+    setpoint = SineSum(
+        amplitude=((0.2, -0.3),), frequency=((0.0, 0.0),), phase=((half_pi, half_pi),)
+    )
     ctc = ComputedTorque(kc=(400.0, 400.0), kt=(40.0, 40.0))
     r = sim(ctc, scenario=Scenario.nominal(), trajectory=setpoint, T=1.5)
     assert r.error[0, 0].abs().min() > 0.3  # starts far from the set point
     after = r.times > 1.0
     assert r.error[0, after].abs().max() < 1e-6
     # The wrong model (plant m2 = 1.5) leaves a steady gravity error far above that.
-    wrong = sim(ctc, arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), trajectory=setpoint,
-                T=1.5)
+    wrong = sim(
+        ctc, arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), trajectory=setpoint, T=1.5
+    )
     assert wrong.error[0, after].abs().max() > 1e-3
 
 
