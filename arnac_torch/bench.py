@@ -169,33 +169,30 @@ def controller_step_us(repeats=3000):
     return statistics.median(times) / 1e3
 
 
-def grad_step():
-    """Seconds and peak-RSS growth (MB) of one gradient-pretraining step (B = 8, 3 s)."""
-    try:
-        from .pretrain import PretrainProblem, pretrain_gradient
-    except ImportError:
-        PretrainProblem = None
+def grad_step(steps: int = 3):
+    """Seconds per gradient-pretraining step (8 starts, 3-s horizon) and the peak-RSS growth
+    over the warm-up and timed steps (MB; compile included, so an upper bound).
+
+    A one-step warm-up run first pays the compile of the differentiable step (cached after).
+    Call it before the big rollouts, so that their memory does not hide this peak.
+    """
+    from .pretrain import PretrainProblem, pretrain_gradient
+
+    problem = PretrainProblem(horizon=3.0)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     start = time.perf_counter()
-    if PretrainProblem is not None:
-        pretrain_gradient(PretrainProblem(horizon=3.0), seeds=(0,), starts=8, steps=1)
-        how = "pretrain.pretrain_gradient(starts=8, steps=1)"
-    else:
-        net = _population(8)
-        opt = torch.optim.Adam(net.parameters(), lr=0.05)
-        res = simulate(
-            AdaptiveRBF(net, differentiable=True),
-            T=3.0,
-            batch=8,
-            record=False,
-            scenario=Scenario.design_model(),
-        )
-        res.objective[torch.isfinite(res.objective)].sum().backward()
-        opt.step()
-        how = "one Adam step through simulate(record=False)"
-    seconds = time.perf_counter() - start
+    pretrain_gradient(problem, seeds=(0,), starts=8, steps=1)
+    warmup = time.perf_counter() - start
+    start = time.perf_counter()
+    pretrain_gradient(problem, seeds=(0,), starts=8, steps=steps)
+    seconds = (time.perf_counter() - start) / steps
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"seconds": seconds, "peak_memory_mb": (rss - rss0) / 1024, "how": how}
+    return {
+        "seconds": seconds,
+        "peak_memory_mb": (rss - rss0) / 1024,
+        "warmup_seconds": warmup,
+        "how": f"pretrain_gradient(starts=8, steps={steps}) after a 1-step warm-up",
+    }
 
 
 def paper_config():
@@ -235,6 +232,7 @@ def main(argv=None) -> int:
     cached = "(C build + load; ~0 when already in the on-disk cache)"
     print(f"fast-path compile/load seconds: {compile_s:.2f} {cached}")
 
+    grad = grad_step()  # first: the rollouts below would mask its memory peak
     devs = check_numpy()
     print(
         f"numpy vs torch, max |q| deviation after 0.5 s (3 molecules): fast {devs['fast']:.2e},"
@@ -260,7 +258,6 @@ def main(argv=None) -> int:
 
     step_us = controller_step_us()
     print(f"\ncontroller step (AdaptiveRBF.step, B=1, no_grad): median {step_us:.1f} us")
-    grad = grad_step()
     print(
         f"gradient step: {grad['seconds']:.2f} s, peak RSS growth {grad['peak_memory_mb']:.0f} MB"
         f" ({grad['how']}; max-RSS delta via resource.getrusage)"

@@ -35,7 +35,7 @@ def _diag(name: str, values: Sequence[float], positive: bool = True) -> Tensor:
 
 def tracking_errors(q: Tensor, qd: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
     """ε = q_d − q (eq. 9) and ε̇: two ``[B, 2]``."""
-    return reference[..., 0, :] - q, reference[..., 1, :] - qd
+    return reference.select(-2, 0) - q, reference.select(-2, 1) - qd
 
 
 class Controller(nn.Module):
@@ -159,12 +159,16 @@ class AdaptiveRBF(Controller):
         delta = self.filtered_error(e, ed)
         phi = rbf_features(network_input(e, ed, reference), centres, widths, rbf.width_floor)
         y_hat = (phi.unsqueeze(-1) * weights).sum(-2)
-        tau = (y_hat + self.k * delta).add_(torch.sign(delta).mul_(self.robust_gain))
-        # Eq. 22 by explicit Euler. Outside pretraining this runs under no_grad (weights are
-        # detached by init_state, so nothing here records a graph).
-        gain = dt * self.adaptation_rate
-        with torch.set_grad_enabled(self.differentiable and torch.is_grad_enabled()):
-            weights = weights + (gain * phi).unsqueeze(-1) * delta.unsqueeze(-2)
+        # Fused forms (addcmul, add with alpha): fewer tiny kernels in the 1-kHz control step.
+        tau = torch.addcmul(y_hat, self.k, delta).add_(torch.sign(delta), alpha=self.robust_gain)
+        # Eq. 22 by explicit Euler; outside pretraining no graph is recorded (weights are
+        # detached by init_state, and the update never records one unless differentiable).
+        step = ((dt * self.adaptation_rate) * phi).unsqueeze(-1)
+        if self.differentiable or not torch.is_grad_enabled():
+            weights = torch.addcmul(weights, step, delta.unsqueeze(-2))
+        else:
+            with torch.no_grad():
+                weights = torch.addcmul(weights, step, delta.unsqueeze(-2))
         return tau, (weights,), y_hat
 
 

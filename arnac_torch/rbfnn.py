@@ -47,7 +47,7 @@ def rbf_features(x: Tensor, centres: Tensor, widths: Tensor, width_floor: float)
         widths = widths.reshape(widths.shape[0], *extra, widths.shape[1])
     sq_dist = (x.unsqueeze(-2) - centres).square().sum(-1)
     width = widths.abs().clamp_min(width_floor)
-    return torch.exp(-sq_dist / (2 * width * width))
+    return torch.exp(sq_dist / (width.square() * -2.0))
 
 
 def rbf_output(features: Tensor, weights: Tensor) -> Tensor:
