@@ -1,5 +1,5 @@
 # Same scenario, time step and gains as paper.yaml (so ctc/pd numbers are identical), with a
-# small pretraining budget: a first look in about a minute on 2 cores.
+# small pretraining budget: a first look in about 25 s on 2 cores.
 name: quick
 seed: 0
 
