@@ -124,6 +124,18 @@ def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict
     return entry
 
 
+def json_safe(value: Any) -> Any:
+    """Non-finite floats (a diverged J or RMSE) as null: JSON has no inf, and readers of
+    metrics.json find the divergence in ``diverged_at``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
 class Progress:
     """tqdm bars, or nothing under ``--quiet``."""
 
@@ -290,7 +302,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     timings["outputs"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     atomic_write_text(
-        run_dir / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n"
+        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
     )
     return metrics
 

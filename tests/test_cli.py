@@ -544,3 +544,36 @@ def test_ctrl_c_marks_the_run_incomplete(tmp_path):
         load_rbf(checkpoint)  # any checkpoint that exists is whole
     assert not [p.name for p in out.rglob("*.tmp")], "temporary files left behind"
     assert not [p.name for p in out.glob(".rbf_*")]
+
+
+def test_diverging_deployed_controllers_are_reported_not_nan(tmp_path):
+    """Absurd networks diverge at once: metrics.json says when, no NaN/inf, the summary says so."""
+    out = tmp_path / "div"
+    code, stdout, stderr = run_main(
+        [
+            "--config",
+            TINY,
+            "--out",
+            out,
+            "--quiet",
+            "--set",
+            "output.figures=false",
+            "--set",
+            "output.tensorboard=false",
+            "--set",
+            "network.weight_range=[1e9, 2e9]",
+            "--set",
+            "network.width_range=[100, 200]",
+        ]
+    )
+    assert code == 0, stderr
+    metrics = json.loads((out / "metrics.json").read_text())  # strict JSON: no Infinity
+    for name in ("nnbc", "arnac", "grad"):
+        entry = metrics["controllers"][name]
+        assert entry["rmse"] is None
+        assert all(t is not None and 0 < t <= 0.2 for t in entry["diverged_at"])
+    assert metrics["controllers"]["pd"]["diverged_at"] == [None]
+    assert metrics["pretrain"]["acroa"]["best_objective"] is None  # J = +inf
+    assert "diverged (first at t = " in stdout
+    assert "nan" not in stdout.lower()
+    assert "diverged" in (out / "results.md").read_text()
