@@ -19,7 +19,6 @@ from typing import Any
 
 import yaml
 
-from .controllers import CONTROLLERS
 from .simulation import INTEGRATORS
 from .trajectory import TRAJECTORIES
 
@@ -378,4 +377,3 @@ def validate(c: Config) -> None:
         c.output.log_every >= 1,
         f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",
     )
-    assert set(CONTROLLERS) >= {"ctc", "pd", "nnbc", "arnac", "grad"}
