@@ -26,6 +26,7 @@ import ctypes
 import hashlib
 import math
 import os
+import shutil
 import subprocess
 import tempfile
 import types
@@ -554,6 +555,11 @@ def _build(tag: str, defines: tuple[str, ...]) -> str:
     return path
 
 
+def cpu_compiler_available() -> bool:
+    """Whether torch.compile's CPU backend (inductor, which builds C++) can work here."""
+    return any(shutil.which(c) for c in (os.environ.get("CXX", "g++"), "g++", "c++", "clang++"))
+
+
 def native_kernel(dtype: torch.dtype):
     """The ctypes function for ``dtype`` (float64/float32), or ``None`` if it cannot be built."""
     tag = {torch.float64: "f64", torch.float32: "f32"}.get(dtype)
@@ -568,7 +574,7 @@ def native_kernel(dtype: torch.dtype):
             _NATIVE_ERROR.append(detail)
             warnings.warn(
                 f"arnac_torch: native fast path unavailable ({detail.strip()[:200]}); "
-                "simulate() falls back to eager",
+                "simulate() falls back to the eager loop",
                 RuntimeWarning,
                 stacklevel=3,
             )

@@ -322,7 +322,7 @@ def validate(c: Config) -> None:
     _check_choice("dtype", c.dtype, ["float64", "float32"])
     _check_choice("scenario.trajectory", c.scenario.trajectory, sorted(TRAJECTORIES))
     _check(
-        c.device == "cpu" or c.device.startswith("cuda") or c.device == "mps",
+        c.device == "cpu" or c.device == "cuda" or re.fullmatch(r"cuda:\d+", c.device) is not None,
         f"config key 'device': unknown device {c.device!r}; use cpu, cuda or cuda:N",
     )
     for name in ("m1", "m2", "l1", "l2"):

@@ -25,7 +25,7 @@ from . import acroa
 from .controllers import AdaptiveRBF
 from .dynamics import Scenario, TwoLinkArm
 from .rbfnn import RBFNN, WIDTH_FLOOR
-from .simulation import simulate
+from .simulation import PAPER_Q0, simulate
 from .trajectory import Trajectory, paper_trajectory
 
 
@@ -62,6 +62,8 @@ class PretrainProblem:
     horizon: float = 3.0
     dt: float = 1e-3
     integrator: str = "rk4"
+    q0: tuple[float, float] = PAPER_Q0
+    divergence_limit: float = 1e3
     hidden: int = 10
     width_floor: float = WIDTH_FLOOR
     width_range: tuple[float, float] = (-10.0, 10.0)
@@ -110,6 +112,8 @@ class PretrainProblem:
             dt=self.dt,
             batch=rbf.population,
             integrator=self.integrator,
+            q0=self.q0,
+            divergence_limit=self.divergence_limit,
             dtype=self.dtype,
             device=self.device,
             record=False,

@@ -102,13 +102,13 @@ def describe_scenario(scenario: dict[str, Any], horizon: float) -> str:
     """One line on the perturbations that actually act within ``horizon``."""
     parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
     t_mass, t_dist = scenario.get("mass_change_time"), scenario.get("disturbance_time")
-    if t_mass is not None and t_mass <= horizon:
+    if t_mass is not None and t_mass < horizon:  # an event at T never starts a step
         parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
     else:
         parts.append("no mass change")
     parts.append(
         f"disturbance from {t_dist} s"
-        if t_dist is not None and t_dist <= horizon
+        if t_dist is not None and t_dist < horizon
         else "no disturbance"
     )
     return ", ".join(parts)

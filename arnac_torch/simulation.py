@@ -203,7 +203,7 @@ def simulate(
         qd0,
     )
 
-    step_fn = _differentiable_step(compile, controller, q0, qd0, steps)
+    step_fn = _differentiable_step(compile, controller, q0, qd0, steps, device)
 
     # Everything that depends on time alone is computed once, for the whole horizon.
     times = torch.arange(steps + 1, dtype=dtype, device=device) * dt
@@ -212,7 +212,9 @@ def simulate(
     stage_times = times[:-1, None] + torch.tensor([0.0, 0.5, 1.0], dtype=dtype, device=device) * dt
     disturbance = scenario.disturbance(stage_times, times[:-1, None].expand_as(stage_times))
 
-    as_state = lambda v: torch.as_tensor(v, dtype=dtype, device=device).expand(batch, 2).clone()  # noqa: E731
+    def as_state(v):  # contiguous rows: the native kernel reads [B, 2] row-major
+        return torch.as_tensor(v, dtype=dtype, device=device).expand(batch, 2).contiguous().clone()
+
     carry = (
         as_state(q0),
         as_state(qd0),
@@ -317,13 +319,14 @@ def simulate(
 
 #: Back-propagation through the rollout (the gradient baseline) runs the eager loop, whose
 #: per-step work is then one ``torch.compile``d forward/backward pair instead of ~300 autograd
-#: nodes: about 6x faster. Compiling costs seconds (cached on disk by inductor), so "auto" uses it
+#: nodes: 6-10x faster (17 s -> 1.7 s per Adam step on the paper's pretraining). Compiling
+#: costs seconds (cached on disk by inductor), so "auto" uses it
 #: only for horizons of at least this many steps (a pretraining run repeats its rollout).
 DIFFERENTIABLE_COMPILE_MIN_STEPS = 1000
 _compiled_step = None
 
 
-def _differentiable_step(compile, controller, q0, qd0, steps: int):
+def _differentiable_step(compile, controller, q0, qd0, steps: int, device):
     """The per-step function of the eager loop: compiled when gradients flow and it pays."""
     global _compiled_step
     wanted = (
@@ -332,6 +335,9 @@ def _differentiable_step(compile, controller, q0, qd0, steps: int):
         or (compile == "auto" and steps >= DIFFERENTIABLE_COMPILE_MIN_STEPS)
     )
     if not (wanted and _needs_grad(controller, q0, qd0)):
+        return _closed_loop_step
+    on_cpu = torch.device(device).type == "cpu"
+    if compile == "auto" and on_cpu and not _compiled.cpu_compiler_available():
         return _closed_loop_step
     if _compiled_step is None:
         # Inner dimensions of size 2 make inductor's vector code masked and slow: scalar loops.
@@ -402,6 +408,8 @@ def _use_fast_path(
     if compile != "auto":
         return "inductor", plan
     device_type = torch.device(device).type
+    if device_type == "cpu" and not _compiled.cpu_compiler_available():
+        return None  # inductor needs a C++ compiler on the CPU: the eager loop it is
     if steps >= chunk and (
         _compiled.is_compiled(plan, device_type, dtype) or steps >= _compiled.steps_for_auto(batch)
     ):

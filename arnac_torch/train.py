@@ -40,6 +40,9 @@ from .simulation import Rollout, simulate
 from .trajectory import make_trajectory
 
 INCOMPLETE_MARKER = "INCOMPLETE"
+#: Each method draws from its own seed range (nnbc uses seed + i), so that no optimiser's
+#: first candidate is, by construction, one of the nnbc networks it is compared with.
+SEED_OFFSETS = {"acroa": 1000, "grad": 2000}
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
@@ -69,6 +72,8 @@ class Experiment:
             horizon=config.pretrain.horizon,
             dt=config.sim.dt,
             integrator=config.sim.integrator,
+            q0=p.q0,
+            divergence_limit=config.sim.divergence_limit,
             hidden=n.hidden,
             width_floor=n.width_floor,
             width_range=n.width_range,
@@ -199,7 +204,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
 
     def pretrain(method: str, runs: int, total_steps: int, optimise) -> None:
         t = time.perf_counter()
-        seeds = [config.seed + i for i in range(runs)]
+        seeds = [config.seed + SEED_OFFSETS[method] + i for i in range(runs)]
         logs = [tb.pretrain_callback(method, i) if tb else None for i in range(runs)]
         with progress.bar(total_steps * runs, f"pretrain {method} ({runs} runs)", "it") as bar:
 

@@ -196,3 +196,29 @@ def test_inductor_backend_matches_eager():
         eager = simulate(PD(), compile=False, **kw)
         fast = simulate(PD(), compile="inductor", chunk=4, **kw)
     _assert_close(eager, fast)
+
+
+def test_non_contiguous_initial_state_is_read_row_by_row():
+    """A per-robot q0 given as a transposed (non-contiguous) tensor: same start on every path."""
+    q0 = torch.tensor([[0.6, 0.5, 0.4], [0.4, 0.3, 0.2]], dtype=torch.float64).T
+    assert not q0.is_contiguous()
+    runs = {}
+    for mode in (False, "auto"):
+        with torch.no_grad():
+            runs[mode] = simulate(PD(), batch=3, T=0.05, q0=q0, compile=mode)
+    assert torch.equal(runs[False].q[:, 0], q0)
+    torch.testing.assert_close(runs["auto"].q, runs[False].q, rtol=0, atol=1e-12)
+
+
+def test_without_a_compiler_auto_falls_back_to_the_eager_loop(monkeypatch):
+    from arnac_torch import _compiled, simulation
+
+    monkeypatch.setattr(_compiled, "cpu_compiler_available", lambda: False)
+    monkeypatch.setattr(_compiled, "native_kernel", lambda dtype: None)
+    ctrl = AdaptiveRBF(RBFNN.random(population=2, generator=torch.Generator().manual_seed(0)))
+    args = (ctrl, TwoLinkArm(), Scenario(), "rk4", 1e-3, 1e3, False, 16, 400, 2000)
+    with torch.no_grad():
+        assert _use_fast_path("auto", *args, torch.float64, "cpu", (0.6, 0.4), (0, 0)) is None
+    ctrl.differentiable = True
+    step = simulation._differentiable_step("auto", ctrl, (0.6, 0.4), (0, 0), 3000, "cpu")
+    assert step is simulation._closed_loop_step
