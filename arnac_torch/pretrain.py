@@ -91,6 +91,12 @@ class PretrainProblem:
         )
         return lower.to(self.device), upper.to(self.device)
 
+    def sample(self, count: int, generator: torch.Generator) -> Tensor:
+        """``count`` molecules ``[count, D]`` uniform in the box (drawn on the CPU generator)."""
+        lower, upper = self.bounds()
+        u = torch.rand(count, lower.numel(), generator=generator, dtype=lower.dtype)
+        return lower + u.to(lower.device) * (upper - lower)
+
     def network(self, molecules: Tensor) -> RBFNN:
         """Molecules ``[D]`` or ``[B, D]`` as an RBFNN (a population for ``[B, D]``)."""
         return RBFNN.from_vector(
@@ -228,8 +234,7 @@ def pretrain_gradient(
     generators = _generators(seeds)
     runs = len(generators)
     lower, upper = problem.bounds()
-    draws = [torch.rand(starts, lower.numel(), generator=g, dtype=lower.dtype) for g in generators]
-    net = problem.network(lower + torch.cat(draws).to(lower.device) * (upper - lower))
+    net = problem.network(torch.cat([problem.sample(starts, g) for g in generators]))
     lo_parts = RBFNN.split_vector(lower, problem.inputs, problem.hidden, problem.outputs)
     hi_parts = RBFNN.split_vector(upper, problem.inputs, problem.hidden, problem.outputs)
     params = (net.widths, net.centres, net.weights)

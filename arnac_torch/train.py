@@ -105,12 +105,8 @@ class Experiment:
 
     def random_networks(self, seeds: list[int]) -> RBFNN:
         """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
-        lower, upper = self.problem.bounds()
-        draws = [
-            torch.rand(lower.numel(), generator=torch.Generator().manual_seed(s), dtype=lower.dtype)
-            for s in seeds
-        ]
-        return self.problem.network(lower + torch.stack(draws).to(lower.device) * (upper - lower))
+        draws = [self.problem.sample(1, torch.Generator().manual_seed(s)) for s in seeds]
+        return self.problem.network(torch.cat(draws))
 
 
 def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict[str, Any]:
@@ -153,15 +149,6 @@ class Progress:
         from tqdm.auto import tqdm
 
         return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
-
-
-def _chain(*callbacks):
-    def call(status):
-        for cb in callbacks:
-            if cb is not None:
-                cb(status)
-
-    return call
 
 
 def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]:
