@@ -3,21 +3,24 @@
 The public surface is listed in ``__all__``; everything else is internal.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .controllers import CONTROLLERS, PD, AdaptiveRBF, ComputedTorque, Controller, make_controller
-from .dynamics import Scenario, TwoLinkArm
 from .rbfnn import RBFNN, CheckpointError, load_rbf
-from .simulation import Rollout, rmse, simulate
-from .trajectory import SineSum, make_trajectory, paper_trajectory
+from .robots import RobotModel, TwoLinkArm, load_robot
+from .scenario import Scenario
+from .simulation import Rollout, RolloutSpec, rmse, simulate
+from .trajectory import SineSum, auto_trajectory, paper_trajectory
 
 __all__ = [
     "__version__",
+    "load_robot",
+    "RobotModel",
     "TwoLinkArm",
     "Scenario",
     "SineSum",
     "paper_trajectory",
-    "make_trajectory",
+    "auto_trajectory",
     "RBFNN",
     "load_rbf",
     "CheckpointError",
@@ -27,6 +30,7 @@ __all__ = [
     "AdaptiveRBF",
     "CONTROLLERS",
     "make_controller",
+    "RolloutSpec",
     "Rollout",
     "simulate",
     "rmse",

@@ -23,6 +23,8 @@ from .simulation import INTEGRATORS
 from .trajectory import TRAJECTORIES
 
 Pair = tuple[float, float]
+#: A per-joint setting: one number for every joint, or a list with one entry per joint.
+PerJoint = float | tuple[float, ...]
 
 
 class ConfigError(ValueError):
@@ -38,34 +40,47 @@ class SimConfig:
 
 
 @dataclass
-class PlantConfig:  # Table 1 and eq. 28
-    m1: float = 2.0
-    m2: float = 1.0
-    l1: float = 0.8
-    l2: float = 1.0
-    g: float = 9.81
-    viscous: Pair = (10.0, 3.0)
-    coulomb: Pair = (0.4, 0.1)
-    q0: Pair = (0.6, 0.4)
+class RobotConfig:
+    """The plant. Defaults: the paper's two-link arm (Table 1) with q(0) = [0.6, 0.4]."""
+
+    # a builtin (two_link, panda, ur5) or a .urdf path (a relative one: from the config's folder)
+    urdf: str = "two_link"
+    end_link: str | None = None  # the chain is root -> end_link; null: the tip of a single chain
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # in the root link's frame
+    q0: tuple[float, ...] | None = (0.6, 0.4)  # null: q_d(0) + trajectory.q0_offset
+    viscous: PerJoint | None = None  # friction override (eq. 28 form); null: URDF damping
+    coulomb: PerJoint | None = None  # null: URDF friction
+    dynamics: str = "auto"  # auto: the closed form for two_link, rigid_body otherwise
 
 
 @dataclass
-class ScenarioConfig:  # eqs. 28–30; null switches an event off
+class ScenarioConfig:  # eqs. 28–30 generalised; null switches an event off
     friction: bool = True
-    mass_change_time: float | None = 3.0
-    m2_after: float = 1.5
-    disturbance_time: float | None = 6.0
-    trajectory: str = "paper"
+    payload_time: float | None = 3.0  # eq. 29: a point mass appears at the payload link ...
+    payload_mass: float = 0.5  # ... of this many kg (two_link: m2 1 -> 1.5 kg)
+    payload_link: str | None = None  # null: the end link
+    disturbance_time: float | None = 6.0  # eq. 30
+    disturbance_amplitude: PerJoint = (2.0, 10.0)  # a_i: u_i = a_i cos(w t) (odd i) / sin (even i)
+    disturbance_frequency: float = 10.0  # w, rad/s
 
 
 @dataclass
-class GainsConfig:  # eqs. 33, 35, 36 (SPEC §3)
-    kc: Pair = (60.0, 80.0)
-    kt: Pair = (15.0, 35.0)
-    kp: Pair = (1400.0, 800.0)
-    kd: Pair = (35.0, 20.0)
-    lam: Pair = (10.0, 5.0)
-    k: Pair = (55.0, 40.0)
+class TrajectoryConfig:
+    kind: str | None = None  # paper | auto; null: paper for two_link, auto for other robots
+    amplitude: float = 0.5  # auto: fraction of each joint's half-range
+    frequencies: Pair = (1.0, 2.0)  # auto: the two sines' rad/s (the paper's 1 and 2)
+    margin: float = 0.1  # auto: keep this fraction of the range / velocity limit free
+    q0_offset: PerJoint | None = None  # q(0) - q_d(0) when robot.q0 is null; null: +0.3, -0.3, ...
+
+
+@dataclass
+class GainsConfig:  # eqs. 33, 35, 36; each a number (every joint) or one entry per joint
+    kc: PerJoint = (60.0, 80.0)
+    kt: PerJoint = (15.0, 35.0)
+    kp: PerJoint = (1400.0, 800.0)
+    kd: PerJoint = (35.0, 20.0)
+    lam: PerJoint = (10.0, 5.0)
+    k: PerJoint = (55.0, 40.0)
     adaptation_rate: float = 20.0  # X, a scalar (SPEC §3)
     k_sigma: float = 0.5
     k_u: float = 0.5
@@ -124,8 +139,9 @@ class Config:
     device: str = "cpu"
     dtype: str = "float64"
     sim: SimConfig = field(default_factory=SimConfig)
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
@@ -189,14 +205,28 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         options = typing.get_args(tp)
         if value is None and type(None) in options:
             return None
-        (inner,) = [t for t in options if t is not type(None)]
-        return _coerce(value, inner, key)
+        inner = [t for t in options if t is not type(None)]
+        if len(inner) == 1:
+            return _coerce(value, inner[0], key)
+        # PerJoint: a number, or a list of numbers
+        if isinstance(value, (list, tuple)):
+            (listy,) = [t for t in inner if typing.get_origin(t) is tuple]
+            return _coerce(value, listy, key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(
+                f"config key '{key}' must be a number or a list of numbers, got {value!r}"
+            )
+        return float(value)
     if dataclasses.is_dataclass(tp):
         if value is None:  # a section whose settings are all commented out
             value = {}
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{key}' must be a mapping of settings, got {value!r}")
         return _build(tp, value, key)
+    if origin is tuple and typing.get_args(tp)[-1] is Ellipsis:
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(f"config key '{key}' must be a list of numbers, got {value!r}")
+        return tuple(_coerce(v, float, f"{key}[{i}]") for i, v in enumerate(value))
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
@@ -305,6 +335,37 @@ def _whole_steps(duration: float, dt: float) -> bool:
     return math.isclose(steps * dt, duration, rel_tol=1e-9, abs_tol=1e-12)
 
 
+def _numbers(value: PerJoint) -> tuple[float, ...]:
+    return value if isinstance(value, tuple) else (value,)
+
+
+def _shown(value: PerJoint):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def per_joint_keys(c: Config) -> dict[str, PerJoint | None]:
+    """The settings whose lists must have one entry per joint of the robot."""
+    return {
+        "robot.q0": c.robot.q0,
+        "robot.viscous": c.robot.viscous,
+        "robot.coulomb": c.robot.coulomb,
+        "trajectory.q0_offset": c.trajectory.q0_offset,
+        "scenario.disturbance_amplitude": c.scenario.disturbance_amplitude,
+        **{f"gains.{k}": getattr(c.gains, k) for k in ("kc", "kt", "kp", "kd", "lam", "k")},
+    }
+
+
+def check_dof(c: Config, dof: int, robot_name: str) -> None:
+    """Every per-joint list of ``c`` has ``dof`` entries (a number fits any robot)."""
+    for key, value in per_joint_keys(c).items():
+        if isinstance(value, tuple) and len(value) != dof:
+            hint = " (or null: q_d(0) + trajectory.q0_offset)" if key == "robot.q0" else ""
+            raise ConfigError(
+                f"config key '{key}' has {len(value)} entries but robot {robot_name!r} has "
+                f"{dof} joints: give a number or a list of {dof}{hint}"
+            )
+
+
 def validate(c: Config) -> None:
     """Range checks the types alone cannot express."""
     s = c.sim
@@ -320,21 +381,33 @@ def validate(c: Config) -> None:
     )
     _check_choice("sim.integrator", s.integrator, list(INTEGRATORS))
     _check_choice("dtype", c.dtype, ["float64", "float32"])
-    _check_choice("scenario.trajectory", c.scenario.trajectory, sorted(TRAJECTORIES))
+    if c.trajectory.kind is not None:
+        _check_choice("trajectory.kind", c.trajectory.kind, TRAJECTORIES)
+    t = c.trajectory
+    _check(
+        0 < t.amplitude <= 1,
+        f"config key 'trajectory.amplitude' must be in (0, 1], got {t.amplitude}",
+    )
+    _check(0 <= t.margin < 1, f"config key 'trajectory.margin' must be in [0, 1), got {t.margin}")
+    _check(
+        min(t.frequencies) > 0,
+        f"config key 'trajectory.frequencies' must be positive, got {list(t.frequencies)}",
+    )
+    _check_choice("robot.dynamics", c.robot.dynamics, ["auto", "rigid_body"])
     _check(
         c.device == "cpu" or c.device == "cuda" or re.fullmatch(r"cuda:\d+", c.device) is not None,
         f"config key 'device': unknown device {c.device!r}; use cpu, cuda or cuda:N",
     )
-    for name in ("m1", "m2", "l1", "l2"):
-        value = getattr(c.plant, name)
-        _check(value > 0, f"config key 'plant.{name}' must be > 0, got {value}")
     _check(
-        c.scenario.m2_after > 0,
-        f"config key 'scenario.m2_after' must be > 0, got {c.scenario.m2_after}",
+        c.scenario.payload_mass >= 0,
+        f"config key 'scenario.payload_mass' must be >= 0, got {c.scenario.payload_mass}",
     )
     for name in ("kc", "kt", "kp", "kd", "lam", "k"):
         value = getattr(c.gains, name)
-        _check(min(value) > 0, f"config key 'gains.{name}' must be positive, got {list(value)}")
+        _check(
+            min(_numbers(value)) > 0,
+            f"config key 'gains.{name}' must be positive, got {_shown(value)}",
+        )
     for name in ("adaptation_rate", "k_sigma", "k_u"):
         value = getattr(c.gains, name)
         _check(value >= 0, f"config key 'gains.{name}' must be >= 0, got {value}")

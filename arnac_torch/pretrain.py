@@ -1,6 +1,7 @@
 """Finding the RBFNN's initial parameters (b, Z, Ŵ(0)) before deployment (paper §3.3).
 
-A *molecule* is the parameter vector [b, vec(Z), vec(W)] (D = r(1+p+n) = 130 for the paper).
+A *molecule* is the parameter vector [b, vec(Z), vec(W)] (D = r(1 + 5n + n): 130 for the paper's
+two joints and r = 10).
 Its objective (SPEC §4) is one closed-loop run of the adaptive law (eqs. 20 + 22) started from
 that network on the *design model* — the plant with friction but without the mass change and the
 disturbance, which the designer cannot know in advance — over the pretraining horizon:
@@ -23,18 +24,18 @@ from torch import Tensor
 
 from . import acroa
 from .controllers import AdaptiveRBF
-from .dynamics import Scenario, TwoLinkArm
+from .controllers.base import Gain
 from .rbfnn import RBFNN, WIDTH_FLOOR
-from .simulation import PAPER_Q0, simulate
-from .trajectory import Trajectory, paper_trajectory
+from .scenario import Scenario
+from .simulation import RolloutSpec, simulate
 
 
 @dataclass(frozen=True)
 class AdaptiveGains:
     """The eq. 36 parameters shared by `nnbc`, `arnac` and `grad`."""
 
-    lam: tuple[float, float] = (10.0, 5.0)
-    k: tuple[float, float] = (55.0, 40.0)
+    lam: Gain = (10.0, 5.0)
+    k: Gain = (55.0, 40.0)
     adaptation_rate: float = 20.0
     k_sigma: float = 0.5
     k_u: float = 0.5
@@ -53,27 +54,38 @@ class AdaptiveGains:
 
 @dataclass(frozen=True)
 class PretrainProblem:
-    """Everything a molecule's objective depends on (SPEC §4)."""
+    """Everything a molecule's objective depends on: the design-model rollout and the box.
 
-    arm: TwoLinkArm = field(default_factory=TwoLinkArm)
-    scenario: Scenario = field(default_factory=Scenario.design_model)
-    trajectory: Trajectory = field(default_factory=paper_trajectory)
+    ``rollout`` is the closed loop the molecules are scored on — the robot, the *design*
+    scenario (friction, no payload change, no disturbance), the trajectory, the pretraining
+    horizon as ``T``, the integrator and q(0).
+    """
+
+    rollout: RolloutSpec = field(
+        default_factory=lambda: RolloutSpec(scenario=Scenario.design_model(), T=3.0)
+    )
     gains: AdaptiveGains = field(default_factory=AdaptiveGains)
-    horizon: float = 3.0
-    dt: float = 1e-3
-    integrator: str = "rk4"
-    q0: tuple[float, float] = PAPER_Q0
-    divergence_limit: float = 1e3
     hidden: int = 10
     width_floor: float = WIDTH_FLOOR
     width_range: tuple[float, float] = (-10.0, 10.0)
     centre_range: tuple[float, float] = (-1.0, 1.0)
     weight_range: tuple[float, float] = (-5.0, 5.0)
-    dtype: torch.dtype = torch.float64
-    device: str = "cpu"
 
-    inputs = 10  # ϑ of eq. 13
-    outputs = 2
+    @property
+    def outputs(self) -> int:
+        return self.rollout.robot.dof
+
+    @property
+    def inputs(self) -> int:
+        return 5 * self.outputs  # ϑ of eq. 13
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.rollout.dtype
+
+    @property
+    def device(self):
+        return self.rollout.device
 
     @property
     def dimension(self) -> int:
@@ -109,29 +121,22 @@ class PretrainProblem:
 
     def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
         """J ``[B]`` of a population network, one batched rollout."""
-        run = simulate(
-            self.gains.controller(rbf, differentiable),
-            arm=self.arm,
-            scenario=self.scenario,
-            trajectory=self.trajectory,
-            T=self.horizon,
-            dt=self.dt,
-            batch=rbf.population,
-            integrator=self.integrator,
-            q0=self.q0,
-            divergence_limit=self.divergence_limit,
-            dtype=self.dtype,
-            device=self.device,
-            record=False,
-        )
+        controller = self.gains.controller(rbf, differentiable)
+        run = simulate(controller, self.rollout, batch=rbf.population, record=False)
         return run.objective
 
     def __call__(self, molecules: Tensor) -> Tensor:
-        """The batched objective f(X [B, D]) -> J [B] that ACROA minimises."""
+        """The batched objective f(X [B, D]) -> J [B] the optimisers minimise.
+
+        Differentiable (back-propagation through the rollout, adaptive law included) when
+        ``molecules`` requires grad; otherwise evaluated without an autograd graph.
+        """
         if molecules.dim() != 2 or molecules.shape[1] != self.dimension:
             raise ValueError(
                 f"molecules must be [B, {self.dimension}], got {tuple(molecules.shape)}"
             )
+        if molecules.requires_grad and torch.is_grad_enabled():
+            return self.rollout_objective(self.network(molecules), differentiable=True)
         with torch.no_grad():
             return self.rollout_objective(self.network(molecules))
 

@@ -1,12 +1,29 @@
 """What a run shows people: TensorBoard scalars, the RMSE table, the stdout summary.
 
 Everything here consumes finished results (rollouts, metrics dictionaries, optimiser status
-dicts); nothing is called from inside the simulation loop.
+dicts); nothing is called from inside the simulation loop. Any number of joints n: it is read
+from the rollouts (``q [B, S, n]``) and from the ``rmse`` lists of ``metrics``.
+
+TensorBoard layout (one run per experiment, no sub-runs):
+
+* Scalars / Time Series: ``rmse/<controller>/joint<i>`` (running RMSE, eq. 31 over the samples
+  so far, mean over the seeds still inside the envelope), ``tracking_error/<controller>/joint<i>``
+  and ``torque/<controller>/joint<i>`` (one seed), ``pretrain/<method>/best_objective`` (and
+  ``median_objective``) against the objective evaluations consumed.
+* Custom Scalars: one chart per joint overlaying every controller's running RMSE, one chart
+  overlaying every pretraining method's best J (TensorBoard overlays *runs*, not tags, so this
+  layout is the only way to see the controllers on one set of axes).
+* Images: a few key figures (:data:`TENSORBOARD_FIGURES`); the full set is in ``figures/``.
+* HParams: the run's settings, written into the run itself, whose metrics are the final points
+  of the ``rmse`` tags (no ``hparams`` sub-run, no single-point ``hparam/*`` charts).
+* Text: whatever markdown the caller logs (e.g. ``results.md``).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,83 +39,354 @@ CONTROLLER_TITLES = {
     "grad": "grad (gradient init)",
 }
 
+#: Figures logged as TensorBoard images by default: the comparisons. The per-controller
+#: figures stay in ``figures/*.png`` (they would bury the scalar groups under image cards).
+TENSORBOARD_FIGURES = (
+    "rmse_bars",
+    "pretrain_convergence",
+    "approximation_error",
+    "end_effector_path",
+)
+_TAG_PART = re.compile(r"^[A-Za-z0-9_.\-]+$")
+STD_NOTE = (
+    "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
+    "rollout did not diverge; the value before it is their mean."
+)
+
 
 class TensorBoardLog:
-    """Thin wrapper over ``torch.utils.tensorboard.SummaryWriter`` with the run's tag scheme."""
+    """Thin wrapper over ``torch.utils.tensorboard.SummaryWriter`` with the run's tag scheme.
 
-    def __init__(self, log_dir: Path, every: int = 10) -> None:
+    ``every``: simulation steps between logged points (the last sample is always logged, so the
+    last point of ``rmse/<controller>/joint<i>`` is the full-horizon RMSE of eq. 31).
+    ``joint_names``: optional names of the n joints for the chart titles of the custom-scalars
+    layout (tags always say ``joint<i>``, i = 1..n).
+
+    Call :meth:`rollout` per controller, :meth:`pretrain_callback` per optimiser seed, then
+    optionally :meth:`figures`, :meth:`text`, :meth:`hparams`, and finally :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        log_dir: str | Path,
+        every: int = 10,
+        *,
+        joint_names: Sequence[str] | None = None,
+    ) -> None:
         from torch.utils.tensorboard import SummaryWriter  # imported lazily: slow import
 
+        if not (isinstance(every, int) and every >= 1):
+            raise ValueError(f"every must be a positive integer, got {every!r}")
         self.writer = SummaryWriter(log_dir=str(log_dir))
         self.every = every
+        self.joint_names = None if joint_names is None else [str(n) for n in joint_names]
+        self.joints: int | None = None
+        self._layout_written = False
+        self._rmse_tags: list[str] = []
 
-    def rollout(self, name: str, rollout: Rollout) -> None:
-        """``rmse/<name>/joint<i>`` (batch mean), ``tracking_error``/``torque`` of element 0."""
-        running = rollout.running_rmse()[:, :: self.every].mean(0).numpy()
-        error = rollout.error[0, :: self.every].numpy()
-        torque = rollout.tau[0, :: self.every].numpy()
-        steps = np.arange(0, rollout.times.numel(), self.every)
-        for row, step in enumerate(steps):
-            for joint in range(2):
-                tag = f"{name}/joint{joint + 1}"
-                self.writer.add_scalar(f"rmse/{tag}", running[row, joint], int(step))
-                self.writer.add_scalar(f"tracking_error/{tag}", error[row, joint], int(step))
-                self.writer.add_scalar(f"torque/{tag}", torque[row, joint], int(step))
+    # ------------------------------------------------------------------ scalars
+
+    def rollout(self, name: str, rollout: Rollout, *, element: int = 0) -> None:
+        """Log ``rmse/<name>/joint<i>``, ``tracking_error/...`` and ``torque/...``, i = 1..n.
+
+        ``rmse`` is the running RMSE averaged over the batch elements (seeds) still inside the
+        envelope at that sample; a diverged element's samples after its divergence are not
+        logged. ``tracking_error`` and ``torque`` are those of batch element ``element``.
+        Steps are simulation steps (sample index k, t = k·dt).
+        """
+        _check_tag_part("controller name", name)
+        if rollout.error is None or rollout.tau is None:
+            raise ValueError(f"rollout {name!r} has no recorded error/tau: simulate(record=True)")
+        error = _np(rollout.error)  # [B, S, n]
+        tau = _np(rollout.tau)
+        if error.ndim != 3:
+            raise ValueError(f"rollout {name!r}: error must be [B, S, n], got {error.shape}")
+        batch, samples, n = error.shape
+        if not 0 <= element < batch:
+            raise ValueError(f"element {element} out of range for {name!r} (batch {batch})")
+        self._set_joints(n)
+        times = _np(rollout.times).reshape(-1)
+        diverged_at = _np(rollout.diverged_at).reshape(-1)
+        valid = times[None, :] < diverged_at[:, None]  # [B, S]; inf: always valid
+        count = np.arange(1, samples + 1, dtype=np.float64)
+        running = np.sqrt(np.cumsum(error**2, axis=1) / count[None, :, None])
+        running = np.where(valid[:, :, None], running, np.nan)
+        alive = valid.sum(0)  # [S]
+        with np.errstate(invalid="ignore"):
+            mean_running = np.nansum(running, axis=0) / alive[:, None]  # NaN where none alive
+        rows = list(range(0, samples, self.every))
+        if rows[-1] != samples - 1:
+            rows.append(samples - 1)
+        for k in rows:
+            for j in range(n):
+                tag = f"{name}/joint{j + 1}"
+                if alive[k]:
+                    self.writer.add_scalar(f"rmse/{tag}", float(mean_running[k, j]), k)
+                if valid[element, k]:
+                    self.writer.add_scalar(f"tracking_error/{tag}", float(error[element, k, j]), k)
+                    self.writer.add_scalar(f"torque/{tag}", float(tau[element, k, j]), k)
+        for j in range(n):
+            tag = f"rmse/{name}/joint{j + 1}"
+            if tag not in self._rmse_tags:
+                self._rmse_tags.append(tag)
 
     def pretrain_callback(self, method: str, seed_index: int):
-        """An optimiser callback logging ``pretrain/<method>/best_objective`` (+ median)."""
+        """An optimiser callback logging ``pretrain/<method>/best_objective`` (+ median).
+
+        The step is ``status["evaluations"]`` (objective evaluations consumed so far by this
+        seed) when the status has it, else ``status["iteration"]``. Seed index 0 logs under
+        ``pretrain/<method>``, seed index k > 0 under ``pretrain/<method>_run<k>``.
+        """
+        _check_tag_part("method name", method)
         prefix = f"pretrain/{method}" if seed_index == 0 else f"pretrain/{method}_run{seed_index}"
 
-        def log(status: dict[str, Any]) -> None:
-            step = int(status["iteration"])
-            self.writer.add_scalar(f"{prefix}/best_objective", status["best_objective"], step)
-            if method == "acroa" and "median_objective" in status:
-                median = status["median_objective"]
-                if math.isfinite(median):
-                    self.writer.add_scalar(f"{prefix}/median_objective", median, step)
+        def log(status: Mapping[str, Any]) -> None:
+            step = int(status["evaluations"] if "evaluations" in status else status["iteration"])
+            best = float(status["best_objective"])
+            if math.isfinite(best):  # +inf (every candidate diverged) has no point on a chart
+                self.writer.add_scalar(f"{prefix}/best_objective", best, step)
+            median = status.get("median_objective")
+            if median is not None and math.isfinite(median):
+                self.writer.add_scalar(f"{prefix}/median_objective", float(median), step)
 
         return log
 
-    def figures(self, paths: dict[str, Path]) -> None:
+    # ------------------------------------------------------------------ layout
+
+    def _set_joints(self, n: int) -> None:
+        if self.joints is None:
+            if self.joint_names is not None and len(self.joint_names) != n:
+                raise ValueError(
+                    f"joint_names has {len(self.joint_names)} entries but the rollouts have "
+                    f"{n} joints"
+                )
+            self.joints = n
+            self._write_layout()
+        elif n != self.joints:
+            raise ValueError(f"rollouts of one run must share n: got {n} after {self.joints}")
+
+    def _joint_title(self, j: int) -> str:
+        name = f" ({self.joint_names[j]})" if self.joint_names else ""
+        return f"joint {j + 1}{name}"
+
+    def layout(self) -> dict[str, dict[str, list[str]]]:
+        """The custom-scalars layout: ``{category: {chart title: [tag regex, ...]}}``."""
+        n = self.joints or 0
+        per_joint = {
+            "RMSE per joint, all controllers (running RMSE, eq. 31) [rad]": (
+                "rmse",
+                "running RMSE [rad]",
+            ),
+            "tracking error per joint, all controllers (first seed) [rad]": (
+                "tracking_error",
+                "ε = q_d − q [rad]",
+            ),
+            "torque per joint, all controllers (first seed) [N·m]": ("torque", "τ [N·m]"),
+        }
+        layout: dict[str, dict[str, list[str]]] = {}
+        for category, (group, what) in per_joint.items():
+            if n:
+                layout[category] = {
+                    f"{self._joint_title(j)}: {what}": [rf"^{group}/[^/]+/joint{j + 1}$"]
+                    for j in range(n)
+                }
+        layout["pretraining, all methods and seeds (x: objective evaluations)"] = {
+            "best J so far": [r"^pretrain/[^/]+/best_objective$"],
+            "median J of the kept population (ACROA)": [r"^pretrain/[^/]+/median_objective$"],
+        }
+        return layout
+
+    def _write_layout(self) -> None:
+        """Write the custom-scalars layout once (TensorBoard reads the first one of a run)."""
+        if self._layout_written:
+            return
+        from tensorboard.compat.proto.summary_pb2 import Summary, SummaryMetadata
+        from tensorboard.compat.proto.tensor_pb2 import TensorProto
+        from tensorboard.compat.proto.tensor_shape_pb2 import TensorShapeProto
+        from tensorboard.plugins.custom_scalar import layout_pb2, metadata
+
+        # The RMSE and pretraining categories open, the per-seed signals folded away.
+        categories = []
+        for title, charts in self.layout().items():
+            chart_protos = [
+                layout_pb2.Chart(title=t, multiline=layout_pb2.MultilineChartContent(tag=tags))
+                for t, tags in charts.items()
+            ]
+            closed = not (title.startswith("RMSE") or title.startswith("pretraining"))
+            categories.append(layout_pb2.Category(title=title, chart=chart_protos, closed=closed))
+        layout = layout_pb2.Layout(category=categories)
+        summary_metadata = SummaryMetadata(
+            plugin_data=SummaryMetadata.PluginData(plugin_name=metadata.PLUGIN_NAME)
+        )
+        tensor = TensorProto(
+            dtype="DT_STRING",
+            string_val=[layout.SerializeToString()],
+            tensor_shape=TensorShapeProto(),
+        )
+        summary = Summary(
+            value=[
+                Summary.Value(
+                    tag=metadata.CONFIG_SUMMARY_TAG, tensor=tensor, metadata=summary_metadata
+                )
+            ]
+        )
+        self.writer._get_file_writer().add_summary(summary)
+        self._layout_written = True
+
+    # ------------------------------------------------------------------ images, text, hparams
+
+    def figures(
+        self, paths: Mapping[str, str | Path], keys: Sequence[str] | None = TENSORBOARD_FIGURES
+    ) -> list[str]:
+        """Log the figures named in ``keys`` (default :data:`TENSORBOARD_FIGURES`; ``None``:
+        all of ``paths``) as images ``figures/<key>``; returns the keys logged. ``paths`` is
+        what :func:`arnac_torch.plots.make_figures` returns; keys it lacks are skipped."""
         from PIL import Image
 
-        for key, path in paths.items():
-            with Image.open(path) as image:
+        chosen = list(paths) if keys is None else [k for k in keys if k in paths]
+        for key in chosen:
+            with Image.open(paths[key]) as image:
                 array = np.asarray(image.convert("RGB"))
             self.writer.add_image(f"figures/{key}", array, dataformats="HWC")
+        return chosen
 
-    def hparams(self, hparams: dict[str, Any], final: dict[str, float]) -> None:
-        clean = {k: v for k, v in hparams.items() if isinstance(v, (int, float, str, bool))}
-        metrics = {f"hparam/{k}": v for k, v in final.items() if v is not None}
-        self.writer.add_hparams(clean, metrics, run_name="hparams")
+    def text(self, tag: str, markdown: str) -> None:
+        """Markdown shown on the Text tab (e.g. ``results_markdown(...)``)."""
+        self.writer.add_text(tag, markdown)
+
+    def hparams(
+        self, hparams: Mapping[str, Any], final: Mapping[str, float | None] | None = None
+    ) -> None:
+        """The run's settings on the HParams tab, written into this run (no sub-run).
+
+        The HParams metrics are the ``rmse/<controller>/joint<i>`` tags logged so far: their
+        last points are the final RMSEs, so no extra scalars are written. Values that are not
+        int/float/str/bool (e.g. a gain list of n entries) are shown as their ``str``.
+        ``final`` (optional ``{name: value}``, e.g. the final RMSEs) is added to a markdown
+        table of the settings on the Text tab (tag ``hparams``), not as scalars.
+        """
+        from torch.utils.tensorboard.summary import hparams as hparams_summaries
+
+        clean = {
+            str(k): v if isinstance(v, (bool, int, float, str)) else str(v)
+            for k, v in hparams.items()
+            if v is not None
+        }
+        metrics = {tag: 0.0 for tag in self._rmse_tags}  # only the names are used
+        for summary in hparams_summaries(clean, metrics):
+            self.writer._get_file_writer().add_summary(summary)
+        lines = ["| setting | value |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in clean.items()]
+        if final:
+            lines += [f"| {k} | {_number(v)} |" for k, v in final.items()]
+        self.text("hparams", "\n".join(lines))
 
     def close(self) -> None:
+        if not self._layout_written:  # no rollout logged: the pretraining chart still helps
+            self._write_layout()
         self.writer.flush()
         self.writer.close()
 
+    def __enter__(self) -> TensorBoardLog:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _check_tag_part(what: str, name: str) -> None:
+    if not _TAG_PART.match(name):
+        raise ValueError(f"{what} {name!r} is not usable in a TensorBoard tag")
+
+
+def _np(x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        return x.detach().to("cpu").double().numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
+def _number(value: float | None) -> str:
+    if value is None:
+        return "—"
+    return f"{value:.5g}" if math.isfinite(value) else str(value)
+
+
+# ---------------------------------------------------------------------- tables
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
 
 def _fmt(mean: float | None, std: float | None = None) -> str:
-    if mean is None:
+    if mean is None or not _is_number(mean):
         return "—"
-    return f"{mean:.5f} ± {std:.5f}" if std is not None else f"{mean:.5f}"
+    if not math.isfinite(mean):
+        return "inf"
+    if std is not None and _is_number(std) and math.isfinite(std):
+        return f"{mean:.5f} ± {std:.5f}"
+    return f"{mean:.5f}"
 
 
-def rmse_rows(metrics: dict[str, Any]) -> list[tuple[str, str, str, str]]:
-    """(controller, joint 1, joint 2, note) for every controller in ``metrics``."""
+def joint_count(metrics: Mapping[str, Any]) -> int:
+    """n: the length of the ``rmse`` lists (``robot.dof`` when every ``rmse`` is null)."""
+    lengths = set()
+    for name, entry in metrics.get("controllers", {}).items():
+        for key in ("rmse", "rmse_std"):
+            if entry.get(key) is not None:
+                lengths.add(len(entry[key]))
+        for per_seed in entry.get("rmse_per_seed") or []:
+            if per_seed is not None:
+                lengths.add(len(per_seed))
+        if len(lengths) > 1:
+            raise ValueError(f"controller {name!r}: rmse lists of different lengths {lengths}")
+    if lengths:
+        return lengths.pop()
+    dof = metrics.get("robot", {}).get("dof")
+    return int(dof) if dof is not None else 0
+
+
+def joint_headers(metrics: Mapping[str, Any]) -> list[str]:
+    """Column titles of the n joints: ``joint i``, with the URDF joint name when known."""
+    n = joint_count(metrics)
+    names = metrics.get("robot", {}).get("joint_names")
+    if names is not None and len(names) == n:
+        return [f"joint {j + 1} ({names[j]})" for j in range(n)]
+    return [f"joint {j + 1}" for j in range(n)]
+
+
+def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    """(controller, joint 1, ..., joint n, note) for every controller in ``metrics``.
+
+    A cell is ``mean ± sample std`` over the non-diverged seeds for a multi-seed controller,
+    ``—`` where the controller has no RMSE (``rmse`` null: every seed diverged).
+    """
+    n = joint_count(metrics)
     rows = []
     for name, entry in metrics["controllers"].items():
         rmse, std = entry.get("rmse"), entry.get("rmse_std")
-        cells = [_fmt(rmse[j] if rmse else None, std[j] if std else None) for j in range(2)]
-        seeds = entry.get("seeds")
-        note = f"mean ± std over {len(seeds)} seeds" if seeds and len(seeds) > 1 else ""
-        diverged = [t for t in entry.get("diverged_at", []) if t is not None]
+        cells = [_fmt(rmse[j] if rmse else None, std[j] if std else None) for j in range(n)]
+        seeds = entry.get("seeds") or []
+        diverged = [t for t in entry.get("diverged_at") or [] if t is not None]
+        kept = len(seeds) - len(diverged)
+        notes = []
+        if len(seeds) > 1 and rmse is not None:
+            of = f" of {len(seeds)}" if kept < len(seeds) else ""
+            if kept > 1:
+                notes.append(f"mean ± sample std over {kept}{of} seeds")
+            else:
+                notes.append(f"the 1{of} seed that did not diverge")
+        elif len(seeds) == 1:
+            notes.append(f"seed {seeds[0]}")
         if diverged:
-            note += f"; {len(diverged)} diverged (first at t = {min(diverged):.3f} s)"
-        rows.append((CONTROLLER_TITLES.get(name, name), *cells, note.strip("; ")))
+            total = len(entry.get("diverged_at") or [])
+            every = "all " if len(diverged) == total and total > 1 else ""
+            notes.append(f"{every}{len(diverged)} diverged (first at t = {min(diverged):.3f} s)")
+        rows.append((CONTROLLER_TITLES.get(name, name), *cells, "; ".join(notes)))
     return rows
 
 
-def describe_scenario(scenario: dict[str, Any], horizon: float) -> str:
+def describe_scenario(scenario: Mapping[str, Any], horizon: float) -> str:
     """One line on the perturbations that actually act within ``horizon``."""
     parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
     t_mass, t_dist = scenario.get("mass_change_time"), scenario.get("disturbance_time")
@@ -114,39 +402,71 @@ def describe_scenario(scenario: dict[str, Any], horizon: float) -> str:
     return ", ".join(parts)
 
 
-def results_markdown(metrics: dict[str, Any], run_name: str) -> str:
-    """The paper's Table 2 (which prints no numbers) plus the pretraining comparison."""
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(row) + " |" for row in rows),
+    ]
+
+
+def _objective(value: Any) -> str:
+    if value is None or not _is_number(value):
+        return "— (diverged)"
+    return f"{value:.4e}" if math.isfinite(value) else "inf (diverged)"
+
+
+def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
+    """The paper's Table 2 (which prints no numbers) for n joints, plus the pretraining table."""
     sim = metrics["sim"]
-    lines = [
-        f"# Results — {run_name}",
-        "",
+    robot = metrics.get("robot") or {}
+    lines = [f"# Results — {run_name}", ""]
+    if robot.get("name"):
+        lines += [f"Robot: {robot['name']} ({joint_count(metrics)} joints).", ""]
+    lines += [
         f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
         f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",
         "",
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",
-        "| controller | joint 1 | joint 2 | note |",
-        "|---|---|---|---|",
+        *_markdown_table(["controller", *joint_headers(metrics), "note"], rmse_rows(metrics)),
+        "",
+        STD_NOTE + " A diverged seed has no RMSE (it is listed in the note); “—” means every "
+        "seed of that controller diverged.",
     ]
-    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rmse_rows(metrics)]
     if metrics.get("pretrain"):
+        rows = []
+        for method, p in metrics["pretrain"].items():
+            per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
+            seconds = p.get("seconds")
+            rows.append(
+                (
+                    method,
+                    _objective(p.get("best_objective")),
+                    per_seed,
+                    str(p.get("evaluations", "—")),
+                    f"{seconds:.1f}" if _is_number(seconds) else "—",
+                )
+            )
+        header = ["method", "best J", "J over seeds", "objective evaluations", "wall seconds"]
         lines += [
             "",
-            "## Pretraining (design model, SPEC §4)",
+            "## Pretraining (design model)",
             "",
-            "| method | best J | J over seeds | objective evaluations | wall seconds |",
-            "|---|---|---|---|---|",
+            *_markdown_table(header, rows),
+            "",
+            "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model; evaluations and "
+            "seconds are summed over the seeds.",
         ]
-        for method, p in metrics["pretrain"].items():
-            per_seed = ", ".join(f"{j:.3e}" for j in p.get("objective_per_seed", []))
-            lines.append(
-                f"| {method} | {p['best_objective']:.4e} | {per_seed} | {p['evaluations']} "
-                f"| {p['seconds']:.1f} |"
-            )
     return "\n".join(lines) + "\n"
 
 
-def summary_table(metrics: dict[str, Any]) -> str:
-    rows = [("controller", "RMSE joint 1", "RMSE joint 2", "note"), *rmse_rows(metrics)]
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+def summary_table(metrics: Mapping[str, Any]) -> str:
+    """The RMSE table as aligned plain text (stdout), one column per joint."""
+    header = ("controller", *(f"RMSE {h}" for h in joint_headers(metrics)), "note")
+    rows = [header, *rmse_rows(metrics)]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+    if any("±" in cell for row in rows[1:] for cell in row):
+        lines.append(STD_NOTE)
+    return "\n".join(lines)

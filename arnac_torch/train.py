@@ -24,9 +24,8 @@ import yaml
 
 from . import __version__
 from ._files import atomic_write_text
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, check_dof, load_config
 from .controllers import PD, ComputedTorque, Controller
-from .dynamics import Scenario, TwoLinkArm
 from .pretrain import (
     AdaptiveGains,
     PretrainProblem,
@@ -36,8 +35,10 @@ from .pretrain import (
 )
 from .rbfnn import RBFNN
 from .reporting import TensorBoardLog, results_markdown, summary_table
-from .simulation import Rollout, simulate
-from .trajectory import make_trajectory
+from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
+from .scenario import Scenario
+from .simulation import Rollout, RolloutSpec, simulate
+from .trajectory import Trajectory, auto_trajectory, paper_trajectory
 
 INCOMPLETE_MARKER = "INCOMPLETE"
 #: Each method draws from its own seed range (nnbc uses seed + i), so that no optimiser's
@@ -48,65 +49,138 @@ EXIT_INTERRUPTED = 130
 
 
 class Experiment:
-    """The objects a config describes, built once."""
+    """The objects a config describes, built once: robot, scenario, trajectory, rollouts."""
 
     def __init__(self, config: Config) -> None:
         self.config = config
-        p, s = config.plant, config.scenario
         self.dtype = getattr(torch, config.dtype)
         self.device = config.device
-        self.arm = TwoLinkArm(p.m1, p.m2, p.l1, p.l2, p.g, p.viscous, p.coulomb)
-        events = {"friction": s.friction, "m2_after": s.m2_after}
+        self.robot = build_robot(config, self.dtype, self.device)
+        self.trajectory = build_trajectory(config, self.robot)
+        s = config.scenario
         self.scenario = Scenario(
-            **events, mass_change_time=s.mass_change_time, disturbance_time=s.disturbance_time
+            friction=s.friction,
+            payload_time=s.payload_time,
+            payload_mass=s.payload_mass,
+            disturbance_time=s.disturbance_time,
+            disturbance_amplitude=s.disturbance_amplitude,
+            disturbance_frequency=s.disturbance_frequency,
         )
-        self.trajectory = make_trajectory(s.trajectory)
+        sim = config.sim
+        #: the full scenario every controller is deployed on
+        self.spec = RolloutSpec(
+            robot=self.robot,
+            scenario=self.scenario,
+            trajectory=self.trajectory,
+            T=sim.T,
+            dt=sim.dt,
+            integrator=sim.integrator,
+            q0=initial_position(config, self.trajectory, self.robot.dof),
+            divergence_limit=sim.divergence_limit,
+            dtype=self.dtype,
+            device=self.device,
+        )
         g = config.gains
         self.gains = AdaptiveGains(g.lam, g.k, g.adaptation_rate, g.k_sigma, g.k_u)
         n = config.network
         self.problem = PretrainProblem(
-            arm=self.arm,
-            scenario=Scenario.design_model(friction=s.friction),
-            trajectory=self.trajectory,
+            rollout=self.spec.replace(
+                scenario=Scenario.design_model(friction=s.friction), T=config.pretrain.horizon
+            ),
             gains=self.gains,
-            horizon=config.pretrain.horizon,
-            dt=config.sim.dt,
-            integrator=config.sim.integrator,
-            q0=p.q0,
-            divergence_limit=config.sim.divergence_limit,
             hidden=n.hidden,
             width_floor=n.width_floor,
             width_range=n.width_range,
             centre_range=n.centre_range,
             weight_range=n.weight_range,
-            dtype=self.dtype,
-            device=self.device,
         )
 
     def deploy(self, controller: Controller, batch: int, progress=None) -> Rollout:
-        """Run a controller on the full scenario (SPEC §1), recording everything."""
-        sim = self.config.sim
+        """Run a controller on the full scenario, recording everything."""
         with torch.no_grad():
-            return simulate(
-                controller,
-                arm=self.arm,
-                scenario=self.scenario,
-                trajectory=self.trajectory,
-                T=sim.T,
-                dt=sim.dt,
-                batch=batch,
-                integrator=sim.integrator,
-                q0=self.config.plant.q0,
-                dtype=self.dtype,
-                device=self.device,
-                divergence_limit=sim.divergence_limit,
-                progress=progress,
-            )
+            return simulate(controller, self.spec, batch=batch, progress=progress)
 
     def random_networks(self, seeds: list[int]) -> RBFNN:
         """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
         draws = [self.problem.sample(1, torch.Generator().manual_seed(s)) for s in seeds]
         return self.problem.network(torch.cat(draws))
+
+    def controller(self, name: str, network: RBFNN | None = None) -> Controller:
+        """A deployed controller with the config's gains (``network`` for the adaptive ones)."""
+        g = self.config.gains
+        if name == "ctc":  # the nominal model: no friction, no payload, no disturbance
+            return ComputedTorque(g.kc, g.kt, model=self.robot.without_friction())
+        if name == "pd":
+            return PD(g.kp, g.kd)
+        return self.gains.controller(network)
+
+
+def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:
+    """The plant of ``config.robot`` (the closed-form arm for two_link unless asked otherwise)."""
+    r = config.robot
+    payload_link = config.scenario.payload_link
+    if r.urdf == "two_link" and r.dynamics == "auto":
+        gx, gy, gz = r.gravity
+        if gx or gy or gz >= 0:
+            raise ConfigError(
+                "config key 'robot.gravity': the closed-form two_link model needs gravity along "
+                "-z (set robot.dynamics: rigid_body for another direction)"
+            )
+        if payload_link not in (None, TwoLinkArm.payload_link):
+            raise ConfigError(
+                f"config key 'scenario.payload_link': the closed-form two_link model carries a "
+                f"payload at 'tip' only, got {payload_link!r} (set robot.dynamics: rigid_body)"
+            )
+        robot: RobotModel = TwoLinkArm(g=-gz)
+    else:
+        try:
+            robot = load_robot(
+                r.urdf,
+                r.end_link,
+                gravity=r.gravity,
+                dtype=dtype,
+                device=device,
+                payload_link=payload_link,
+            )
+        except RobotError as exc:
+            raise ConfigError(str(exc)) from None
+    if r.viscous is not None or r.coulomb is not None:
+        robot = robot.with_friction(r.viscous, r.coulomb)
+    check_dof(config, robot.dof, robot.name)
+    return robot
+
+
+def build_trajectory(config: Config, robot: RobotModel) -> Trajectory:
+    t = config.trajectory
+    kind = t.kind or ("paper" if isinstance(robot, TwoLinkArm) else "auto")
+    if kind == "paper":
+        if robot.dof != 2:
+            raise ConfigError(
+                f"config key 'trajectory.kind': the paper trajectory is for 2 joints, robot "
+                f"{robot.name!r} has {robot.dof} (use auto)"
+            )
+        return paper_trajectory()
+    return auto_trajectory(
+        robot.joint_limits,
+        getattr(robot, "velocity_limits", None),
+        amplitude=t.amplitude,
+        frequencies=t.frequencies,
+        margin=t.margin,
+    )
+
+
+def initial_position(config: Config, trajectory: Trajectory, dof: int) -> tuple[float, ...]:
+    """q(0): ``robot.q0``, or q_d(0) + ``trajectory.q0_offset`` (default +0.3, −0.3, … as the
+    paper's q(0) − q_d(0))."""
+    if config.robot.q0 is not None:
+        return config.robot.q0
+    offset = config.trajectory.q0_offset
+    if offset is None:
+        offset = tuple(0.3 if i % 2 == 0 else -0.3 for i in range(dof))
+    elif not isinstance(offset, tuple):
+        offset = (offset,) * dof
+    q_d0 = trajectory(torch.zeros((), dtype=torch.float64))[0]
+    return tuple(float(v) for v in q_d0 + torch.tensor(offset, dtype=torch.float64))
 
 
 def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict[str, Any]:
@@ -162,6 +236,13 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         "controllers": {},
         "pretrain": {},
         "timings": {},
+        "robot": {
+            "name": exp.robot.name,
+            "urdf": config.robot.urdf,
+            "end_link": exp.robot.end_link,
+            "dof": exp.robot.dof,
+            "joint_names": list(exp.robot.joint_names),
+        },
         "scenario": dataclasses.asdict(config.scenario),
     }
     timings = metrics["timings"]
@@ -176,17 +257,13 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             tb.rollout(name, rollout)
 
     t0 = time.perf_counter()
-    g, base = config.gains, config.baselines
-    if "ctc" in base.controllers:
-        nominal = TwoLinkArm(
-            config.plant.m1, config.plant.m2, config.plant.l1, config.plant.l2, config.plant.g
-        )
-        deploy("ctc", ComputedTorque(g.kc, g.kt, model=nominal), 1)
-    if "pd" in base.controllers:
-        deploy("pd", PD(g.kp, g.kd), 1)
+    base = config.baselines
+    for name in ("ctc", "pd"):
+        if name in base.controllers:
+            deploy(name, exp.controller(name), 1)
     if "nnbc" in base.controllers:
         seeds = [config.seed + i for i in range(base.nnbc_seeds)]
-        deploy("nnbc", exp.gains.controller(exp.random_networks(seeds)), len(seeds), seeds)
+        deploy("nnbc", exp.controller("nnbc", exp.random_networks(seeds)), len(seeds), seeds)
     timings["baselines"] = time.perf_counter() - t0
 
     def pretrain(method: str, runs: int, total_steps: int, optimise) -> None:
@@ -278,7 +355,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             f"rmse_{k}_joint{j + 1}": v["rmse"][j]
             for k, v in metrics["controllers"].items()
             if v["rmse"]
-            for j in range(2)
+            for j in range(len(v["rmse"]))
         }
         hparams = {
             "seed": config.seed,

@@ -5,6 +5,10 @@ seed: 0
 device: cpu
 dtype: float64
 
+robot:               # the paper's two-link arm (Table 1), closed form; the same as its URDF
+  urdf: two_link
+  q0: [0.6, 0.4]     # rad, Table 1
+
 sim:
   T: 10.0            # s (the paper's figures; events at 3 s and 6 s)
   dt: 0.001          # s, control period; ZOH torque, RK4 plant
@@ -12,10 +16,14 @@ sim:
 
 scenario:
   friction: true         # eq. 28, from t = 0
-  mass_change_time: 3.0  # eq. 29: m2 -> m2_after
-  m2_after: 1.5
-  disturbance_time: 6.0  # eq. 30
-  trajectory: paper
+  payload_time: 3.0      # eq. 29: m2 -> 1.5 kg is a 0.5-kg payload at the tip
+  payload_mass: 0.5
+  disturbance_time: 6.0  # eq. 30: u = [2 cos 10t, 10 sin 10t]
+  disturbance_amplitude: [2, 10]
+  disturbance_frequency: 10
+
+trajectory:
+  kind: paper        # q_d1 = 0.3 cos t + 0.7 sin 2t, q_d2 = 0.3 sin t + 0.7 cos 2t
 
 gains:
   kc: [60, 80]       # CTC, eq. 33

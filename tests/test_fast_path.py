@@ -1,16 +1,18 @@
-"""The fast path of simulate() (arnac_torch._compiled) against the eager loop.
+"""The compiled rollout (arnac_torch.compiled) is the eager reference loop, compiled.
 
-Horizon 0.3 s: long enough to cover the transient from q(0) = (0.6, 0.4) onto the reference,
-many sign flips of the friction and robust terms and the first adaptation of Ŵ, short enough
-that rounding differences (~1e-16 per step: the two paths evaluate the same operations in the
-same order, but libm and ATen's vectorised exp/sin/cos may differ in the last bit) are not
-amplified by the sgn-term chatter of the later sliding regime. The paths agree to ~1e-13 there,
-so 1e-10 is a fair bound.
+Every test compares ``simulate(compile=True)`` with ``simulate(compile=False)`` on the same
+inputs: equal to 1e-10 (float64) for every controller, robot and integrator, and *following*
+an edit of a control law or of the dynamics made in Python after the first compile.
+Compiling costs seconds per configuration, hence the ``slow`` marks; CI runs them.
 """
 
 from __future__ import annotations
 
-import math
+import os
+import subprocess
+import sys
+import textwrap
+import warnings
 
 import pytest
 import torch
@@ -20,205 +22,200 @@ from arnac_torch import (
     RBFNN,
     AdaptiveRBF,
     ComputedTorque,
+    Controller,
+    RolloutSpec,
     Scenario,
     TwoLinkArm,
-    _compiled,
     simulate,
 )
-from arnac_torch.simulation import _use_fast_path
+from arnac_torch.robots import load_robot
+from arnac_torch.trajectory import auto_trajectory
+
+pytestmark = pytest.mark.slow
 
 TOL = 1e-10
-T = 0.3
-FIELDS = ("q", "qd", "tau", "error", "y_hat", "y_true", "rmse", "objective")
-
-pytestmark = pytest.mark.skipif(
-    _compiled.native_kernel(torch.float64) is None, reason="no C compiler for the native path"
-)
+#: events inside the short horizon, so that the payload and the disturbance are exercised
+EVENTS = Scenario(payload_time=0.02, disturbance_time=0.03)
 
 
-def _pair(make, batch, **kw):
+def _both(controller_factory, spec: RolloutSpec, batch: int = 3, record: bool = True):
     with torch.no_grad():
-        eager = simulate(make(), batch=batch, T=T, compile=False, **kw)
-        fast = simulate(make(), batch=batch, T=T, compile=True, **kw)
+        eager = simulate(controller_factory(), spec, batch=batch, record=record, compile=False)
+        fast = simulate(controller_factory(), spec, batch=batch, record=record, compile=True)
+    assert eager.backend == "eager"
+    assert fast.backend == "compiled"
     return eager, fast
 
 
-def _assert_close(eager, fast):
-    for name in FIELDS:
+def _assert_same(eager, fast):
+    torch.testing.assert_close(fast.rmse, eager.rmse, rtol=0, atol=TOL)
+    torch.testing.assert_close(fast.objective, eager.objective, rtol=0, atol=TOL)
+    assert torch.equal(fast.diverged_at, eager.diverged_at)
+    for name in ("q", "qd", "tau", "y_hat"):
         a, b = getattr(eager, name), getattr(fast, name)
         assert (a is None) == (b is None), name
         if a is not None:
-            assert a.shape == b.shape, name
-            diff = (a - b).abs().max().item()
-            assert diff <= TOL, f"{name}: {diff}"
-    assert torch.equal(eager.diverged_at, fast.diverged_at)
+            torch.testing.assert_close(b, a, rtol=0, atol=TOL * max(1.0, float(a.abs().max())))
 
 
-def _nnbc(batch, population=True, seed=0):
-    def make():
-        gen = torch.Generator().manual_seed(seed)
-        net = RBFNN.random(population=batch if population else None, generator=gen)
-        return AdaptiveRBF(net)
-
-    return make
-
-
-@pytest.mark.parametrize("integrator", ["rk4", "euler"])
-def test_nnbc_population_matches_eager(integrator):
-    _assert_close(*_pair(_nnbc(6), 6, integrator=integrator))
-
-
-def test_nnbc_shared_network_matches_eager():
-    _assert_close(*_pair(_nnbc(4, population=False), 4))
-
-
-@pytest.mark.parametrize("controller", [ComputedTorque, PD])
-def test_ctc_and_pd_match_eager(controller):
-    _assert_close(*_pair(controller, 3))
-    _assert_close(*_pair(controller, 2, integrator="euler", scenario=Scenario.nominal()))
-
-
-def test_paper_events_are_applied():
-    """Mass change and disturbance on the fast path (moved early to keep the horizon short)."""
-    with torch.no_grad():
-        kw = dict(T=0.2, batch=2, scenario=Scenario(mass_change_time=0.1, disturbance_time=0.15))
-        _assert_close(simulate(PD(), compile=False, **kw), simulate(PD(), compile=True, **kw))
-
-
-def test_record_false_matches_eager():
-    with torch.no_grad():
-        eager = simulate(_nnbc(5)(), batch=5, T=T, compile=False, record=False)
-        fast = simulate(_nnbc(5)(), batch=5, T=T, compile=True, record=False)
-    assert fast.q is None and fast.y_hat is None
-    assert (eager.rmse - fast.rmse).abs().max() <= TOL
-    assert (eager.objective - fast.objective).abs().max() <= TOL
-
-
-def test_divergence_flagged_identically():
-    def make():
-        net = _nnbc(5)().rbf
-        with torch.no_grad():
-            net.widths[2] = 1e3  # φ ≈ 1 for every unit of molecule 2 ...
-            net.weights[2] = 1e7  # ... and an absurd torque
-        return AdaptiveRBF(net)
-
-    eager, fast = _pair(make, 5)
-    assert torch.equal(eager.diverged_at, fast.diverged_at)
-    assert math.isfinite(fast.diverged_at[2]) and not fast.diverged[[0, 1, 3, 4]].any()
-    assert math.isinf(fast.rmse[2, 0]) and math.isinf(fast.objective[2])
-    k = round(fast.diverged_at[2].item() / 1e-3)
-    assert (fast.q[2, k:] == 0).all() and (fast.qd[2, k:] == 0).all()
-    keep = [0, 1, 3, 4]
-    for name in ("q", "qd", "tau", "y_hat"):
-        assert (getattr(eager, name)[keep] - getattr(fast, name)[keep]).abs().max() <= TOL
-        a, b = getattr(eager, name)[2], getattr(fast, name)[2]  # huge values: relative
-        assert ((a - b).abs() <= TOL * (1 + a.abs())).all()
-
-
-def test_auto_uses_eager_when_gradients_are_needed():
-    net = RBFNN.random(population=2, generator=torch.Generator().manual_seed(0))
-    ctrl = AdaptiveRBF(net, differentiable=True)
-    args = (
-        ctrl,
-        TwoLinkArm(),
-        Scenario(),
-        "rk4",
-        1e-3,
-        1e3,
-        False,
-        16,
-        2,
-        300,
-        torch.float64,
-        "cpu",
+def _network(dof: int, batch: int, seed: int = 0) -> RBFNN:
+    return RBFNN.random(
+        inputs=5 * dof,
+        outputs=dof,
+        population=batch,
+        generator=torch.Generator().manual_seed(seed),
     )
-    assert _use_fast_path("auto", *args, (0.6, 0.4), (0.0, 0.0)) is None
-    with torch.no_grad():
-        assert _use_fast_path("auto", *args, (0.6, 0.4), (0.0, 0.0))[0] == "native"
-    result = simulate(ctrl, batch=2, T=0.02, record=False)  # auto: eager, differentiable
-    result.objective.sum().backward()
-    assert net.centres.grad is not None and net.centres.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="gradients"):
-        simulate(ctrl, batch=2, T=0.02, compile="native")
 
 
-def test_compiled_autograd_step_matches_eager_gradients():
-    """compile=True with gradients: the eager loop with a torch.compile'd step, same J and ∂J."""
-    grads = {}
-    for mode in (False, True):
-        net = RBFNN.random(population=2, generator=torch.Generator().manual_seed(3))
+TWO_LINK = RolloutSpec(scenario=EVENTS, T=0.05)
+
+
+@pytest.mark.parametrize(
+    "name, factory",
+    [
+        ("ctc", lambda: ComputedTorque()),
+        ("pd", lambda: PD()),
+        ("nnbc", lambda: AdaptiveRBF(_network(2, 3))),
+    ],
+)
+def test_two_link_compiled_equals_eager(name, factory):
+    _assert_same(*_both(factory, TWO_LINK))
+
+
+def test_two_link_euler_and_no_record():
+    spec = TWO_LINK.replace(integrator="euler")
+    _assert_same(*_both(lambda: AdaptiveRBF(_network(2, 3)), spec, record=False))
+
+
+@pytest.fixture(scope="module")
+def panda_spec():
+    pytest.importorskip("example_robot_data")
+    robot = load_robot("panda", "panda_link8")
+    trajectory = auto_trajectory(robot.joint_limits, getattr(robot, "velocity_limits", None))
+    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0] + 0.1
+    scenario = Scenario(payload_time=0.01, disturbance_time=0.015, disturbance_amplitude=2.0)
+    return RolloutSpec(robot=robot, scenario=scenario, trajectory=trajectory, q0=q0, T=0.02)
+
+
+@pytest.mark.parametrize("name", ["ctc", "pd", "nnbc"])
+def test_panda_compiled_equals_eager(name, panda_spec):
+    robot = panda_spec.robot
+    factories = {
+        "ctc": lambda: ComputedTorque(40.0, 15.0, model=robot.without_friction()),
+        "pd": lambda: PD(200.0, 20.0),
+        "nnbc": lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0),
+    }
+    _assert_same(*_both(factories[name], panda_spec, batch=2))
+
+
+def test_an_edited_law_reaches_the_compiled_path(monkeypatch):
+    """Edit AdaptiveRBF.step after a compile: the compiled rollout follows the new law."""
+    factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
+    before_eager, before_fast = _both(factory, TWO_LINK)
+    original = AdaptiveRBF.step
+
+    def plus_one_newton_metre(self, state, q, qd, reference, dt):
+        tau, state, y_hat = original(self, state, q, qd, reference, dt)
+        return tau + 1.0, state, y_hat
+
+    monkeypatch.setattr(AdaptiveRBF, "step", plus_one_newton_metre)
+    after_eager, after_fast = _both(factory, TWO_LINK)
+    _assert_same(after_eager, after_fast)
+    moved = (after_fast.rmse - before_fast.rmse).abs().max()
+    assert moved > 1e-6, "the compiled path kept the old law"
+    torch.testing.assert_close(after_fast.tau[:, 0], before_eager.tau[:, 0] + 1.0)
+
+
+def test_edited_dynamics_reach_the_compiled_path(monkeypatch):
+    before = _both(PD, TWO_LINK)[1]
+    original = TwoLinkArm.gravity
+
+    def doubled(self, q, payload=None):
+        return 2 * original(self, q, payload)
+
+    monkeypatch.setattr(TwoLinkArm, "gravity", doubled)
+    eager, fast = _both(PD, TWO_LINK)
+    _assert_same(eager, fast)
+    assert (fast.rmse - before.rmse).abs().max() > 1e-6
+
+
+class SaturatedPD(Controller):
+    """A user's law: PD with a torque limit (a subclass the package has never seen)."""
+
+    def __init__(self, kp=300.0, kd=30.0, limit=50.0):
+        super().__init__()
+        self.register_buffer("kp", torch.tensor(kp))
+        self.register_buffer("kd", torch.tensor(kd))
+        self.limit = limit
+
+    def step(self, state, q, qd, reference, dt):
+        e, ed = reference[..., 0, :] - q, reference[..., 1, :] - qd
+        return (self.kp * e + self.kd * ed).clamp(-self.limit, self.limit), state, None
+
+
+def test_a_user_controller_is_compiled():
+    _assert_same(*_both(SaturatedPD, TWO_LINK))
+
+
+class Untraceable(Controller):
+    """Reads a tensor value back into Python every step: cannot be one graph."""
+
+    def step(self, state, q, qd, reference, dt):
+        e = reference[..., 0, :] - q
+        gain = 100.0 if float(e.abs().max()) > 0.1 else 200.0
+        return gain * e, state, None
+
+
+def test_untraceable_controller_warns_once_and_runs_eagerly():
+    with torch.no_grad(), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fast = simulate(Untraceable(), TWO_LINK, batch=2, compile=True)
+        again = simulate(Untraceable(), TWO_LINK, batch=2, compile=True)
+        eager = simulate(Untraceable(), TWO_LINK, batch=2, compile=False)
+    messages = [str(w.message) for w in caught if "compiled rollout" in str(w.message)]
+    assert len(messages) == 1, messages
+    assert "running the eager loop" in messages[0]
+    assert fast.backend == again.backend == "eager"
+    _assert_same(eager, fast)
+
+
+def test_gradients_through_the_compiled_path_equal_eager():
+    def grad(compile):
+        net = _network(2, 2, seed=3)
         ctrl = AdaptiveRBF(net, differentiable=True)
-        j = simulate(ctrl, batch=2, T=0.05, record=False, compile=mode).objective
-        j.sum().backward()
-        grads[mode] = (j.detach(), net.widths.grad, net.centres.grad, net.weights.grad)
-    for eager, compiled in zip(grads[False], grads[True], strict=True):
-        torch.testing.assert_close(compiled, eager, rtol=1e-10, atol=1e-12)
+        run = simulate(ctrl, TWO_LINK, batch=2, record=False, compile=compile)
+        run.objective.sum().backward()
+        return run.backend, [p.grad.clone() for p in (net.widths, net.centres, net.weights)]
+
+    backend_e, eager = grad(False)
+    backend_c, fast = grad(True)
+    assert (backend_e, backend_c) == ("eager", "compiled")
+    for a, b in zip(eager, fast, strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-12)
 
 
-def test_auto_takes_the_fast_path_without_grad():
-    with torch.no_grad():
-        assert (
-            _use_fast_path(
-                "auto",
-                PD(),
-                TwoLinkArm(),
-                Scenario(),
-                "rk4",
-                1e-3,
-                1e3,
-                True,
-                16,
-                1,
-                10,
-                torch.float64,
-                "cpu",
-                (0.6, 0.4),
-                (0.0, 0.0),
-            )[0]
-            == "native"
-        )
-
-
-def test_progress_counts_match():
-    for compile in (False, True):
-        seen = []
-        with torch.no_grad():
-            simulate(
-                PD(), T=0.25, batch=2, compile=compile, progress=seen.append, progress_every=60
-            )
-        assert seen == [60, 60, 60, 60, 11], (compile, seen)
-
-
-def test_inductor_backend_matches_eager():
-    """The device-generic torch.compile backend (used off CPU), on a small PD chunk."""
-    with torch.no_grad():
-        kw = dict(T=0.05, batch=3)
-        eager = simulate(PD(), compile=False, **kw)
-        fast = simulate(PD(), compile="inductor", chunk=4, **kw)
-    _assert_close(eager, fast)
-
-
-def test_non_contiguous_initial_state_is_read_row_by_row():
-    """A per-robot q0 given as a transposed (non-contiguous) tensor: same start on every path."""
-    q0 = torch.tensor([[0.6, 0.5, 0.4], [0.4, 0.3, 0.2]], dtype=torch.float64).T
-    assert not q0.is_contiguous()
-    runs = {}
-    for mode in (False, "auto"):
-        with torch.no_grad():
-            runs[mode] = simulate(PD(), batch=3, T=0.05, q0=q0, compile=mode)
-    assert torch.equal(runs[False].q[:, 0], q0)
-    torch.testing.assert_close(runs["auto"].q, runs[False].q, rtol=0, atol=1e-12)
-
-
-def test_without_a_compiler_auto_falls_back_to_the_eager_loop(monkeypatch):
-    from arnac_torch import _compiled, simulation
-
-    monkeypatch.setattr(_compiled, "cpu_compiler_available", lambda: False)
-    monkeypatch.setattr(_compiled, "native_kernel", lambda dtype: None)
-    ctrl = AdaptiveRBF(RBFNN.random(population=2, generator=torch.Generator().manual_seed(0)))
-    args = (ctrl, TwoLinkArm(), Scenario(), "rk4", 1e-3, 1e3, False, 16, 400, 2000)
-    with torch.no_grad():
-        assert _use_fast_path("auto", *args, torch.float64, "cpu", (0.6, 0.4), (0, 0)) is None
-    ctrl.differentiable = True
-    step = simulation._differentiable_step("auto", ctrl, (0.6, 0.4), (0, 0), 3000, "cpu")
-    assert step is simulation._closed_loop_step
+def test_without_a_compiler_the_package_warns_once_and_runs_eager(tmp_path):
+    """No C++ compiler on the machine: one warning, the eager loop, the same numbers."""
+    script = textwrap.dedent(
+        """
+        import warnings, torch
+        from arnac_torch import PD, simulate
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with torch.no_grad():
+                a = simulate(PD(), T=2.5, batch=2, compile="auto")
+                b = simulate(PD(), T=2.5, batch=2, compile=True)
+                c = simulate(PD(), T=2.5, batch=2, compile=False)
+        notes = [str(w.message) for w in caught if "compiled rollout" in str(w.message)]
+        print(len(notes), a.backend, b.backend, bool(torch.equal(a.rmse, c.rmse)))
+        print(notes[0] if notes else "")
+        """
+    )
+    env = {**os.environ, "CXX": str(tmp_path / "no-such-compiler")}
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    first, message = out.stdout.strip().splitlines()
+    assert first == "1 eager eager True"
+    assert "no C++ compiler" in message and "running the eager loop" in message

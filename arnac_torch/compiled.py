@@ -1,0 +1,152 @@
+"""The fast path of :func:`arnac_torch.simulate`: the reference loop, compiled.
+
+There is no second copy of any law here. :func:`arnac_torch.simulation.run_steps` — a few
+calls of :func:`~arnac_torch.simulation.closed_loop_step`, which calls the controller's
+``step`` and the robot's ``forward_dynamics`` — is handed to ``torch.compile`` (inductor: C++
+on the CPU, Triton on a GPU), with the controller and the robot as ordinary arguments. Dynamo
+traces whatever Python those objects run today, so an edited law, a user's ``Controller``
+subclass or a URDF robot is compiled like the built-in ones; guards on the traced code make an
+edit recompile instead of reusing a stale graph.
+
+* A compiled call runs ``chunk`` control periods (unrolled in the graph), so the per-call
+  overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots with
+  many joints, whose single step is already a big graph.
+* Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
+  and the r hidden units — too short for vector code, which inductor would mask), and
+  ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call).
+* One graph per (controller and robot structure, batch size, chunk, dtype, device, grad mode,
+  record); inductor caches kernels on disk, so another process compiles the same
+  configuration in a few seconds.
+* A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
+  once, with the reason, and runs the eager loop: same numbers, slower.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+
+import torch
+
+from .simulation import run_steps
+
+#: "auto" compiles a rollout of at least this many control periods (shorter ones are quicker
+#: eagerly than the compile they would need), or any rollout of a configuration already
+#: compiled in this process.
+AUTO_MIN_STEPS = 2000
+#: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
+MAX_CHUNK = 4
+INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True}
+
+_compiled_run_steps = None
+_seen: set[tuple] = set()  # configurations compiled in this process
+_failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
+
+
+def chunk_for(dof: int) -> int:
+    """Steps per compiled call: 4 for the two-link arm, 1 for a 7-joint arm (the graph of one
+    RK4 step of a 7-joint arm is large enough on its own; unrolling only costs compile time)."""
+    return max(1, min(MAX_CHUNK, 8 // dof))
+
+
+def _compiled():
+    global _compiled_run_steps
+    if _compiled_run_steps is None:
+        # One code object serves every configuration: allow more than dynamo's default 8.
+        config = torch._dynamo.config
+        config.cache_size_limit = max(config.cache_size_limit, 64)
+        config.accumulated_cache_size_limit = max(config.accumulated_cache_size_limit, 512)
+        _compiled_run_steps = torch.compile(
+            run_steps, fullgraph=True, dynamic=False, options=INDUCTOR_OPTIONS
+        )
+    return _compiled_run_steps
+
+
+def _needs_grad(controller, spec) -> bool:
+    if not torch.is_grad_enabled():
+        return False
+    if getattr(controller, "differentiable", False):
+        return True
+    if any(p.requires_grad for p in controller.parameters()):
+        return True
+    return any(isinstance(v, torch.Tensor) and v.requires_grad for v in (spec.q0, spec.qd0))
+
+
+def _key(controller, spec, batch, record, grad) -> tuple:
+    robot = spec.robot
+    return (
+        type(controller),
+        type(robot),
+        getattr(robot, "name", None),
+        robot.dof,
+        spec.integrator,
+        batch,
+        record,
+        grad,
+        spec.dtype,
+        str(spec.device),
+    )
+
+
+def _warn_once(key, reason: str) -> None:
+    if key in _failed:
+        return
+    _failed[key] = reason
+    warnings.warn(
+        f"arnac_torch: the compiled rollout is not available ({reason}); running the eager "
+        "loop (same results, slower)",
+        RuntimeWarning,
+        stacklevel=4,
+    )
+
+
+@dataclass
+class Runner:
+    """Runs ``chunk`` control periods per call; the eager reference when not compiled."""
+
+    backend: str
+    chunk: int
+    key: tuple | None = None
+
+    def __call__(self, *args):
+        if self.backend == "eager":
+            return run_steps(*args)
+        try:
+            out = _compiled()(*args)
+        except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
+            reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
+            _warn_once(self.key, reason)
+            self.backend = "eager"
+            return run_steps(*args)
+        _seen.add(self.key)
+        return out
+
+
+def _compiler_missing(device) -> str | None:
+    """Inductor needs a C++ compiler for CPU code; say which one is missing, if it is."""
+    if torch.device(device).type != "cpu":
+        return None
+    from shutil import which
+
+    cxx = os.environ.get("CXX") or torch._inductor.config.cpp.cxx[-1] or "g++"
+    return None if which(cxx) else f"no C++ compiler {cxx!r} found for inductor"
+
+
+def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
+    """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``)."""
+    if compile not in (True, False, "auto"):
+        raise ValueError(f"compile must be True, False or 'auto', got {compile!r}")
+    grad = _needs_grad(controller, spec)
+    key = _key(controller, spec, batch, record, grad)
+    if compile is False:
+        return Runner("eager", 1)
+    if compile == "auto" and key not in _seen and spec.steps < AUTO_MIN_STEPS:
+        return Runner("eager", 1)
+    if key in _failed:
+        return Runner("eager", 1)
+    missing = _compiler_missing(spec.device)
+    if missing:
+        _warn_once(key, missing)
+        return Runner("eager", 1)
+    return Runner("compiled", chunk_for(spec.robot.dof), key)

@@ -1,0 +1,103 @@
+"""The RBFNN adaptive law of NNBC / ARNAC / grad: eq. 20 with the eq. 22 weight update."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ..rbfnn import RBFNN, rbf_features
+from .base import Controller, Gain, gain, tracking_errors
+
+
+def network_input(e: Tensor, ed: Tensor, reference: Tensor) -> Tensor:
+    """ϑ = [ε, ε̇, q_d, q̇_d, q̈_d] of eq. 13: ``[B, 5n]``."""
+    ref = reference.flatten(-2).expand(*e.shape[:-1], reference.shape[-1] * 3)
+    return torch.cat((e, ed, ref), dim=-1)
+
+
+class AdaptiveRBF(Controller):
+    """RBFNN adaptive law (NNBC / ARNAC / grad): eq. 20 with the eq. 22 weight update.
+
+    τ = Ŵᵀφ(ϑ) + Kδ + (k_σ + k_u) sgn δ, δ = ε̇ + Λε (eq. 10), and Ŵ ← Ŵ + dt·X φ δᵀ
+    (explicit Euler of eq. 22). The centres and widths of ``rbf`` stay fixed; Ŵ is the
+    controller state, initialised from ``rbf.weights``. ``rbf`` may hold one network shared by
+    all robots or a population with one network per robot; for an n-joint robot it has 5n
+    inputs (ϑ) and n outputs.
+
+    Args:
+        rbf: the network (b, Z, Ŵ(0)).
+        lam: Λ of eq. 10, a number or one entry per joint (paper: diag(10, 5)).
+        k: K of eq. 20 (paper: diag(55, 40)).
+        adaptation_rate: X of eq. 22, a scalar (paper: 20; its 2x2 diag(20, 20) multiplies an
+            r x n matrix, so it acts as a scalar).
+        k_sigma, k_u: the robust gains of the sgn term (paper: 0.5 each).
+        differentiable: keep the update in the autograd graph (the gradient pretraining
+            back-propagates through the adaptation); otherwise it runs under ``no_grad``.
+    """
+
+    gain_names = ("lam", "k")
+
+    def __init__(
+        self,
+        rbf: RBFNN,
+        lam: Gain = (10.0, 5.0),
+        k: Gain = (55.0, 40.0),
+        adaptation_rate: float = 20.0,
+        k_sigma: float = 0.5,
+        k_u: float = 0.5,
+        differentiable: bool = False,
+    ) -> None:
+        super().__init__()
+        if rbf.inputs != 5 * rbf.outputs:
+            raise ValueError(
+                "the adaptive law needs an RBFNN with 5n inputs (ϑ of eq. 13) and n outputs, "
+                f"got inputs={rbf.inputs}, outputs={rbf.outputs}"
+            )
+        if adaptation_rate < 0:
+            raise ValueError(f"adaptation_rate X must be >= 0, got {adaptation_rate}")
+        if k_sigma < 0 or k_u < 0:
+            raise ValueError(f"k_sigma and k_u must be >= 0, got {k_sigma}, {k_u}")
+        self.rbf = rbf
+        self.register_buffer("lam", gain("lam", lam))
+        self.register_buffer("k", gain("k", k))
+        self.check_dof(rbf.outputs)
+        self.adaptation_rate = float(adaptation_rate)
+        self.robust_gain = float(k_sigma + k_u)
+        self.differentiable = differentiable
+
+    def init_state(self, batch, dtype, device):
+        weights = self.rbf.weights
+        if self.rbf.population is not None and self.rbf.population != batch:
+            raise ValueError(
+                f"controller network population {self.rbf.population} != batch size {batch}"
+            )
+        weights = weights.expand(batch, *weights.shape[-2:])
+        if not self.differentiable:
+            weights = weights.detach()
+        return (weights.to(dtype=dtype, device=device).clone(),)
+
+    def filtered_error(self, e: Tensor, ed: Tensor) -> Tensor:
+        """δ = ε̇ + Λε, eq. 10."""
+        return ed + self.lam * e
+
+    def step(self, state, q, qd, reference, dt):
+        (weights,) = state
+        rbf = self.rbf
+        centres, widths = rbf.centres, rbf.widths
+        if not self.differentiable:  # b and Z are fixed online: no autograd graph through them
+            centres, widths = centres.detach(), widths.detach()
+        e, ed = tracking_errors(q, qd, reference)
+        delta = self.filtered_error(e, ed)
+        phi = rbf_features(network_input(e, ed, reference), centres, widths, rbf.width_floor)
+        y_hat = (phi.unsqueeze(-1) * weights).sum(-2)  # Ŵᵀφ, eq. 19
+        # eq. 20; fused forms (addcmul, add with alpha): fewer tiny kernels per control step.
+        tau = torch.addcmul(y_hat, self.k, delta).add_(torch.sign(delta), alpha=self.robust_gain)
+        # Eq. 22 by explicit Euler; outside pretraining no graph is recorded (weights are
+        # detached by init_state, and the update never records one unless differentiable).
+        step = ((dt * self.adaptation_rate) * phi).unsqueeze(-1)
+        if self.differentiable or not torch.is_grad_enabled():
+            weights = torch.addcmul(weights, step, delta.unsqueeze(-2))
+        else:
+            with torch.no_grad():
+                weights = torch.addcmul(weights, step, delta.unsqueeze(-2))
+        return tau, (weights,), y_hat

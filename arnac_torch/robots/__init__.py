@@ -1,0 +1,31 @@
+"""Robots: the interface (:class:`RobotModel`) and URDF serial arms (:class:`RigidBodyRobot`).
+
+``load_robot(source, end_link=None, *, gravity=(0, 0, -9.81), dtype=torch.float64,
+device="cpu", payload_link=None)`` reads a URDF path or a builtin name (``BUILTIN_ROBOTS``:
+``two_link``, ``panda``, ``ur5``) into batched, float64, autograd-friendly rigid-body dynamics
+(RNEA, CRBA, Cholesky forward dynamics), equal to Pinocchio to round-off. See SPEC §8.
+"""
+
+from .base import Mass, RobotModel
+from .rigid_body import RigidBodyRobot, load_robot
+from .urdf import BUILTIN_ROBOTS, BuiltinRobot, ChainData, RobotError, parse_chain
+
+# --- TwoLinkArm (closed form, robots/two_link.py) — the lead wires this import -------------
+try:
+    from .two_link import TwoLinkArm
+except ImportError:  # pragma: no cover - until two_link.py is in place
+    TwoLinkArm = None  # type: ignore[assignment,misc]
+# ---------------------------------------------------------------------------------------------
+
+__all__ = [
+    "BUILTIN_ROBOTS",
+    "BuiltinRobot",
+    "ChainData",
+    "Mass",
+    "RigidBodyRobot",
+    "RobotError",
+    "RobotModel",
+    "TwoLinkArm",
+    "load_robot",
+    "parse_chain",
+]

@@ -1,0 +1,73 @@
+"""The perturbations of the paper's experiment (eqs. 28–30), for any number of joints.
+
+An event is on from the first control step whose start time t_k satisfies its condition;
+``None`` switches it off. Friction (eq. 28) acts from t = 0 when enabled.
+
+* Payload (eq. 29 generalised): a point mass of ``payload_mass`` kg appears at the robot's
+  payload link at ``payload_time``. For the paper's arm the payload link is the tip and
+  0.5 kg turns m2 = 1 into 1.5 kg.
+* Disturbance (eq. 30 generalised): u_i = a_i cos(ω t) for joints 1, 3, 5, … and
+  a_i sin(ω t) for joints 2, 4, …; the paper's u = [2 cos 10t, 10 sin 10t].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+#: k·dt is not exact in binary; an event at 3 s must still start at the step k = 3000.
+EVENT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Which perturbations act on the plant, and when."""
+
+    friction: bool = True
+    payload_time: float | None = 3.0  # eq. 29
+    payload_mass: float = 0.5
+    disturbance_time: float | None = 6.0  # eq. 30
+    disturbance_amplitude: float | Sequence[float] = (2.0, 10.0)
+    disturbance_frequency: float = 10.0
+
+    @classmethod
+    def design_model(cls, **overrides) -> Scenario:
+        """What the designer knows in advance: friction, no payload change, no u."""
+        return cls(**{"payload_time": None, "disturbance_time": None, **overrides})
+
+    @classmethod
+    def nominal(cls) -> Scenario:
+        """No friction and no events: the exact model the CTC law assumes."""
+        return cls(friction=False, payload_time=None, disturbance_time=None)
+
+    def payload(self, t_k: Tensor) -> Tensor:
+        """Extra mass (kg) at the payload link during each step starting at ``t_k [...]``."""
+        if self.payload_time is None:
+            return torch.zeros_like(t_k)
+        on = t_k >= self.payload_time - EVENT_TOLERANCE
+        return torch.where(on, self.payload_mass, 0.0).to(t_k.dtype)
+
+    def amplitudes(self, dof: int) -> tuple[float, ...]:
+        """a_i of the disturbance, one per joint; a list must have one entry per joint."""
+        a = self.disturbance_amplitude
+        if isinstance(a, (int, float)):
+            return (float(a),) * dof
+        if len(a) != dof:
+            raise ValueError(
+                f"disturbance amplitude has {len(a)} entries but the robot has {dof} joints"
+            )
+        return tuple(float(v) for v in a)
+
+    def disturbance(self, t: Tensor, dof: int, t_k: Tensor | None = None) -> Tensor:
+        """u(t) of eq. 30 ``[..., n]``; zero before the step ``t_k`` (default ``t``) turns it on."""
+        a = t.new_tensor(self.amplitudes(dof))
+        odd = torch.arange(dof, device=t.device) % 2 == 0  # joints 1, 3, … (1-based): cos
+        wt = (self.disturbance_frequency * t).unsqueeze(-1)
+        u = a * torch.where(odd, torch.cos(wt), torch.sin(wt))
+        if self.disturbance_time is None:
+            return torch.zeros_like(u)
+        on = (t if t_k is None else t_k) >= self.disturbance_time - EVENT_TOLERANCE
+        return u * on.unsqueeze(-1).to(u.dtype)

@@ -1,0 +1,523 @@
+"""The reports of a sweep directory, rebuilt from its cell directories alone.
+
+A sweep directory (see :mod:`arnac_torch.sweep`) holds ``cells.json`` (cell id → overrides) and
+one run directory per cell under ``cells/<id>/``. Everything here reads only those, so the
+reports can be rebuilt at any time, by any process, after any interruption:
+
+``results.csv``
+    Tidy: one row per cell × controller × joint, columns ``cell``, one column per override key,
+    ``controller``, ``joint`` (1-based), ``rmse`` (empty when every run of the controller
+    diverged), ``diverged`` (``true`` exactly then), ``status``, ``runs`` and ``diverged_runs``
+    (how many of the controller's runs — its seeds — diverged; a multi-seed controller's
+    ``rmse`` is the mean over the others, as in ``metrics.json``). A cell that is not complete
+    has ONE row, with empty controller … diverged_runs and ``status`` ``failed`` (its run
+    failed, even after the retries) or ``pending`` (not run yet, running, or interrupted).
+    Every cell of ``cells.json`` appears, in its order, exactly once in that sense.
+``summary.md``
+    Per controller and joint the mean RMSE over cells with a 95 % two-sided Student t
+    confidence interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n over the n cells where it did not diverge);
+    the win rate of ``arnac`` against each other controller per joint (lower RMSE wins, a
+    diverged controller loses, two diverged controllers are no win); the paper's claim
+    "ARNAC beats every other controller" counted over cells per joint and on all joints at once;
+    the failed and pending cells.
+``summary.png``
+    Box plots of the per-cell RMSE of each controller, one panel per joint.
+
+Files are written atomically. Controller names and the number of joints are read from the
+cells' ``metrics.json``, never assumed.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ._files import atomic_write_text, atomic_write_with
+from .train import INCOMPLETE_MARKER
+
+CELLS_FILE = "cells.json"
+CELLS_DIR = "cells"
+RESULTS_CSV = "results.csv"
+SUMMARY_MD = "summary.md"
+SUMMARY_PNG = "summary.png"
+OK, FAILED, PENDING = "ok", "failed", "pending"
+REFERENCE = "arnac"
+TRAILING_COLUMNS = ("controller", "joint", "rmse", "diverged", "status", "runs", "diverged_runs")
+
+
+# -- values ------------------------------------------------------------------------------------
+def format_value(value: Any) -> str:
+    """An override value as text: strings as they are, everything else in YAML flow style
+    (``null``, ``true``, ``6.0``, ``[1.0, 2.0]``), which ``--set`` parses back to the value."""
+    if isinstance(value, str):
+        return value
+    return yaml_flow(value)
+
+
+def yaml_flow(value: Any) -> str:
+    """``value`` as a YAML flow literal (JSON where JSON can, YAML's ``.inf``/``.nan``)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return ".nan" if math.isnan(value) else (".inf" if value > 0 else "-.inf")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(yaml_flow(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return (
+            "{" + ", ".join(f"{json.dumps(str(k))}: {yaml_flow(v)}" for k, v in value.items()) + "}"
+        )
+    return json.dumps(value)
+
+
+def describe(overrides: dict[str, Any]) -> str:
+    """``seed=0, scenario.disturbance_time=null`` (or ``base config`` for no overrides)."""
+    if not overrides:
+        return "base config"
+    return ", ".join(f"{k}={format_value(v)}" for k, v in overrides.items())
+
+
+# -- reading the cells -------------------------------------------------------------------------
+@dataclass
+class ControllerResult:
+    rmse: list[float] | None  # one entry per joint; None when every run diverged
+    runs: int
+    diverged_runs: int
+
+
+@dataclass
+class CellResult:
+    id: str
+    overrides: dict[str, Any]
+    status: str  # OK, FAILED or PENDING
+    controllers: dict[str, ControllerResult] = field(default_factory=dict)
+    error: str | None = None  # why a failed cell failed
+    seconds: float | None = None  # the run's own total time (metrics.json timings.total)
+
+    @property
+    def joints(self) -> int:
+        return max((len(c.rmse) for c in self.controllers.values() if c.rmse), default=0)
+
+
+def cell_state(cell_dir: Path) -> tuple[str, str | None]:
+    """(status, error) of one cell directory.
+
+    Complete (``ok``) means ``metrics.json`` and no INCOMPLETE marker; a marker that starts
+    with ``failed`` means the run failed; anything else (no directory, a run in progress, an
+    interrupted or killed one) is ``pending``.
+    """
+    marker = cell_dir / INCOMPLETE_MARKER
+    if marker.is_file():
+        try:
+            text = marker.read_text().strip()
+        except OSError:
+            text = ""
+        if text.startswith("failed"):
+            return FAILED, text.partition(":")[2].strip() or "failed"
+        return PENDING, None
+    if (cell_dir / "metrics.json").is_file():
+        return OK, None
+    return PENDING, None
+
+
+def is_complete(cell_dir: Path) -> bool:
+    return cell_state(cell_dir)[0] == OK
+
+
+def read_cells_file(out_dir: Path) -> dict[str, dict[str, Any]]:
+    return json.loads((Path(out_dir) / CELLS_FILE).read_text())
+
+
+def collect(out_dir: Path, cells: dict[str, dict[str, Any]] | None = None) -> list[CellResult]:
+    """Every cell of ``cells.json`` (or ``cells``), in order, with its state and results."""
+    out_dir = Path(out_dir)
+    if cells is None:
+        cells = read_cells_file(out_dir)
+    results = []
+    for cell_id, overrides in cells.items():
+        cell_dir = out_dir / CELLS_DIR / cell_id
+        status, error = cell_state(cell_dir)
+        result = CellResult(cell_id, dict(overrides), status, error=error)
+        if status == OK:
+            try:
+                metrics = json.loads((cell_dir / "metrics.json").read_text())
+                for name, entry in metrics["controllers"].items():
+                    diverged_at = entry.get("diverged_at") or []
+                    result.controllers[name] = ControllerResult(
+                        rmse=entry.get("rmse"),
+                        runs=len(diverged_at),
+                        diverged_runs=sum(t is not None for t in diverged_at),
+                    )
+                result.seconds = metrics.get("timings", {}).get("total")
+            except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+                result.status, result.error = FAILED, f"unreadable metrics.json: {exc}"
+                result.controllers = {}
+        results.append(result)
+    return results
+
+
+def _joints(cells: list[CellResult]) -> int:
+    return max((c.joints for c in cells), default=0)
+
+
+def _controller_names(cells: list[CellResult]) -> list[str]:
+    names: list[str] = []
+    for cell in cells:
+        names += [n for n in cell.controllers if n not in names]
+    return names
+
+
+def _rmse(cell: CellResult, name: str, joint: int) -> float | None:
+    entry = cell.controllers.get(name)
+    if entry is None or entry.rmse is None:
+        return None
+    return entry.rmse[joint]
+
+
+# -- results.csv -------------------------------------------------------------------------------
+def results_rows(cells: list[CellResult]) -> tuple[list[str], list[list[str]]]:
+    keys: list[str] = []
+    for cell in cells:
+        keys += [k for k in cell.overrides if k not in keys]
+    header = ["cell", *keys, *TRAILING_COLUMNS]
+    fallback = _joints(cells) or 1
+    rows = []
+    for cell in cells:
+        prefix = [cell.id] + [
+            format_value(cell.overrides[k]) if k in cell.overrides else "" for k in keys
+        ]
+        if cell.status != OK:
+            rows.append(prefix + ["", "", "", "", cell.status, "", ""])
+            continue
+        for name, entry in cell.controllers.items():
+            for joint in range(cell.joints or fallback):
+                value = entry.rmse[joint] if entry.rmse is not None else None
+                rows.append(
+                    prefix
+                    + [
+                        name,
+                        str(joint + 1),
+                        "" if value is None else repr(float(value)),
+                        "true" if entry.rmse is None else "false",
+                        OK,
+                        str(entry.runs),
+                        str(entry.diverged_runs),
+                    ]
+                )
+    return header, rows
+
+
+def write_results_csv(out_dir: Path, cells: list[CellResult]) -> None:
+    header, rows = results_rows(cells)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    atomic_write_text(Path(out_dir) / RESULTS_CSV, buffer.getvalue())
+
+
+# -- statistics --------------------------------------------------------------------------------
+def _t_two_sided(t: float, df: int) -> float:
+    """P(|T| ≤ t) for Student's t with an integer ``df`` (Abramowitz & Stegun 26.7.3/26.7.4)."""
+    theta = math.atan(t / math.sqrt(df))
+    sin, cos = math.sin(theta), math.cos(theta)
+    c2 = cos * cos
+    if df % 2 == 1:
+        total, term = 0.0, cos
+        for k in range((df - 1) // 2):
+            total += term
+            term *= c2 * (2 * k + 2) / (2 * k + 3)
+        return 2 / math.pi * (theta + sin * total)
+    total, term = 0.0, 1.0
+    for k in range(df // 2):
+        total += term
+        term *= c2 * (2 * k + 1) / (2 * k + 2)
+    return sin * total
+
+
+def t_quantile(p: float, df: int) -> float:
+    """The ``p`` quantile (p > 0.5) of Student's t with ``df`` degrees of freedom."""
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df}")
+    if df > 2000:  # Cornish-Fisher: exact to ~1e-9 here; the series would be long
+        z = _normal_quantile(p)
+        return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+    target = 2 * p - 1
+    lo, hi = 0.0, 1.0
+    while _t_two_sided(hi, df) < target:
+        hi *= 2
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        if _t_two_sided(mid, df) < target:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-12 * hi:
+            break
+    return (lo + hi) / 2
+
+
+def _normal_quantile(p: float) -> float:
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        if 0.5 * math.erfc(-mid / math.sqrt(2)) < p:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+@dataclass
+class Stats:
+    n: int
+    mean: float | None
+    low: float | None  # 95 % t-interval; None for n < 2
+    high: float | None
+    std: float | None
+    minimum: float | None
+    maximum: float | None
+
+
+def stats(values: list[float], level: float = 0.95) -> Stats:
+    n = len(values)
+    if n == 0:
+        return Stats(0, None, None, None, None, None, None)
+    mean = math.fsum(values) / n
+    if n < 2:
+        return Stats(1, mean, None, None, None, values[0], values[0])
+    std = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
+    half = t_quantile(0.5 + level / 2, n - 1) * std / math.sqrt(n)
+    return Stats(n, mean, mean - half, mean + half, std, min(values), max(values))
+
+
+def beats(cell: CellResult, name: str, other: str, joint: int) -> bool:
+    """Whether ``name`` beats ``other`` on ``joint`` in ``cell``: lower RMSE wins and a
+    controller whose every run diverged loses (two diverged ones: no win)."""
+    mine, theirs = _rmse(cell, name, joint), _rmse(cell, other, joint)
+    if mine is None:
+        return False
+    return theirs is None or mine < theirs
+
+
+def _ok_cells(cells: list[CellResult]) -> list[CellResult]:
+    return [c for c in cells if c.status == OK]
+
+
+@dataclass
+class Claim:
+    """Where "ARNAC beats every other controller" holds, over the complete cells that have
+    arnac and at least one other controller."""
+
+    cells: list[str]  # the ids the claim is judged on
+    per_joint: list[list[str]]  # ids where it holds, per joint
+    all_joints: list[str]  # ids where it holds on every joint
+
+
+def claim(cells: list[CellResult], reference: str = REFERENCE) -> Claim | None:
+    judged = [c for c in _ok_cells(cells) if reference in c.controllers and len(c.controllers) > 1]
+    joints = _joints(judged)
+    if not judged or not joints:
+        return None
+    per_joint = []
+    for j in range(joints):
+        per_joint.append(
+            [
+                c.id
+                for c in judged
+                if all(beats(c, reference, o, j) for o in c.controllers if o != reference)
+            ]
+        )
+    holds_all = [c.id for c in judged if all(c.id in ids for ids in per_joint)]
+    return Claim([c.id for c in judged], per_joint, holds_all)
+
+
+def _count(part: int, whole: int) -> str:
+    return f"{part} of {whole} cells ({100 * part / whole:.0f} %)" if whole else "no cells"
+
+
+def claim_sentence(cells: list[CellResult], reference: str = REFERENCE) -> str:
+    """The paper's claim answered in words, one line (also printed by the CLI)."""
+    result = claim(cells, reference)
+    if result is None:
+        return (
+            f'"ARNAC beats every other controller": not judged (no complete cell with '
+            f"{reference} and another controller)."
+        )
+    n = len(result.cells)
+    parts = [f"on joint {j + 1} in {_count(len(ids), n)}" for j, ids in enumerate(result.per_joint)]
+    everywhere = len(result.all_joints)
+    verdict = (
+        "it holds in every cell"
+        if everywhere == n
+        else ("it holds in no cell" if everywhere == 0 else "it does not hold in every cell")
+    )
+    return (
+        f'"ARNAC beats every other controller": {"; ".join(parts)}; on every joint at once in '
+        f"{_count(everywhere, n)}: {verdict}."
+    )
+
+
+# -- summary.md --------------------------------------------------------------------------------
+def _f(value: float | None) -> str:
+    return "–" if value is None else f"{value:.5g}"
+
+
+def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
+    ok = _ok_cells(cells)
+    failed = [c for c in cells if c.status == FAILED]
+    pending = [c for c in cells if c.status == PENDING]
+    names = _controller_names(ok)
+    joints = _joints(ok)
+    lines = [
+        f"# Sweep {title}",
+        "",
+        f"{len(cells)} cells: {len(ok)} complete, {len(failed)} failed, {len(pending)} pending.",
+    ]
+    seconds = [c.seconds for c in ok if c.seconds is not None]
+    if seconds:
+        lines.append(
+            f"Run time per cell {math.fsum(seconds) / len(seconds):.1f} s on average "
+            f"({math.fsum(seconds):.1f} s in all, as measured inside each run)."
+        )
+    lines += ["", "## RMSE over cells", ""]
+    if not ok:
+        lines += ["No complete cell yet.", ""]
+    else:
+        lines += [
+            "Mean over the cells where the controller did not diverge (n), with a two-sided 95 % "
+            "Student t confidence interval, mean ± t(0.975, n−1)·s/√n (– for n < 2); "
+            "'diverged' counts the cells in which every run of the controller diverged.",
+            "",
+            "| controller | joint | n | mean | 95 % CI | std | min | max | diverged |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name in names:
+            present = [c for c in ok if name in c.controllers]
+            for j in range(joints):
+                values = [v for c in present if (v := _rmse(c, name, j)) is not None]
+                s = stats(values)
+                interval = "–" if s.low is None else f"[{_f(s.low)}, {_f(s.high)}]"
+                lines.append(
+                    f"| {name} | {j + 1} | {s.n} | {_f(s.mean)} | {interval} | {_f(s.std)} | "
+                    f"{_f(s.minimum)} | {_f(s.maximum)} | {len(present) - s.n} |"
+                )
+        lines.append("")
+        lines += _wins_section(ok, names, joints)
+    lines += ["## The paper's claim", "", claim_sentence(cells), ""]
+    result = claim(cells)
+    if result is not None and len(result.all_joints) < len(result.cells):
+        lines += ["Cells where it does not hold (who beats or ties arnac):", ""]
+        by_id = {c.id: c for c in ok}
+        for cell_id in [i for i in result.cells if i not in result.all_joints]:
+            cell = by_id[cell_id]
+            rivals = []
+            for j in range(cell.joints):
+                rivals += [
+                    f"{o} on joint {j + 1}"
+                    for o in cell.controllers
+                    if o != REFERENCE and not beats(cell, REFERENCE, o, j)
+                ]
+            lines.append(f"- `{cell_id}` ({describe(cell.overrides)}): {', '.join(rivals)}")
+        lines.append("")
+    if failed:
+        lines += ["## Failed cells", "", "| cell | overrides | error |", "|---|---|---|"]
+        for c in failed:
+            error = (c.error or "").replace("|", "\\|").replace("\n", " ")
+            lines.append(f"| `{c.id}` | {describe(c.overrides)} | {error} |")
+        lines.append("")
+    if pending:
+        lines += ["## Pending cells", "", "Not run, still running or interrupted:", ""]
+        lines += [f"- `{c.id}` ({describe(c.overrides)})" for c in pending]
+        lines.append("")
+    lines += ["## Cells", "", "| cell | overrides | status |", "|---|---|---|"]
+    lines += [f"| `{c.id}` | {describe(c.overrides)} | {c.status} |" for c in cells]
+    return "\n".join(lines) + "\n"
+
+
+def _wins_section(ok: list[CellResult], names: list[str], joints: int) -> list[str]:
+    others = [n for n in names if n != REFERENCE]
+    if REFERENCE not in names or not others:
+        return []
+    lines = [
+        f"## Win rate of {REFERENCE}",
+        "",
+        f"Share of the complete cells with both controllers in which {REFERENCE} has the lower "
+        "RMSE on the joint (a controller whose every run diverged loses; two diverged ones are "
+        f"no win for {REFERENCE}).",
+        "",
+        "| against | " + " | ".join(f"joint {j + 1}" for j in range(joints)) + " |",
+        "|---|" + "---|" * joints,
+    ]
+    for other in others:
+        both = [c for c in ok if REFERENCE in c.controllers and other in c.controllers]
+        row = []
+        for j in range(joints):
+            wins = sum(beats(c, REFERENCE, other, j) for c in both)
+            row.append(f"{wins}/{len(both)} ({100 * wins / len(both):.0f} %)" if both else "–")
+        lines.append(f"| {other} | " + " | ".join(row) + " |")
+    return [*lines, ""]
+
+
+def write_summary_md(out_dir: Path, cells: list[CellResult], title: str = "sweep") -> None:
+    atomic_write_text(Path(out_dir) / SUMMARY_MD, summary_markdown(cells, title))
+
+
+# -- summary.png -------------------------------------------------------------------------------
+def summary_figure(cells: list[CellResult], title: str = "sweep"):
+    """Box plots (with the cells as points) of each controller's RMSE, one panel per joint."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ok = _ok_cells(cells)
+    names = _controller_names(ok)
+    joints = max(_joints(ok), 1)
+    fig = Figure(figsize=(1.0 + max(3.5, 0.9 * len(names)) * joints, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, joints, squeeze=False)[0]
+    for j, ax in enumerate(axes):
+        ax.set_title(f"joint {j + 1}")
+        if not names:
+            ax.text(0.5, 0.5, "no complete cell", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xticks([])
+            continue
+        data, labels = [], []
+        for name in names:
+            present = [c for c in ok if name in c.controllers]
+            values = [v for c in present if (v := _rmse(c, name, j)) is not None]
+            diverged = len(present) - len(values)
+            data.append(values)
+            labels.append(name + (f"\n({diverged} div.)" if diverged else ""))
+        positions = list(range(1, len(names) + 1))
+        filled = [(p, d) for p, d in zip(positions, data, strict=True) if d]
+        if filled:
+            ax.boxplot([d for _, d in filled], positions=[p for p, _ in filled], widths=0.6)
+            for p, d in filled:
+                offsets = [((i * 0.618034) % 1 - 0.5) * 0.3 for i in range(len(d))]
+                ax.scatter([p + o for o in offsets], d, s=10, alpha=0.6, zorder=3)
+            finite = [v for d in data for v in d if v > 0]
+            if finite and max(finite) / min(finite) > 100:
+                ax.set_yscale("log")
+        ax.set_xticks(positions, labels)
+        ax.set_xlim(0.4, len(names) + 0.6)
+        ax.set_ylabel("tracking RMSE over the run")
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(f"{title}: RMSE per cell ({len(ok)} of {len(cells)} cells complete)")
+    return fig
+
+
+def write_summary_png(out_dir: Path, cells: list[CellResult], title: str = "sweep") -> None:
+    fig = summary_figure(cells, title)
+    atomic_write_with(Path(out_dir) / SUMMARY_PNG, lambda h: fig.savefig(h, format="png", dpi=110))
+
+
+def write_reports(out_dir: Path, title: str = "sweep", *, figure: bool = True) -> list[CellResult]:
+    """Rebuild results.csv and summary.md (and summary.png) from the cell directories."""
+    cells = collect(out_dir)
+    write_results_csv(out_dir, cells)
+    write_summary_md(out_dir, cells, title)
+    if figure:
+        write_summary_png(out_dir, cells, title)
+    return cells
