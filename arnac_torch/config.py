@@ -103,26 +103,20 @@ class BaselinesConfig:
 
 @dataclass
 class PretrainConfig:
-    horizon: float = 3.0  # s, the stage before the first change (SPEC §4)
+    """Which optimisers find the initial network, with what budget (paper §3.3)."""
 
-
-@dataclass
-class AcroaConfig:
-    enabled: bool = True
-    reac_num: int = 50
-    iterations: int = 100
-    seeds: int = 3
-    init: str = "uniform"
-    patience: int | None = None
-
-
-@dataclass
-class GradConfig:
-    enabled: bool = True
-    starts: int = 8
-    steps: int = 50
-    lr: float = 0.05
-    seeds: int = 3
+    horizon: float = 3.0  # s, the stage before the first change, on the design model
+    methods: list[str] = field(default_factory=lambda: ["acroa", "grad"])  # arnac_torch.optim
+    seeds: int = 3  # independent runs per method (seeds seed + 1000 + i)
+    evaluations: int = 10_000  # objective rows per run: the same budget for every method ...
+    budgets: dict[str, int] = field(default_factory=lambda: {"grad": 400})  # ... unless set here
+    # per-method options (arnac_torch.optim); the paper: ReacNum = 50 for 100 iterations
+    options: dict[str, dict] = field(
+        default_factory=lambda: {
+            "acroa": {"reac_num": 50, "iterations": 100},
+            "grad": {"starts": 8, "lr": 0.05},
+        }
+    )
 
 
 @dataclass
@@ -146,8 +140,6 @@ class Config:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
-    acroa: AcroaConfig = field(default_factory=AcroaConfig)
-    grad: GradConfig = field(default_factory=GradConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -236,6 +228,19 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         return tuple(
             _coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
+    if origin is dict:
+        _, inner = typing.get_args(tp)
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key '{key}' must be a mapping, got {value!r}")
+        if inner is dict:
+            bad = {k: v for k, v in value.items() if not isinstance(v, dict | None)}
+            if bad:
+                k = next(iter(bad))
+                raise ConfigError(f"config key '{key}.{k}' must be a mapping of options")
+            return {str(k): dict(v or {}) for k, v in value.items()}
+        return {str(k): _coerce(v, inner, f"{key}.{k}") for k, v in value.items()}
     if origin is list:
         (inner,) = typing.get_args(tp)
         if not isinstance(value, list):
@@ -432,20 +437,28 @@ def validate(c: Config) -> None:
         _whole_steps(h, s.dt),
         f"config key 'pretrain.horizon' ({h}) must be a whole number of steps of sim.dt ({s.dt})",
     )
-    a = c.acroa
-    _check(a.reac_num >= 2, f"config key 'acroa.reac_num' must be >= 2, got {a.reac_num}")
-    _check(a.iterations >= 1, f"config key 'acroa.iterations' must be >= 1, got {a.iterations}")
-    _check(a.seeds >= 1, f"config key 'acroa.seeds' must be >= 1, got {a.seeds}")
-    _check_choice("acroa.init", a.init, ["uniform", "sobol"])
+    p = c.pretrain
+    from . import optim
+    from .optim.base import get_method, resolve_options
+
+    valid = optim.methods()
+    for name in p.methods:
+        _check_choice("pretrain.methods", name, valid)
+    _check(len(set(p.methods)) == len(p.methods), "config key 'pretrain.methods' repeats a name")
+    _check(p.seeds >= 1, f"config key 'pretrain.seeds' must be >= 1, got {p.seeds}")
     _check(
-        a.patience is None or a.patience >= 1,
-        f"config key 'acroa.patience' must be >= 1 or null, got {a.patience}",
+        p.evaluations >= 1, f"config key 'pretrain.evaluations' must be >= 1, got {p.evaluations}"
     )
-    g = c.grad
-    for name in ("starts", "steps", "seeds"):
-        value = getattr(g, name)
-        _check(value >= 1, f"config key 'grad.{name}' must be >= 1, got {value}")
-    _check(g.lr > 0, f"config key 'grad.lr' must be > 0, got {g.lr}")
+    for group, entries in (("budgets", p.budgets), ("options", p.options)):
+        for name in entries:
+            _check_choice(f"pretrain.{group}", name, valid)
+    for name, budget in p.budgets.items():
+        _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
+    for name, options in p.options.items():
+        try:
+            resolve_options(get_method(name), options)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
     _check(
         c.output.log_every >= 1,
         f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",

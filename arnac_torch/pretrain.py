@@ -8,21 +8,19 @@ disturbance, which the designer cannot know in advance — over the pretraining 
 J = mean over samples of ‖ε‖²/2. A whole batch of molecules is one batched rollout, and a
 diverging molecule gets J = +inf without touching the others.
 
-Two optimisers use the same objective: ACROA (:func:`pretrain_acroa`, the paper's method) and
-Adam with back-propagation through the rollout (:func:`pretrain_gradient`, the baseline).
+Every optimiser of :mod:`arnac_torch.optim` minimises the same objective (:func:`pretrain`):
+ACROA (the paper's method), CMA-ES, differential evolution, random search, and Adam with
+back-propagation through the rollout (the baseline the paper lacks).
 """
 
 from __future__ import annotations
 
-import math
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
-from . import acroa
+from . import optim
 from .controllers import AdaptiveRBF
 from .controllers.base import Gain
 from .rbfnn import RBFNN, WIDTH_FLOOR
@@ -136,159 +134,103 @@ class PretrainProblem:
                 f"molecules must be [B, {self.dimension}], got {tuple(molecules.shape)}"
             )
         if molecules.requires_grad and torch.is_grad_enabled():
-            return self.rollout_objective(self.network(molecules), differentiable=True)
+            return differentiable_objective(self, molecules)
         with torch.no_grad():
             return self.rollout_objective(self.network(molecules))
 
 
+class _Rollout(nn.Module):
+    """The objective as a module, so that :func:`torch.func.functional_call` can put the
+    molecules' own tensors in place of the network's parameters (gradients reach them)."""
+
+    def __init__(self, problem: PretrainProblem, rbf: RBFNN) -> None:
+        super().__init__()
+        self.problem = problem
+        self.controller = problem.gains.controller(rbf, differentiable=True)
+
+    def forward(self) -> Tensor:
+        run = simulate(
+            self.controller,
+            self.problem.rollout,
+            batch=self.controller.rbf.population,
+            record=False,
+        )
+        return run.objective
+
+
+def differentiable_objective(problem: PretrainProblem, molecules: Tensor) -> Tensor:
+    """J ``[B]`` with autograd back to ``molecules [B, D]`` (through the adaptive law too)."""
+    rbf = problem.network(molecules.detach())
+    widths, centres, weights = RBFNN.split_vector(
+        molecules.to(problem.dtype), problem.inputs, problem.hidden, problem.outputs
+    )
+    params = {
+        "controller.rbf.widths": widths,
+        "controller.rbf.centres": centres,
+        "controller.rbf.weights": weights,
+    }
+    return torch.func.functional_call(_Rollout(problem, rbf), params, ())
+
+
 @dataclass
 class PretrainResult:
-    """Best molecule of a pretraining method, with its cost (SPEC §6 side-by-side report)."""
+    """Best molecule of one optimiser run, with its cost and its convergence history."""
 
     method: str
+    seed: int
     x: Tensor  # [D]
     objective: float
     evaluations: int
-    seconds: float
-    history: list[float]  # best J so far, per ACROA iteration / per gradient step
+    seconds: float  # wall seconds of the run (lockstep runs share theirs equally)
+    history: dict[str, list[float]]  # "evaluations", "best", "seconds": one entry per population
+    backward_passes: int = 0
 
     def network(self, problem: PretrainProblem) -> RBFNN:
         return problem.network(self.x)
 
 
-Callback = Callable[[int, dict], object]  # (run index, optimiser status) -> stop?
-
-
-def _generators(seeds) -> list[torch.Generator]:
-    seeds = list(seeds)
-    if not seeds:
-        raise ValueError("need at least one seed")
-    return [torch.Generator().manual_seed(int(s)) for s in seeds]
-
-
-def pretrain_acroa(
+def pretrain(
     problem: PretrainProblem,
+    method: str,
     *,
-    seeds=(0,),
-    reac_num: int = 50,
-    iterations: int = 100,
-    callback: Callback | None = None,
+    seeds,
+    evaluations: int,
+    callbacks=None,
     **options,
 ) -> list[PretrainResult]:
-    """ARNAC's pretraining: ACROA over the paper's box (ReacNum = 50, 100 iterations).
+    """Minimise J over the box with an :mod:`arnac_torch.optim` method, one run per seed.
 
-    One independent run per seed; the runs advance in lockstep so that each round's products of
-    all runs are one batched rollout (:func:`arnac_torch.acroa.minimize_many`). ``seconds`` is
-    the wall time of all runs together, shared equally among them.
+    The runs advance in lockstep: each round, the populations of all seeds are one batched
+    rollout. ``evaluations`` is the budget per seed in objective rows (a forward + backward
+    pass over S gradient starts counts S). ``callbacks``: one per seed (or None), called with
+    the optimiser's status dict after every population.
     """
     lower, upper = problem.bounds()
-    generators = _generators(seeds)
-    callbacks = [
-        None if callback is None else (lambda status, i=i: callback(i, status))
-        for i in range(len(generators))
-    ]
-    start = time.perf_counter()
-    results = acroa.minimize_many(
+    seeds = [int(s) for s in seeds]
+    results = optim.minimize_many(
         problem,
         lower,
         upper,
-        generators=generators,
+        method=method,
+        evaluations=evaluations,
+        seeds=seeds,
         callbacks=callbacks,
-        reac_num=reac_num,
-        iterations=iterations,
         **options,
     )
-    seconds = (time.perf_counter() - start) / len(results)
     return [
         PretrainResult(
-            method="acroa",
+            method=method,
+            seed=r.seed,
             x=r.x,
             objective=r.fun,
             evaluations=r.evaluations,
-            seconds=seconds,
-            history=list(r.history_best),
+            seconds=r.seconds / len(results),
+            history={
+                "evaluations": list(r.history.evaluations),
+                "best": list(r.history.best),
+                "seconds": list(r.history.seconds),
+            },
+            backward_passes=r.backward_passes,
         )
         for r in results
-    ]
-
-
-def pretrain_gradient(
-    problem: PretrainProblem,
-    *,
-    seeds=(0,),
-    starts: int = 8,
-    steps: int = 50,
-    lr: float = 0.05,
-    callback: Callback | None = None,
-) -> list[PretrainResult]:
-    """The baseline the paper lacks: Adam on J by back-propagation through the rollout.
-
-    Per seed, ``starts`` molecules are drawn uniformly in the box like ACROA's initial
-    reactants. All starts of all seeds are one population network: J.sum() separates into
-    independent per-start gradients and Adam's moments are element-wise, so each start has its
-    own optimiser state (a shared step count and learning rate aside). After each step the
-    parameters are projected back onto the box. The adaptive law stays inside the graph
-    (``AdaptiveRBF(differentiable=True)``): the gradient accounts for how Ŵ(0) shapes the whole
-    adaptation. sgn has zero derivative almost everywhere; that is the law's true gradient and
-    it is kept. A run's result is the best *evaluated* molecule among its starts.
-    """
-    if starts < 1 or steps < 1:
-        raise ValueError(f"starts and steps must be >= 1, got starts={starts}, steps={steps}")
-    if not lr > 0:
-        raise ValueError(f"lr must be > 0, got {lr}")
-    generators = _generators(seeds)
-    runs = len(generators)
-    lower, upper = problem.bounds()
-    net = problem.network(torch.cat([problem.sample(starts, g) for g in generators]))
-    lo_parts = RBFNN.split_vector(lower, problem.inputs, problem.hidden, problem.outputs)
-    hi_parts = RBFNN.split_vector(upper, problem.inputs, problem.hidden, problem.outputs)
-    params = (net.widths, net.centres, net.weights)
-    optimiser = torch.optim.Adam(params, lr=lr)
-
-    best_j = [math.inf] * runs
-    best_x = [net.to_vector()[i * starts].detach().clone() for i in range(runs)]
-    histories: list[list[float]] = [[] for _ in range(runs)]
-    start = time.perf_counter()
-    for step in range(1, steps + 1):
-        optimiser.zero_grad(set_to_none=True)
-        objective = problem.rollout_objective(net, differentiable=True)
-        finite = torch.isfinite(objective)
-        if finite.any():
-            objective[finite].sum().backward()
-        for p in params:  # a diverged start has no usable gradient; it must not poison Adam
-            if p.grad is not None:
-                torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
-        values = objective.detach().view(runs, starts)
-        vectors = net.to_vector().detach().view(runs, starts, -1)
-        stop = False
-        for r in range(runs):  # best of the parameters evaluated, before this step moves them
-            i = int(torch.argmin(values[r]))
-            if values[r, i] < best_j[r]:
-                best_j[r], best_x[r] = float(values[r, i]), vectors[r, i].clone()
-            histories[r].append(best_j[r])
-            if callback is not None:
-                status = {
-                    "iteration": step,
-                    "best_objective": best_j[r],
-                    "median_objective": float(values[r].median()),
-                    "evaluations": step * starts,
-                }
-                stop = bool(callback(r, status)) or stop
-        optimiser.step()
-        with torch.no_grad():
-            for p, lo, hi in zip(params, lo_parts, hi_parts, strict=True):
-                p.copy_(torch.maximum(torch.minimum(p, hi), lo))
-        if stop:
-            break
-    seconds = (time.perf_counter() - start) / runs
-    return [
-        PretrainResult(
-            method="grad",
-            x=best_x[r],
-            objective=best_j[r],
-            evaluations=len(histories[r]) * starts,
-            seconds=seconds,
-            history=histories[r],
-        )
-        for r in range(runs)
     ]

@@ -274,6 +274,15 @@ def _initial(value, batch, dof, dtype, device, name) -> Tensor:
     return tensor.expand(batch, dof).clone()
 
 
+def _move(module: torch.nn.Module, dtype: torch.dtype, device) -> None:
+    """``module.to(dtype, device)`` unless it is there already (a no-op ``to`` would still
+    touch every parameter, which a :func:`torch.func.functional_call` swap must not see)."""
+    device = torch.device(device)
+    tensors = [*module.parameters(), *module.buffers()]
+    if any(t.dtype != dtype or t.device.type != device.type for t in tensors):
+        module.to(device=device, dtype=dtype)
+
+
 def simulate(
     controller: Controller,
     spec: RolloutSpec | None = None,
@@ -316,7 +325,7 @@ def simulate(
     robot, dof, steps = spec.robot, spec.robot.dof, spec.steps
     if isinstance(controller, Controller):
         controller.check_dof(dof)
-    controller.to(device=spec.device, dtype=spec.dtype)
+    _move(controller, spec.dtype, spec.device)
     times, inputs = time_series(spec)
     state = LoopState(
         q=_initial(spec.q0, batch, dof, spec.dtype, spec.device, "q0"),

@@ -26,13 +26,7 @@ from . import __version__
 from ._files import atomic_write_text
 from .config import Config, ConfigError, check_dof, load_config
 from .controllers import PD, ComputedTorque, Controller
-from .pretrain import (
-    AdaptiveGains,
-    PretrainProblem,
-    PretrainResult,
-    pretrain_acroa,
-    pretrain_gradient,
-)
+from .pretrain import AdaptiveGains, PretrainProblem, pretrain
 from .rbfnn import RBFNN
 from .reporting import TensorBoardLog, results_markdown, summary_table
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
@@ -41,9 +35,16 @@ from .simulation import Rollout, RolloutSpec, simulate
 from .trajectory import Trajectory, auto_trajectory, paper_trajectory
 
 INCOMPLETE_MARKER = "INCOMPLETE"
-#: Each method draws from its own seed range (nnbc uses seed + i), so that no optimiser's
-#: first candidate is, by construction, one of the nnbc networks it is compared with.
-SEED_OFFSETS = {"acroa": 1000, "grad": 2000}
+#: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
+#: candidate is, by construction, one of the nnbc networks it is compared with. Every method
+#: gets the same seeds (common random numbers: a fairer comparison of methods).
+OPTIMISER_SEED_OFFSET = 1000
+
+
+def controller_name(method: str) -> str:
+    """The deployed controller of a pretraining method: ``arnac`` for ACROA (the paper's
+    name), the method's own name otherwise (``grad``, ``cmaes``, ...)."""
+    return "arnac" if method == "acroa" else method
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
@@ -266,69 +267,56 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         deploy("nnbc", exp.controller("nnbc", exp.random_networks(seeds)), len(seeds), seeds)
     timings["baselines"] = time.perf_counter() - t0
 
-    def pretrain(method: str, runs: int, total_steps: int, optimise) -> None:
+    pc = config.pretrain
+    seeds = [config.seed + OPTIMISER_SEED_OFFSET + i for i in range(pc.seeds)]
+    for method in pc.methods:
         t = time.perf_counter()
-        seeds = [config.seed + SEED_OFFSETS[method] + i for i in range(runs)]
-        logs = [tb.pretrain_callback(method, i) if tb else None for i in range(runs)]
-        with progress.bar(total_steps * runs, f"pretrain {method} ({runs} runs)", "it") as bar:
+        budget = pc.budgets.get(method, pc.evaluations)
+        logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
+        with progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
+            done = [0] * len(seeds)
 
-            def report(run_index: int, status: dict) -> None:
+            def report(run_index: int, status: dict, done=done, logs=logs, bar=bar) -> None:
                 if logs[run_index]:
                     logs[run_index](status)
-                if bar is not None and status["iteration"] > 0:
-                    bar.update(1)
+                if bar is not None:
+                    bar.update(status["evaluations"] - done[run_index])
+                done[run_index] = status["evaluations"]
 
-            results: list[PretrainResult] = optimise(seeds, report)
+            callbacks = [lambda status, i=i: report(i, status) for i in range(len(seeds))]
+            results = pretrain(
+                exp.problem,
+                method,
+                seeds=seeds,
+                evaluations=budget,
+                callbacks=callbacks,
+                **pc.options.get(method, {}),
+            )
         # The checkpoint is chosen by pretraining J (what a designer knows), not by deployed RMSE.
-        best_index = min(range(runs), key=lambda i: results[i].objective)
-        best = results[best_index]
-        histories[method] = best.history
+        best = min(results, key=lambda r: r.objective)
+        histories[method] = [r.history for r in results]
         metrics["pretrain"][method] = {
             "best_objective": best.objective,
             "evaluations": sum(r.evaluations for r in results),
             "seconds": time.perf_counter() - t,
             "objective_per_seed": [r.objective for r in results],
             "evaluations_per_seed": [r.evaluations for r in results],
+            "backward_passes_per_seed": [r.backward_passes for r in results],
+            "budget_per_seed": budget,
             "seeds": seeds,
+            "best_seed": best.seed,
         }
-        name = "arnac" if method == "acroa" else "grad"
+        name = controller_name(method)
         population = exp.problem.network(torch.stack([r.x for r in results]))
-        deploy(name, exp.gains.controller(population), len(seeds), seeds)
+        deploy(name, exp.controller(name, population), len(seeds), seeds)
         metadata = {
             "method": method,
-            "seed": seeds[best_index],
+            "seed": best.seed,
             "objective": best.objective,
             "config": config.to_dict(),
         }
         best.network(exp.problem).save(run_dir / f"rbf_{name}.pt", metadata)
         timings[method] = time.perf_counter() - t
-
-    if config.acroa.enabled:
-        a = config.acroa
-        pretrain(
-            "acroa",
-            a.seeds,
-            a.iterations,
-            lambda seeds, cb: pretrain_acroa(
-                exp.problem,
-                seeds=seeds,
-                reac_num=a.reac_num,
-                iterations=a.iterations,
-                callback=cb,
-                init=a.init,
-                patience=a.patience,
-            ),
-        )
-    if config.grad.enabled:
-        gc = config.grad
-        pretrain(
-            "grad",
-            gc.seeds,
-            gc.steps,
-            lambda seeds, cb: pretrain_gradient(
-                exp.problem, seeds=seeds, starts=gc.starts, steps=gc.steps, lr=gc.lr, callback=cb
-            ),
-        )
 
     t = time.perf_counter()
     metrics["sim"] = {
@@ -362,9 +350,9 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "T": config.sim.T,
             "dt": config.sim.dt,
             "hidden": config.network.hidden,
-            "reac_num": config.acroa.reac_num,
-            "iterations": config.acroa.iterations,
-            "grad_steps": config.grad.steps,
+            "robot": exp.robot.name,
+            "methods": ",".join(config.pretrain.methods),
+            "evaluations": config.pretrain.evaluations,
         }
         tb.hparams(hparams, final)
         tb.close()

@@ -47,15 +47,12 @@ baselines:
   nnbc_seeds: 10
 
 pretrain:
-  horizon: 3.0       # s, on the design model (friction, no mass change, no disturbance)
-
-acroa:               # the paper: ReacNum = 50, 100 iterations
-  reac_num: 50
-  iterations: 100
-  seeds: 3
-
-grad:
-  starts: 8
-  steps: 50
-  lr: 0.05
-  seeds: 3
+  horizon: 3.0       # s, on the design model (friction, no payload change, no disturbance)
+  methods: [acroa, grad]
+  seeds: 3           # runs per method, seeds 1000, 1001, 1002
+  evaluations: 10000 # objective rows per run (ACROA's 100 iterations bind first: ~8 000)
+  budgets:
+    grad: 400        # 8 starts x 50 Adam steps (a forward + backward pass counts 8)
+  options:
+    acroa: {reac_num: 50, iterations: 100}   # the paper: ReacNum = 50, 100 iterations
+    grad: {starts: 8, lr: 0.05}

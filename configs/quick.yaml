@@ -8,13 +8,9 @@ baselines:
 
 pretrain:
   horizon: 0.5
-
-acroa:
-  reac_num: 10
-  iterations: 5
   seeds: 1
-
-grad:
-  starts: 4
-  steps: 3
-  seeds: 1
+  evaluations: 60
+  budgets: {grad: 12}
+  options:
+    acroa: {reac_num: 10, iterations: 5}
+    grad: {starts: 4}

@@ -10,8 +10,8 @@ generator=torch.Generator().manual_seed(s))`` with the same options. One excepti
 interface maps an objective value of -inf to +inf (diverged), ``arnac_torch.acroa`` keeps it.
 
 Options (defaults = the paper and SPEC §5): ``reac_num=50``, ``init="uniform"`` (or
-``"sobol"``), ``sigma=0.1``, ``chaos_c0=0.7``, ``patience=None``. The number of iterations is
-set by the evaluation budget: a population is 50..100 rows at ``reac_num=50`` (one or two
+``"sobol"``), ``sigma=0.1``, ``chaos_c0=0.7``, ``patience=None``, ``iterations=None``. Without
+``iterations`` the number of iterations is set by the evaluation budget: a population is 50..100 rows at ``reac_num=50`` (one or two
 products per reaction slot), and the last one may overshoot the budget by less than its size.
 """
 
@@ -33,18 +33,24 @@ class ACROA(Optimizer):
         "sigma": 0.1,
         "chaos_c0": 0.7,
         "patience": None,
+        "iterations": None,
     }
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         super().__init__(lower, upper, seed=seed, budget=budget, **options)
         # Every iteration evaluates >= reac_num >= 2 rows, so `budget` iterations can never be
-        # reached before the budget stops the loop: the budget alone ends a run.
+        # reached before the budget stops the loop: without ``iterations`` the budget alone ends
+        # a run. ``iterations`` (the paper's "100 iterations") stops it earlier, when it binds.
+        options = dict(self.options)
+        iterations = options.pop("iterations")
+        if iterations is not None and (isinstance(iterations, bool) or int(iterations) < 1):
+            raise ValueError(f"iterations must be an integer >= 1 or None, got {iterations!r}")
         self._run = _acroa._search(
             self.lower,
             self.upper,
-            iterations=max(1, budget),
+            iterations=max(1, budget) if iterations is None else int(iterations),
             generator=torch.Generator().manual_seed(self.seed),
-            **self.options,
+            **options,
         )
         self._request: Tensor | None = next(self._run)
 

@@ -6,21 +6,17 @@ seed: 0
 sim:
   T: 0.2
 
-pretrain:
-  horizon: 0.05
-
 baselines:
   nnbc_seeds: 2
 
-acroa:
-  reac_num: 4
-  iterations: 2
+pretrain:
+  horizon: 0.05
   seeds: 1
-
-grad:
-  starts: 2
-  steps: 1
-  seeds: 1
+  evaluations: 16
+  budgets: {grad: 2}
+  options:
+    acroa: {reac_num: 4, iterations: 2}
+    grad: {starts: 2}
 
 output:
   log_every: 10
