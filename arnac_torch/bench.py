@@ -8,7 +8,10 @@ controller (``AdaptiveRBF`` with a population RBFNN, r = 10, p = 10). Measures:
   closed loop (written below, checked against the torch path);
 * the median latency of one ``AdaptiveRBF.step`` on B = 1 (no_grad);
 * seconds and peak memory (max-RSS delta, ``resource.getrusage``) of one gradient-pretraining
-  step (``pretrain.pretrain_gradient``, B = 8 starts, 3-s design-model horizon);
+  step (24 starts, 3-s design-model horizon, forward + backward);
+* the same nnbc closed loop on other robots (``rollout_robot``): the two-link arm through its
+  URDF rigid-body model vs the closed form, and the Franka Panda (7 joints);
+* the seconds to compile a new configuration, cold (empty inductor cache) and warm;
 * the stage timings of ``configs/paper.yaml`` (skipped with ``--quick``).
 """
 
@@ -29,12 +32,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import _compiled
 from .controllers import AdaptiveRBF
-from .dynamics import Scenario, TwoLinkArm
 from .rbfnn import RBFNN
-from .simulation import PAPER_Q0, simulate
-from .trajectory import paper_trajectory
+from .robots import TwoLinkArm, load_robot
+from .scenario import Scenario
+from .simulation import PAPER_Q0, RolloutSpec, simulate
+from .trajectory import auto_trajectory, paper_trajectory
 
 DT = 1e-3
 
@@ -46,7 +49,7 @@ def numpy_rollout(centres, widths, weights, steps, *, arm=None, scenario=None, f
     arm = arm or TwoLinkArm()
     sc = scenario or Scenario()
     lam, kgain, rate, robust = np.array([10.0, 5.0]), np.array([55.0, 40.0]), 20.0, 1.0
-    visc, coul = np.array(arm.viscous), np.array(arm.coulomb)
+    visc, coul = np.array(arm.viscous_coefficients), np.array(arm.coulomb_coefficients)
     traj = paper_trajectory()
     amp, freq, phase = (np.array(v) for v in (traj.amplitude, traj.frequency, traj.phase))
     den = 2 * np.maximum(np.abs(widths), floor) ** 2
@@ -89,10 +92,8 @@ def numpy_rollout(centres, widths, weights, steps, *, arm=None, scenario=None, f
         phi = np.exp(-((x - centres) ** 2).sum(1) / den)
         tau = phi @ w + kgain * delta + robust * np.sign(delta)
         w = w + (DT * rate) * np.outer(phi, delta)
-        m2 = (
-            sc.m2_after
-            if (sc.mass_change_time is not None and t >= sc.mass_change_time - tol)
-            else arm.m2
+        m2 = arm.m2 + (
+            sc.payload_mass if (sc.payload_time is not None and t >= sc.payload_time - tol) else 0.0
         )
         on = sc.disturbance_time is not None and t >= sc.disturbance_time - tol
         u0, u1, u2 = dist(t, on), dist(t + DT / 2, on), dist(t + DT, on)
@@ -111,13 +112,58 @@ def _population(batch, seed=0):
     return RBFNN.random(population=batch, generator=torch.Generator().manual_seed(seed))
 
 
-def _rate(batch, T, compile):
-    ctrl = AdaptiveRBF(_population(batch))
+def _rate(batch, T, compile, spec: RolloutSpec | None = None, warm: bool = True):
+    """molecule-steps/s of the nnbc closed loop (``spec``: default the paper's), after a short
+    warm-up rollout that pays the compile of this batch size."""
+    spec = spec or RolloutSpec()
+    dof = spec.robot.dof
+    net = RBFNN.random(
+        inputs=5 * dof, outputs=dof, population=batch, generator=torch.Generator().manual_seed(0)
+    )
+    ctrl = AdaptiveRBF(
+        net, lam=5.0 if dof != 2 else (10.0, 5.0), k=20.0 if dof != 2 else (55.0, 40.0)
+    )
     with torch.no_grad():
+        if warm and compile:
+            simulate(ctrl, spec, T=0.02, batch=batch, record=False, compile=compile)
         start = time.perf_counter()
-        simulate(ctrl, T=T, batch=batch, record=False, compile=compile)
+        simulate(ctrl, spec, T=T, batch=batch, record=False, compile=compile)
         elapsed = time.perf_counter() - start
     return batch * round(T / DT) / elapsed
+
+
+def panda_spec() -> RolloutSpec:
+    """Panda (example-robot-data, chain to panda_link8) on its auto trajectory."""
+    robot = load_robot("panda", "panda_link8")
+    trajectory = auto_trajectory(robot.joint_limits, amplitude=0.25, frequencies=(0.5, 1.0))
+    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0] + 0.1
+    return RolloutSpec(
+        robot=robot,
+        trajectory=trajectory,
+        q0=q0,
+        scenario=Scenario(disturbance_amplitude=2.0),
+    )
+
+
+def compile_seconds() -> dict[str, float]:
+    """Seconds of the first compiled two_link nnbc rollout (B = 2) in a fresh process: "cold"
+    with an empty inductor cache, "warm" with the cache the cold run left on disk."""
+    code = (
+        "import time, torch; t = time.perf_counter(); "
+        "from arnac_torch.bench import _rate; _rate(2, 0.004, True, warm=False); "
+        "print(time.perf_counter() - t)"
+    )
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache}
+        for name in ("cold", "warm"):
+            proc = subprocess.run(
+                [sys.executable, "-c", code], capture_output=True, text=True, env=env
+            )
+            out[name] = (
+                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None
+            )
+    return out
 
 
 def check_numpy(n=3, T=0.5):
@@ -169,29 +215,34 @@ def controller_step_us(repeats=3000):
     return statistics.median(times) / 1e3
 
 
-def grad_step(steps: int = 3):
-    """Seconds per gradient-pretraining step (8 starts, 3-s horizon) and the peak-RSS growth
-    over the warm-up and timed steps (MB; compile included, so an upper bound).
+def grad_step(starts: int = 24, repeats: int = 2):
+    """Seconds per step of the gradient baseline: J of ``starts`` molecules on the 3-s design
+    horizon (3000 control periods) forward, and its backward pass (the paper config's
+    3 seeds x 8 starts), after one warm-up step that pays the compile; and the peak-RSS growth
+    (MB, compile included, so an upper bound)."""
+    from .pretrain import PretrainProblem
 
-    A one-step warm-up run first pays the compile of the differentiable step (cached after).
-    Call it before the big rollouts, so that their memory does not hide this peak.
-    """
-    from .pretrain import PretrainProblem, pretrain_gradient
-
-    problem = PretrainProblem(horizon=3.0)
+    problem = PretrainProblem()
+    X = problem.sample(starts, torch.Generator().manual_seed(0))
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    def step():
+        x = X.clone().requires_grad_(True)
+        problem(x).sum().backward()
+
     start = time.perf_counter()
-    pretrain_gradient(problem, seeds=(0,), starts=8, steps=1)
+    step()
     warmup = time.perf_counter() - start
     start = time.perf_counter()
-    pretrain_gradient(problem, seeds=(0,), starts=8, steps=steps)
-    seconds = (time.perf_counter() - start) / steps
+    for _ in range(repeats):
+        step()
+    seconds = (time.perf_counter() - start) / repeats
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
         "seconds": seconds,
         "peak_memory_mb": (rss - rss0) / 1024,
         "warmup_seconds": warmup,
-        "how": f"pretrain_gradient(starts=8, steps={steps}) after a 1-step warm-up",
+        "how": f"{starts} starts x 3000 steps, forward + backward, after a warm-up step",
     }
 
 
@@ -217,20 +268,21 @@ def paper_config():
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m arnac_torch.bench",
+        description="Benchmark of the batched closed loop against a per-robot NumPy loop.",
+    )
     parser.add_argument("--quick", action="store_true", help="skip the paper-config timing")
     parser.add_argument("--json", help="also write the results to this JSON file")
     args = parser.parse_args(argv)
     torch.set_default_dtype(torch.float64)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, float64, dt = 1 ms")
 
-    start = time.perf_counter()
-    _compiled.native_kernel(torch.float64)
-    with torch.no_grad():
-        simulate(AdaptiveRBF(_population(2)), T=0.02, batch=2, record=False, compile=True)
-    compile_s = time.perf_counter() - start
-    cached = "(C build + load; ~0 when already in the on-disk cache)"
-    print(f"fast-path compile/load seconds: {compile_s:.2f} {cached}")
+    compile_s = compile_seconds()
+    print(
+        "compile of a new configuration (fresh process, two_link nnbc): "
+        f"cold {compile_s['cold']} s, warm (on-disk cache) {compile_s['warm']} s"
+    )
 
     grad = grad_step()  # first: the rollouts below would mask its memory peak
     devs = check_numpy()
@@ -256,6 +308,20 @@ def main(argv=None) -> int:
         )
         print(f"{batch:>6} {'fast':>7} {rate:>17.3e} {np_rate:>11.3e} {rate / np_rate:>8.1f}")
 
+    robot_rows = []
+    specs = {"two_link (closed form)": RolloutSpec()}
+    specs["two_link (URDF, rigid body)"] = RolloutSpec(robot=load_robot("two_link"))
+    try:
+        specs["panda"] = panda_spec()
+    except ValueError as exc:  # example-robot-data missing
+        print(f"panda: not available ({exc})")
+    print(f"\n{'robot':>28} {'B':>5} {'molecule-steps/s':>17}")
+    for name, spec in specs.items():
+        for batch in (50, 500):
+            rate = _rate(batch, 0.1 if "panda" in name else 0.5, True, spec)
+            robot_rows.append({"robot": name, "batch": batch, "molecule_steps_per_s": rate})
+            print(f"{name:>28} {batch:>5} {rate:>17.3e}")
+
     step_us = controller_step_us()
     print(f"\ncontroller step (AdaptiveRBF.step, B=1, no_grad): median {step_us:.1f} us")
     print(
@@ -278,6 +344,7 @@ def main(argv=None) -> int:
             "numpy_check_max_dev": devs,
             "eager_b50_molecule_steps_per_s": eager50,
             "rollout": rows,
+            "rollout_robot": robot_rows,
             "controller_step_us": {"median": step_us},
             "grad_step": {k: grad[k] for k in ("seconds", "peak_memory_mb")},
             "paper_config_seconds": paper,

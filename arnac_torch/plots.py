@@ -171,26 +171,28 @@ def _figure_legend(fig: Figure, axes, events: Events = ()) -> None:
         )
 
 
-def _note(ax: Axes, text: str, y: float = 0.97, va: str = "top") -> None:
+def _note(ax: Axes, text: str, y: float = 0.97, va: str = "top", right: bool = False) -> None:
     ax.text(
-        0.01,
+        0.99 if right else 0.01,
         y,
         text,
         transform=ax.transAxes,
-        ha="left",
+        ha="right" if right else "left",
         va=va,
         fontsize="x-small",
-        bbox={"boxstyle": "round", "facecolor": "white", "edgecolor": "0.7", "alpha": 0.9},
+        bbox={"boxstyle": "round", "facecolor": "white", "edgecolor": "0.7", "alpha": 0.85},
         zorder=10,
     )
 
 
 def _robust_ylim(ax: Axes, times: np.ndarray, values: np.ndarray, unit: str) -> bool:
     """Limit the y axis to the bulk of ``values [S]`` when a few samples (typically the
-    spike at t = 0) would flatten the rest; the clipped extremes are written into the axes.
+    spike at t = 0) would stretch it; the clipped extremes are written into the axes.
 
-    The bulk is the 1st–99th percentile range, padded by 25 %; the axis is clipped only when
-    the full range is more than 1.5 times that. Returns whether it clipped.
+    The bulk is the 1st–99th percentile range padded by 25 % on each side; the axis is clipped
+    to it when a sample lies more than 10 % of that padded range beyond it. The note sits at
+    the top right, inside the padding and away from a spike at t = 0. Returns whether it
+    clipped.
     """
     finite = np.isfinite(values)
     if finite.sum() < 20:
@@ -201,8 +203,9 @@ def _robust_ylim(ax: Axes, times: np.ndarray, values: np.ndarray, unit: str) -> 
     if span <= 0:
         span = max(abs(hi), 1e-12)
     bottom, top = lo - 0.25 * span, hi + 0.25 * span
+    slack = 0.1 * (top - bottom)
     full_lo, full_hi = data.min(), data.max()
-    if full_hi - full_lo <= 1.5 * (top - bottom):
+    if full_lo >= bottom - slack and full_hi <= top + slack:
         return False
     ax.set_ylim(bottom, top)
     t = times[finite]
@@ -211,7 +214,7 @@ def _robust_ylim(ax: Axes, times: np.ndarray, values: np.ndarray, unit: str) -> 
         notes.append(f"min {full_lo:.3g} {unit} at t = {t[np.argmin(data)]:.3g} s")
     if full_hi > top:
         notes.append(f"max {full_hi:.3g} {unit} at t = {t[np.argmax(data)]:.3g} s")
-    _note(ax, "axis clipped; off scale: " + ", ".join(notes))
+    _note(ax, "axis clipped; off scale: " + ", ".join(notes), right=True)
     return True
 
 
@@ -437,12 +440,14 @@ def _running_rmse(error: np.ndarray) -> np.ndarray:
     return np.sqrt(np.cumsum(error**2, axis=1) / count[None, :, None])
 
 
-def _narrow_note(widths: list[float], info: _Seeds, unit: str, what: str) -> str:
+def _narrow_note(widths: dict[int, float], info: _Seeds, unit: str, what: str) -> str:
+    """A suptitle line for the joints whose seed range was too narrow to draw."""
     if not widths:
         return ""
+    joints = ", ".join(str(j + 1) for j in widths)
     return (
-        f"\n{what} of the {info.batch} seeds differ by at most {max(widths):.2g} {unit}: "
-        "their range is too narrow to draw"
+        f"\n{what} of the {info.batch} seeds differ by at most {max(widths.values()):.2g} "
+        f"{unit} at joint{'s' if len(widths) > 1 else ''} {joints}: a range too narrow to draw"
     )
 
 
@@ -465,7 +470,7 @@ def _tracking_figure(
     fig = _new_figure(*_grid_size(n, 2))
     cells = _joint_grid(fig, n, 2)
     shown = info.shown_label()
-    narrow = []
+    narrow: dict[int, float] = {}
     for j, (ax_q, ax_e) in enumerate(cells):
         joint = _joint_name(j, joint_names)
         ax_q.plot(
@@ -477,7 +482,7 @@ def _tracking_figure(
 
         width = _spread(ax_e, times, errors[:, :, j], ERROR_COLOR, f"ε: {info.spread_label()}")
         if width is not None:
-            narrow.append(width)
+            narrow[j] = width
         ax_e.plot(
             times,
             errors[b, :, j],
@@ -517,7 +522,7 @@ def _torque_rmse_figure(
     fig = _new_figure(*_grid_size(n, 2))
     cells = _joint_grid(fig, n, 2)
     shown = info.shown_label()
-    narrow = []
+    narrow: dict[int, float] = {}
     for j, (ax_tau, ax_rmse) in enumerate(cells):
         joint = _joint_name(j, joint_names)
         ax_tau.plot(
@@ -529,7 +534,7 @@ def _torque_rmse_figure(
             ax_rmse, times, running[:, :, j], ERROR_COLOR, f"RMSE: {info.spread_label()}"
         )
         if width is not None:
-            narrow.append(width)
+            narrow[j] = width
         ax_rmse.plot(
             times, running[b, :, j], color=ERROR_COLOR, linewidth=1.4, label=f"running RMSE{shown}"
         )
@@ -663,9 +668,9 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
     n = values.shape[1]
     positive = values[np.isfinite(values) & (values > 0)]
     log = positive.size > 0 and positive.max() / positive.min() > 100.0
-    annotate = len(names) * n <= 12
+    annotate = len(names) * n <= 16  # value labels only while the bars are wide enough
 
-    fig = _new_figure(min(18.0, max(7.0, 0.42 * len(names) * n + 3.0)), 5.0)
+    fig = _new_figure(min(18.0, max(7.0, 0.75 * len(names) * n + 2.5)), 5.4)
     ax = fig.subplots()
     width = 0.8 / len(names)
     x = np.arange(n)
@@ -735,7 +740,7 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
     else:
         ax.set_ylim(0.0, (positive.max() if positive.size else 1.0) * 1.3)
     ax.grid(axis="y", alpha=0.3, which="both" if log else "major")
-    ax.legend(fontsize="small", ncol=min(len(names), 3))
+    _figure_legend(fig, [ax])
     ax.set_title(
         "Tracking RMSE per joint and controller"
         + (" (log scale)" if log else "")
