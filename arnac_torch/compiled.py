@@ -14,9 +14,10 @@ edit recompile instead of reusing a stale graph.
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask), and
   ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call).
-* One graph per (controller and robot structure, batch size, chunk, dtype, device, grad mode,
-  record); inductor caches kernels on disk, so another process compiles the same
-  configuration in a few seconds.
+* One graph per (controller and robot structure, chunk, dtype, device, grad mode, record) for
+  every batch size >= 2 (the batch dimension is marked dynamic: ACROA's populations change size
+  each iteration), and one for B = 1; inductor caches kernels on disk, so another process
+  compiles the same configuration in a few seconds.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -58,7 +59,7 @@ def _compiled():
         config.cache_size_limit = max(config.cache_size_limit, 64)
         config.accumulated_cache_size_limit = max(config.accumulated_cache_size_limit, 512)
         _compiled_run_steps = torch.compile(
-            run_steps, fullgraph=True, dynamic=False, options=INDUCTOR_OPTIONS
+            run_steps, fullgraph=True, dynamic=None, options=INDUCTOR_OPTIONS
         )
     return _compiled_run_steps
 
@@ -81,7 +82,7 @@ def _key(controller, spec, batch, record, grad) -> tuple:
         getattr(robot, "name", None),
         robot.dof,
         spec.integrator,
-        batch,
+        batch == 1,
         record,
         grad,
         spec.dtype,
@@ -108,19 +109,49 @@ class Runner:
     backend: str
     chunk: int
     key: tuple | None = None
+    calls: int = 0
 
     def __call__(self, *args):
         if self.backend == "eager":
             return run_steps(*args)
+        if self.calls:  # compiled already: the guards accept any batch size >= 2
+            self.calls += 1
+            return _compiled()(*args)
+        mark_batch_dynamic(args[0], args[6])
         try:
-            out = _compiled()(*args)
+            # A population network's parameters carry the batch dimension too; dynamo would
+            # otherwise keep every parameter's shape static.
+            with torch._dynamo.config.patch(force_parameter_static_shapes=False):
+                out = _compiled()(*args)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
             _warn_once(self.key, reason)
             self.backend = "eager"
             return run_steps(*args)
         _seen.add(self.key)
+        self.calls = 1
         return out
+
+
+def mark_batch_dynamic(controller, state) -> None:
+    """One graph for every batch size: mark the batch dimension of the carried state and of
+    the controller's per-robot tensors (a population network ``[B, ...]``) as dynamic.
+
+    ACROA's populations change size every iteration; without this each size would compile
+    anew. ``maybe_mark_dynamic`` lets dynamo specialise where the maths needs a fixed size.
+    """
+    batch = state.q.shape[0]
+    if batch < 2:  # size-1 dimensions are always specialised
+        return
+    tensors = [state.q, state.qd, state.alive, state.diverged_at, state.squared_error]
+    tensors += list(state.controller)
+    tensors += [
+        t
+        for t in (*controller.parameters(), *controller.buffers())
+        if t.dim() >= 2 and t.shape[0] == batch
+    ]
+    for t in tensors:
+        torch._dynamo.maybe_mark_dynamic(t, 0)
 
 
 def _compiler_missing(device) -> str | None:
