@@ -305,7 +305,23 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     data.setdefault("name", path.stem)
     for item in overrides:
         apply_override(data, item)
-    return from_dict(data)
+    robot = data.get("robot")
+    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str):
+        robot["urdf"] = _resolve_urdf(robot["urdf"], path.parent)
+    config = from_dict(data)
+    from .experiment import check  # the checks against the robot itself
+
+    check(config)
+    return config
+
+
+def _resolve_urdf(source: str, folder: Path) -> str:
+    """A relative ``.urdf`` path is relative to the config's folder (written back absolute, so
+    the resolved config.yaml of a run stands on its own); builtin names stay as they are."""
+    candidate = Path(source).expanduser()
+    if candidate.suffix.lower() != ".urdf" or candidate.is_absolute():
+        return source
+    return str((folder / candidate).resolve())
 
 
 def apply_override(data: dict[str, Any], item: str) -> None:

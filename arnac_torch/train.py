@@ -24,164 +24,16 @@ import yaml
 
 from . import __version__
 from ._files import atomic_write_text
-from .config import Config, ConfigError, check_dof, load_config
-from .controllers import PD, ComputedTorque, Controller
-from .pretrain import AdaptiveGains, PretrainProblem, pretrain
-from .rbfnn import RBFNN
+from .config import Config, ConfigError, load_config
+from .controllers import Controller
+from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
+from .pretrain import pretrain
 from .reporting import TensorBoardLog, results_markdown, summary_table
-from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
-from .scenario import Scenario
-from .simulation import Rollout, RolloutSpec, simulate
-from .trajectory import Trajectory, auto_trajectory, paper_trajectory
+from .simulation import Rollout
 
 INCOMPLETE_MARKER = "INCOMPLETE"
-#: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
-#: candidate is, by construction, one of the nnbc networks it is compared with. Every method
-#: gets the same seeds (common random numbers: a fairer comparison of methods).
-OPTIMISER_SEED_OFFSET = 1000
-
-
-def controller_name(method: str) -> str:
-    """The deployed controller of a pretraining method: ``arnac`` for ACROA (the paper's
-    name), the method's own name otherwise (``grad``, ``cmaes``, ...)."""
-    return "arnac" if method == "acroa" else method
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-
-
-class Experiment:
-    """The objects a config describes, built once: robot, scenario, trajectory, rollouts."""
-
-    def __init__(self, config: Config) -> None:
-        self.config = config
-        self.dtype = getattr(torch, config.dtype)
-        self.device = config.device
-        self.robot = build_robot(config, self.dtype, self.device)
-        self.trajectory = build_trajectory(config, self.robot)
-        s = config.scenario
-        self.scenario = Scenario(
-            friction=s.friction,
-            payload_time=s.payload_time,
-            payload_mass=s.payload_mass,
-            disturbance_time=s.disturbance_time,
-            disturbance_amplitude=s.disturbance_amplitude,
-            disturbance_frequency=s.disturbance_frequency,
-        )
-        sim = config.sim
-        #: the full scenario every controller is deployed on
-        self.spec = RolloutSpec(
-            robot=self.robot,
-            scenario=self.scenario,
-            trajectory=self.trajectory,
-            T=sim.T,
-            dt=sim.dt,
-            integrator=sim.integrator,
-            q0=initial_position(config, self.trajectory, self.robot.dof),
-            divergence_limit=sim.divergence_limit,
-            dtype=self.dtype,
-            device=self.device,
-        )
-        g = config.gains
-        self.gains = AdaptiveGains(g.lam, g.k, g.adaptation_rate, g.k_sigma, g.k_u)
-        n = config.network
-        self.problem = PretrainProblem(
-            rollout=self.spec.replace(
-                scenario=Scenario.design_model(friction=s.friction), T=config.pretrain.horizon
-            ),
-            gains=self.gains,
-            hidden=n.hidden,
-            width_floor=n.width_floor,
-            width_range=n.width_range,
-            centre_range=n.centre_range,
-            weight_range=n.weight_range,
-        )
-
-    def deploy(self, controller: Controller, batch: int, progress=None) -> Rollout:
-        """Run a controller on the full scenario, recording everything."""
-        with torch.no_grad():
-            return simulate(controller, self.spec, batch=batch, progress=progress)
-
-    def random_networks(self, seeds: list[int]) -> RBFNN:
-        """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
-        draws = [self.problem.sample(1, torch.Generator().manual_seed(s)) for s in seeds]
-        return self.problem.network(torch.cat(draws))
-
-    def controller(self, name: str, network: RBFNN | None = None) -> Controller:
-        """A deployed controller with the config's gains (``network`` for the adaptive ones)."""
-        g = self.config.gains
-        if name == "ctc":  # the nominal model: no friction, no payload, no disturbance
-            return ComputedTorque(g.kc, g.kt, model=self.robot.without_friction())
-        if name == "pd":
-            return PD(g.kp, g.kd)
-        return self.gains.controller(network)
-
-
-def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:
-    """The plant of ``config.robot`` (the closed-form arm for two_link unless asked otherwise)."""
-    r = config.robot
-    payload_link = config.scenario.payload_link
-    if r.urdf == "two_link" and r.dynamics == "auto":
-        gx, gy, gz = r.gravity
-        if gx or gy or gz >= 0:
-            raise ConfigError(
-                "config key 'robot.gravity': the closed-form two_link model needs gravity along "
-                "-z (set robot.dynamics: rigid_body for another direction)"
-            )
-        if payload_link not in (None, TwoLinkArm.payload_link):
-            raise ConfigError(
-                f"config key 'scenario.payload_link': the closed-form two_link model carries a "
-                f"payload at 'tip' only, got {payload_link!r} (set robot.dynamics: rigid_body)"
-            )
-        robot: RobotModel = TwoLinkArm(g=-gz)
-    else:
-        try:
-            robot = load_robot(
-                r.urdf,
-                r.end_link,
-                gravity=r.gravity,
-                dtype=dtype,
-                device=device,
-                payload_link=payload_link,
-            )
-        except RobotError as exc:
-            raise ConfigError(str(exc)) from None
-    if r.viscous is not None or r.coulomb is not None:
-        robot = robot.with_friction(r.viscous, r.coulomb)
-    check_dof(config, robot.dof, robot.name)
-    return robot
-
-
-def build_trajectory(config: Config, robot: RobotModel) -> Trajectory:
-    t = config.trajectory
-    kind = t.kind or ("paper" if isinstance(robot, TwoLinkArm) else "auto")
-    if kind == "paper":
-        if robot.dof != 2:
-            raise ConfigError(
-                f"config key 'trajectory.kind': the paper trajectory is for 2 joints, robot "
-                f"{robot.name!r} has {robot.dof} (use auto)"
-            )
-        return paper_trajectory()
-    return auto_trajectory(
-        robot.joint_limits,
-        getattr(robot, "velocity_limits", None),
-        amplitude=t.amplitude,
-        frequencies=t.frequencies,
-        margin=t.margin,
-    )
-
-
-def initial_position(config: Config, trajectory: Trajectory, dof: int) -> tuple[float, ...]:
-    """q(0): ``robot.q0``, or q_d(0) + ``trajectory.q0_offset`` (default +0.3, −0.3, … as the
-    paper's q(0) − q_d(0))."""
-    if config.robot.q0 is not None:
-        return config.robot.q0
-    offset = config.trajectory.q0_offset
-    if offset is None:
-        offset = tuple(0.3 if i % 2 == 0 else -0.3 for i in range(dof))
-    elif not isinstance(offset, tuple):
-        offset = (offset,) * dof
-    q_d0 = trajectory(torch.zeros((), dtype=torch.float64))[0]
-    return tuple(float(v) for v in q_d0 + torch.tensor(offset, dtype=torch.float64))
 
 
 def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict[str, Any]:
@@ -403,10 +255,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--set",
         dest="overrides",
-        action="append",
+        action="extend",
+        nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="override a config value, e.g. acroa.iterations=10",
+        help="override config values, e.g. --set sim.T=2 pretrain.seeds=1 (repeatable)",
     )
     parser.add_argument(
         "--overwrite",

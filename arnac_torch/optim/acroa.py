@@ -10,9 +10,11 @@ generator=torch.Generator().manual_seed(s))`` with the same options. One excepti
 interface maps an objective value of -inf to +inf (diverged), ``arnac_torch.acroa`` keeps it.
 
 Options (defaults = the paper and SPEC §5): ``reac_num=50``, ``init="uniform"`` (or
-``"sobol"``), ``sigma=0.1``, ``chaos_c0=0.7``, ``patience=None``, ``iterations=None``. Without
-``iterations`` the number of iterations is set by the evaluation budget: a population is 50..100 rows at ``reac_num=50`` (one or two
-products per reaction slot), and the last one may overshoot the budget by less than its size.
+``"sobol"``), ``sigma=0.1``, ``chaos_c0=0.7``, ``patience=None``, ``iterations=None``.
+Without ``iterations`` the number of iterations is set by the evaluation budget: a population
+is 50..100 rows at ``reac_num=50`` (one or two products per reaction slot), and the last one
+may overshoot the budget by less than its size; with it, the run also stops after that many
+iterations (the paper: 100).
 """
 
 from __future__ import annotations
