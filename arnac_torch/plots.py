@@ -21,6 +21,7 @@ time are not drawn.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import string
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -271,11 +273,9 @@ class _Seeds:
         """For a title: what is drawn, e.g. 'seed 1001 shown (its checkpoint was saved)'."""
         if self.batch == 1:
             return self.label(0)
-        note = (
-            f"{self.label(self.shown)} of {_seed_span(self.seeds)}"
-            if self.seeds
-            else (self.label(self.shown))
-        )
+        note = self.label(self.shown)
+        if self.seeds:
+            note += f" of {_seed_span(self.seeds)}"
         note += " shown"
         if self.saved is not None:
             saved = self.label(self.saved)
@@ -337,7 +337,12 @@ def _status(rollout: Rollout, info: _Seeds) -> str:
 
 
 def _joint_name(j: int, joint_names: Sequence[str] | None) -> str:
-    return f"joint {j + 1}" + (f" ({joint_names[j]})" if joint_names else "")
+    """'joint 3 (panda_joint3)'; the name is left out when it only repeats the number."""
+    if not joint_names:
+        return f"joint {j + 1}"
+    plain = re.sub(r"[\s_\-]", "", str(joint_names[j])).lower()
+    same = plain in (f"joint{j + 1}", str(j + 1))
+    return f"joint {j + 1}" + ("" if same else f" ({joint_names[j]})")
 
 
 def _check_rollout(name: str, rollout: Rollout) -> int:
@@ -603,11 +608,12 @@ def _approximation_figure(
         stacked = np.concatenate([approx[m][:, j] for m in names])
         clipped = _robust_ylim(ax, np.tile(times, len(names)), stacked, "N·m")
         rms_text = ", ".join(f"{_display(m)} {rms[m][j]:.3g}" for m in names)
-        _note(
+        _note(  # top right, away from the transient at t = 0 (bottom right under a clip note)
             ax,
             f"RMS [N·m]: {rms_text}",
             y=0.03 if clipped else 0.97,
             va="bottom" if clipped else "top",
+            right=True,
         )
     fig.suptitle(r"Approximation error $y(\vartheta) - \hat{y}$ of the RBF network (eqs. 12, 19)")
     _figure_legend(fig, cells, events)
@@ -615,12 +621,12 @@ def _approximation_figure(
 
 
 def _rmse_entries(
-    rollouts: Mapping[str, Rollout], rmse_table: Mapping[str, Mapping] | None
+    rollouts: Mapping[str, Rollout], rmse_table: Mapping[str, Mapping] | None, joints: int | None
 ) -> dict[str, tuple[np.ndarray, np.ndarray | None, int | None]]:
     """{name: (rmse [n] (inf: diverged), sample std [n] or None, seed count or None)}."""
     entries: dict[str, tuple[np.ndarray, np.ndarray | None, int | None]] = {}
     if rmse_table is not None:
-        n = None
+        n = joints
         for row in rmse_table.values():
             if row.get("rmse") is not None:
                 n = len(row["rmse"])
@@ -636,7 +642,7 @@ def _rmse_entries(
                     f"rmse_table[{name!r}]['rmse'] has {value.size} entries, another row {n}"
                 )
             std = row.get("rmse_std")
-            std = None if std is None else _np(std).reshape(-1)
+            std = None if std is None else _np([np.nan if v is None else v for v in std])
             per_seed = row.get("rmse_per_seed")
             seeds = row.get("seeds")
             if per_seed is not None:
@@ -766,7 +772,21 @@ class _Curve:
     seed: int | None
 
 
+def _as_record(value: Any) -> Any:
+    """A history record as a mapping: a Mapping as is, an object with ``best`` or
+    ``objective`` attributes (e.g. :class:`arnac_torch.optim.base.History`) by its fields."""
+    if isinstance(value, Mapping):
+        return value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    if hasattr(value, "best") or hasattr(value, "objective"):
+        keys = ("best", "objective", "evaluations", "seconds", "seed")
+        return {k: getattr(value, k) for k in keys if getattr(value, k, None) is not None}
+    return value
+
+
 def _curve(value: Any, where: str) -> _Curve:
+    value = _as_record(value)
     if isinstance(value, Mapping):
         key = "best" if "best" in value else "objective"
         if key not in value:
@@ -799,7 +819,12 @@ def _best_so_far(y: np.ndarray) -> np.ndarray:
 
 def _curves(method: str, value: Any) -> list[_Curve]:
     """A method's history: one seed (a sequence of J or a mapping) or a list of mappings."""
-    if isinstance(value, Sequence) and value and all(isinstance(v, Mapping) for v in value):
+    value = _as_record(value)
+    if (
+        isinstance(value, Sequence)
+        and value
+        and all(isinstance(_as_record(v), Mapping) for v in value)
+    ):
         curves = [_curve(v, f"[{method!r}][{i}]") for i, v in enumerate(value)]
     else:
         curves = [_curve(value, f"[{method!r}]")]
@@ -839,6 +864,16 @@ def _method_seeds(method: str, curves, seeds, saved_seed) -> tuple[list[str], in
     return [f"seed {v}" for v in values], saved
 
 
+def _minor_log_labels(every: bool, digits: int) -> ticker.Formatter:
+    """Plain labels for the minor ticks of a log axis: all of them, or only 2·10^k and 5·10^k."""
+
+    def label(value: float, _pos) -> str:
+        mantissa = round(value / 10 ** math.floor(math.log10(value)), 6)
+        return f"{value:.{digits}g}" if every or mantissa in (2.0, 5.0) else ""
+
+    return ticker.FuncFormatter(label)
+
+
 def _pretrain_figure(history: Mapping[str, Any], seeds, saved_seed) -> Figure | None:
     series = {m: _curves(m, v) for m, v in history.items()}
     series = {m: c for m, c in series.items() if c}
@@ -874,7 +909,14 @@ def _pretrain_figure(history: Mapping[str, Any], seeds, saved_seed) -> Figure | 
                 mean = np.where(complete, np.nanmean(values, 0), np.nan)
                 lo, hi = np.nanmin(values, 0), np.nanmax(values, 0)
             ax.plot(
-                grid, mean, color=color, linewidth=1.8, drawstyle="steps-post", label=main_label
+                grid,
+                mean,
+                color=color,
+                linewidth=1.8,
+                drawstyle="steps-post",
+                marker="o",  # a record is visible even alone (one Adam step)
+                markersize=3,
+                label=main_label,
             )
             if len(curves) > 1:
                 ax.fill_between(grid, lo, hi, color=color, alpha=0.2, linewidth=0, step="post")
@@ -899,6 +941,13 @@ def _pretrain_figure(history: Mapping[str, Any], seeds, saved_seed) -> Figure | 
     for k, (ax, axis) in enumerate(zip(axes, axes_spec, strict=True)):
         if flat.size and (flat > 0).all():
             ax.set_yscale("log")
+            ratio = flat.max() / flat.min()
+            if ratio < 100:  # within two decades: plain numbers, not 10^x
+                # enough significant digits to tell neighbouring ticks apart
+                digits = max(3, math.ceil(-math.log10(max(ratio - 1.0, 1e-12))) + 2)
+                fmt = ticker.FuncFormatter(lambda v, _, d=digits: f"{v:.{d}g}")
+                ax.yaxis.set_major_formatter(fmt)
+                ax.yaxis.set_minor_formatter(_minor_log_labels(every=ratio < 10, digits=digits))
         ax.set_xlabel(xlabels[axis])
         ax.grid(alpha=0.3, which="both")
         against = {"evaluations": "evaluations", "index": "record", "seconds": "wall time"}[axis]
@@ -1065,7 +1114,7 @@ def _figures(
     infos = {name: _seed_info(name, r, seeds, saved_seed) for name, r in rollouts.items()}
     events = _events(event_times)
     names = _ordered(rollouts)
-    entries = _rmse_entries(rollouts, rmse_table)
+    entries = _rmse_entries(rollouts, rmse_table, n)
     history = {m: _curves(m, v) for m, v in (pretrain_history or {}).items()}  # validates
 
     plan: list[tuple[str, Callable[[], Figure | None]]] = []

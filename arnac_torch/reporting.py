@@ -13,7 +13,8 @@ TensorBoard layout (one run per experiment, no sub-runs):
 * Custom Scalars: one chart per joint overlaying every controller's running RMSE, one chart
   overlaying every pretraining method's best J (TensorBoard overlays *runs*, not tags, so this
   layout is the only way to see the controllers on one set of axes).
-* Images: a few key figures (:data:`TENSORBOARD_FIGURES`); the full set is in ``figures/``.
+* Images: a few key figures (:data:`TENSORBOARD_FIGURES`) under ``summary_figures/``; the full
+  set is in the run's ``figures/*.png``.
 * HParams: the run's settings, written into the run itself, whose metrics are the final points
   of the ``rmse`` tags (no ``hparams`` sub-run, no single-point ``hparam/*`` charts).
 * Text: whatever markdown the caller logs (e.g. ``results.md``).
@@ -47,6 +48,10 @@ TENSORBOARD_FIGURES = (
     "approximation_error",
     "end_effector_path",
 )
+#: Tag group of those images. It sorts after ``pretrain`` and ``rmse``: TensorBoard's Time
+#: Series page opens with its first two groups (in tag order) expanded, so the RMSE curves are
+#: open on arrival and the image cards wait below them (``figures/`` would sort first).
+FIGURE_TAG_GROUP = "summary_figures"
 _TAG_PART = re.compile(r"^[A-Za-z0-9_.\-]+$")
 STD_NOTE = (
     "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
@@ -192,7 +197,7 @@ class TensorBoardLog:
                 }
         layout["pretraining, all methods and seeds (x: objective evaluations)"] = {
             "best J so far": [r"^pretrain/[^/]+/best_objective$"],
-            "median J of the kept population (ACROA)": [r"^pretrain/[^/]+/median_objective$"],
+            "median J of each evaluated population": [r"^pretrain/[^/]+/median_objective$"],
         }
         return layout
 
@@ -239,15 +244,16 @@ class TensorBoardLog:
         self, paths: Mapping[str, str | Path], keys: Sequence[str] | None = TENSORBOARD_FIGURES
     ) -> list[str]:
         """Log the figures named in ``keys`` (default :data:`TENSORBOARD_FIGURES`; ``None``:
-        all of ``paths``) as images ``figures/<key>``; returns the keys logged. ``paths`` is
-        what :func:`arnac_torch.plots.make_figures` returns; keys it lacks are skipped."""
+        all of ``paths``) as images ``summary_figures/<key>``; returns the keys logged.
+        ``paths`` is what :func:`arnac_torch.plots.make_figures` returns; keys it lacks are
+        skipped."""
         from PIL import Image
 
         chosen = list(paths) if keys is None else [k for k in keys if k in paths]
         for key in chosen:
             with Image.open(paths[key]) as image:
                 array = np.asarray(image.convert("RGB"))
-            self.writer.add_image(f"figures/{key}", array, dataformats="HWC")
+            self.writer.add_image(f"{FIGURE_TAG_GROUP}/{key}", array, dataformats="HWC")
         return chosen
 
     def text(self, tag: str, markdown: str) -> None:
@@ -351,8 +357,14 @@ def joint_headers(metrics: Mapping[str, Any]) -> list[str]:
     n = joint_count(metrics)
     names = metrics.get("robot", {}).get("joint_names")
     if names is not None and len(names) == n:
-        return [f"joint {j + 1} ({names[j]})" for j in range(n)]
+        return [f"joint {j + 1}" + _name_suffix(j, names[j]) for j in range(n)]
     return [f"joint {j + 1}" for j in range(n)]
+
+
+def _name_suffix(j: int, name: str) -> str:
+    """' (panda_joint3)', or '' when the name only repeats the number ('joint1', 'Joint 1')."""
+    plain = re.sub(r"[\s_\-]", "", str(name)).lower()
+    return "" if plain in (f"joint{j + 1}", str(j + 1)) else f" ({name})"
 
 
 def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
@@ -387,18 +399,32 @@ def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
 
 
 def describe_scenario(scenario: Mapping[str, Any], horizon: float) -> str:
-    """One line on the perturbations that actually act within ``horizon``."""
+    """One line on the perturbations that actually act within ``horizon``.
+
+    Reads the payload event (``payload_time``, ``payload_mass``, ``payload_link``: a point mass
+    added at a link, eq. 29 generalised) or the two-link form (``mass_change_time``,
+    ``m2_after``), and ``disturbance_time``.
+    """
     parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
-    t_mass, t_dist = scenario.get("mass_change_time"), scenario.get("disturbance_time")
-    if t_mass is not None and t_mass < horizon:  # an event at T never starts a step
-        parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
+
+    def active(t: float | None) -> bool:
+        return t is not None and t < horizon  # an event at T never starts a step
+
+    if "payload_time" in scenario:
+        t_mass = scenario.get("payload_time")
+        link = scenario.get("payload_link") or "the end link"
+        if active(t_mass):
+            parts.append(f"+{scenario.get('payload_mass')} kg at {link} from {t_mass} s")
+        else:
+            parts.append("no payload change")
     else:
-        parts.append("no mass change")
-    parts.append(
-        f"disturbance from {t_dist} s"
-        if t_dist is not None and t_dist < horizon
-        else "no disturbance"
-    )
+        t_mass = scenario.get("mass_change_time")
+        if active(t_mass):
+            parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
+        else:
+            parts.append("no mass change")
+    t_dist = scenario.get("disturbance_time")
+    parts.append(f"disturbance from {t_dist} s" if active(t_dist) else "no disturbance")
     return ", ".join(parts)
 
 

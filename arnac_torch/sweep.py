@@ -42,9 +42,12 @@ The sweep directory (``--out``; default ``runs/<name>-<timestamp>``)::
 A cell id is the first 10 hex digits of the SHA-256 of the canonical JSON (sorted keys, no
 spaces) of the cell's overrides as written, so it does not depend on the order of the grid or on
 the other cells. A cell is complete when its directory has ``metrics.json`` and no
-``INCOMPLETE`` marker. Each cell is one Ray task running :func:`run_cell` (the same code path,
-marker, config.yaml and atomic metrics.json as ``train.main``); a task whose worker process dies
-is retried (``cell.retries`` / ``--retries``), then marked failed without stopping the others.
+``INCOMPLETE`` marker. Each cell is one Ray task running :func:`run_cell`: what
+``python -m arnac_torch.train --config BASE --set k=v ...`` does (``load_config``, the marker,
+config.yaml, ``train.run`` with its atomic metrics.json), with ``torch.set_num_threads(num_cpus)``.
+A cell whose run raises is marked failed (``failed: <error>`` in its marker; not retried); a task
+whose worker process dies is retried (``cell.retries`` / ``--retries``), then marked failed;
+neither stops the other cells.
 Ctrl-C, SIGTERM or a killed driver leave every complete cell untouched; ``--resume`` re-runs only
 the others (removing a half-written cell directory first). The reports are rebuilt from the cell
 directories during the sweep (at most every few seconds) and at its end.
@@ -52,8 +55,9 @@ directories during the sweep (at most every few seconds) and at its end.
 Without ``--address`` the sweep starts a private Ray instance bound to 127.0.0.1 (all CPUs of
 this machine, no dashboard) and stops it at the end; ``--address auto|HOST:PORT`` joins a running
 cluster instead, whose nodes must have arnac_torch installed and see the sweep directory at the
-same path (a shared filesystem). Used as a library with Ray already initialised, the sweep uses
-that Ray and leaves it running.
+same path (a shared filesystem). As a library: :func:`load_sweep`, :func:`run_sweep` (with Ray
+already initialised it uses that Ray and leaves it running) and
+:func:`arnac_torch.sweep_report.write_reports` (rebuild the reports of a sweep directory).
 
 Exit status: 0 all cells complete, 1 some cells failed (the others are complete), 2 bad input
 (nothing written), 130 interrupted (finish with ``--resume``).
@@ -87,7 +91,7 @@ import yaml
 from . import __version__, train
 from . import sweep_report as report
 from ._files import atomic_write_text
-from .config import Config, ConfigError, from_dict, load_config
+from .config import Config, ConfigError, load_config
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 SWEEP_KEYS = ("name", "base", "grid", "random", "cell")
@@ -417,18 +421,17 @@ def _kill_hook(run_dir: Path) -> None:
 
 
 def run_cell(
-    cell_dir: str | Path, config: Config | dict[str, Any], *, num_threads: int | None = None
+    cell_dir: str | Path, base: str | Path, overrides: list[str], *, num_threads: int | None = None
 ) -> dict[str, Any]:
-    """Run one cell into ``cell_dir`` as ``train.main`` runs an experiment: the INCOMPLETE marker
-    while it runs, config.yaml, ``train.run`` (which writes metrics.json atomically), then the
-    marker removed; a failure leaves ``failed: ...`` in the marker. An earlier attempt's
-    directory is removed first. Returns ``{"status": "ok" | "failed", ...}``."""
+    """Run one cell into ``cell_dir`` as ``python -m arnac_torch.train --config base --set ...``
+    does: ``load_config(base, overrides)``, the INCOMPLETE marker while it runs, config.yaml,
+    ``train.run`` (which writes metrics.json atomically), then the marker removed; a failure
+    leaves ``failed: ...`` in the marker. An earlier attempt's directory is removed first.
+    Returns ``{"status": "ok" | "failed", ...}``."""
     import torch
 
     if num_threads:
         torch.set_num_threads(num_threads)
-    if isinstance(config, dict):
-        config = from_dict(config)
     run_dir = Path(cell_dir)
     if run_dir.exists():
         shutil.rmtree(run_dir)
@@ -446,6 +449,7 @@ def run_cell(
             return False
 
     try:
+        config = load_config(base, overrides)
         config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
         atomic_write_text(run_dir / "config.yaml", config_text)
         _kill_hook(run_dir)
@@ -465,9 +469,9 @@ def run_cell(
     return {"status": "ok", "seconds": metrics.get("timings", {}).get("total")}
 
 
-def _cell_task(cell_dir: str, config: dict[str, Any], num_threads: int) -> dict[str, Any]:
+def _cell_task(cell_dir: str, base: str, overrides: list[str], num_threads: int) -> dict[str, Any]:
     """The Ray task (a module-level function: workers import it by name)."""
-    return run_cell(cell_dir, config, num_threads=num_threads)
+    return run_cell(cell_dir, base, overrides, num_threads=num_threads)
 
 
 # -- Ray ---------------------------------------------------------------------------------------
@@ -501,13 +505,22 @@ def local_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _loopback(address: str) -> bool:
+    host = address.rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 def init_ray(address: str | None = None, *, num_cpus: int | None = None):
     """Start a private Ray bound to 127.0.0.1 (``address`` None) or join a cluster.
+
+    For a local instance, or a cluster at a loopback address (127.x, localhost), this process
+    gets ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (else Ray swaps 127.0.0.1 for this machine's
+    outward address); every process gets ``RAY_USAGE_STATS_ENABLED=0`` unless set.
 
     Returns ``(ray, started)``; ``started`` is False when Ray was already initialised (then it
     is used as it is). Raises SweepError when Ray is missing or the cluster cannot be joined.
     """
-    ray = import_ray(address is None)
+    ray = import_ray(address is None or _loopback(address))
     if ray.is_initialized():
         return ray, False
     common = {"logging_level": logging.ERROR, "log_to_driver": False}
@@ -647,6 +660,7 @@ def execute(
     out = out.resolve()
     start = time.perf_counter()
     threads = max(1, int(sweep.num_cpus))
+    base = str(sweep.base.resolve())
     task = ray.remote(_cell_task).options(
         num_cpus=sweep.num_cpus, max_retries=retries, retry_exceptions=False
     )
@@ -673,7 +687,8 @@ def execute(
             while queue and len(in_flight) < max_parallel:
                 cell = queue.pop(0)
                 cell_dir = out / report.CELLS_DIR / cell.id
-                in_flight[task.remote(str(cell_dir), cell.config.to_dict(), threads)] = cell
+                ref = task.remote(str(cell_dir), base, cell.set_args, threads)
+                in_flight[ref] = cell
             bar.set_postfix(done=done, failed=failed, running=len(in_flight), refresh=False)
             bar.refresh()
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
@@ -815,7 +830,6 @@ def main(argv: list[str] | None = None) -> int:
             raise SweepError("--resume needs --out DIR (the sweep directory to finish)")
         sweep = load_sweep(args.config)
         out = Path(args.out) if args.out else default_out(sweep.name)
-        check_out(sweep, out, resume=args.resume, overwrite=args.overwrite)
         outcome = run_sweep(
             sweep,
             out,
@@ -829,8 +843,11 @@ def main(argv: list[str] | None = None) -> int:
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # before the cells started (Ray starting) or while reporting
+        print("\ninterrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(
-        f"sweep {sweep.name}: {outcome.total} cells, {outcome.done} complete, "
+        f"sweep {sweep.name}: {report.plural(outcome.total, 'cell')}, {outcome.done} complete, "
         f"{outcome.failed} failed ({outcome.seconds:.1f} s); results in {out}"
     )
     print(report.claim_sentence(outcome.cells))

@@ -47,6 +47,7 @@ SUMMARY_MD = "summary.md"
 SUMMARY_PNG = "summary.png"
 OK, FAILED, PENDING = "ok", "failed", "pending"
 REFERENCE = "arnac"
+LIST_AT_MOST = 50  # cells listed where the claim does not hold
 TRAILING_COLUMNS = ("controller", "joint", "rmse", "diverged", "status", "runs", "diverged_runs")
 
 
@@ -219,55 +220,11 @@ def write_results_csv(out_dir: Path, cells: list[CellResult]) -> None:
 
 
 # -- statistics --------------------------------------------------------------------------------
-def _t_two_sided(t: float, df: int) -> float:
-    """P(|T| ≤ t) for Student's t with an integer ``df`` (Abramowitz & Stegun 26.7.3/26.7.4)."""
-    theta = math.atan(t / math.sqrt(df))
-    sin, cos = math.sin(theta), math.cos(theta)
-    c2 = cos * cos
-    if df % 2 == 1:
-        total, term = 0.0, cos
-        for k in range((df - 1) // 2):
-            total += term
-            term *= c2 * (2 * k + 2) / (2 * k + 3)
-        return 2 / math.pi * (theta + sin * total)
-    total, term = 0.0, 1.0
-    for k in range(df // 2):
-        total += term
-        term *= c2 * (2 * k + 1) / (2 * k + 2)
-    return sin * total
-
-
 def t_quantile(p: float, df: int) -> float:
-    """The ``p`` quantile (p > 0.5) of Student's t with ``df`` degrees of freedom."""
-    if df < 1:
-        raise ValueError(f"df must be >= 1, got {df}")
-    if df > 2000:  # Cornish-Fisher: exact to ~1e-9 here; the series would be long
-        z = _normal_quantile(p)
-        return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-    target = 2 * p - 1
-    lo, hi = 0.0, 1.0
-    while _t_two_sided(hi, df) < target:
-        hi *= 2
-    for _ in range(200):
-        mid = (lo + hi) / 2
-        if _t_two_sided(mid, df) < target:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-12 * hi:
-            break
-    return (lo + hi) / 2
+    """The ``p`` quantile of Student's t with ``df`` degrees of freedom."""
+    from scipy.stats import t  # imported lazily: a slow import, needed only for summaries
 
-
-def _normal_quantile(p: float) -> float:
-    lo, hi = 0.0, 40.0
-    for _ in range(200):
-        mid = (lo + hi) / 2
-        if 0.5 * math.erfc(-mid / math.sqrt(2)) < p:
-            lo = mid
-        else:
-            hi = mid
-    return (lo + hi) / 2
+    return float(t.ppf(p, df))
 
 
 @dataclass
@@ -335,7 +292,13 @@ def claim(cells: list[CellResult], reference: str = REFERENCE) -> Claim | None:
 
 
 def _count(part: int, whole: int) -> str:
-    return f"{part} of {whole} cells ({100 * part / whole:.0f} %)" if whole else "no cells"
+    if not whole:
+        return "no cells"
+    return f"{part} of {plural(whole, 'cell')} ({100 * part / whole:.0f} %)"
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def claim_sentence(cells: list[CellResult], reference: str = REFERENCE) -> str:
@@ -374,7 +337,8 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
     lines = [
         f"# Sweep {title}",
         "",
-        f"{len(cells)} cells: {len(ok)} complete, {len(failed)} failed, {len(pending)} pending.",
+        f"{plural(len(cells), 'cell')}: {len(ok)} complete, {len(failed)} failed, "
+        f"{len(pending)} pending.",
     ]
     seconds = [c.seconds for c in ok if c.seconds is not None]
     if seconds:
@@ -411,7 +375,8 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
     if result is not None and len(result.all_joints) < len(result.cells):
         lines += ["Cells where it does not hold (who beats or ties arnac):", ""]
         by_id = {c.id: c for c in ok}
-        for cell_id in [i for i in result.cells if i not in result.all_joints]:
+        losing = [i for i in result.cells if i not in result.all_joints]
+        for cell_id in losing[:LIST_AT_MOST]:
             cell = by_id[cell_id]
             rivals = []
             for j in range(cell.joints):
@@ -421,6 +386,8 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
                     if o != REFERENCE and not beats(cell, REFERENCE, o, j)
                 ]
             lines.append(f"- `{cell_id}` ({describe(cell.overrides)}): {', '.join(rivals)}")
+        if len(losing) > LIST_AT_MOST:
+            lines.append(f"- … and {len(losing) - LIST_AT_MOST} more (see results.csv)")
         lines.append("")
     if failed:
         lines += ["## Failed cells", "", "| cell | overrides | error |", "|---|---|---|"]

@@ -181,15 +181,24 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     if config.output.figures:
         from .plots import make_figures
 
-        table = {
-            k: {"rmse": v["rmse"], "rmse_std": v.get("rmse_std")}
-            for k, v in metrics["controllers"].items()
-            if v["rmse"] is not None
-        }
-        figures = make_figures(rollouts, run_dir, pretrain_history=histories, rmse_table=table)
+        sc = config.scenario
+        figures = make_figures(
+            rollouts,
+            run_dir,
+            pretrain_history=histories,
+            rmse_table=metrics["controllers"],
+            event_times=tuple(t for t in (sc.payload_time, sc.disturbance_time) if t is not None),
+            end_positions=lambda q: exp.robot.end_pose(q)[..., :3, 3],
+            seeds={k: v["seeds"] for k, v in metrics["controllers"].items() if "seeds" in v},
+            saved_seed={controller_name(m): p["best_seed"] for m, p in metrics["pretrain"].items()},
+            joint_names=list(exp.robot.joint_names),
+        )
         if tb:
             tb.figures(figures)
-    atomic_write_text(run_dir / "results.md", results_markdown(metrics, run_dir.name))
+    results = results_markdown(metrics, run_dir.name)
+    atomic_write_text(run_dir / "results.md", results)
+    if tb:
+        tb.text("results", results)
     if tb:
         final = {
             f"rmse_{k}_joint{j + 1}": v["rmse"][j]

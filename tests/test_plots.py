@@ -1,39 +1,145 @@
-"""The figure set: every PNG is written, valid, and nothing leaks into pyplot's state."""
+"""The figure set for any number of joints, on synthetic rollouts (no simulation needed).
+
+Each test inspects the matplotlib Figure objects (``build_figures``) or the PNG files
+(``make_figures``): panel counts per joint, unique panel labels, seed names in legends, the
+clipped torque axis, the seed band, the convergence axes and the end-effector projections.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import inspect
+import io
 import math
+import re
 import sys
 
+import numpy as np
 import pytest
 import torch
+from matplotlib.collections import PolyCollection
 
-from arnac_torch import PD, RBFNN, AdaptiveRBF, ComputedTorque, simulate
-from arnac_torch.plots import make_figures
+from arnac_torch.plots import build_figures, make_figures, panel_label, planar_axes
+from arnac_torch.simulation import Rollout
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-T = 0.3
-EVENTS = (0.1, 0.2)  # inside the short horizon, so the event markers are drawn
+DT = 0.01
+SAMPLES = 121  # t = 0 .. 1.2 s
+EVENTS = (0.4, 0.8)  # inside the horizon, so the event markers are drawn
+SPIKE = 500.0  # the torque at t = 0, far above the rest
 
 
-def _simulate(controller, **kwargs):
-    if "compile" in inspect.signature(simulate).parameters:
-        kwargs["compile"] = False
-    return simulate(controller, T=T, **kwargs)
+def synthetic_rollout(
+    n: int, batch: int = 1, *, spread: float = 0.05, adaptive: bool = False, seed: int = 0
+) -> Rollout:
+    """A recorded rollout of random but plausible data: ``q, tau, error [B, S, n]``."""
+    g = torch.Generator().manual_seed(seed)
+    times = torch.arange(SAMPLES, dtype=torch.float64) * DT
+    phase = torch.arange(n, dtype=torch.float64)
+    t = times[:, None]
+    q_d = 0.5 * torch.sin(t + phase)
+    reference = torch.stack((q_d, 0.5 * torch.cos(t + phase), -q_d), dim=1)  # [S, 3, n]
+    common = 0.1 * torch.exp(-3 * t) * torch.cos(5 * t + phase)  # the shared error shape
+    noise = spread * torch.randn(batch, 1, n, generator=g, dtype=torch.float64)
+    error = common[None] * (1 + noise) + 1e-3 * torch.randn(
+        batch, SAMPLES, n, generator=g, dtype=torch.float64
+    )
+    q = reference[None, :, 0] - error
+    tau = 20 * torch.sin(3 * t + phase)[None].repeat(batch, 1, 1)
+    tau = tau + torch.randn(batch, SAMPLES, n, generator=g, dtype=torch.float64)
+    tau[:, 0] = SPIKE
+    rollout = Rollout(
+        times=times,
+        rmse=error.square().mean(1).sqrt(),
+        objective=0.5 * error.square().sum(-1).mean(1),
+        diverged_at=torch.full((batch,), math.inf, dtype=torch.float64),
+        reference=reference,
+        q=q,
+        qd=torch.zeros_like(q),
+        tau=tau,
+        error=error,
+    )
+    if adaptive:
+        rollout.y_true = tau + 5.0
+        rollout.y_hat = tau + 5.0 * torch.rand(batch, SAMPLES, n, generator=g, dtype=torch.float64)
+    return rollout
 
 
-@pytest.fixture(scope="module")
-def rollouts():
-    nnbc = AdaptiveRBF(RBFNN.random(population=2, generator=torch.Generator().manual_seed(0)))
-    adaptive = _simulate(nnbc, batch=2)
+def rollout_set(n: int) -> dict[str, Rollout]:
     return {
-        "ctc": _simulate(ComputedTorque()),
-        "pd": _simulate(PD()),
-        "nnbc": adaptive,
-        "arnac": adaptive,
+        "ctc": synthetic_rollout(n, seed=1),
+        "pd": synthetic_rollout(n, seed=2),
+        "nnbc": synthetic_rollout(n, 3, adaptive=True, seed=3),
+        "arnac": synthetic_rollout(n, 3, adaptive=True, seed=4),
     }
+
+
+SEEDS = {"nnbc": [0, 1, 2], "arnac": [1000, 1001, 1002]}
+SAVED = {"arnac": 1001}
+
+
+def pretrain_history():
+    def seed_record(seed, scale):
+        evaluations = [10 * (k + 1) for k in range(6)]
+        best = [scale * 0.5**k for k in range(6)]
+        return {
+            "seed": seed,
+            "evaluations": evaluations,
+            "best": best,
+            "seconds": [0.1 * k for k in range(6)],
+        }
+
+    return {
+        "acroa": [seed_record(1000, 1.0), seed_record(1001, 0.8), seed_record(1002, 1.2)],
+        "grad": {"evaluations": [4, 8, 12], "objective": [2.0, 3.0, 0.5], "seconds": [1, 2, 3]},
+    }
+
+
+def planar_end(q: torch.Tensor) -> torch.Tensor:
+    """A planar 'arm' in the x–z plane at y = 0.3 (like the two-link URDF arm)."""
+    angle = q.cumsum(-1)
+    x = torch.cos(angle).sum(-1)
+    z = torch.sin(angle).sum(-1)
+    return torch.stack((x, torch.full_like(x, 0.3), z), dim=-1)
+
+
+def spatial_end(q: torch.Tensor) -> torch.Tensor:
+    return torch.stack((q.sum(-1), torch.sin(q).sum(-1), torch.cos(q[..., 0]) * q[..., -1]), -1)
+
+
+def axes_of(fig):
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def texts_of(fig) -> list[str]:
+    """Every visible string of a figure: titles, suptitle, legends, annotations."""
+    out = [t.get_text() for t in fig.texts]
+    if fig._suptitle is not None:
+        out.append(fig._suptitle.get_text())
+    for legend in fig.legends:
+        out += [t.get_text() for t in legend.get_texts()]
+    for ax in fig.axes:
+        out += [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+        out += [t.get_text() for t in ax.texts]
+        if ax.get_legend() is not None:
+            out += [t.get_text() for t in ax.get_legend().get_texts()]
+    return out
+
+
+def legend_texts(fig) -> list[str]:
+    out = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+    for ax in fig.axes:
+        if ax.get_legend() is not None:
+            out += [t.get_text() for t in ax.get_legend().get_texts()]
+    return out
+
+
+def panel_labels(fig) -> list[str]:
+    labels = []
+    for ax in axes_of(fig):
+        match = re.match(r"^\(([a-z]+)\) ", ax.get_title())
+        assert match, f"panel without a label: {ax.get_title()!r}"
+        labels.append(match.group(1))
+    return labels
 
 
 def _assert_png(path):
@@ -43,23 +149,26 @@ def _assert_png(path):
     assert len(data) > 10_000, (path, len(data))
 
 
-def test_full_figure_set(rollouts, tmp_path):
-    table = {
-        "ctc": {"rmse": [0.02, 0.03]},
-        "pd": {"rmse": [0.004, 0.002]},
-        "nnbc": {"rmse": [1e-4, 2e-4], "rmse_std": [5e-5, 3e-4], "seeds": [0, 1, 2]},
-        "arnac": {"rmse": [math.inf, 1e-4]},
-    }
-    history = {"acroa": [3.0, 2.0, 2.0, 0.5, 0.01], "grad": [4.0, 5.0, 1.0, 0.2]}
+@pytest.mark.parametrize("n", [2, 7])
+def test_full_figure_set_is_written(n, tmp_path):
+    # Rendering is the slow part (about a second per 14-panel figure): one plain and one
+    # adaptive controller cover every kind of figure for n = 2, the adaptive one for n = 7
+    # (with the three-projection end-effector layout; the convergence plot does not depend on n).
+    keep = ("pd", "arnac") if n == 2 else ("arnac",)
+    rollouts = {name: r for name, r in rollout_set(n).items() if name in keep}
     paths = make_figures(
         rollouts,
         tmp_path / "run",
-        pretrain_history=history,
-        rmse_table=table,
+        pretrain_history=pretrain_history() if n == 2 else None,
         event_times=EVENTS,
+        end_positions=planar_end if n == 2 else spatial_end,
+        seeds=SEEDS,
+        saved_seed=SAVED,
     )
-    expected = {f"{n}_{kind}" for n in rollouts for kind in ("tracking", "torque_rmse")}
-    expected |= {"approximation_error", "rmse_bars", "pretrain_convergence", "end_effector_path"}
+    expected = {f"{m}_{kind}" for m in rollouts for kind in ("tracking", "torque_rmse")}
+    expected |= {"approximation_error", "rmse_bars", "end_effector_path"}
+    if n == 2:
+        expected.add("pretrain_convergence")
     assert set(paths) == expected
     for key, path in paths.items():
         assert path == tmp_path / "run" / "figures" / f"{key}.png"
@@ -70,59 +179,259 @@ def test_full_figure_set(rollouts, tmp_path):
     )
 
 
-def test_approximation_figure_needs_estimates(rollouts, tmp_path):
-    without = dataclasses.replace(rollouts["nnbc"], y_hat=None, y_true=None)
-    subset = {"ctc": rollouts["ctc"], "nnbc": without, "arnac": rollouts["arnac"]}
-    paths = make_figures(subset, tmp_path, event_times=None)
-    assert "approximation_error" not in paths
-    assert not (tmp_path / "figures" / "approximation_error.png").exists()
-    # No table and no history: bars come from the rollouts, no convergence figure.
-    assert "pretrain_convergence" not in paths
-    _assert_png(paths["rmse_bars"])
-    _assert_png(paths["end_effector_path"])
+@pytest.fixture(scope="module")
+def figures_by_n():
+    """Every figure (not rendered) for n = 2 and n = 7, built once for the tests below."""
+    return {
+        n: build_figures(
+            rollout_set(n),
+            pretrain_history=pretrain_history(),
+            event_times=EVENTS,
+            end_positions=spatial_end,
+            seeds=SEEDS,
+            saved_seed=SAVED,
+        )
+        for n in (2, 7)
+    }
 
 
-def test_diverged_rollout_is_drawn_and_flagged(rollouts, tmp_path):
-    pd = rollouts["pd"]
-    diverged = dataclasses.replace(
-        pd,
-        diverged_at=torch.tensor([0.15], dtype=pd.times.dtype),
-        rmse=torch.full_like(pd.rmse, math.inf),
+def test_one_panel_per_joint_for_seven_joints(figures_by_n):
+    figures = figures_by_n[7]
+    for name in ("ctc", "pd", "nnbc", "arnac"):
+        assert len(axes_of(figures[f"{name}_tracking"])) == 2 * 7  # position + error per joint
+        assert len(axes_of(figures[f"{name}_torque_rmse"])) == 2 * 7  # torque + RMSE per joint
+    assert len(axes_of(figures["approximation_error"])) == 7
+    titles = [ax.get_title() for ax in axes_of(figures["arnac_tracking"])]
+    for j in range(1, 8):
+        assert sum(f"joint {j}:" in t for t in titles) == 2, (j, titles)
+    # At most 4 columns: 7 joints -> two rows of joint blocks.
+    columns = {round(ax.get_position().x0, 3) for ax in axes_of(figures["ctc_tracking"])}
+    assert len(columns) == 4
+    bars = figures["rmse_bars"].axes[0]
+    assert [t.get_text() for t in bars.get_xticklabels()] == [f"joint {j}" for j in range(1, 8)]
+    assert len(bars.patches) == 4 * 7  # one bar per controller and joint
+
+
+@pytest.mark.parametrize("n", [2, 7])
+def test_panel_labels_are_unique_in_every_figure(n, figures_by_n):
+    figures = figures_by_n[n]
+    assert len(figures) == 4 * 2 + 4
+    for key, fig in figures.items():
+        if key == "rmse_bars":  # a single panel
+            continue
+        labels = panel_labels(fig)
+        assert len(labels) == len(set(labels)) == len(axes_of(fig)), (key, labels)
+        expected = [panel_label(i)[1:-1] for i in range(len(labels))]
+        assert sorted(labels, key=lambda x: (len(x), x)) == expected, (key, labels)
+
+
+def test_panel_label_sequence():
+    assert [panel_label(i) for i in (0, 1, 25, 26, 27)] == ["(a)", "(b)", "(z)", "(aa)", "(ab)"]
+
+
+def test_seeds_are_named_by_value_and_the_saved_one_is_shown(figures_by_n):
+    figures = figures_by_n[2]
+    tracking = figures["arnac_tracking"]
+    legend = legend_texts(tracking)
+    assert any("seed 1001" in t and "saved checkpoint" in t for t in legend), legend
+    assert "seeds 1000–1002" in tracking._suptitle.get_text()
+    assert "its checkpoint was saved" in tracking._suptitle.get_text()
+    assert any("seed 0" in t for t in legend_texts(figures["nnbc_tracking"]))
+    for fig in figures.values():
+        assert not any("element" in t for t in texts_of(fig)), texts_of(fig)
+    convergence = legend_texts(figures["pretrain_convergence"])
+    assert any("seeds 1000–1002" in t for t in convergence), convergence
+    assert any("seed 1001 (saved checkpoint)" in t for t in convergence), convergence
+    # Without seed values the elements are runs, never "elements".
+    unnamed = legend_texts(build_figures(rollout_set(2), keys=["nnbc_tracking"])["nnbc_tracking"])
+    assert any("run 1 of 3" in t for t in unnamed), unnamed
+
+
+def test_bad_seed_mappings_are_rejected(tmp_path):
+    rollouts = rollout_set(2)
+    with pytest.raises(ValueError, match="3 batch elements"):
+        make_figures(rollouts, tmp_path, seeds={"nnbc": [0, 1]})
+    with pytest.raises(ValueError, match="not one of"):
+        make_figures(rollouts, tmp_path, seeds=SEEDS, saved_seed={"arnac": 7})
+    assert not (tmp_path / "figures").exists() or not any((tmp_path / "figures").iterdir())
+
+
+def test_torque_axis_is_not_stretched_by_the_initial_spike():
+    fig = build_figures({"pd": synthetic_rollout(2)}, keys=["pd_torque_rmse"])["pd_torque_rmse"]
+    torque_axes = [ax for ax in fig.axes if "control torque" in ax.get_title()]
+    assert len(torque_axes) == 2
+    for ax in torque_axes:
+        bottom, top = ax.get_ylim()
+        assert top < SPIKE / 5, (bottom, top)  # the rest (|τ| ≈ 20) fills the axes
+        assert bottom < -15 and top > 15  # ... and is not cut
+        notes = [t.get_text() for t in ax.texts]
+        assert any("off scale" in t and f"{SPIKE:g}" in t and "t = 0 s" in t for t in notes)
+    # Without a spike nothing is clipped and nothing is noted.
+    calm = synthetic_rollout(2)
+    calm.tau[:, 0] = calm.tau[:, 1]
+    fig = build_figures({"pd": calm}, keys=["pd_torque_rmse"])["pd_torque_rmse"]
+    assert not any("off scale" in t for t in texts_of(fig))
+
+
+def test_seed_band_is_drawn_when_visible_and_explained_when_not():
+    wide = build_figures({"nnbc": synthetic_rollout(2, 3, spread=0.5)}, seeds={"nnbc": [0, 1, 2]})
+    fig = wide["nnbc_tracking"]
+    error_axes = [ax for ax in fig.axes if "tracking error" in ax.get_title()]
+    assert all(any(isinstance(c, PolyCollection) for c in ax.collections) for ax in error_axes)
+    assert any("range over seeds 0–2" in t for t in legend_texts(fig))
+
+    narrow = synthetic_rollout(2, 3, spread=0.0)
+    offsets = 1e-9 * torch.arange(3.0, dtype=torch.float64)[:, None, None]
+    narrow.error = narrow.error[:1].expand_as(narrow.error) + offsets
+    fig = build_figures({"nnbc": narrow}, seeds={"nnbc": [0, 1, 2]})["nnbc_tracking"]
+    assert not any(isinstance(c, PolyCollection) for ax in fig.axes for c in ax.collections)
+    assert not any("range" in t for t in legend_texts(fig))
+    assert "too narrow to draw" in fig._suptitle.get_text()
+
+
+def test_convergence_against_evaluations_and_seconds():
+    fig = build_figures({}, pretrain_history=pretrain_history())["pretrain_convergence"]
+    ax_eval, ax_time = fig.axes
+    assert "objective evaluations" in ax_eval.get_xlabel()
+    assert "seconds" in ax_time.get_xlabel()
+    assert ax_eval.get_yscale() == "log"
+    # The ACROA mean of best-so-far over 3 seeds, with a min–max band; x = evaluations.
+    mean = next(line for line in ax_eval.lines if "ACROA: mean" in line.get_label())
+    assert list(mean.get_xdata())[:2] == [10, 20]
+    assert mean.get_ydata()[0] == pytest.approx((1.0 + 0.8 + 1.2) / 3)
+    assert any(isinstance(c, PolyCollection) for c in ax_eval.collections)
+    grad = next(line for line in ax_eval.lines if "gradient" in line.get_label())
+    assert list(grad.get_ydata()) == [2.0, 2.0, 0.5]  # best so far, not the raw J
+    # The old format (a plain list of J per iteration) still draws, against the record index.
+    fig = build_figures({}, pretrain_history={"acroa": [3.0, 2.0, 0.5]})["pretrain_convergence"]
+    assert len(fig.axes) == 1 and "record index" in fig.axes[0].get_xlabel()
+    with pytest.raises(ValueError, match="'seconds' has 1 entries"):
+        build_figures({}, pretrain_history={"grad": {"best": [1.0, 0.5], "seconds": [1.0]}})
+
+
+def test_end_effector_figure_needs_the_callable_and_finds_the_plane(tmp_path):
+    rollouts = rollout_set(2)
+    assert build_figures(rollouts, keys=["end_effector_path"]) == {}
+    planar = build_figures(rollouts, end_positions=planar_end, keys=["end_effector_path"])
+    planar = planar["end_effector_path"]
+    assert len(planar.axes) == 2  # the x–z plane and the error over time
+    assert planar.axes[0].get_xlabel() == "x [m]" and planar.axes[0].get_ylabel() == "z [m]"
+    assert "y = 0.3 m" in planar.axes[0].get_title()
+    spatial = build_figures(rollouts, end_positions=spatial_end, keys=["end_effector_path"])
+    spatial = spatial["end_effector_path"]
+    assert len(spatial.axes) == 4  # x–y, x–z, y–z projections and the error
+    assert [ax.get_xlabel() + ax.get_ylabel() for ax in spatial.axes[:3]] == [
+        "x [m]y [m]",
+        "x [m]z [m]",
+        "y [m]z [m]",
+    ]
+    with pytest.raises(ValueError, match="must return"):
+        make_figures(rollouts, tmp_path / "bad", end_positions=lambda q: q)
+    assert not list((tmp_path / "bad").rglob("*.png"))
+
+
+def test_planar_axes():
+    t = torch.linspace(0, 1, 50, dtype=torch.float64)
+    xz = torch.stack((t, torch.zeros_like(t) + 2.0, t**2), -1).numpy()
+    assert planar_axes(xz) == (0, 2)
+    assert planar_axes(torch.stack((t, t**2, t**3), -1).numpy()) is None
+
+
+def test_rmse_bars_from_a_table_with_a_diverged_controller():
+    table = {
+        "ctc": {"rmse": [0.02] * 7},
+        "nnbc": {"rmse": [1e-3] * 7, "rmse_std": [2e-4] * 7, "seeds": [0, 1, 2]},
+        "arnac": {"rmse": None, "seeds": [1000, 1001]},  # every seed diverged
+    }
+    fig = build_figures({}, rmse_table=table)["rmse_bars"]
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.texts].count("diverged") == 7
+    assert any("mean ± sample std, 3 seeds" in t for t in legend_texts(fig))
+    with pytest.raises(ValueError, match="another row"):
+        build_figures({}, rmse_table={"a": {"rmse": [1.0, 2.0]}, "b": {"rmse": [1.0]}})
+
+
+def test_diverged_seed_is_flagged_by_its_seed():
+    rollout = synthetic_rollout(3, 3, adaptive=True)
+    rollout = dataclasses.replace(
+        rollout,
+        diverged_at=torch.tensor([math.inf, 0.5, math.inf], dtype=torch.float64),
+        rmse=torch.where(torch.tensor([False, True, False])[:, None], math.inf, rollout.rmse),
     )
-    paths = make_figures({"pd": diverged}, tmp_path, event_times=EVENTS)
-    for path in paths.values():
-        _assert_png(path)
+    figures = build_figures({"nnbc": rollout}, seeds={"nnbc": [5, 6, 7]}, keys=["nnbc_tracking"])
+    title = figures["nnbc_tracking"]._suptitle.get_text()
+    assert "1 of 3 DIVERGED (first: seed 6 at t = 0.5 s)" in title
+    assert "seed 5 of seeds 5–7 shown" in title  # the first seed that did not diverge
+    # Shown on purpose, the diverged seed's samples from t = 0.5 s on are gaps (NaN).
+    fig = build_figures(
+        {"nnbc": rollout},
+        seeds={"nnbc": [5, 6, 7]},
+        saved_seed={"nnbc": 6},
+        keys=["nnbc_tracking"],
+    )
+    actual = fig["nnbc_tracking"].axes[0].lines[1]
+    assert "seed 6" in actual.get_label()
+    after = rollout.times.numpy() >= 0.5
+    assert np.isnan(actual.get_ydata()[after]).all()
+    assert np.isfinite(actual.get_ydata()[~after]).all()
+    fig["nnbc_tracking"].canvas.draw()  # renders with the gaps
 
 
-def test_no_pyplot_state_and_backend_untouched(rollouts, tmp_path):
+def test_no_pyplot_state_and_backend_untouched():
     import matplotlib
 
     backend = matplotlib.rcParams._get_backend_or_none()
-    make_figures({"ctc": rollouts["ctc"]}, tmp_path)
+    fig = build_figures({"ctc": synthetic_rollout(2)}, keys=["ctc_tracking"])["ctc_tracking"]
+    fig.savefig(io.BytesIO(), format="png")
     assert matplotlib.rcParams._get_backend_or_none() == backend
     if "matplotlib.pyplot" in sys.modules:
         assert sys.modules["matplotlib.pyplot"].get_fignums() == []
 
 
-def test_unrecorded_rollout_is_rejected(tmp_path):
-    bare = simulate(PD(), T=0.01, record=False)
+def test_bad_rollouts_are_rejected(tmp_path):
+    bare = dataclasses.replace(synthetic_rollout(2), q=None)
     with pytest.raises(ValueError, match="record=True"):
         make_figures({"pd": bare}, tmp_path)
     with pytest.raises(ValueError, match="file name"):
-        make_figures({"../pd": bare}, tmp_path)
+        make_figures({"../pd": synthetic_rollout(2)}, tmp_path)
+    with pytest.raises(ValueError, match="different numbers of joints"):
+        make_figures({"pd": synthetic_rollout(2), "ctc": synthetic_rollout(3)}, tmp_path)
+    with pytest.raises(ValueError, match="joint_names"):
+        make_figures({"pd": synthetic_rollout(2)}, tmp_path, joint_names=["a"])
 
 
-def test_summary_figures_without_rollouts(tmp_path):
-    history = {
-        "acroa": {"objective": [1.0, math.inf, 0.3, 0.1], "evaluations": [50, 100, 150, 200]},
-        "grad": {"objective": [2.0, 0.5], "evaluations": [64, 128]},
-    }
-    table = {"ctc": {"rmse": [0.1, 0.2]}, "pd": {"rmse": [math.inf, math.inf]}}
-    paths = make_figures({}, tmp_path, pretrain_history=history, rmse_table=table)
-    assert set(paths) == {"pretrain_convergence", "rmse_bars"}
-    for path in paths.values():
-        _assert_png(path)
-    with pytest.raises(ValueError, match="evaluations"):
-        make_figures(
-            {}, tmp_path, pretrain_history={"grad": {"objective": [1.0], "evaluations": []}}
-        )
+def test_joint_names_enter_the_titles():
+    fig = build_figures(
+        {"pd": synthetic_rollout(2)}, joint_names=["shoulder", "elbow"], keys=["pd_tracking"]
+    )
+    titles = [ax.get_title() for ax in fig["pd_tracking"].axes]
+    assert titles[0] == "(a) joint 1 (shoulder): position"
+    assert any("joint 2 (elbow)" in t for t in titles)
+
+
+@dataclasses.dataclass
+class _History:  # the shape of arnac_torch.optim's History: one object per optimiser seed
+    evaluations: list
+    best: list
+    median: list
+    seconds: list
+
+
+def test_history_objects_per_seed_are_accepted():
+    runs = [
+        _History([8, 16, 24], [1.0, 0.5, 0.4], [2.0, 1.0, 0.9], [0.5, 1.0, 1.5]),
+        _History([8, 16, 24], [0.9, 0.9, 0.2], [2.0, 1.0, 0.9], [0.4, 0.9, 1.4]),
+    ]
+    fig = build_figures({}, pretrain_history={"grad": runs}, seeds={"grad": [2000, 2001]})
+    ax_eval, ax_time = fig["pretrain_convergence"].axes
+    mean = next(line for line in ax_eval.lines if "mean over seeds 2000, 2001" in line.get_label())
+    assert list(mean.get_xdata()) == [8, 16, 24]
+    assert list(mean.get_ydata()) == pytest.approx([0.95, 0.7, 0.3])
+    assert "seconds" in ax_time.get_xlabel()
+
+
+def test_joint_names_that_repeat_the_number_are_not_repeated():
+    fig = build_figures(
+        {"pd": synthetic_rollout(2)}, joint_names=["joint1", "joint2"], keys=["pd_tracking"]
+    )
+    assert fig["pd_tracking"].axes[0].get_title() == "(a) joint 1: position"

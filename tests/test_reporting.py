@@ -1,0 +1,269 @@
+"""TensorBoard tags and layout for n joints, and the RMSE tables (results.md, stdout)."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+import torch
+from test_plots import synthetic_rollout
+
+from arnac_torch.reporting import (
+    FIGURE_TAG_GROUP,
+    STD_NOTE,
+    TENSORBOARD_FIGURES,
+    TensorBoardLog,
+    describe_scenario,
+    joint_count,
+    results_markdown,
+    rmse_rows,
+    summary_table,
+)
+
+N = 7
+CUSTOM_SCALARS_TAG = "custom_scalars__config__"
+
+
+def _accumulator(log_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(log_dir), size_guidance={"scalars": 0, "tensors": 0, "images": 0})
+    events.Reload()
+    return events
+
+
+def _layout(events):
+    from tensorboard.plugins.custom_scalar import layout_pb2
+
+    layout = layout_pb2.Layout()
+    layout.ParseFromString(events.Tensors(CUSTOM_SCALARS_TAG)[0].tensor_proto.string_val[0])
+    return layout
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A run of 7 joints logged the way train.py does it, read back from the event file."""
+    log_dir = tmp_path_factory.mktemp("tb")
+    nnbc = synthetic_rollout(N, 3, seed=5)
+    nnbc.diverged_at = torch.tensor([math.inf, 0.5, math.inf], dtype=torch.float64)
+    nnbc.rmse[1] = math.inf
+    rollouts = {"ctc": synthetic_rollout(N, seed=1), "nnbc": nnbc}
+    tb = TensorBoardLog(log_dir, every=10, joint_names=[f"panda_joint{j + 1}" for j in range(N)])
+    for name, rollout in rollouts.items():
+        tb.rollout(name, rollout)
+    for seed_index in range(2):
+        log = tb.pretrain_callback("acroa", seed_index)
+        for iteration in range(4):
+            log(
+                {
+                    "iteration": iteration,
+                    "evaluations": 50 * (iteration + 1),
+                    "best_objective": 1.0 / (iteration + 1),
+                    "median_objective": 2.0 / (iteration + 1),
+                }
+            )
+    grad = tb.pretrain_callback("grad", 0)
+    for step in range(3):
+        grad({"iteration": step, "best_objective": 0.5, "median_objective": math.inf})
+    from PIL import Image
+
+    paths = {}
+    for key in ("ctc_tracking", "rmse_bars", "pretrain_convergence"):
+        paths[key] = log_dir.parent / f"{log_dir.name}_{key}.png"
+        Image.new("RGB", (8, 6), "white").save(paths[key])
+    logged_figures = tb.figures(paths)
+    tb.text("results", "# Results\n| a | b |\n|---|---|\n| 1 | 2 |")
+    tb.hparams({"seed": 0, "gains.k": [55.0] * N}, {"rmse_ctc_joint1": 0.1})
+    tb.close()
+    return {
+        "dir": log_dir,
+        "events": _accumulator(log_dir),
+        "rollouts": rollouts,
+        "figures": logged_figures,
+    }
+
+
+def test_every_joint_has_its_tags(logged):
+    tags = set(logged["events"].Tags()["scalars"])
+    for name in ("ctc", "nnbc"):
+        for group in ("rmse", "tracking_error", "torque"):
+            for j in range(1, N + 1):
+                assert f"{group}/{name}/joint{j}" in tags, (group, name, j)
+    assert not any(tag.startswith("hparam") for tag in tags)  # no single-point charts
+    assert {t for t in tags if t.startswith("pretrain/")} == {
+        "pretrain/acroa/best_objective",
+        "pretrain/acroa/median_objective",
+        "pretrain/acroa_run1/best_objective",
+        "pretrain/acroa_run1/median_objective",
+        "pretrain/grad/best_objective",  # an infinite median is not logged
+    }
+
+
+def test_rmse_ends_at_the_final_rmse_of_the_seeds_that_did_not_diverge(logged):
+    events, rollouts = logged["events"], logged["rollouts"]
+    samples = rollouts["ctc"].times.numel()
+    ctc = events.Scalars("rmse/ctc/joint7")
+    assert [s.step for s in ctc][:3] == [0, 10, 20]
+    assert ctc[-1].step == samples - 1  # the last sample is logged even off the grid of 10
+    assert ctc[-1].value == pytest.approx(float(rollouts["ctc"].rmse[0, 6]), rel=1e-6)
+    nnbc = events.Scalars("rmse/nnbc/joint3")
+    kept = rollouts["nnbc"].rmse[[0, 2], 2].mean()
+    assert nnbc[-1].value == pytest.approx(float(kept), rel=1e-6)
+    assert all(math.isfinite(s.value) for s in nnbc)
+
+
+def test_pretraining_steps_are_objective_evaluations(logged):
+    events = logged["events"]
+    acroa = events.Scalars("pretrain/acroa/best_objective")
+    assert [s.step for s in acroa] == [50, 100, 150, 200]
+    assert [s.value for s in acroa] == pytest.approx([1.0, 0.5, 1 / 3, 0.25])
+    # Without "evaluations" in the status the step is the iteration.
+    assert [s.step for s in events.Scalars("pretrain/grad/best_objective")] == [0, 1, 2]
+
+
+def test_custom_scalars_overlay_the_controllers_per_joint(logged):
+    layout = _layout(logged["events"])
+    categories = {c.title: c for c in layout.category}
+    rmse = next(c for title, c in categories.items() if title.startswith("RMSE"))
+    assert not rmse.closed
+    assert len(rmse.chart) == N
+    for j, chart in enumerate(rmse.chart, start=1):
+        assert chart.title.startswith(f"joint {j} (panda_joint{j})")
+        (regex,) = chart.multiline.tag
+        matched = {t for t in logged["events"].Tags()["scalars"] if re.search(regex, t)}
+        assert matched == {f"rmse/ctc/joint{j}", f"rmse/nnbc/joint{j}"}, (j, matched)
+    # joint1's regex must not catch joint10, joint11, ... of a bigger robot.
+    assert not re.search(rmse.chart[0].multiline.tag[0], "rmse/ctc/joint10")
+    pretrain = next(c for title, c in categories.items() if title.startswith("pretraining"))
+    (best,) = pretrain.chart[0].multiline.tag
+    assert re.search(best, "pretrain/acroa/best_objective")
+    assert re.search(best, "pretrain/acroa_run1/best_objective")
+    assert re.search(best, "pretrain/grad/best_objective")
+    folded = [c for c in layout.category if c.closed]
+    assert {c.title.split()[0] for c in folded} == {"tracking", "torque"}
+    assert all(len(c.chart) == N for c in folded)
+
+
+def test_one_run_only_hparams_text_and_few_images(logged):
+    log_dir, events = logged["dir"], logged["events"]
+    assert [p for p in log_dir.iterdir() if p.is_dir()] == []  # no 'hparams' sub-run
+    hparams = events.PluginTagToContent("hparams")
+    assert "_hparams_/session_start_info" in hparams
+    assert "_hparams_/experiment" in hparams
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    data = plugin_data_pb2.HParamsPluginData.FromString(hparams["_hparams_/experiment"])
+    metrics = {m.name.tag for m in data.experiment.metric_infos}
+    assert metrics == {f"rmse/{c}/joint{j}" for c in ("ctc", "nnbc") for j in range(1, N + 1)}
+    texts = set(events.Tags()["tensors"])
+    assert {"results/text_summary", "hparams/text_summary"} <= texts
+    table = events.Tensors("hparams/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert "| gains.k | [55.0," in table and "| rmse_ctc_joint1 | 0.1 |" in table
+    images = set(events.Tags()["images"])
+    assert images == {"summary_figures/rmse_bars", "summary_figures/pretrain_convergence"}
+    assert logged["figures"] == ["rmse_bars", "pretrain_convergence"]
+    assert set(logged["figures"]) < set(TENSORBOARD_FIGURES)
+    # TensorBoard's Time Series opens the first two tag groups: pretrain and rmse, not images.
+    groups = {tag.split("/")[0] for kind in ("scalars", "images") for tag in events.Tags()[kind]}
+    assert sorted(groups)[:2] == ["pretrain", "rmse"] and FIGURE_TAG_GROUP in groups
+
+
+def test_rollouts_of_one_run_must_share_n(tmp_path):
+    with TensorBoardLog(tmp_path) as tb:
+        tb.rollout("ctc", synthetic_rollout(2))
+        with pytest.raises(ValueError, match="share n"):
+            tb.rollout("pd", synthetic_rollout(3))
+        with pytest.raises(ValueError, match="TensorBoard tag"):
+            tb.rollout("a/b", synthetic_rollout(2))
+
+
+def _metrics(n: int, names=None):
+    names = names or [f"panda_joint{j + 1}" for j in range(n)]
+    return {
+        "controllers": {
+            "ctc": {"rmse": [0.1 + j for j in range(n)], "diverged_at": [None]},
+            "nnbc": {
+                "rmse": [0.01] * n,
+                "rmse_std": [0.002] * n,
+                "seeds": [0, 1, 2],
+                "diverged_at": [None, 0.25, None],
+                "rmse_per_seed": [[0.01] * n, None, [0.01] * n],
+            },
+            "arnac": {"rmse": None, "seeds": [1000, 1001], "diverged_at": [0.1, 0.2]},
+        },
+        "pretrain": {
+            "acroa": {
+                "best_objective": 1.5e-3,
+                "evaluations": 500,
+                "seconds": 2.0,
+                "objective_per_seed": [1.5e-3, math.inf],
+            }
+        },
+        "sim": {"T": 1.0, "dt": 0.001, "integrator": "rk4", "dtype": "float64"},
+        "scenario": {"friction": True, "mass_change_time": 3.0, "disturbance_time": 6.0},
+        "robot": {"name": "panda", "dof": n, "joint_names": names},
+    }
+
+
+def _cells(line: str) -> list[str]:
+    return [cell.strip() for cell in line.split("|")[1:-1]]
+
+
+def test_results_markdown_has_n_joint_columns_and_explains_the_std():
+    text = results_markdown(_metrics(N), "panda-test")
+    table = [line for line in text.splitlines() if line.startswith("| ")]
+    header = _cells(table[0])
+    assert header == [
+        "controller",
+        *[f"joint {j} (panda_joint{j})" for j in range(1, N + 1)],
+        "note",
+    ]
+    rows = {_cells(line)[0]: _cells(line) for line in table[1:4]}
+    assert all(len(cells) == N + 2 for cells in rows.values())
+    assert rows["CTC (eq. 32)"][7] == "6.10000"
+    assert rows["NNBC (random init)"][1] == "0.01000 ± 0.00200"
+    assert "mean ± sample std over 2 of 3 seeds" in rows["NNBC (random init)"][-1]
+    assert "1 diverged (first at t = 0.250 s)" in rows["NNBC (random init)"][-1]
+    assert rows["ARNAC (ACROA init)"][1:-1] == ["—"] * N  # every seed diverged: no RMSE
+    assert "all 2 diverged" in rows["ARNAC (ACROA init)"][-1]
+    assert "sample standard deviation" in text and STD_NOTE in text
+    assert "inf (diverged)" in text  # the second ACROA seed's J
+    assert "Robot: panda (7 joints)" in text
+
+
+def test_summary_table_and_rows_for_two_joints():
+    metrics = _metrics(2)
+    del metrics["robot"]  # the paper's arm, as metrics.json has it today
+    lines = summary_table(metrics).splitlines()
+    assert lines[0].split() == ["controller", "RMSE", "joint", "1", "RMSE", "joint", "2", "note"]
+    assert lines[-1] == STD_NOTE
+    rows = rmse_rows(metrics)
+    assert [len(r) for r in rows] == [4, 4, 4]
+    assert rows[0][1:3] == ("0.10000", "1.10000")
+
+
+def test_joint_count():
+    assert joint_count(_metrics(7)) == 7
+    everything_diverged = {"controllers": {"pd": {"rmse": None}}, "robot": {"dof": 6}}
+    assert joint_count(everything_diverged) == 6
+    with pytest.raises(ValueError, match="different lengths"):
+        joint_count({"controllers": {"pd": {"rmse": [1.0, 2.0], "rmse_std": [1.0]}}})
+
+
+def test_describe_scenario_reads_the_payload_and_the_two_link_forms():
+    payload = {"friction": True, "payload_time": 3.0, "payload_mass": 0.5, "payload_link": None}
+    payload["disturbance_time"] = 6.0
+    assert describe_scenario(payload, 10.0) == (
+        "friction from 0 s, +0.5 kg at the end link from 3.0 s, disturbance from 6.0 s"
+    )
+    assert "no payload change" in describe_scenario(payload, 3.0)  # an event at T never acts
+    two_link = {"friction": False, "mass_change_time": 0.1, "m2_after": 2.5}
+    assert describe_scenario(two_link, 1.0) == ("no friction, m2 → 2.5 kg at 0.1 s, no disturbance")
+
+
+def test_joint_headers_skip_names_that_repeat_the_number():
+    metrics = _metrics(2, names=["joint1", "elbow"])
+    header = summary_table(metrics).splitlines()[0]
+    assert "RMSE joint 1 " in header and "(joint1)" not in header
+    assert "RMSE joint 2 (elbow)" in header
