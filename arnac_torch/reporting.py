@@ -461,30 +461,128 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         "seed of that controller diverged.",
     ]
     if metrics.get("pretrain"):
-        rows = []
-        for method, p in metrics["pretrain"].items():
-            per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
-            seconds = p.get("seconds")
-            rows.append(
-                (
-                    method,
-                    _objective(p.get("best_objective")),
-                    per_seed,
-                    str(p.get("evaluations", "—")),
-                    f"{seconds:.1f}" if _is_number(seconds) else "—",
-                )
-            )
-        header = ["method", "best J", "J over seeds", "objective evaluations", "wall seconds"]
-        lines += [
-            "",
-            "## Pretraining (design model)",
-            "",
-            *_markdown_table(header, rows),
-            "",
-            "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model; evaluations and "
-            "seconds are summed over the seeds.",
-        ]
+        lines += ["", *pretrain_markdown(metrics)]
+    lines += ["", *claims_markdown(metrics)]
     return "\n".join(lines) + "\n"
+
+
+def _mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None]:
+    finite = [v for v in values if _is_number(v) and math.isfinite(v)]
+    if not finite:
+        return None, None
+    mean = sum(finite) / len(finite)
+    if len(finite) < 2:
+        return mean, None
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in finite) / (len(finite) - 1))
+
+
+def best_at(history: Mapping[str, Sequence[float]], key: str, limit: float) -> float | None:
+    """Best-so-far J of one run once ``history[key]`` (evaluations or seconds) reached at most
+    ``limit``; None if the run had evaluated nothing by then."""
+    best = None
+    for x, j in zip(history.get(key, []), history.get("best", []), strict=False):
+        if x is None or x > limit * (1 + 1e-9):
+            break
+        best = j
+    return best
+
+
+def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The optimiser comparison: J over seeds at the budget and at equal wall time, with the
+    deployed RMSE of each method's networks."""
+    pretrain = metrics["pretrain"]
+    n = joint_count(metrics)
+    histories = {m: p.get("history_per_seed") or [] for m, p in pretrain.items()}
+    # equal wall time: what every method had reached when the fastest run of all had finished
+    ends = [h["seconds"][-1] for hs in histories.values() for h in hs if h.get("seconds")]
+    t_equal = min(ends) if ends else None
+    rows = []
+    for method, p in pretrain.items():
+        mean, std = _mean_std(p.get("objective_per_seed", []))
+        controller = "arnac" if method == "acroa" else method
+        rmse = (metrics.get("controllers", {}).get(controller) or {}).get("rmse") or [None] * n
+        at_t = [best_at(h, "seconds", t_equal) for h in histories[method]] if t_equal else []
+        mean_t, std_t = _mean_std(at_t)
+        evals = p.get("evaluations_per_seed") or []
+        seconds = p.get("seconds")
+        rows.append(
+            (
+                method,
+                _objective_pm(mean, std),
+                ", ".join(str(e) for e in evals) or "—",
+                f"{seconds:.1f}" if _is_number(seconds) else "—",
+                _objective_pm(mean_t, std_t) if at_t else "—",
+                *(_number(r) for r in rmse),
+            )
+        )
+    header = [
+        "method",
+        "best J (mean ± std over seeds)",
+        "evaluations per seed",
+        "wall s (all seeds)",
+        f"J at equal wall time ({t_equal:.1f} s)" if t_equal else "J at equal wall time",
+        *(f"deployed RMSE {h}" for h in joint_headers(metrics)),
+    ]
+    return [
+        "## Pretraining (design model)",
+        "",
+        *_markdown_table(header, rows),
+        "",
+        "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model (no payload change, no "
+        "disturbance). Each method had the budget in objective evaluations shown (a forward + "
+        "backward pass of the gradient method over S starts counts S); the seeds of one method "
+        "run in lockstep, so their wall time is shared. “J at equal wall time”: the best J each "
+        "run had reached when the fastest method's runs ended. The deployed RMSE is over the "
+        "full scenario, mean over the seeds' networks. " + STD_NOTE,
+    ]
+
+
+def _objective_pm(mean: float | None, std: float | None) -> str:
+    if mean is None:
+        return "—"
+    return f"{mean:.4e}" + (f" ± {std:.1e}" if std is not None else "")
+
+
+def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The paper's claims, answered in words from the tables above (whatever the answer)."""
+    controllers = metrics.get("controllers", {})
+    arnac = (controllers.get("arnac") or {}).get("rmse")
+    lines = ["## What the tables say", ""]
+    if arnac:
+        for j, header in enumerate(joint_headers(metrics)):
+            beaten, not_beaten = [], []
+            for name, entry in controllers.items():
+                other = entry.get("rmse")
+                if name == "arnac":
+                    continue
+                if not other or other[j] is None:
+                    beaten.append(f"{name} (diverged)")
+                elif arnac[j] < other[j]:
+                    beaten.append(f"{name} ({other[j]:.5f})")
+                else:
+                    not_beaten.append(f"{name} ({other[j]:.5f})")
+            verdict = "beats every other controller" if not not_beaten else "does not beat all"
+            text = f"- {header}: ARNAC ({arnac[j]:.5f}) {verdict}"
+            if beaten:
+                text += f"; lower RMSE than {', '.join(beaten)}"
+            if not_beaten:
+                text += f"; higher than {', '.join(not_beaten)}"
+            lines.append(text + ".")
+    else:
+        lines.append("- No ARNAC row (ACROA not run, or every seed diverged).")
+    pretrain = metrics.get("pretrain", {})
+    if len(pretrain) > 1 and "acroa" in pretrain:
+        means = {m: _mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
+        ranked = sorted((v, m) for m, v in means.items() if v is not None)
+        if ranked:
+            order = " < ".join(f"{m} ({v:.3e})" for v, m in ranked)
+            best = ranked[0][1]
+            answer = "yes" if best == "acroa" else f"no: {best} reaches a lower mean J"
+            lines.append(
+                f"- Does ACROA find the best initial network at these budgets? {answer} "
+                f"(mean best J: {order})."
+            )
+    return lines
 
 
 def summary_table(metrics: Mapping[str, Any]) -> str:

@@ -157,6 +157,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "budget_per_seed": budget,
             "seeds": seeds,
             "best_seed": best.seed,
+            "history_per_seed": [r.history for r in results],
         }
         name = controller_name(method)
         population = exp.problem.network(torch.stack([r.x for r in results]))
