@@ -471,8 +471,10 @@ def validate(c: Config) -> None:
     for name, budget in p.budgets.items():
         _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
     for name, options in p.options.items():
-        try:
-            resolve_options(get_method(name), options)
+        try:  # names and values: build the optimiser once on a small box, then drop it
+            cls = get_method(name)
+            resolve_options(cls, options)
+            cls([0.0, 0.0], [1.0, 1.0], seed=0, budget=1, **options).close()
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
     _check(

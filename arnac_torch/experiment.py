@@ -69,7 +69,7 @@ class Experiment:
         n = config.network
         self.problem = PretrainProblem(
             rollout=self.spec.replace(
-                scenario=Scenario.design_model(friction=s.friction), T=config.pretrain.horizon
+                scenario=self.scenario.without_events(), T=config.pretrain.horizon
             ),
             gains=self.gains,
             hidden=n.hidden,
@@ -128,9 +128,9 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
             )
         except RobotError as exc:
             raise ConfigError(str(exc)) from None
+    check_dof(config, robot.dof, robot.name)
     if r.viscous is not None or r.coulomb is not None:
         robot = robot.with_friction(r.viscous, r.coulomb)
-    check_dof(config, robot.dof, robot.name)
     return robot
 
 

@@ -13,6 +13,7 @@ An event is on from the first control step whose start time t_k satisfies its co
 from __future__ import annotations
 
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -37,6 +38,10 @@ class Scenario:
     def design_model(cls, **overrides) -> Scenario:
         """What the designer knows in advance: friction, no payload change, no u."""
         return cls(**{"payload_time": None, "disturbance_time": None, **overrides})
+
+    def without_events(self) -> Scenario:
+        """This scenario as the designer knows it in advance (no payload change, no u)."""
+        return dataclasses.replace(self, payload_time=None, disturbance_time=None)
 
     @classmethod
     def nominal(cls) -> Scenario:
@@ -63,11 +68,11 @@ class Scenario:
 
     def disturbance(self, t: Tensor, dof: int, t_k: Tensor | None = None) -> Tensor:
         """u(t) of eq. 30 ``[..., n]``; zero before the step ``t_k`` (default ``t``) turns it on."""
+        if self.disturbance_time is None:
+            return t.new_zeros(*t.shape, dof)
         a = t.new_tensor(self.amplitudes(dof))
         odd = torch.arange(dof, device=t.device) % 2 == 0  # joints 1, 3, … (1-based): cos
         wt = (self.disturbance_frequency * t).unsqueeze(-1)
         u = a * torch.where(odd, torch.cos(wt), torch.sin(wt))
-        if self.disturbance_time is None:
-            return torch.zeros_like(u)
         on = (t if t_k is None else t_k) >= self.disturbance_time - EVENT_TOLERANCE
         return u * on.unsqueeze(-1).to(u.dtype)

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
-
 import pytest
 import torch
 
@@ -12,21 +9,21 @@ from arnac_torch import simulate
 from arnac_torch.controllers import Controller
 
 
-def _eager_simulate():
-    """``simulate`` on its eager path: ``compile=False`` whenever the keyword exists."""
-    if "compile" in inspect.signature(simulate).parameters:
-        return functools.partial(simulate, compile=False)
-    return simulate
+def _eager(*args, **kwargs):
+    """``simulate`` on its eager reference path; checks that this path really ran."""
+    rollout = simulate(*args, compile=False, **kwargs)
+    assert rollout.backend == "eager"
+    return rollout
 
 
 @pytest.fixture
 def sim():
-    """The simulator to test (eager path)."""
-    return _eager_simulate()
+    """The simulator to test (eager path): ``sim(controller, spec=None, **changes)``."""
+    return _eager
 
 
 class ZeroTorque(Controller):
-    """τ = 0: the free plant, for energy checks."""
+    """τ = 0: the free plant, for energy checks (any number of joints)."""
 
     def step(self, state, q, qd, reference, dt):
         return torch.zeros_like(q), state, None

@@ -98,6 +98,30 @@ def test_save_load_round_trip(tmp_path, kwargs):
     assert payload["package_version"] == arnac_torch.__version__
 
 
+def test_package_version_is_the_projects():
+    """Checkpoints record ``arnac_torch.__version__``: it must be the version pyproject.toml
+    gives the distribution."""
+    pyproject = pathlib.Path(__file__).resolve().parents[1] / "pyproject.toml"
+    declared = re.search(r'^version = "([^"]+)"', pyproject.read_text(), re.MULTILINE)
+    assert declared is not None
+    assert arnac_torch.__version__ == declared.group(1)
+
+
+@pytest.mark.parametrize("joints", [2, 7])
+def test_n_joint_network_round_trip(tmp_path, joints):
+    """The adaptive law of an n-joint robot needs 5n inputs and n outputs; such networks are
+    saved and loaded like the paper's (here a population of 3, one per seed)."""
+    net = random_net(4, inputs=5 * joints, outputs=joints, population=3)
+    path = tmp_path / "net.pt"
+    net.save(path, {"method": "acroa", "robot": {"dof": joints}})
+    loaded = load_rbf(path)
+    assert (loaded.inputs, loaded.outputs, loaded.population) == (5 * joints, joints, 3)
+    x = batch((3, 4, 5 * joints))
+    assert torch.equal(outputs(loaded, x), outputs(net, x))
+    assert load_checkpoint(path)["metadata"]["robot"] == {"dof": joints}
+    assert arnac_torch.AdaptiveRBF(loaded, lam=1.0, k=1.0).rbf is loaded
+
+
 def test_checkpoint_is_plain_weights_only_data(saved):
     """Loadable with plain ``torch.load(weights_only=True)``: nothing but tensors and plain data."""
     net, path = saved

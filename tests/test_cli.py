@@ -23,16 +23,20 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 import arnac_torch
-from arnac_torch import RBFNN, load_rbf, train
-from arnac_torch.config import load_config
+from arnac_torch import RBFNN, load_rbf, reporting, train
+from arnac_torch.config import from_dict, load_config
+from arnac_torch.experiment import Experiment
 from arnac_torch.rbfnn import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"
+TEST_ARM = ROOT / "tests" / "assets" / "test_arm.urdf"
 CONTROLLERS = ("ctc", "pd", "nnbc", "arnac", "grad")
 NO_OUTPUTS = ["--set", "output.figures=false", "--set", "output.tensorboard=false"]
+PRETRAINING_OFF = ["--set", "pretrain.methods=[]"]
 TIMING_KEYS = {"seconds", "timings"}
 
 
@@ -93,31 +97,57 @@ BAD_INPUT = [
     ),
     (
         "unknown-key",
-        "acroa:\n  iteratons: 5\n",
+        "pretrain:\n  evaluatons: 5\n",
         [],
-        ["unknown config key 'acroa.iteratons'", "did you mean 'acroa.iterations'?"],
+        ["unknown config key 'pretrain.evaluatons'", "did you mean 'pretrain.evaluations'?"],
     ),
     (
         "unknown-key-set",
         None,
-        ["--set", "acroa.iteratons=5"],
-        ["unknown config key 'acroa.iteratons'", "did you mean 'acroa.iterations'?"],
+        ["--set", "pretrain.evaluatons=5"],
+        ["unknown config key 'pretrain.evaluatons'", "did you mean 'pretrain.evaluations'?"],
     ),
     (
         "unknown-top-level-key",
-        "acroaa:\n  reac_num: 5\n",
+        "pretrainn:\n  seeds: 5\n",
         [],
-        ["unknown config key 'acroaa'", "did you mean 'acroa'?"],
+        ["unknown config key 'pretrainn'", "did you mean 'pretrain'?"],
     ),
+    (
+        "unknown-robot-key",
+        "robot:\n  urdff: two_link\n",
+        [],
+        ["unknown config key 'robot.urdff'", "did you mean 'robot.urdf'?"],
+    ),
+    ("old-plant-section", "plant:\n  m2: 1.5\n", [], ["unknown config key 'plant'"]),
+    (
+        "old-mass-change-key",
+        "scenario:\n  mass_change_time: 3.0\n",
+        [],
+        ["unknown config key 'scenario.mass_change_time'", "payload_time"],
+    ),
+    ("old-acroa-section", None, ["--set", "acroa.iterations=5"], ["unknown config key 'acroa'"]),
     ("unknown-top-level-key-no-match", "optimizer: adam\n", [], ["unknown config key 'optimizer'"]),
     ("wrong-type-float", "sim:\n  dt: fast\n", [], ["'sim.dt'", "must be a number", "'fast'"]),
     (
         "wrong-type-int",
-        "acroa:\n  reac_num: 2.5\n",
+        "pretrain:\n  seeds: 2.5\n",
         [],
-        ["'acroa.reac_num'", "must be an integer", "2.5"],
+        ["'pretrain.seeds'", "must be an integer", "2.5"],
     ),
-    ("wrong-type-pair", "gains:\n  k: 55\n", [], ["'gains.k'", "list of 2 numbers"]),
+    (
+        "wrong-type-per-joint",
+        "gains:\n  k: fast\n",
+        [],
+        ["'gains.k'", "must be a number or a list of numbers", "'fast'"],
+    ),
+    (
+        "wrong-type-per-joint-entry",
+        "robot:\n  viscous: [1, x]\n",
+        [],
+        ["'robot.viscous[1]'", "must be a number"],
+    ),
+    ("wrong-type-triple", "robot:\n  gravity: [0, -9.81]\n", [], ["'robot.gravity'", "3 numbers"]),
     ("dt-zero", "sim:\n  dt: 0\n", [], ["'sim.dt'", "> 0"]),
     ("dt-negative", "sim:\n  dt: -0.001\n", [], ["'sim.dt'", "> 0", "-0.001"]),
     ("T-below-dt", "sim:\n  T: 0.0005\n", [], ["'sim.T'", ">= sim.dt", "0.0005"]),
@@ -151,8 +181,27 @@ BAD_INPUT = [
         [],
         ["'network.width_range'", "lower bound 1.0 must be < upper bound 1.0"],
     ),
-    ("reac-num-below-2", "acroa:\n  reac_num: 1\n", [], ["'acroa.reac_num'", ">= 2"]),
-    ("iterations-zero", "acroa:\n  iterations: 0\n", [], ["'acroa.iterations'", ">= 1"]),
+    ("seeds-zero", "pretrain:\n  seeds: 0\n", [], ["'pretrain.seeds'", ">= 1"]),
+    ("evaluations-zero", "pretrain:\n  evaluations: 0\n", [], ["'pretrain.evaluations'", ">= 1"]),
+    (
+        "unknown-optimiser",
+        "pretrain:\n  methods: [acroa, lbfgs]\n",
+        [],
+        ["'pretrain.methods'", "'lbfgs'", "acroa, cmaes, de, grad, random"],
+    ),
+    (
+        "unknown-optimiser-option",
+        "pretrain:\n  options:\n    acroa: {iteratons: 3}\n",
+        [],
+        ["'pretrain.options.acroa'", "'iteratons'", "iterations"],
+    ),
+    (
+        "unknown-trajectory",
+        "trajectory:\n  kind: circle\n",
+        [],
+        ["'trajectory.kind'", "'circle'", "paper, auto"],
+    ),
+    ("payload-negative", "scenario:\n  payload_mass: -1\n", [], ["'scenario.payload_mass'"]),
     (
         "unknown-controller",
         "baselines:\n  controllers: [ctc, pid]\n",
@@ -168,14 +217,57 @@ BAD_INPUT = [
     (
         "set-without-equals",
         None,
-        ["--set", "acroa.iterations"],
-        ["--set expects key=value", "'acroa.iterations'"],
+        ["--set", "pretrain.seeds"],
+        ["--set expects key=value", "'pretrain.seeds'"],
     ),
     ("set-without-key", None, ["--set", "=5"], ["--set expects key=value", "'=5'"]),
-    ("set-unparsable-value", None, ["--set", "acroa.iterations=[1,"], ["cannot parse value"]),
+    ("set-unparsable-value", None, ["--set", "pretrain.seeds=[1,"], ["cannot parse value"]),
     ("set-into-a-value", None, ["--set", "sim.T.x=1"], ["'T' is not a section"]),
-    ("set-wrong-type", None, ["--set", "acroa.iterations=many"], ["must be an integer"]),
+    ("set-wrong-type", None, ["--set", "pretrain.seeds=many"], ["must be an integer"]),
     ("unknown-device", None, ["--device", "tpu"], ["unknown device 'tpu'"]),
+    # Settings that are valid on their own but do not fit the robot: only building it tells.
+    (
+        "gain-list-of-the-wrong-length",
+        "gains:\n  kp: [1400, 800, 100]\n",
+        [],
+        [
+            "config key 'gains.kp' has 3 entries but robot 'two_link' has 2 joints: "
+            "give a number or a list of 2"
+        ],
+    ),
+    (
+        "amplitude-list-of-the-wrong-length",
+        "scenario:\n  disturbance_amplitude: [2]\n",
+        [],
+        ["'scenario.disturbance_amplitude' has 1 entries", "2 joints"],
+    ),
+    ("unknown-robot", "robot:\n  urdf: no_such_robot\n", [], ["no_such_robot", "not found"]),
+    (
+        "unknown-urdf-file",
+        "robot:\n  urdf: missing.urdf\n",
+        [],
+        ["missing.urdf", "not found"],
+    ),
+    ("gravity-direction", "robot:\n  gravity: [0, -9.81, 0]\n", [], ["'robot.gravity'", "-z"]),
+    pytest.param(
+        "robot:\n  viscous: [1, 2, 3]\n",
+        [],
+        ["'robot.viscous' has 3 entries but robot 'two_link' has 2 joints"],
+        id="friction-list-of-the-wrong-length",
+    ),
+    # Optimiser options with values the optimiser refuses.
+    pytest.param(
+        "pretrain:\n  options:\n    acroa: {reac_num: 1}\n",
+        [],
+        ["'pretrain.options.acroa'", "reac_num must be >= 2"],
+        id="reac-num-below-2",
+    ),
+    pytest.param(
+        "pretrain:\n  options:\n    grad: {lr: -1}\n",
+        [],
+        ["'pretrain.options.grad'", "lr must be a positive number"],
+        id="lr-negative",
+    ),
 ]
 
 
@@ -189,11 +281,20 @@ def _check_refused(code: int, stderr: str, parts: list[str]) -> None:
         assert part in lines[0], f"{part!r} not in {lines[0]!r}"
 
 
+def _never_run(config, run_dir, *, quiet=False):
+    """In place of ``train.run``: build what a run builds first (its errors are bad input
+    too), but never start the experiment a wrongly accepted config would run (for hours)."""
+    Experiment(config)
+    raise AssertionError("the bad input was accepted and the experiment started")
+
+
 @pytest.mark.parametrize(
-    ("text", "extra", "parts"), [case[1:] for case in BAD_INPUT], ids=[c[0] for c in BAD_INPUT]
+    ("text", "extra", "parts"),
+    [pytest.param(*c[1:], id=c[0]) if type(c) is tuple else c for c in BAD_INPUT],
 )
 def test_bad_input_is_refused_and_writes_nothing(tmp_path, monkeypatch, text, extra, parts):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(train, "run", _never_run)
     if text == "MISSING":
         config = tmp_path / "nope.yaml"
     elif text is None:
@@ -235,7 +336,7 @@ def test_existing_out_is_refused_and_left_untouched(tmp_path, monkeypatch):
 
 def test_bad_input_through_the_real_entry_point(tmp_path):
     config = tmp_path / "bad.yaml"
-    config.write_text("acroa:\n  iteratons: 5\n")
+    config.write_text("pretrain:\n  evaluatons: 5\n")
     out = tmp_path / "out"
     proc = subprocess.run(
         entry_point(["--config", config, "--out", out]),
@@ -247,7 +348,7 @@ def test_bad_input_through_the_real_entry_point(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stdout == ""
-    _check_refused(proc.returncode, proc.stderr, ["did you mean 'acroa.iterations'?"])
+    _check_refused(proc.returncode, proc.stderr, ["did you mean 'pretrain.evaluations'?"])
     assert sorted(os.listdir(tmp_path)) == ["bad.yaml"]
 
 
@@ -294,7 +395,9 @@ SPEC_FIGURES = [
     *[f"{name}_tracking.png" for name in CONTROLLERS],  # Figs. 6, 9, 11, 13
     *[f"{name}_torque_rmse.png" for name in CONTROLLERS],  # Figs. 7, 10, 12, 14
     "approximation_error.png",  # Fig. 15
-    "end_effector_path.png",
+    "rmse_bars.png",
+    "pretrain_convergence.png",
+    "end_effector_path.png",  # the tip's path from RobotModel.end_pose
 ]
 
 
@@ -306,14 +409,16 @@ def test_run_writes_figures(full_run):
     for name in written:
         assert (figures / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert not (figures / "figures").exists()
-    # TensorBoard holds the same figures as images
+    # TensorBoard holds the comparison figures as images (the per-controller ones stay files)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(full_run["dir"]), size_guidance={"images": 1})
     events.Reload()
     images = set(events.Tags()["images"])
-    for name in SPEC_FIGURES:
-        assert f"figures/{name.removesuffix('.png')}" in images, name
+    for key in reporting.TENSORBOARD_FIGURES:
+        if f"{key}.png" in written:
+            assert f"{reporting.FIGURE_TAG_GROUP}/{key}" in images, key
+    assert images, "no figure in TensorBoard"
 
 
 def test_config_yaml_is_the_resolved_config(full_run):
@@ -329,13 +434,37 @@ def test_metrics_json_has_the_documented_keys(full_run):
     nnbc = m["controllers"]["nnbc"]
     assert nnbc["seeds"] == [0, 1]
     assert len(nnbc["rmse_std"]) == 2 and all(is_number(s) and s >= 0 for s in nnbc["rmse_std"])
-    for method in ("acroa", "grad"):
+    assert set(m["pretrain"]) == {"acroa", "grad"}
+    for method, budget in (("acroa", 16), ("grad", 2)):  # tiny.yaml: evaluations, budgets
         p = m["pretrain"][method]
         assert is_number(p["best_objective"]) and p["best_objective"] >= 0
         assert isinstance(p["evaluations"], int) and p["evaluations"] >= 1
         assert is_number(p["seconds"]) and p["seconds"] >= 0
+        assert p["seeds"] == [1000] and p["best_seed"] == 1000  # seed + 1000 + i, one run
+        assert p["budget_per_seed"] == budget
+        assert p["objective_per_seed"] == [p["best_objective"]]
+        assert p["evaluations_per_seed"] == [p["evaluations"]]
+    assert m["pretrain"]["grad"]["backward_passes_per_seed"] == [1]  # 2 starts, budget 2
+    assert m["pretrain"]["acroa"]["backward_passes_per_seed"] == [0]
     assert m["sim"] == {"T": 0.2, "dt": 0.001, "integrator": "rk4", "dtype": "float64"}
     assert m["timings"] and all(is_number(v) for v in m["timings"].values())
+    assert m["robot"] == {
+        "name": "two_link",
+        "urdf": "two_link",
+        "end_link": "tip",
+        "dof": 2,
+        "joint_names": ["joint1", "joint2"],
+    }
+    assert m["scenario"] == {
+        "friction": True,
+        "payload_time": 3.0,
+        "payload_mass": 0.5,
+        "payload_link": None,
+        "disturbance_time": 6.0,
+        "disturbance_amplitude": [2.0, 10.0],
+        "disturbance_frequency": 10.0,
+    }
+    assert m["versions"] == {"arnac_torch": arnac_torch.__version__, "torch": torch.__version__}
 
 
 def test_results_md_has_the_rmse_table(full_run):
@@ -351,16 +480,19 @@ def test_results_md_has_the_rmse_table(full_run):
 
 def test_results_md_describes_the_configured_scenario(tmp_path):
     out = tmp_path / "run"
-    scenario = ["--set", "scenario.mass_change_time=0.1", "--set", "scenario.m2_after=2.5"]
+    scenario = ["--set", "scenario.payload_time=0.1", "--set", "scenario.payload_mass=2.5"]
     scenario += ["--set", "scenario.disturbance_time=null"]
-    pretraining_off = ["--set", "acroa.enabled=false", "--set", "grad.enabled=false"]
-    argv = ["--config", TINY, "--out", out, "--quiet", *NO_OUTPUTS, *pretraining_off, *scenario]
+    argv = ["--config", TINY, "--out", out, "--quiet", *NO_OUTPUTS, *PRETRAINING_OFF, *scenario]
     code, _, stderr = run_main(argv)
     assert code == 0, stderr
     text = (out / "results.md").read_text()
     assert "disturbance from 6 s" not in text
-    assert "at 3 s" not in text
-    assert "2.5 kg" in text
+    assert "at 3 s" not in text and "from 3.0 s" not in text
+    assert "no payload change" not in text and "no mass change" not in text
+    assert "2.5 kg" in text and "0.1 s" in text
+    metrics = strict_json(out / "metrics.json")
+    assert metrics["pretrain"] == {}
+    assert set(metrics["controllers"]) == {"ctc", "pd", "nnbc"}
 
 
 def test_tensorboard_has_rmse_and_pretraining_curves(full_run):
@@ -440,7 +572,10 @@ def test_checkpoint_metadata_matches_the_run(full_run):
         assert meta["method"] == method
         assert meta["objective"] == m["pretrain"][method]["best_objective"]
         assert meta["seed"] in m["pretrain"][method]["seeds"]
+        assert meta["seed"] == m["pretrain"][method]["best_seed"]
         assert meta["config"] == load_config(TINY).to_dict()
+        net = load_rbf(d / name)
+        assert (net.inputs, net.hidden, net.outputs) == (10, 10, 2)
 
 
 def test_readme_example_loads_a_checkpoint(full_run):
@@ -471,9 +606,8 @@ def test_same_config_and_seed_give_identical_metrics(plain_run, tmp_path):
 def test_seed_changes_nnbc_and_default_run_dir(plain_run, tmp_path, monkeypatch):
     """--seed 1 draws nnbc seeds [1, 2]; without --out the run goes to runs/<name>-<stamp>."""
     monkeypatch.chdir(tmp_path)
-    pretraining_off = ["--set", "acroa.enabled=false", "--set", "grad.enabled=false"]
     code, _, stderr = run_main(
-        ["--config", TINY, "--seed", "1", "--quiet", *NO_OUTPUTS, *pretraining_off]
+        ["--config", TINY, "--seed", "1", "--quiet", *NO_OUTPUTS, *PRETRAINING_OFF]
     )
     assert code == 0, stderr
     (run_dir,) = (tmp_path / "runs").iterdir()
@@ -495,6 +629,60 @@ def test_seed_changes_nnbc_and_default_run_dir(plain_run, tmp_path, monkeypatch)
     assert set(other) == {"ctc", "pd", "nnbc"}
 
 
+#: A 4-joint URDF arm (revolute, continuous, prismatic, revolute) whose per-joint settings are
+#: numbers, q(0) = q_d(0) + offset, a tiny pretraining budget.
+FOUR_JOINTS = {
+    "name": "arm",
+    "sim": {"T": 0.02},
+    "robot": {"urdf": str(TEST_ARM), "end_link": "tool", "q0": None},
+    "scenario": {"payload_time": 0.01, "disturbance_time": 0.015, "disturbance_amplitude": 0.5},
+    "gains": {"kc": 100, "kt": 20, "kp": 50, "kd": 5, "lam": 5, "k": 5},
+    "baselines": {"nnbc_seeds": 2},
+    "pretrain": {
+        "horizon": 0.02,
+        "seeds": 1,
+        "evaluations": 8,
+        "budgets": {"grad": 2},
+        "options": {"acroa": {"reac_num": 4, "iterations": 1}, "grad": {"starts": 2}},
+    },
+}
+
+
+@pytest.mark.slow  # ~10 s on a loaded 2-core machine: eager rigid-body rollouts
+def test_a_urdf_robot_runs_end_to_end(tmp_path):
+    """Nothing in the deployment pipeline assumes two joints."""
+    config = tmp_path / "arm.yaml"
+    config.write_text(yaml.safe_dump(FOUR_JOINTS))
+    out = tmp_path / "run"
+    argv = ["--config", config, "--out", out, "--quiet", *NO_OUTPUTS, *PRETRAINING_OFF]
+    code, stdout, stderr = run_main(argv)
+    assert code == 0, stderr
+    m = strict_json(out / "metrics.json")
+    assert m["robot"] == {
+        "name": "test_arm",
+        "urdf": str(TEST_ARM),
+        "end_link": "tool",
+        "dof": 4,
+        "joint_names": ["j1", "j2", "j3", "j4"],
+    }
+    assert set(m["controllers"]) == {"ctc", "pd", "nnbc"}
+    for name in ("ctc", "pd"):
+        assert m["controllers"][name]["diverged_at"] == [None]
+    for name, entry in m["controllers"].items():
+        if entry["rmse"] is not None:
+            assert len(entry["rmse"]) == 4, name
+    assert "joint 4" in (out / "results.md").read_text()
+    assert f"results in {out}" in stdout
+
+
+def test_a_urdf_robot_is_pretrained():
+    exp = Experiment(from_dict(FOUR_JOINTS))
+    assert (exp.problem.inputs, exp.problem.outputs) == (20, 4)  # ϑ has 5n entries
+    x = exp.problem.sample(2, torch.Generator().manual_seed(0))
+    j = exp.problem(x)
+    assert j.shape == (2,) and bool(torch.isfinite(j).all())
+
+
 # == 4. Ctrl-C ====================================================================================
 def _default_sigint():
     # a background shell may start children with SIGINT ignored; then Python installs no
@@ -505,7 +693,9 @@ def _default_sigint():
 def test_ctrl_c_marks_the_run_incomplete(tmp_path):
     out = tmp_path / "run"
     argv = ["--config", TINY, "--out", out, "--quiet"]
-    argv += ["--set", "sim.T=3", "--set", "acroa.iterations=50"]
+    # long enough to be interrupted, and on the eager loop (T < 2 s: "auto" compiles nothing)
+    argv += ["--set", "sim.T=1.9", "--set", "pretrain.evaluations=100000"]
+    argv += ["--set", "pretrain.options={acroa: {reac_num: 4}, grad: {starts: 2}}"]
     proc = subprocess.Popen(
         entry_point(argv),
         cwd=tmp_path,

@@ -1,8 +1,14 @@
-"""Control laws of SPEC §3: CTC (eq. 32), PD (eq. 34), adaptive RBF (eqs. 20, 22)."""
+"""Control laws of SPEC §3: CTC (eq. 32), PD (eq. 34), adaptive RBF (eqs. 20, 22).
+
+Gains are a number (every joint) or a list of one entry per joint (``controllers.base.gain``);
+a list's length is checked against the robot by ``Controller.check_dof`` (``simulate`` calls it).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -15,11 +21,16 @@ from arnac_torch import (
     ComputedTorque,
     Controller,
     TwoLinkArm,
+    load_robot,
     make_controller,
 )
+from arnac_torch.controllers import gain, network_input
 
 D64 = torch.float64
 DT = 1e-3
+
+
+TEST_ARM = Path(__file__).resolve().parent / "assets" / "test_arm.urdf"
 
 
 def rand(shape, seed, low=-1.0, high=1.0):
@@ -27,12 +38,12 @@ def rand(shape, seed, low=-1.0, high=1.0):
     return low + (high - low) * torch.rand(shape, generator=g, dtype=D64)
 
 
-def random_states(batch, seed):
-    """q, q̇ and a per-robot reference [B, 3, 2] (q_d, q̇_d, q̈_d)."""
+def random_states(batch, seed, n=2):
+    """q, q̇ and a per-robot reference [B, 3, n] (q_d, q̇_d, q̈_d)."""
     return (
-        rand((batch, 2), seed, -2, 2),
-        rand((batch, 2), seed + 1, -3, 3),
-        rand((batch, 3, 2), seed + 2, -2, 2),
+        rand((batch, n), seed, -2, 2),
+        rand((batch, n), seed + 1, -3, 3),
+        rand((batch, 3, n), seed + 2, -2, 2),
     )
 
 
@@ -77,7 +88,9 @@ def test_ctc_uses_its_nominal_model_without_friction():
     # the nominal model of the default CTC is the Table 1 arm (m2 = 1), never the changed one
     default = ComputedTorque().step((), q, qd, ref, DT)[0]
     assert (default - tau).abs().max() > 1e-3
-    assert ComputedTorque().model == TwoLinkArm()
+    nominal = ComputedTorque().model
+    assert isinstance(nominal, TwoLinkArm)
+    assert dataclasses.astuple(nominal) == dataclasses.astuple(TwoLinkArm())
 
 
 # -- PD -------------------------------------------------------------------------------------------
@@ -252,8 +265,12 @@ def test_make_controller_builds_registered_laws():
         (lambda: AdaptiveRBF(random_rbf(0), adaptation_rate=-1.0), "adaptation_rate"),
         (lambda: AdaptiveRBF(random_rbf(0), k_sigma=-0.5), "k_sigma"),
         (lambda: AdaptiveRBF(random_rbf(0), k_u=-0.5), "k_u"),
-        (lambda: PD(kp=(1.0, 2.0, 3.0)), "kp"),
         (lambda: ComputedTorque(kc=(math.nan, 1.0)), "kc"),
+        (lambda: PD(kp=0.0), "kp"),
+        (lambda: PD(kd=-1.0), "kd"),
+        (lambda: PD(kp=[[1.0, 2.0]]), "kp"),
+        (lambda: PD(kp=[]), "kp"),
+        (lambda: AdaptiveRBF(random_rbf(0), lam=math.inf), "lam"),
     ],
     ids=lambda v: v if isinstance(v, str) else "law",
 )
@@ -262,11 +279,13 @@ def test_invalid_gain_raises_naming_the_gain(factory, gain):
         factory()
 
 
-def test_adaptive_needs_10_inputs_2_outputs():
-    with pytest.raises(ValueError, match="10 inputs and 2 outputs"):
+def test_adaptive_needs_5n_inputs_and_n_outputs():
+    with pytest.raises(ValueError, match="5n inputs .* and n outputs, got inputs=8, outputs=2"):
         AdaptiveRBF(RBFNN(8, 10, 2))
-    with pytest.raises(ValueError, match="10 inputs and 2 outputs"):
-        AdaptiveRBF(RBFNN(10, 10, 3))
+    with pytest.raises(ValueError, match="5n inputs .* and n outputs, got inputs=10, outputs=3"):
+        AdaptiveRBF(RBFNN(10, 10, 3), lam=1.0, k=1.0)
+    three = AdaptiveRBF(RBFNN(15, 4, 3), lam=1.0, k=2.0)  # a 3-joint robot
+    assert three.rbf.outputs == 3
 
 
 def test_gains_are_buffers_that_follow_dtype():
@@ -285,3 +304,135 @@ def test_base_controller_is_memoryless_and_abstract():
     assert base.init_state(3, D64, "cpu") == ()
     with pytest.raises(NotImplementedError):
         base.step((), None, None, None, DT)
+
+
+# -- gains: a number or one entry per joint -------------------------------------------------------
+def test_gain_is_a_number_or_a_list():
+    scalar = gain("kp", 5)
+    assert scalar.dtype == D64 and scalar.dim() == 0 and scalar.item() == 5.0
+    listed = gain("kp", [1, 2.5, 3])
+    assert listed.dtype == D64 and listed.tolist() == [1.0, 2.5, 3.0]
+    assert gain("x", 0.0, positive=False).item() == 0.0
+
+
+@pytest.mark.parametrize(
+    ("value", "options", "message"),
+    [
+        ((-1.0, 800.0), {}, "gain kp must be positive (the law needs it), got [-1.0, 800.0]"),
+        (0.0, {}, "gain kp must be positive (the law needs it), got 0.0"),
+        (-1, {"positive": False}, "gain kp must be >= 0, got -1.0"),
+        ([math.nan, 1.0], {}, "gain kp must be finite, got [nan, 1.0]"),
+        ([[1.0, 2.0]], {}, "gain kp must be a number or a list of numbers, got [[1.0, 2.0]]"),
+        ([], {}, "gain kp must be a number or a list of numbers, got []"),
+    ],
+)
+def test_gain_errors_are_readable(value, options, message):
+    with pytest.raises(ValueError) as info:
+        gain("kp", value, **options)
+    assert str(info.value) == message
+
+
+def test_scalar_gains_equal_repeated_lists():
+    q, qd, ref = random_states(5, 19)
+    pairs = [
+        (PD(kp=900.0, kd=30.0), PD(kp=(900.0, 900.0), kd=[30.0, 30.0])),
+        (ComputedTorque(kc=50.0, kt=12.0), ComputedTorque(kc=(50.0, 50.0), kt=(12.0, 12.0))),
+        (
+            AdaptiveRBF(random_rbf(20), lam=7.0, k=44.0),
+            AdaptiveRBF(random_rbf(20), lam=(7.0, 7.0), k=(44.0, 44.0)),
+        ),
+    ]
+    for scalar, listed in pairs:
+        assert all(getattr(scalar, name).dim() == 0 for name in scalar.gain_names)
+        a = scalar.step(scalar.init_state(5, D64, "cpu"), q, qd, ref, DT)
+        b = listed.step(listed.init_state(5, D64, "cpu"), q, qd, ref, DT)
+        torch.testing.assert_close(a[0], b[0], rtol=0, atol=0)
+        for x, y in zip(a[1], b[1], strict=True):
+            torch.testing.assert_close(x, y, rtol=0, atol=0)
+
+
+def test_pd_with_seven_gains_by_hand():
+    kp, kd = [float(10 * (i + 1)) for i in range(7)], [float(i + 1) for i in range(7)]
+    pd = PD(kp=kp, kd=kd)
+    pd.check_dof(7)
+    q, qd, ref = random_states(4, 21, n=7)
+    tau, _, _ = pd.step((), q, qd, ref, DT)
+    assert tau.shape == (4, 7)
+    for i in range(4):
+        for j in range(7):
+            e, ed = ref[i, 0, j] - q[i, j], ref[i, 1, j] - qd[i, j]
+            assert tau[i, j].item() == pytest.approx((kp[j] * e + kd[j] * ed).item(), rel=1e-15)
+    # a number fits any robot
+    PD(kp=3.0, kd=1.0).check_dof(7)
+    assert PD(kp=3.0, kd=1.0).step((), q, qd, ref, DT)[0].shape == (4, 7)
+
+
+@pytest.mark.parametrize(
+    ("make", "name", "entries"),
+    [
+        (lambda: PD(kp=(1.0, 2.0, 3.0)), "kp", 3),
+        (lambda: PD(kd=[1.0]), "kd", 1),
+        (lambda: ComputedTorque(kc=(1.0, 2.0, 3.0)), "kc", 3),
+        (lambda: ComputedTorque(kt=(1.0, 2.0, 3.0, 4.0)), "kt", 4),
+    ],
+)
+def test_gain_list_of_the_wrong_length_names_gain_and_robot(make, name, entries):
+    controller = make()  # a list fits some robot: the length is checked against the robot
+    assert controller.gain_names in (("kp", "kd"), ("kc", "kt"))
+    with pytest.raises(ValueError) as info:
+        controller.check_dof(2)
+    assert str(info.value) == (
+        f"gain {name} has {entries} entries but the robot has 2 joints "
+        "(give a number or a list of 2)"
+    )
+
+
+def test_adaptive_gain_lists_must_fit_the_network():
+    """The network fixes n (its outputs): a gain list of another length is refused at once."""
+    assert AdaptiveRBF.gain_names == ("lam", "k")
+    with pytest.raises(ValueError, match=r"gain lam has 3 entries but the robot has 2 joints"):
+        AdaptiveRBF(random_rbf(22), lam=(1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match=r"gain k has 2 entries but the robot has 3 joints"):
+        AdaptiveRBF(RBFNN(15, 4, 3), lam=1.0)  # the paper's k = (55, 40) is for two joints
+
+
+def test_adaptive_three_joint_step_by_hand():
+    """ϑ = [ε, ε̇, q_d, q̇_d, q̈_d] has 5n entries; scalar Λ and K act on every joint."""
+    n, rate = 3, 5.0
+    rbf = RBFNN.random(5 * n, 6, n, generator=torch.Generator().manual_seed(23))
+    ctrl = AdaptiveRBF(rbf, lam=4.0, k=[30.0, 20.0, 10.0], adaptation_rate=rate, k_sigma=0.25)
+    q, qd, ref = random_states(3, 24, n=n)
+    tau, (w1,), y_hat = ctrl.step(ctrl.init_state(3, D64, "cpu"), q, qd, ref, DT)
+    assert tau.shape == y_hat.shape == (3, n) and w1.shape == (3, 6, n)
+    k = torch.tensor([30.0, 20.0, 10.0], dtype=D64)
+    w0 = rbf.weights.detach()
+    theta_all = network_input(ref[:, 0] - q, ref[:, 1] - qd, ref)
+    assert theta_all.shape == (3, 5 * n)
+    for i in range(3):
+        e, ed = ref[i, 0] - q[i], ref[i, 1] - qd[i]
+        theta = torch.cat((e, ed, ref[i, 0], ref[i, 1], ref[i, 2]))
+        assert torch.equal(theta_all[i], theta)
+        phi = hand_features(theta, rbf.centres.detach(), rbf.widths.detach())
+        delta = ed + 4.0 * e
+        expected = w0.T @ phi + k * delta + (0.25 + 0.5) * torch.sign(delta)
+        torch.testing.assert_close(tau[i].detach(), expected, rtol=1e-13, atol=1e-12)
+        torch.testing.assert_close(
+            w1[i], w0 + DT * rate * torch.outer(phi, delta), rtol=1e-14, atol=1e-14
+        )
+
+
+def test_ctc_with_a_urdf_model_of_any_size():
+    """CTC needs only the RobotModel interface: the rigid-body two_link equals the closed form,
+    and a 4-joint URDF arm takes scalar gains."""
+    q, qd, ref = random_states(5, 25)
+    closed = ComputedTorque(model=TwoLinkArm()).step((), q, qd, ref, DT)[0]
+    urdf = ComputedTorque(model=load_robot("two_link")).step((), q, qd, ref, DT)[0]
+    torch.testing.assert_close(urdf, closed, rtol=1e-10, atol=1e-10)
+    arm = load_robot(TEST_ARM, "tool")
+    ctc = ComputedTorque(kc=100.0, kt=20.0, model=arm)
+    ctc.check_dof(arm.dof)
+    q, qd, ref = random_states(3, 26, n=arm.dof)
+    tau, _, _ = ctc.step((), q, qd, ref, DT)
+    e, ed = ref[:, 0] - q, ref[:, 1] - qd
+    expected = arm.inverse_dynamics(q, qd, ref[:, 2] + 20.0 * ed + 100.0 * e, friction=False)
+    torch.testing.assert_close(tau, expected, rtol=1e-13, atol=1e-12)

@@ -1,11 +1,13 @@
-"""Closed-loop rollout of SPEC §2 (ZOH + RK4 / semi-implicit Euler), RMSE (eq. 31), objective (§4).
+"""Closed-loop rollout (ZOH + RK4 / semi-implicit Euler), RMSE (eq. 31), objective (SPEC §4).
 
-Every rollout here is short (T ≤ 2 s) and runs the eager simulator (the ``sim`` fixture).
+Every rollout here is short (T ≤ 2 s) and runs the eager reference loop (the ``sim`` fixture:
+``simulate(..., compile=False)``); test_fast_path.py compares the compiled path with it.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -16,14 +18,29 @@ from arnac_torch import (
     AdaptiveRBF,
     ComputedTorque,
     Controller,
+    RolloutSpec,
     Scenario,
     SineSum,
     TwoLinkArm,
+    auto_trajectory,
+    load_robot,
     paper_trajectory,
     rmse,
+    simulate,
+)
+from arnac_torch.simulation import (
+    INTEGRATORS,
+    LoopState,
+    StepInput,
+    closed_loop_step,
+    rk4_step,
+    run_steps,
+    semi_implicit_euler_step,
+    time_series,
 )
 
 D64 = torch.float64
+TEST_ARM = Path(__file__).resolve().parent / "assets" / "test_arm.urdf"
 EPS32 = torch.finfo(torch.float32).eps
 
 
@@ -149,7 +166,7 @@ def test_ctc_on_exact_model_follows_the_linear_error_dynamics(sim):
     assert residual[1e-3] < 1e-3
     assert 1.8 < residual[2e-3] / residual[1e-3] < 2.2
     # A wrong nominal model (plant m2 = 1.5) does not linearise: its residual is far larger.
-    wrong = sim(ComputedTorque(), arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), T=1.0)
+    wrong = sim(ComputedTorque(), robot=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), T=1.0)
     expected = linear_error(wrong.times, ref0[0] - q0, ref0[1], kc, kt)
     assert (wrong.error[0] - expected).abs().max().item() > 10 * residual[1e-3]
 
@@ -172,7 +189,7 @@ def test_ctc_on_exact_model_regulates_to_below_1e_6(sim):
     assert r.error[0, after].abs().max() < 1e-6
     # The wrong model (plant m2 = 1.5) leaves a steady gravity error far above that.
     wrong = sim(
-        ctc, arm=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), trajectory=setpoint, T=1.5
+        ctc, robot=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), trajectory=setpoint, T=1.5
     )
     assert wrong.error[0, after].abs().max() > 1e-3
 
@@ -217,13 +234,13 @@ def test_energy_balance_with_control_friction_and_disturbance(sim):
     whose error is second order in dt (RK4's is fourth order).
     """
     arm, T = TwoLinkArm(), 0.5
-    scenario = Scenario(mass_change_time=None, disturbance_time=0.0)
+    scenario = Scenario(payload_time=None, disturbance_time=0.0)
     mismatch = {}
     for dt in (1e-3, 5e-4):
         r = sim(PD(), scenario=scenario, T=T, dt=dt)
         energy = arm.energy(r.q[0], r.qd[0])
         control_work = (r.tau[0, :-1] * r.q[0].diff(dim=0)).sum().item()
-        power = (r.qd[0] * (arm.friction(r.qd[0]) + scenario.disturbance(r.times))).sum(-1)
+        power = (r.qd[0] * (arm.friction(r.qd[0]) + scenario.disturbance(r.times, 2))).sum(-1)
         other_work = torch.trapezoid(power, dx=dt).item()
         gained = (energy[-1] - energy[0]).item()
         assert abs(control_work) > 10 and abs(other_work) > 10
@@ -236,12 +253,12 @@ def test_energy_balance_with_control_friction_and_disturbance(sim):
 @pytest.mark.parametrize(
     "changed",
     [
-        {"mass_change_time": 0.03, "disturbance_time": None},
-        {"mass_change_time": None, "disturbance_time": 0.03},
+        {"payload_time": 0.03, "disturbance_time": None},
+        {"payload_time": None, "disturbance_time": 0.03},
     ],
 )
 def test_event_acts_from_the_step_starting_at_its_time(sim, changed):
-    base = Scenario(friction=False, mass_change_time=None, disturbance_time=None)
+    base = Scenario(friction=False, payload_time=None, disturbance_time=None)
     event = Scenario(friction=False, **changed)
     a = sim(PD(), scenario=base, T=0.05)
     b = sim(PD(), scenario=event, T=0.05)
@@ -355,7 +372,7 @@ def test_semi_implicit_euler_close_to_rk4_first_order(sim):
 def test_rk4_is_fourth_order_with_time_varying_disturbance(sim, zero_torque):
     """Open loop (τ = 0, no friction, u(t) of eq. 30 from t = 0): RK4's stages see u at t,
     t + dt/2 and t + dt, so the end state converges as dt⁴ (successive gaps shrink 16x)."""
-    scenario = Scenario(friction=False, mass_change_time=None, disturbance_time=0.0)
+    scenario = Scenario(friction=False, payload_time=None, disturbance_time=0.0)
     end = {}
     for dt in (4e-3, 2e-3, 1e-3):
         r = sim(zero_torque, scenario=scenario, T=0.4, dt=dt)
@@ -388,3 +405,199 @@ def test_non_differentiable_adaptive_rollout_builds_no_graph(sim):
     assert not r.q.requires_grad
     assert not r.objective.requires_grad
     assert not r.tau.requires_grad
+
+
+# -- the rollout description (RolloutSpec) and the backend choice ---------------------------------
+def test_rollout_spec_and_keyword_changes_describe_the_same_rollout(sim):
+    spec = RolloutSpec(scenario=Scenario.nominal(), T=0.02, q0=(0.5, -0.2))
+    assert spec.steps == 20 and spec.robot.dof == 2
+    a = sim(PD(), spec)
+    b = sim(PD(), scenario=Scenario.nominal(), T=0.02, q0=(0.5, -0.2))
+    for name in ("q", "qd", "tau", "rmse", "objective"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    # keyword changes replace fields of the given spec, which itself is left alone
+    shorter = sim(PD(), spec, T=0.01, batch=2)
+    assert shorter.q.shape == (2, 11, 2) and spec.T == 0.02
+    assert torch.equal(shorter.q[0], a.q[0, :11])
+    other = spec.replace(T=0.01, integrator="euler")
+    assert (other.T, other.integrator, other.steps) == (0.01, "euler", 10)
+    assert other.robot is spec.robot and other.scenario == spec.scenario and other.q0 == spec.q0
+    # the default spec is the paper's experiment
+    default = RolloutSpec()
+    assert (default.T, default.dt, default.integrator, tuple(default.q0)) == (
+        10.0,
+        1e-3,
+        "rk4",
+        (0.6, 0.4),
+    )
+    assert isinstance(default.robot, TwoLinkArm) and default.scenario == Scenario()
+    assert default.qd0 is None and default.dtype == D64 and default.divergence_limit == 1e3
+
+
+class Silent(Controller):
+    """τ = 0, a class of its own: no other test can have compiled its configuration."""
+
+    def step(self, state, q, qd, reference, dt):
+        return torch.zeros_like(q), state, None
+
+
+def test_backends_and_removed_keywords():
+    # "auto" runs a short rollout of a configuration never compiled on the eager loop
+    r = simulate(Silent(), T=0.01, batch=5)
+    assert r.backend == "eager"
+    assert simulate(Silent(), T=0.01, batch=5, compile=False).backend == "eager"
+    for old in ("native", "inductor", "eager", None):
+        with pytest.raises(ValueError, match="compile must be True, False or 'auto'"):
+            simulate(Silent(), T=0.01, compile=old)
+    # the keywords of the old API are refused, not silently ignored
+    with pytest.raises(TypeError, match="arm"):
+        simulate(Silent(), T=0.01, arm=TwoLinkArm())
+    with pytest.raises(TypeError, match="chunk"):
+        simulate(Silent(), T=0.01, chunk=4)
+
+
+def test_payload_and_disturbance_in_the_time_series():
+    """What the loop consumes: payload 0.5 kg during the steps with t_k ≥ 3 s, u from t_k ≥ 6 s
+    at the three RK4 stage times of each step."""
+    spec = RolloutSpec()  # T = 10 s, dt = 1 ms
+    times, inputs = time_series(spec)
+    assert times.shape == (10001,) and inputs.payload.shape == (10001,)
+    assert inputs.reference.shape == (10001, 1, 3, 2) and inputs.disturbance.shape == (10001, 3, 2)
+    assert bool((inputs.payload[:3000] == 0).all()) and bool((inputs.payload[3000:] == 0.5).all())
+    assert bool((inputs.disturbance[:6000] == 0).all())
+    stage = times[6000] + torch.tensor([0.0, 0.5, 1.0], dtype=D64) * spec.dt
+    torch.testing.assert_close(
+        inputs.disturbance[6000], Scenario().disturbance(stage, 2, torch.full_like(stage, 6.0))
+    )
+    torch.testing.assert_close(inputs.reference[:, 0], paper_trajectory()(times), rtol=0, atol=0)
+    assert torch.equal(inputs.time, times)
+    at = inputs.at(3000)
+    assert isinstance(at, StepInput) and at.payload == 0.5 and at.time == times[3000]
+
+
+def test_payload_is_the_heavier_tip_in_closed_loop(sim):
+    """A payload of 0.5 kg from t = 0 on the Table 1 arm is the arm with m2 = 1.5 kg."""
+    events_off = Scenario(payload_time=None, disturbance_time=None)
+    loaded = sim(PD(), scenario=Scenario(payload_time=0.0, disturbance_time=None), T=0.2)
+    heavier = sim(PD(), robot=TwoLinkArm(m2=1.5), scenario=events_off, T=0.2)
+    plain = sim(PD(), scenario=events_off, T=0.2)
+    torch.testing.assert_close(loaded.q, heavier.q, rtol=0, atol=1e-12)
+    torch.testing.assert_close(loaded.tau, heavier.tau, rtol=0, atol=1e-9)
+    assert (loaded.q - plain.q).abs().max() > 1e-3  # and the payload does matter
+
+
+# -- the pieces of the loop -----------------------------------------------------------------------
+class LinearPlant:
+    """q̈ = τ − u − k q (unit masses, no coupling); records what the integrator passes on."""
+
+    def __init__(self, k):
+        self.k, self.calls = k, []
+
+    def forward_dynamics(self, q, qd, tau, payload, u, friction):
+        self.calls.append((payload, friction))
+        return tau - u - self.k * q
+
+
+def test_rk4_step_is_classic_rk4():
+    h = 0.05
+    q0, qd0 = torch.rand(4, 3, dtype=D64), torch.rand(4, 3, dtype=D64)
+    zero = torch.zeros(3, 3, dtype=D64)
+    plant = LinearPlant(1.0)
+    # the unit oscillator: RK4 is the exponential's Taylor polynomial of order 4
+    q1, qd1 = rk4_step(plant, q0, qd0, torch.zeros_like(q0), 0.5, zero, h, True)
+    c, s = 1 - h**2 / 2 + h**4 / 24, h - h**3 / 6
+    torch.testing.assert_close(q1, c * q0 + s * qd0, rtol=0, atol=1e-15)
+    torch.testing.assert_close(qd1, c * qd0 - s * q0, rtol=0, atol=1e-15)
+    assert plant.calls == [(0.5, True)] * 4  # four stages, payload and friction passed on
+    # forcing alone: u at t, t + h/2, t + h enters with Simpson's weights
+    tau, u = torch.rand(4, 3, dtype=D64), torch.rand(3, 3, dtype=D64)
+    free = LinearPlant(0.0)
+    q1, qd1 = rk4_step(free, q0, qd0, tau, None, u, h, False)
+    torch.testing.assert_close(qd1, qd0 + h * tau - h / 6 * (u[0] + 4 * u[1] + u[2]))
+    torch.testing.assert_close(q1, q0 + h * qd0 + h**2 / 2 * tau - h**2 / 6 * (u[0] + 2 * u[1]))
+    assert free.calls == [(None, False)] * 4
+    # semi-implicit Euler: the velocity first (u at t), then the position with it
+    q1, qd1 = semi_implicit_euler_step(free, q0, qd0, tau, None, u, h, True)
+    torch.testing.assert_close(qd1, qd0 + h * (tau - u[0]))
+    torch.testing.assert_close(q1, q0 + h * qd1)
+    assert dict(INTEGRATORS) == {"rk4": rk4_step, "euler": semi_implicit_euler_step}
+
+
+def test_closed_loop_step_and_run_steps_are_the_rollout(sim):
+    spec = RolloutSpec(T=0.01, scenario=Scenario(payload_time=0.002, disturbance_time=0.004))
+    ctrl = AdaptiveRBF(population(7, 2))
+    r = sim(ctrl, spec, batch=2)
+    _, inputs = time_series(spec)
+
+    def initial():
+        return LoopState(
+            q=torch.tensor([[0.6, 0.4]] * 2, dtype=D64),
+            qd=torch.zeros(2, 2, dtype=D64),
+            controller=ctrl.init_state(2, D64, "cpu"),
+            alive=torch.ones(2, dtype=torch.bool),
+            diverged_at=torch.full((2,), math.inf, dtype=D64),
+            squared_error=torch.zeros(2, 2, dtype=D64),
+        )
+
+    args = (ctrl, spec.robot, rk4_step, True, spec.divergence_limit, spec.dt)
+    state = initial()
+    for k in range(spec.steps):
+        state, tau, y_hat = closed_loop_step(*args, state, inputs.at(k))
+        assert torch.equal(state.q, r.q[:, k + 1]) and torch.equal(state.qd, r.qd[:, k + 1])
+        assert torch.equal(tau, r.tau[:, k]) and torch.equal(y_hat, r.y_hat[:, k])
+    torch.testing.assert_close(
+        state.squared_error, r.error[:, :-1].square().sum(1), rtol=1e-14, atol=0
+    )
+    # run_steps: the same periods in a row, with the trace of the samples they start from
+    first = StepInput(*(x[:6] for x in inputs))
+    end, trace = run_steps(*args, initial(), first, True)
+    assert torch.equal(end.q, r.q[:, 6])
+    assert torch.equal(trace.q, r.q[:, :6]) and torch.equal(trace.tau, r.tau[:, :6])
+    assert torch.equal(trace.y_hat, r.y_hat[:, :6])
+    lean_end, no_trace = run_steps(*args, initial(), first, False)
+    assert no_trace is None and torch.equal(lean_end.q, end.q)
+
+
+# -- gains and robots of other sizes --------------------------------------------------------------
+def test_gain_list_of_the_wrong_length_is_refused_before_the_rollout(sim):
+    message = r"gain kp has 3 entries but the robot has 2 joints \(give a number or a list of 2\)"
+    with pytest.raises(ValueError, match=message):
+        sim(PD(kp=(1.0, 2.0, 3.0)), T=0.01)
+    with pytest.raises(ValueError, match="gain kt has 1 entries but the robot has 2 joints"):
+        sim(ComputedTorque(kt=[15.0]), T=0.01)
+    with pytest.raises(ValueError, match=r"q0 must have 2 entries"):
+        sim(PD(), T=0.01, q0=(0.1, 0.2, 0.3))
+
+
+def test_scalar_gains_equal_repeated_lists_in_closed_loop(sim):
+    a = sim(PD(kp=900.0, kd=30.0), T=0.05)
+    b = sim(PD(kp=(900.0, 900.0), kd=[30.0, 30.0]), T=0.05)
+    assert torch.equal(a.q, b.q) and torch.equal(a.tau, b.tau)
+
+
+@pytest.fixture(scope="module")
+def four_joints():
+    """A 4-joint URDF arm (revolute, continuous, prismatic, revolute) and its auto trajectory."""
+    robot = load_robot(TEST_ARM, "tool")
+    trajectory = auto_trajectory(robot.joint_limits)
+    q0 = trajectory(torch.zeros((), dtype=D64))[0]
+    return robot, trajectory, q0
+
+
+def test_n_joint_robot_with_scalar_gains_batched_equals_loop(sim, four_joints):
+    robot, trajectory, q0 = four_joints
+    assert robot.dof == 4
+    scenario = Scenario(payload_time=0.004, disturbance_time=0.0, disturbance_amplitude=0.5)
+    spec = RolloutSpec(robot=robot, scenario=scenario, trajectory=trajectory, T=0.01)
+    starts = torch.stack((q0, q0 + 0.05))
+    batched = sim(PD(kp=200.0, kd=20.0), spec, batch=2, q0=starts)
+    assert batched.q.shape == (2, 11, 4) and batched.rmse.shape == (2, 4)
+    assert not batched.diverged.any()
+    for i in range(2):
+        single = sim(PD(kp=200.0, kd=20.0), spec, q0=starts[i])
+        torch.testing.assert_close(batched.q[i], single.q[0], rtol=0, atol=1e-12)
+    # the paper's two-entry settings do not fit four joints: refused, with the numbers
+    with pytest.raises(ValueError, match="gain kp has 2 entries but the robot has 4 joints"):
+        sim(PD(), spec, q0=q0)
+    with pytest.raises(ValueError, match="disturbance amplitude has 2 entries .* 4 joints"):
+        sim(PD(kp=1.0, kd=1.0), spec, q0=q0, scenario=Scenario())

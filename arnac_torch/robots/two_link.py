@@ -68,6 +68,10 @@ class TwoLinkArm(RobotModel):
         return torch.tensor(self.coulomb_coefficients, dtype=torch.float64)
 
     @property
+    def gravity_vector(self) -> Tensor:
+        return torch.tensor([0.0, 0.0, -self.g], dtype=torch.float64)
+
+    @property
     def joint_limits(self) -> Tensor:
         return torch.tensor([[-torch.inf, torch.inf]] * 2, dtype=torch.float64)
 
@@ -77,7 +81,7 @@ class TwoLinkArm(RobotModel):
                 return default
             values = [float(value)] * 2 if isinstance(value, (int, float)) else list(value)
             if len(values) != 2:
-                raise ValueError(f"friction needs 1 or 2 coefficients, got {value!r}")
+                raise ValueError(f"friction needs a number or 2 coefficients, got {value!r}")
             return tuple(float(v) for v in values)
 
         return dataclasses.replace(
