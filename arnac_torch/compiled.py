@@ -12,8 +12,12 @@ edit recompile instead of reusing a stale graph.
   overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots with
   many joints, whose single step is already a big graph.
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
-  and the r hidden units — too short for vector code, which inductor would mask), and
-  ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call).
+  and the r hidden units — too short for vector code, which inductor would mask),
+  ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call), and
+  ``cpp.threads=1``: a control step is dozens of tiny loops, and an OpenMP barrier after each
+  cost more than the second core gave back — measured 166 µs per step single-threaded against
+  6.7 ms with two threads at B = 240 when another process shared the machine. Run several
+  rollouts in parallel (processes, Ray cells) to use more cores.
 * One graph per (controller and robot structure, chunk, dtype, device, grad mode, record) for
   every batch size >= 2 (the batch dimension is marked dynamic: ACROA's populations change size
   each iteration), and one for B = 1; inductor caches kernels on disk, so another process
@@ -38,7 +42,7 @@ from .simulation import run_steps
 AUTO_MIN_STEPS = 2000
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
-INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True}
+INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
 
 _compiled_run_steps = None
 _seen: set[tuple] = set()  # configurations compiled in this process
