@@ -46,6 +46,7 @@ INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
 
 _compiled_run_steps = None
 _seen: set[tuple] = set()  # configurations compiled in this process
+_traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
 _failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
 
 
@@ -92,6 +93,26 @@ def _key(controller, spec, batch, record, grad) -> tuple:
         spec.dtype,
         str(spec.device),
     )
+
+
+def code_fingerprint(controller, robot) -> tuple:
+    """The identity of every method the step can reach through the controller's and the robot's
+    classes (and their sub-modules'). Dynamo guards the objects it traced, but not a method
+    replaced on a class afterwards (an edited law, a monkeypatch); a changed fingerprint makes
+    :func:`runner` drop the cached graphs, so the compiled path always runs today's code."""
+    classes = {type(robot)}
+    for module in controller.modules():
+        classes.add(type(module))
+        classes.update(type(v) for v in vars(module).values() if hasattr(v, "forward_dynamics"))
+    entries = []
+    for cls in sorted(classes, key=lambda c: (c.__module__, c.__qualname__)):
+        for klass in cls.__mro__:
+            for name, value in vars(klass).items():
+                func = getattr(value, "__func__", value)
+                code = getattr(func, "__code__", None)
+                if code is not None:
+                    entries.append((klass.__qualname__, name, id(func), id(code)))
+    return tuple(entries)
 
 
 def _warn_once(key, reason: str) -> None:
@@ -184,4 +205,10 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
     if missing:
         _warn_once(key, missing)
         return Runner("eager", 1)
+    fingerprint = code_fingerprint(controller, spec.robot)
+    if _traced_code.setdefault(key, fingerprint) != fingerprint:
+        torch._dynamo.reset()  # a method changed since the cached graphs were traced
+        _seen.clear()
+        _traced_code.clear()
+        _traced_code[key] = fingerprint
     return Runner("compiled", chunk_for(spec.robot.dof), key)

@@ -28,7 +28,7 @@ from arnac_torch import (
     TwoLinkArm,
     simulate,
 )
-from arnac_torch.robots import load_robot
+from arnac_torch.robots import RobotError, load_robot
 from arnac_torch.trajectory import auto_trajectory
 
 pytestmark = pytest.mark.slow
@@ -89,8 +89,10 @@ def test_two_link_euler_and_no_record():
 
 @pytest.fixture(scope="module")
 def panda_spec():
-    pytest.importorskip("example_robot_data")
-    robot = load_robot("panda", "panda_link8")
+    try:
+        robot = load_robot("panda", "panda_link8")
+    except RobotError as exc:  # example-robot-data not installed: the skip says so
+        pytest.skip(str(exc))
     trajectory = auto_trajectory(robot.joint_limits, getattr(robot, "velocity_limits", None))
     q0 = trajectory(torch.zeros((), dtype=torch.float64))[0] + 0.1
     scenario = Scenario(payload_time=0.01, disturbance_time=0.015, disturbance_amplitude=2.0)
