@@ -12,8 +12,8 @@ An event is on from the first control step whose start time t_k satisfies its co
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch

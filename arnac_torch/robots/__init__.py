@@ -8,14 +8,8 @@ device="cpu", payload_link=None)`` reads a URDF path or a builtin name (``BUILTI
 
 from .base import Mass, RobotModel
 from .rigid_body import RigidBodyRobot, load_robot
+from .two_link import TwoLinkArm
 from .urdf import BUILTIN_ROBOTS, BuiltinRobot, ChainData, RobotError, parse_chain
-
-# --- TwoLinkArm (closed form, robots/two_link.py) — the lead wires this import -------------
-try:
-    from .two_link import TwoLinkArm
-except ImportError:  # pragma: no cover - until two_link.py is in place
-    TwoLinkArm = None  # type: ignore[assignment,misc]
-# ---------------------------------------------------------------------------------------------
 
 __all__ = [
     "BUILTIN_ROBOTS",

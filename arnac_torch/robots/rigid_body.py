@@ -15,7 +15,13 @@ joints, the batch dimension leading:
   M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (world frame: no transforms in the inner loop);
 - forward dynamics: Cholesky of M and two triangular solves of M q̈ = τ − bias (RBDA §6.2).
   Eager uses LAPACK (``torch.linalg.cholesky`` / ``cholesky_solve``); under ``torch.compile``
-  an unrolled column Cholesky that fuses into the surrounding kernel.
+  an entry-by-entry unrolled Cholesky that fuses into one loop over the batch.
+
+Eager and compiled code take slightly different (equivalent) routes where that pays: batched
+``matmul`` / ``linalg.cross`` / ``cumsum`` / LAPACK eagerly (few, large kernels); broadcasting
+products, index-mapped cross products, unrolled prefix sums and the unrolled Cholesky when
+``torch.compiler.is_compiling()`` (they fuse; the eager ops would be opaque extern calls).
+Tests run both routes against Pinocchio.
 
 No Python loop runs over the batch; the loops over joints are static (they unroll under
 ``torch.compile(fullgraph=True)``), with no data-dependent control flow and no ``.item()``.
@@ -38,41 +44,57 @@ def _compiling() -> bool:
     return torch.compiler.is_compiling()
 
 
-# -- tiny fixed-size linear algebra: broadcasting products that inductor fuses -------------------
+# -- tiny fixed-size linear algebra ------------------------------------------------------------
+# Eager: batched matmul / LAPACK (few large kernels). Under torch.compile: broadcasting products
+# whose size-3..6 reductions inductor unrolls and fuses with their neighbours.
 def _mv(mat: Tensor, vec: Tensor) -> Tensor:
-    """``[..., 3, 3] @ [..., 3] -> [..., 3]``."""
+    """``[..., k, l] @ [..., l] -> [..., k]`` (broadcasting)."""
+    if not _compiling():
+        return (mat @ vec.unsqueeze(-1)).squeeze(-1)
     return (mat * vec.unsqueeze(-2)).sum(-1)
 
 
-def _mtv(mat: Tensor, vec: Tensor) -> Tensor:
-    """``[..., 3, 3]ᵀ @ [..., 3] -> [..., 3]``."""
-    return (mat * vec.unsqueeze(-1)).sum(-2)
-
-
 def _mm(a: Tensor, b: Tensor) -> Tensor:
-    """``[..., 3, 3] @ [..., 3, 3]``."""
+    """``[..., k, l] @ [..., l, m]`` (broadcasting)."""
+    if not _compiling():
+        return a @ b
     return (a.unsqueeze(-1) * b.unsqueeze(-3)).sum(-2)
 
 
 def _cross(a: Tensor, b: Tensor) -> Tensor:
     """3-vector cross product over the last dimension (broadcasting)."""
-    a0, a1, a2 = a.unbind(-1)
-    b0, b1, b2 = b.unbind(-1)
-    return torch.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), dim=-1)
+    if not _compiling():
+        a, b = torch.broadcast_tensors(a, b)
+        return torch.linalg.cross(a, b, dim=-1)
+    # a × b = a[1,2,0] b[2,0,1] − a[2,0,1] b[1,2,0]: pointwise index maps, one fused loop
+    return a.roll(-1, -1) * b.roll(1, -1) - a.roll(1, -1) * b.roll(-1, -1)
 
 
 def _dot(a: Tensor, b: Tensor) -> Tensor:
     return (a * b).sum(-1)
 
 
-def _cumsum(x: Tensor, dim: int) -> Tensor:
-    """Σ_{k ≤ i} x_k along ``dim`` (the outward pass of a serial chain).
+def _crm(v: Tensor, u: Tensor) -> Tensor:
+    """Spatial motion cross product v ×ₘ u = (ω × u_ω, ω × u_v + v_v × u_ω) (RBDA eq. 2.31)."""
+    w, lin = v[..., :3], v[..., 3:]
+    u_w, u_lin = u[..., :3], u[..., 3:]
+    c = _cross(torch.stack((w, w, lin), dim=-2), torch.stack((u_w, u_lin, u_w), dim=-2))
+    return torch.cat((c[..., 0, :], c[..., 1, :] + c[..., 2, :]), dim=-1)
 
-    Under ``torch.compile`` an unrolled sum of n slices (fuses; ``cumsum`` is an extern call).
-    """
+
+def _crf(v: Tensor, f: Tensor) -> Tensor:
+    """Spatial force cross product v ×* f = (ω × n + v_v × f, ω × f) (RBDA eq. 2.32)."""
+    w, lin = v[..., :3], v[..., 3:]
+    f_n, f_f = f[..., :3], f[..., 3:]
+    c = _cross(torch.stack((w, lin, w), dim=-2), torch.stack((f_n, f_f, f_f), dim=-2))
+    return torch.cat((c[..., 0, :] + c[..., 1, :], c[..., 2, :]), dim=-1)
+
+
+def _cumsum(x: Tensor, dim: int) -> Tensor:
+    """Σ_{k ≤ i} x_k along ``dim`` (the outward pass of a serial chain)."""
     if not _compiling():
         return x.cumsum(dim)
-    parts = list(x.unbind(dim))
+    parts = list(x.unbind(dim))  # unrolled: fuses (cumsum is an extern call)
     for i in range(1, len(parts)):
         parts[i] = parts[i - 1] + parts[i]
     return torch.stack(parts, dim)
@@ -89,37 +111,53 @@ def _rev_cumsum(x: Tensor, dim: int) -> Tensor:
 
 
 def _solve_spd_unrolled(mat: Tensor, rhs: Tensor) -> Tensor:
-    """Solve ``mat @ x = rhs`` for SPD ``mat [B, n, n]`` by an unrolled column Cholesky.
+    """Solve ``mat @ x = rhs`` for SPD ``mat [B, n, n]``, ``rhs [B, n]``: Cholesky, unrolled.
 
-    Same arithmetic as LAPACK's potrf/potrs, written as n² broadcasting ops on ``[B, n]``
-    columns so that ``torch.compile`` fuses it (a batched LAPACK call is an opaque kernel).
+    mat = L Lᵀ, then L y = rhs and Lᵀ x = y (LAPACK potrf/potrs' arithmetic), written entry
+    by entry on ``[B]`` tensors: under ``torch.compile`` it all fuses into one loop over the
+    batch with the n×n factor in registers (a batched LAPACK call is an opaque per-matrix
+    kernel, about 5x slower here at n = 7).
     """
     n = mat.shape[-1]
-    rows = torch.arange(n, device=mat.device)
-    cols: list[Tensor] = []  # column j of L, zero above the diagonal
-    diag: list[Tensor] = []
+    lower: list[list[Tensor]] = [[] for _ in range(n)]  # lower[i][j], j ≤ i
+    inv_diag: list[Tensor] = []
     for j in range(n):
-        col = mat[..., :, j]
+        d = mat[..., j, j]
         for k in range(j):
-            col = col - cols[k] * cols[k][..., j : j + 1]
-        pivot = torch.sqrt(col[..., j : j + 1])
-        col = torch.where(rows >= j, col / pivot, 0.0)
-        cols.append(col)
-        diag.append(pivot[..., 0])
-    # L y = rhs (forward, column sweep), then Lᵀ x = y (backward, row dots)
-    res = rhs
-    ys: list[Tensor] = []
-    for j in range(n):
-        y = res[..., j] / diag[j]
-        ys.append(y)
-        res = res - cols[j] * y.unsqueeze(-1)
-    xs: list[Tensor] = [ys[0]] * n
-    for j in range(n - 1, -1, -1):
-        acc = ys[j]
-        for k in range(j + 1, n):
-            acc = acc - cols[j][..., k] * xs[k]
-        xs[j] = acc / diag[j]
-    return torch.stack(xs, dim=-1)
+            d = d - lower[j][k] * lower[j][k]
+        ljj = torch.sqrt(d)
+        inv_diag.append(1.0 / ljj)
+        for i in range(j, n):
+            if i == j:
+                lower[j].append(ljj)
+                continue
+            v = mat[..., i, j]
+            for k in range(j):
+                v = v - lower[i][k] * lower[j][k]
+            lower[i].append(v * inv_diag[j])
+    y: list[Tensor] = []
+    for i in range(n):
+        v = rhs[..., i]
+        for k in range(i):
+            v = v - lower[i][k] * y[k]
+        y.append(v * inv_diag[i])
+    x: list[Tensor] = [y[0]] * n
+    for i in range(n - 1, -1, -1):
+        v = y[i]
+        for k in range(i + 1, n):
+            v = v - lower[k][i] * x[k]
+        x[i] = v * inv_diag[i]
+    return torch.stack(x, dim=-1)
+
+
+def _solve_spd(mat: Tensor, rhs: Tensor) -> Tensor:
+    """``mat⁻¹ rhs`` for SPD ``mat``: LAPACK Cholesky eagerly, the unrolled one compiled."""
+    if _compiling():
+        return _solve_spd_unrolled(mat, rhs)
+    # cholesky_ex: a non-SPD (diverged, NaN) sample gives NaN for that sample only, no raise
+    chol, info = torch.linalg.cholesky_ex(mat)
+    out = torch.cholesky_solve(rhs.unsqueeze(-1), chol).squeeze(-1)
+    return torch.where((info == 0).unsqueeze(-1), out, torch.nan)
 
 
 def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.ndarray:
@@ -215,8 +253,10 @@ class RigidBodyRobot(RobotModel):
         self._com = t(chain.com)
         self._inertia_com = t(chain.inertia_com)
         self._g = t(g)
+        self._base_acc = t(np.concatenate([np.zeros(3), -g]))  # (0, −g): RBDA §5.3 trick
         body, pose = chain.frame(chain.end_link, role="end_link")
-        self._end_body, self._end_rot, self._end_pos = body, t(pose[:3, :3]), t(pose[:3, 3])
+        self._end_body, self._end_offset = body, t(pose[:3])
+        self._homogeneous_row = t([[0.0, 0.0, 0.0, 1.0]])
         body, pose = chain.frame(chain.payload_link, role="payload_link")
         self._payload_body, self._payload_pos = body, t(pose[:3, 3])
         self._payload_onehot = t(np.eye(n)[body])
@@ -300,101 +340,123 @@ class RigidBodyRobot(RobotModel):
         return batch, flat, payload
 
     # -- kinematics --------------------------------------------------------------------------
-    def _kinematics(self, q: Tensor) -> tuple[Tensor, Tensor]:
-        """World rotation ``[B, n, 3, 3]`` and origin ``[B, n, 3]`` of every body."""
+    def _kinematics(self, q: Tensor) -> Tensor:
+        """World pose [R | p] of every body, ``[B, n, 3, 4]`` (forward kinematics)."""
         a, b, c = self._rodrigues.unbind(0)
-        rot_local = a + torch.sin(q)[..., None, None] * b + torch.cos(q)[..., None, None] * c
-        pos_local = self._p_tree + q.unsqueeze(-1) * self._d if not self._all_revolute else None
-        rots: list[Tensor] = [rot_local[:, 0]]
-        poss: list[Tensor] = [
-            pos_local[:, 0] if pos_local is not None else self._p_tree[0].expand(q.shape[0], 3)
-        ]
+        # sin/cos once per joint (stacked: materialised, not recomputed per matrix entry)
+        trig = torch.stack((torch.sin(q), torch.cos(q)), dim=-1)[..., None, None, :]
+        rot_local = a + trig[..., 0] * b + trig[..., 1] * c
+        pos_local = self._p_tree
+        if not self._all_revolute:
+            pos_local = pos_local + q.unsqueeze(-1) * self._d
+        pos_local = pos_local.expand(q.shape[0], self.dof, 3).unsqueeze(-1)
+        local = torch.cat((rot_local, pos_local), dim=-1)  # [B, n, 3, 4]
+        frames: list[Tensor] = [local[:, 0]]
         for i in range(1, self.dof):
-            local_p = pos_local[:, i] if pos_local is not None else self._p_tree[i]
-            poss.append(poss[-1] + _mv(rots[-1], local_p))
-            rots.append(_mm(rots[-1], rot_local[:, i]))
-        return torch.stack(rots, dim=1), torch.stack(poss, dim=1)
+            prev = frames[-1]  # [R | p] of body i-1; body i = [R R_i | R p_i + p]
+            pose = _mm(prev[..., :3], local[:, i])
+            frames.append(pose + torch.nn.functional.pad(prev[..., 3:], (3, 0)))
+        return torch.stack(frames, dim=1)
 
-    def _motion_subspace(self, rot: Tensor, pos: Tensor) -> tuple[Tensor, Tensor]:
-        """Joint motion subspaces S_i in world Plücker coordinates: angular, linear ``[B,n,3]``.
+    def _motion_subspace(self, pose: Tensor) -> Tensor:
+        """Joint motion subspaces S_i in world Plücker coordinates, ``[B, n, 6]`` (ω; v_O).
 
         Revolute: (a, p × a) with a the world axis through the joint origin p; prismatic (0, a).
         """
-        axis = _mv(rot, self._axis)
+        pos = pose[..., 3]
+        axis = _mv(pose[..., :3], self._axis)
         if self._all_revolute:
-            return axis, _cross(pos, axis)
+            return torch.cat((axis, _cross(pos, axis)), dim=-1)
         rev = self._revolute.unsqueeze(-1)
-        return axis * rev, _cross(pos, axis) * rev + axis * (1.0 - rev)
+        return torch.cat((axis * rev, _cross(pos, axis) * rev + axis * (1.0 - rev)), dim=-1)
 
-    def _inertias(self, rot: Tensor, pos: Tensor, payload: Tensor | float | None):
-        """Spatial inertias of the bodies about the world origin: m ``[.., n]``, h = m c
-        ``[B, n, 3]``, rotational inertia about the origin ``[B, n, 3, 3]`` (RBDA §2.13)."""
+    def _inertias(self, pose: Tensor, payload: Tensor | float | None):
+        """Body spatial inertias about the world origin (RBDA §2.13) as (m, h, I_O):
+        mass ``[n]`` (``[B, n]`` with a payload), first moment h = m c ``[B, n, 3]`` and
+        rotational inertia about the world origin ``[B, n, 3, 3]``."""
+        rot, pos = pose[..., :3], pose[..., 3]
         com = pos + _mv(rot, self._com)
-        rot_inertia = _mm(_mm(rot, self._inertia_com), rot.transpose(-1, -2))
         mass = self._mass
-        cc = com.unsqueeze(-1) * com.unsqueeze(-2)
-        steiner = _dot(com, com)[..., None, None] * self._eye3 - cc
-        inertia = rot_inertia + mass[:, None, None] * steiner
+        inertia = _mm(_mm(rot, self._inertia_com), rot.transpose(-1, -2))
+        inertia = inertia + mass[:, None, None] * self._steiner(com)
         first = mass[:, None] * com
-        if payload is not None:
+        if payload is not None:  # a point mass at the payload link's origin
             k = self._payload_body
-            x = pos[:, k] + _mv(rot[:, k], self._payload_pos)  # payload position [B, 3]
-            mp = payload[:, None] if isinstance(payload, Tensor) else payload  # [B, 1] or float
+            x = pos[:, k] + _mv(rot[:, k], self._payload_pos)  # [B, 3]
+            xx = self._steiner(x)
+            if isinstance(payload, Tensor):
+                mp, mpx, mpxx = payload[:, None], payload[:, None] * x, payload[:, None, None] * xx
+            else:
+                mp, mpx, mpxx = payload, payload * x, payload * xx
             onehot = self._payload_onehot
-            xx = _dot(x, x)[:, None, None] * self._eye3 - x.unsqueeze(-1) * x.unsqueeze(-2)
-            mpx, mpxx = mp * x, (mp.unsqueeze(-1) if isinstance(mp, Tensor) else mp) * xx
             mass = mass + onehot * mp
             first = first + onehot[:, None] * mpx.unsqueeze(1)
             inertia = inertia + onehot[:, None, None] * mpxx.unsqueeze(1)
         return mass, first, inertia
 
+    def _steiner(self, c: Tensor) -> Tensor:
+        """|c|² 1 − c cᵀ = −[c]×², the parallel-axis term per unit mass."""
+        return _dot(c, c)[..., None, None] * self._eye3 - c.unsqueeze(-1) * c.unsqueeze(-2)
+
     @staticmethod
-    def _apply_inertia(mass, first, inertia, ang, lin):
-        """Spatial inertia × motion vector (ω, v): (I ω + h × v, m v − h × ω)."""
-        m = mass.unsqueeze(-1)
-        return _mv(inertia, ang) + _cross(first, lin), m * lin - _cross(first, ang)
+    def _apply_inertia(mass: Tensor, first: Tensor, inertia: Tensor, x: Tensor) -> Tensor:
+        """Spatial inertia (m, h, I_O) times motion vectors x = (ω; v) ``[..., 6]``:
+        (I_O ω + h × v; m v − h × ω). ``mass [...]``, ``first [..., 3]``, ``inertia [..., 3, 3]``
+        broadcast against x's leading dimensions."""
+        w, v = x[..., :3], x[..., 3:]
+        c = _cross(first.unsqueeze(-2), torch.stack((v, w), dim=-2))  # h × v, h × ω
+        lin = mass.unsqueeze(-1) * v - c[..., 1, :]
+        return torch.cat((_mv(inertia, w) + c[..., 0, :], lin), dim=-1)
 
     # -- the algorithms ----------------------------------------------------------------------
-    def _rnea(self, s_ang, s_lin, inert, qd, qdd, gravity: bool) -> Tensor:
-        """RNEA (RBDA Table 5.1) in world coordinates for a serial chain: ``τ [B, n]``."""
-        mass, first, inertia = inert
-        if qd is None:  # static: f_i = I_i (−a_g) = (h × (−g), −m g)
-            g = self._g
-            f_ang = -_cross(first, g.expand_as(first))
-            f_lin = (-mass.unsqueeze(-1) * g).expand_as(first)
-        else:
-            vj_ang, vj_lin = s_ang * qd.unsqueeze(-1), s_lin * qd.unsqueeze(-1)
-            w, v = _cumsum(vj_ang, 1), _cumsum(vj_lin, 1)  # body velocities
-            aj_ang = _cross(w, vj_ang)  # v ×ₘ (S q̇)
-            aj_lin = _cross(w, vj_lin) + _cross(v, vj_ang)
-            if qdd is not None:
-                aj_ang = aj_ang + s_ang * qdd.unsqueeze(-1)
-                aj_lin = aj_lin + s_lin * qdd.unsqueeze(-1)
-            acc_ang, acc_lin = _cumsum(aj_ang, 1), _cumsum(aj_lin, 1)
-            if gravity:  # the base accelerates at −g (RBDA §5.3)
-                acc_lin = acc_lin - self._g
-            mom_ang, mom_lin = self._apply_inertia(mass, first, inertia, w, v)
-            ia_ang, ia_lin = self._apply_inertia(mass, first, inertia, acc_ang, acc_lin)
-            # f = I a + v ×* (I v),  v ×* (n, f) = (ω × n + v × f, ω × f)
-            f_ang = ia_ang + _cross(w, mom_ang) + _cross(v, mom_lin)
-            f_lin = ia_lin + _cross(w, mom_lin)
-        fc_ang, fc_lin = _rev_cumsum(f_ang, 1), _rev_cumsum(f_lin, 1)
-        return _dot(s_ang, fc_ang) + _dot(s_lin, fc_lin)
+    def _rnea(self, s: Tensor, inert, qd, qdd, gravity: bool) -> Tensor:
+        """RNEA (RBDA Table 5.1) in world coordinates for a serial chain: ``τ [B, n]``.
 
-    def _crba(self, s_ang, s_lin, inert) -> Tensor:
-        """CRBA (RBDA Table 6.2) in world coordinates for a serial chain: ``M [B, n, n]``."""
+        v = cumsum(S q̇); a = cumsum(S q̈ + v ×ₘ S q̇) − a_g; f = I a + v ×* I v;
+        τ_i = S_iᵀ Σ_{k≥i} f_k. ``qd=None``: the static case f = I (−a_g) = (h × −g; −m g).
+        """
         mass, first, inertia = inert
-        composite = (_rev_cumsum(mass, -1), _rev_cumsum(first, 1), _rev_cumsum(inertia, 1))
-        f_ang, f_lin = self._apply_inertia(*composite, s_ang, s_lin)  # Iᶜ_i S_i
-        # x[b, i, j] = (Iᶜ_i S_i) · S_j: M_ij for j ≤ i
-        x = (f_ang.unsqueeze(2) * s_ang.unsqueeze(1)).sum(-1)
-        x = x + (f_lin.unsqueeze(2) * s_lin.unsqueeze(1)).sum(-1)
+        if qd is None:
+            g = self._g.expand_as(first)
+            force = torch.cat((-_cross(first, g), -mass.unsqueeze(-1) * g), dim=-1)
+        else:
+            vj = s * qd.unsqueeze(-1)
+            vel = _cumsum(vj, 1)
+            aj = _crm(vel, vj)
+            if qdd is not None:
+                aj = aj + s * qdd.unsqueeze(-1)
+            acc = _cumsum(aj, 1)
+            if gravity:  # the base accelerates at −g (RBDA §5.3)
+                acc = acc + self._base_acc
+            # I a and I v in one pass: [B, n, 2, 6]
+            prod = self._apply_inertia(
+                mass.unsqueeze(-1),
+                first.unsqueeze(-2),
+                inertia.unsqueeze(-3),
+                torch.stack((acc, vel), dim=-2),
+            )
+            force = prod[..., 0, :] + _crf(vel, prod[..., 1, :])
+        return (s * _rev_cumsum(force, 1)).sum(-1)
+
+    def _crba(self, s: Tensor, inert) -> Tensor:
+        """CRBA (RBDA Table 6.2) in world coordinates for a serial chain: ``M [B, n, n]``.
+
+        Iᶜ_i = Σ_{k≥i} I_k; M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (no transforms: one frame).
+        """
+        mass, first, inertia = inert
+        batch = first.shape[0]
+        packed = torch.cat(
+            (mass.expand(batch, self.dof).unsqueeze(-1), first, inertia.flatten(-2)), dim=-1
+        )
+        packed = _rev_cumsum(packed, 1)  # composite (m, h, I_O), [B, n, 13]
+        composite = (packed[..., 0], packed[..., 1:4], packed[..., 4:].unflatten(-1, (3, 3)))
+        force = self._apply_inertia(*composite, s)  # Iᶜ_i S_i
+        x = _mm(force, s.transpose(-1, -2))  # x[b, i, j] = (Iᶜ_i S_i) · S_j
         return x * self._lower + (x * self._strict_lower).transpose(-1, -2)
 
     def _state(self, q: Tensor, payload):
-        rot, pos = self._kinematics(q)
-        s_ang, s_lin = self._motion_subspace(rot, pos)
-        return rot, pos, s_ang, s_lin, self._inertias(rot, pos, payload)
+        pose = self._kinematics(q)
+        return pose, self._motion_subspace(pose), self._inertias(pose, payload)
 
     def _friction_flat(self, qd: Tensor) -> Tensor:
         return self._viscous * qd + self._coulomb * torch.sign(qd)
@@ -403,28 +465,28 @@ class RigidBodyRobot(RobotModel):
     def mass_matrix(self, q: Tensor, payload: Mass | None = None) -> Tensor:
         """M(q) by CRBA: ``[..., n, n]``."""
         batch, (qf,), payload = self._flat(q, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        return self._crba(s_ang, s_lin, inert).reshape(*batch, self.dof, self.dof)
+        _, s, inert = self._state(qf, payload)
+        return self._crba(s, inert).reshape(*batch, self.dof, self.dof)
 
     def gravity(self, q: Tensor, payload: Mass | None = None) -> Tensor:
         """G(q) = RNEA(q, 0, 0): ``[..., n]``."""
         batch, (qf,), payload = self._flat(q, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        return self._rnea(s_ang, s_lin, inert, None, None, True).reshape(*batch, self.dof)
+        _, s, inert = self._state(qf, payload)
+        return self._rnea(s, inert, None, None, True).reshape(*batch, self.dof)
 
     def coriolis_torque(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """C(q, q̇) q̇ = RNEA(q, q̇, 0) without gravity: ``[..., n]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        return self._rnea(s_ang, s_lin, inert, qdf, None, False).reshape(*batch, self.dof)
+        _, s, inert = self._state(qf, payload)
+        return self._rnea(s, inert, qdf, None, False).reshape(*batch, self.dof)
 
     def bias_torque(
         self, q: Tensor, qd: Tensor, payload: Mass | None = None, friction: bool = True
     ) -> Tensor:
         """C q̇ + G (+ F) = RNEA(q, q̇, 0) (+ F): ``[..., n]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        tau = self._rnea(s_ang, s_lin, inert, qdf, None, True)
+        _, s, inert = self._state(qf, payload)
+        tau = self._rnea(s, inert, qdf, None, True)
         if friction:
             tau = tau + self._friction_flat(qdf)
         return tau.reshape(*batch, self.dof)
@@ -440,8 +502,8 @@ class RigidBodyRobot(RobotModel):
     ) -> Tensor:
         """τ = RNEA(q, q̇, q̈) (+ F) (+ u): ``[..., n]``."""
         batch, (qf, qdf, qddf), payload = self._flat(q, qd, qdd, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        tau = self._rnea(s_ang, s_lin, inert, qdf, qddf, True)
+        _, s, inert = self._state(qf, payload)
+        tau = self._rnea(s, inert, qdf, qddf, True)
         if friction:
             tau = tau + self._friction_flat(qdf)
         tau = tau.reshape(*batch, self.dof)
@@ -456,61 +518,48 @@ class RigidBodyRobot(RobotModel):
         disturbance: Tensor | None = None,
         friction: bool = True,
     ) -> Tensor:
-        """q̈ = M⁻¹ (τ − C q̇ − G − F − u): RNEA bias + CRBA + Cholesky, one kinematics pass."""
+        """q̈ = M⁻¹ (τ − C q̇ − G − F − u): RNEA bias + CRBA + SPD solve, one kinematics pass."""
         if disturbance is not None:
             tau = tau - disturbance
         batch, (qf, qdf, tauf), payload = self._flat(q, qd, tau, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        rhs = tauf - self._rnea(s_ang, s_lin, inert, qdf, None, True)
+        _, s, inert = self._state(qf, payload)
+        rhs = tauf - self._rnea(s, inert, qdf, None, True)
         if friction:
             rhs = rhs - self._friction_flat(qdf)
-        mass = self._crba(s_ang, s_lin, inert)
-        if _compiling():
-            qdd = _solve_spd_unrolled(mass, rhs)
-        else:
-            chol = torch.linalg.cholesky(mass)
-            qdd = torch.cholesky_solve(rhs.unsqueeze(-1), chol).squeeze(-1)
+        qdd = _solve_spd(self._crba(s, inert), rhs)
         return qdd.reshape(*batch, self.dof)
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """Kinetic ½ Σ vᵢᵀ Iᵢ vᵢ plus potential −Σ mᵢ gᵀ cᵢ: ``[...]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        _, _, s_ang, s_lin, inert = self._state(qf, payload)
-        w = _cumsum(s_ang * qdf.unsqueeze(-1), 1)
-        v = _cumsum(s_lin * qdf.unsqueeze(-1), 1)
-        mom_ang, mom_lin = self._apply_inertia(*inert, w, v)
-        kinetic = 0.5 * (_dot(w, mom_ang) + _dot(v, mom_lin)).sum(-1)
+        _, s, inert = self._state(qf, payload)
+        vel = _cumsum(s * qdf.unsqueeze(-1), 1)
+        kinetic = 0.5 * (vel * self._apply_inertia(*inert, vel)).sum((-1, -2))
         potential = -_dot(inert[1].sum(1), self._g)
         return (kinetic + potential).reshape(batch)
 
     def link_pose(self, q: Tensor, link: str) -> Tensor:
         """Homogeneous transform of any URDF link in the root frame: ``[..., 4, 4]``."""
-        body, pose = self.chain.frame(link)
+        body, offset = self.chain.frame(link)
         batch, (qf,), _ = self._flat(q)
-        offset = torch.as_tensor(pose, dtype=self._dtype, device=self._device)
+        offset = torch.as_tensor(offset, dtype=self._dtype, device=self._device)
         if body < 0:
-            out = offset.expand(qf.shape[0], 4, 4)
-        else:
-            rot, pos = self._kinematics(qf)
-            out = self._compose(rot[:, body], pos[:, body], offset[:3, :3], offset[:3, 3])
-        return out.reshape(*batch, 4, 4)
+            return offset.expand(*batch, 4, 4)
+        pose = self._kinematics(qf)[:, body]
+        return self._homogeneous(pose, offset[:3]).reshape(*batch, 4, 4)
 
     def end_pose(self, q: Tensor) -> Tensor:
         """Homogeneous transform of ``end_link`` in the root frame: ``[..., 4, 4]``."""
         batch, (qf,), _ = self._flat(q)
-        rot, pos = self._kinematics(qf)
-        k = self._end_body
-        out = self._compose(rot[:, k], pos[:, k], self._end_rot, self._end_pos)
-        return out.reshape(*batch, 4, 4)
+        pose = self._kinematics(qf)[:, self._end_body]
+        return self._homogeneous(pose, self._end_offset).reshape(*batch, 4, 4)
 
-    @staticmethod
-    def _compose(rot: Tensor, pos: Tensor, off_rot: Tensor, off_pos: Tensor) -> Tensor:
-        r = _mm(rot, off_rot.expand_as(rot))
-        p = pos + _mv(rot, off_pos)
-        top = torch.cat((r, p.unsqueeze(-1)), dim=-1)
-        bottom = torch.zeros_like(top[:, :1, :])
-        bottom = bottom + torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=top.dtype, device=top.device)
-        return torch.cat((top, bottom), dim=-2)
+    def _homogeneous(self, pose: Tensor, offset: Tensor) -> Tensor:
+        """[R | p] ``[B, 3, 4]`` composed with a fixed [R_o | p_o] ``[3, 4]``, as ``[B, 4, 4]``."""
+        rot = pose[..., :3]
+        out = _mm(rot, offset) + torch.nn.functional.pad(pose[..., 3:], (3, 0))
+        bottom = self._homogeneous_row.expand(pose.shape[0], 1, 4)
+        return torch.cat((out, bottom), dim=-2)
 
 
 def load_robot(

@@ -21,6 +21,7 @@ link frame, the tensor expressed in the axes of the inertial origin's rpy (R = R
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import importlib.metadata
 import os
@@ -135,6 +136,11 @@ def rpy_matrix(rpy) -> np.ndarray:
     )
 
 
+def _steiner(c: np.ndarray) -> np.ndarray:
+    """|c|² 1 − c cᵀ: the parallel-axis (Steiner) term per unit mass."""
+    return np.dot(c, c) * np.eye(3) - np.outer(c, c)
+
+
 def _pose(origin) -> np.ndarray:
     """A URDF ``<origin>`` (or None) as a 4x4 homogeneous transform."""
     out = np.eye(4)
@@ -165,10 +171,8 @@ def _example_robot_data_dir() -> Path:
 
         get = getattr(example_robot_data, "getModelPath", None)
         if get is not None:
-            try:
-                candidates.append(Path(get("panda_description/urdf/panda.urdf")) / "")
-            except Exception:  # noqa: BLE001 - any failure: try the next place
-                pass
+            with contextlib.suppress(Exception):  # any failure: try the next place
+                candidates.append(Path(get("panda_description/urdf/panda.urdf")))
     except ImportError:
         pass
     try:
@@ -475,11 +479,9 @@ def parse_chain(
         c = rot @ c + pose[:3, 3]
         mass[body] += m
         first[body] += m * c
-        about_origin[body] += rot @ inertia @ rot.T + m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
+        about_origin[body] += rot @ inertia @ rot.T + m * _steiner(c)
     com = np.where(mass[:, None] > 0, first / np.where(mass > 0, mass, 1.0)[:, None], 0.0)
-    inertia_com = about_origin - mass[:, None, None] * (
-        np.einsum("bi,bi->b", com, com)[:, None, None] * np.eye(3) - np.einsum("bi,bj->bij", com, com)
-    )
+    inertia_com = about_origin - mass[:, None, None] * np.stack([_steiner(c) for c in com])
     inertia_com = 0.5 * (inertia_com + inertia_com.transpose(0, 2, 1))
 
     tree = np.stack([tree_pose[i] for i in range(n)])
