@@ -292,7 +292,8 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+        what = "is a directory, not a YAML file" if path.is_dir() else "not found"
+        raise ConfigError(f"config file {what}: {path}")
     try:
         data = _parse_yaml(path.read_text()) or {}
     except yaml.YAMLError as exc:

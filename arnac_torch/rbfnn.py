@@ -245,6 +245,10 @@ def _first_line(exc: BaseException) -> str:
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """The raw checkpoint dictionary, loaded weights-only (never runs pickled code)."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(
+            f"{path}: is a directory, not a checkpoint file (e.g. {path}/rbf_arnac.pt)"
+        )
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     if not zipfile.is_zipfile(path):
@@ -278,7 +282,14 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def load_rbf(path: str | os.PathLike, map_location: str | torch.device | None = None) -> RBFNN:
-    """Rebuild the :class:`RBFNN` saved at ``path`` (weights-only; see :meth:`RBFNN.save`)."""
+    """Rebuild the :class:`RBFNN` saved at ``path`` (e.g. a run's ``rbf_arnac.pt``).
+
+    Loaded with ``torch.load(weights_only=True)``: a checkpoint cannot run code. ``map_location``
+    (e.g. ``"cuda"``) moves the network; by default it stays on the CPU. Raises
+    :class:`CheckpointError` (a ``ValueError``) naming the file and the problem for a missing,
+    truncated, foreign, wrong-version or shape-mismatched file.
+    ``load_checkpoint(path)["metadata"]`` holds the method, seed, pretraining J and config.
+    """
     payload = load_checkpoint(path)
     try:
         shapes = payload["shapes"]

@@ -292,12 +292,12 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
         raise ConfigError(f"device {config.device!r} requested but CUDA is not available here")
     if args.out:
         run_dir = Path(args.out)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"--out {run_dir} is a file, not a directory")
         if run_dir.exists() and not args.overwrite:
             raise ConfigError(
                 f"run directory {run_dir} already exists; pass --overwrite to reuse it"
             )
-        if run_dir.exists() and not run_dir.is_dir():
-            raise ConfigError(f"--out {run_dir} exists and is not a directory")
     else:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = Path("runs") / f"{config.name}-{stamp}"

@@ -47,6 +47,8 @@ class AdaptiveRBF(Controller):
         k_u: float = 0.5,
         differentiable: bool = False,
     ) -> None:
+        """The adaptive law around ``rbf``; the arguments are described in the class docstring
+        (``help(AdaptiveRBF)``): Λ, K, X, k_σ, k_u and whether the update is differentiable."""
         super().__init__()
         if rbf.inputs != 5 * rbf.outputs:
             raise ValueError(
