@@ -36,16 +36,14 @@ import torch
 
 from .simulation import run_steps
 
-#: "auto" compiles a rollout of at least this many control periods (shorter ones are quicker
-#: eagerly than the compile they would need), or any rollout of a configuration already
-#: compiled in this process.
+#: "auto" compiles a rollout of at least this many control periods; shorter ones are quicker
+#: eagerly than the compile (or a recompile for a new configuration) they might need.
 AUTO_MIN_STEPS = 2000
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
 INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
 
 _compiled_run_steps = None
-_seen: set[tuple] = set()  # configurations compiled in this process
 _traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
 _failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
 
@@ -153,7 +151,6 @@ class Runner:
             _warn_once(self.key, reason)
             self.backend = "eager"
             return run_steps(*args)
-        _seen.add(self.key)
         self.calls = 1
         return out
 
@@ -197,7 +194,7 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
     key = _key(controller, spec, batch, record, grad)
     if compile is False:
         return Runner("eager", 1)
-    if compile == "auto" and key not in _seen and spec.steps < AUTO_MIN_STEPS:
+    if compile == "auto" and spec.steps < AUTO_MIN_STEPS:
         return Runner("eager", 1)
     if key in _failed:
         return Runner("eager", 1)
@@ -208,7 +205,6 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
     fingerprint = code_fingerprint(controller, spec.robot)
     if _traced_code.setdefault(key, fingerprint) != fingerprint:
         torch._dynamo.reset()  # a method changed since the cached graphs were traced
-        _seen.clear()
         _traced_code.clear()
         _traced_code[key] = fingerprint
     return Runner("compiled", chunk_for(spec.robot.dof), key)

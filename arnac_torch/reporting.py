@@ -505,10 +505,12 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
         mean_t, std_t = _mean_std(at_t)
         evals = p.get("evaluations_per_seed") or []
         seconds = p.get("seconds")
+        per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
         rows.append(
             (
                 method,
                 _objective_pm(mean, std),
+                per_seed or "—",
                 ", ".join(str(e) for e in evals) or "—",
                 f"{seconds:.1f}" if _is_number(seconds) else "—",
                 _objective_pm(mean_t, std_t) if at_t else "—",
@@ -518,6 +520,7 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
     header = [
         "method",
         "best J (mean ± std over seeds)",
+        "J per seed",
         "evaluations per seed",
         "wall s (all seeds)",
         f"J at equal wall time ({t_equal:.1f} s)" if t_equal else "J at equal wall time",
