@@ -18,10 +18,11 @@ edit recompile instead of reusing a stale graph.
   cost more than the second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
   rollouts in parallel (processes, Ray cells) to use more cores.
-* One graph per (controller and robot structure, chunk, dtype, device, grad mode, record) for
-  every batch size >= 2 (the batch dimension is marked dynamic: ACROA's populations change size
-  each iteration), and one for B = 1; inductor caches kernels on disk, so another process
-  compiles the same configuration in a few seconds.
+* Graphs per (controller and robot structure, chunk, dtype, device, grad mode, record): a
+  static one for the first batch size (the fastest code), and when a second size comes (ACROA's
+  populations change size every iteration) one with a dynamic batch dimension that serves every
+  size >= 2; inductor caches kernels on disk, so another process compiles the same
+  configuration in a few seconds.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -39,11 +40,16 @@ from .simulation import run_steps
 #: "auto" compiles a rollout of at least this many control periods; shorter ones are quicker
 #: eagerly than the compile (or a recompile for a new configuration) they might need.
 AUTO_MIN_STEPS = 2000
+#: A configuration's first batch size gets a static graph when at least this large (static code
+#: is faster per step; for a handful of robots inductor's static code was slower, measured
+#: ~675 µs against ~90 µs per step at B = 2, so small batches start dynamic).
+STATIC_MIN_BATCH = 32
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
 INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
 
 _compiled_run_steps = None
+_batch_sizes: dict[tuple, set[int]] = {}  # per configuration: the batch sizes compiled for
 _traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
 _failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
 
@@ -132,19 +138,28 @@ class Runner:
     backend: str
     chunk: int
     key: tuple | None = None
+    batch: int = 1
     calls: int = 0
 
     def __call__(self, *args):
         if self.backend == "eager":
             return run_steps(*args)
-        if self.calls:  # compiled already: the guards accept any batch size >= 2
+        if self.calls:  # compiled already (or found in dynamo's cache) for this batch
             self.calls += 1
             return _compiled()(*args)
-        mark_batch_dynamic(args[0], args[6])
+        sizes = _batch_sizes.setdefault(self.key, set())
+        sizes.add(self.batch)
         try:
-            # A population network's parameters carry the batch dimension too; dynamo would
-            # otherwise keep every parameter's shape static.
-            with torch._dynamo.config.patch(force_parameter_static_shapes=False):
+            if self.batch > 1 and (len(sizes) > 1 or self.batch < STATIC_MIN_BATCH):
+                # A second batch size for this configuration (ACROA's populations change size
+                # every iteration): compile one graph for every size >= 2. A population
+                # network's parameters carry the batch dimension too; dynamo would otherwise
+                # keep every parameter's shape static. The first size keeps its static graph,
+                # which is faster per step.
+                mark_batch_dynamic(args[0], args[6])
+                with torch._dynamo.config.patch(force_parameter_static_shapes=False):
+                    out = _compiled()(*args)
+            else:
                 out = _compiled()(*args)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
@@ -206,5 +221,6 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
     if _traced_code.setdefault(key, fingerprint) != fingerprint:
         torch._dynamo.reset()  # a method changed since the cached graphs were traced
         _traced_code.clear()
+        _batch_sizes.clear()
         _traced_code[key] = fingerprint
-    return Runner("compiled", chunk_for(spec.robot.dof), key)
+    return Runner("compiled", chunk_for(spec.robot.dof), key, batch)
