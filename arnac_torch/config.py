@@ -155,6 +155,14 @@ def _plain(value: Any) -> Any:
 
 
 # -- parsing -----------------------------------------------------------------------------------
+class DuplicateKeyError(ConfigError):
+    """A YAML mapping names a key twice (PyYAML alone would keep the last one silently)."""
+
+    def __init__(self, key: Any, line: int) -> None:
+        super().__init__(f"duplicate config key '{key}' at line {line}")
+        self.key, self.line = key, line
+
+
 class _Loader(yaml.SafeLoader):
     """YAML 1.2 floats (PyYAML alone reads ``1e-3`` as a string) and no duplicate keys."""
 
@@ -163,8 +171,7 @@ class _Loader(yaml.SafeLoader):
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)
             if key in seen:
-                line = key_node.start_mark.line + 1
-                raise ConfigError(f"duplicate config key '{key}' at line {line}")
+                raise DuplicateKeyError(key, key_node.start_mark.line + 1)
             seen.add(key)
         return super().construct_mapping(node, deep=deep)
 
@@ -185,6 +192,18 @@ _Loader.add_implicit_resolver(
 
 def _parse_yaml(text: str):
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
+def read_yaml(path: Path):
+    """A YAML file's data (YAML 1.2 floats, no duplicate keys); ConfigError with the line of a
+    syntax error (:class:`DuplicateKeyError` for a repeated key)."""
+    try:
+        return _parse_yaml(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"YAML syntax error in {path}{where}: {problem}") from None
 
 
 def _type_name(tp: Any) -> str:
@@ -294,13 +313,7 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     if not path.is_file():
         what = "is a directory, not a YAML file" if path.is_dir() else "not found"
         raise ConfigError(f"config file {what}: {path}")
-    try:
-        data = _parse_yaml(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"YAML syntax error in {path}{where}: {problem}") from None
+    data = read_yaml(path) or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a config must be a mapping of settings")
     data.setdefault("name", path.stem)

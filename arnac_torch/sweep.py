@@ -76,7 +76,6 @@ import logging
 import math
 import os
 import random
-import re
 import shutil
 import signal
 import sys
@@ -91,7 +90,7 @@ import yaml
 from . import __version__, train
 from . import sweep_report as report
 from ._files import atomic_write_text
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, DuplicateKeyError, load_config, read_yaml
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 SWEEP_KEYS = ("name", "base", "grid", "random", "cell")
@@ -112,37 +111,6 @@ class SweepError(ValueError):
 
 
 # -- the sweep file ----------------------------------------------------------------------------
-class _DuplicateKey(Exception):
-    def __init__(self, key: Any, line: int) -> None:
-        super().__init__(key, line)
-        self.key, self.line = key, line
-
-
-class _Loader(yaml.SafeLoader):
-    """YAML 1.2 floats (``1e-3`` is a number) and no duplicate keys, as in train configs."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise _DuplicateKey(key, key_node.start_mark.line + 1)
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-        |[-+]?\.(?:inf|Inf|INF)
-        |\.(?:nan|NaN|NAN))$""",
-        re.X,
-    ),
-    list("-+0123456789."),
-)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,14 +185,11 @@ def _read(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise SweepError(f"sweep file not found: {path}")
     try:
-        data = yaml.load(path.read_text(), Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-    except _DuplicateKey as dup:
+        data = read_yaml(path)  # the train configs' reader: YAML 1.2 floats, no duplicate keys
+    except DuplicateKeyError as dup:
         raise SweepError(f"{path}: duplicate key '{dup.key}' at line {dup.line}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SweepError(f"YAML syntax error in {path}{where}: {problem}") from None
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from None
     if not isinstance(data, dict):
         raise SweepError(
             f"{path}: a sweep file must be a mapping with keys {', '.join(SWEEP_KEYS)}"
