@@ -153,6 +153,14 @@ def _draw_events(ax: Axes, events: Events, t0: float, t1: float) -> None:
             ax.axvline(t, color=color, linestyle="--", linewidth=1.0, alpha=0.8, label=label)
 
 
+def _legend_columns(fig: Figure, labels: Sequence[str]) -> int:
+    """As many columns as fit the figure's width (about 13 "small" characters per inch), at
+    most two rows' worth when that fits, so that no label runs off the page."""
+    fit = max(1, int(fig.get_figwidth() * 13 // (max(len(label) for label in labels) + 6)))
+    balanced = len(labels) if len(labels) <= 5 else math.ceil(len(labels) / 2)
+    return max(1, min(fit, balanced))
+
+
 def _figure_legend(fig: Figure, axes, events: Events = ()) -> None:
     """One legend for the whole figure, below the axes, each label once, events last."""
     handles: dict[str, Any] = {}
@@ -167,7 +175,7 @@ def _figure_legend(fig: Figure, axes, events: Events = ()) -> None:
             [handles[label] for label in labels],
             labels,
             loc="outside lower center",
-            ncol=len(labels) if len(labels) <= 5 else math.ceil(len(labels) / 2),
+            ncol=_legend_columns(fig, labels),
             fontsize="small",
             frameon=False,
         )
