@@ -1,5 +1,6 @@
 # Same scenario, time step and gains as paper.yaml (so ctc/pd numbers are identical), with a
-# small pretraining budget: a first look in about 25 s on 2 cores.
+# small pretraining budget: a first look in about 30 s on 2 cores (plus about a minute of
+# compiling the first time; inductor caches it on disk).
 name: quick
 seed: 0
 
