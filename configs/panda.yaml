@@ -49,7 +49,7 @@ baselines:
   nnbc_seeds: 3
 
 pretrain:
-  horizon: 1.0
+  horizon: 2.0              # s: >= 2000 steps, so the rollouts run compiled
   methods: [acroa, grad]
   seeds: 2
   evaluations: 600
