@@ -252,11 +252,12 @@ def remove_outputs(run_dir: Path) -> None:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m arnac_torch.train",
-        description="Reproduce the ARNAC experiment: CTC, PD, NNBC, ACROA-pretrained ARNAC and "
-        "the gradient-pretrained baseline on the two-link arm, with TensorBoard logs, figures, "
-        "an RMSE table and reusable RBF checkpoints.",
+        description="Run the ARNAC experiment: CTC, PD, NNBC and the RBF adaptive controller "
+        "with initial networks from each pretraining method (ACROA -> ARNAC, gradient, CMA-ES, "
+        "...) on the paper's two-link arm or a URDF robot, with TensorBoard logs, figures, an "
+        "RMSE table and reusable RBF checkpoints.",
         epilog="example: python -m arnac_torch.train --config configs/quick.yaml "
-        "--set acroa.iterations=5 --out runs/try",
+        "--set pretrain.seeds=1 sim.T=5 --out runs/try",
     )
     parser.add_argument("--config", required=True, help="YAML config (see configs/)")
     parser.add_argument("--out", help="run directory (default runs/<config-name>-<timestamp>)")
