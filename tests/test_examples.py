@@ -43,3 +43,26 @@ def test_the_example_runs_on_a_checkpoint(tmp_path):
     line = next(x for x in out.stdout.splitlines() if x.startswith("RMSE per joint"))
     rmse = [float(v) for v in re.findall(r"[0-9.]+(?:e-?[0-9]+)?", line.split(":", 1)[1])]
     assert len(rmse) == 2 and all(0 < v < 1 for v in rmse)
+
+
+TRAIN_CONFIGS = sorted(p for p in (ROOT / "configs").glob("*.yaml") if "base:" not in p.read_text())
+
+
+@pytest.mark.parametrize("path", TRAIN_CONFIGS, ids=lambda p: p.name)
+def test_every_shipped_train_config_loads(path):
+    """Every config in configs/ resolves and fits its robot (as train checks before writing)."""
+    from arnac_torch.config import load_config
+
+    config = load_config(path)
+    assert config.name == path.stem
+
+
+@pytest.mark.parametrize(
+    "path", sorted((ROOT / "configs").glob("sweep*.yaml")) + [ROOT / "configs" / "robustness.yaml"]
+)
+def test_every_shipped_sweep_file_resolves(path):
+    pytest.importorskip("ray")
+    from arnac_torch.sweep import load_sweep
+
+    sweep = load_sweep(path)
+    assert len(sweep.cells) >= 4
