@@ -308,7 +308,8 @@ def simulate(
         compile: the backend. ``False``: the eager reference loop. ``True``: the compiled loop
             (``torch.compile`` of :func:`run_steps`, the same functions), falling back to eager
             with one warning if it cannot be compiled. ``"auto"`` (default): compiled for
-            rollouts long enough to pay for compiling (see :mod:`arnac_torch.compiled`).
+            rollouts of at least ``compiled.AUTO_MIN_STEPS`` = 2 000 control periods (shorter
+            ones run faster eagerly than they would compile; see :mod:`arnac_torch.compiled`).
             Gradients flow through either backend when the controller is differentiable or
             ``q0`` requires grad.
         progress: called with the number of samples done, every ``progress_every`` samples.
