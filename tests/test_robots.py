@@ -651,3 +651,20 @@ def test_error_example_robot_data_missing(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "example_robot_data", None)
     monkeypatch.delenv("EXAMPLE_ROBOT_DATA_MODEL_DIR", raising=False)
     raises("pip install example-robot-data", "panda")
+
+
+def test_velocity_limits_are_read_and_bound_the_auto_trajectory():
+    from arnac_torch.trajectory import auto_trajectory
+
+    try:
+        robot = load_robot("panda", "panda_link8")
+    except RobotError as exc:
+        pytest.skip(str(exc))
+    vmax = robot.velocity_limits
+    assert vmax.shape == (7,) and bool(torch.isfinite(vmax).all()) and bool((vmax > 0).all())
+    # amplitude 1 would ask for more than the limits allow: the cap must bind
+    trajectory = auto_trajectory(robot.joint_limits, vmax, amplitude=1.0, margin=0.1)
+    t = torch.linspace(0, 20, 20001, dtype=torch.float64)
+    qd = trajectory(t)[:, 1].abs().amax(0)
+    assert bool((qd <= 0.9 * vmax + 1e-9).all())
+    assert bool((qd >= 0.9 * vmax - 1e-3).any())  # reached where it binds

@@ -261,6 +261,7 @@ class RigidBodyRobot(RobotModel):
         self._payload_body, self._payload_pos = body, t(pose[:3, 3])
         self._payload_onehot = t(np.eye(n)[body])
         self._limits = t(chain.limits)
+        self._velocity_limits = t(chain.velocity_limits)
         self._viscous = t(self._viscous_np)
         self._coulomb = t(self._coulomb_np)
         self._eye3 = t(np.eye(3))
@@ -279,6 +280,12 @@ class RigidBodyRobot(RobotModel):
     @property
     def joint_limits(self) -> Tensor:
         return self._limits
+
+    @property
+    def velocity_limits(self) -> Tensor:
+        """``[n]`` URDF ``<limit velocity>`` (inf where the file gives none); the ``auto``
+        trajectory keeps |q̇_d| below it with a margin."""
+        return self._velocity_limits
 
     @property
     def gravity_vector(self) -> Tensor:

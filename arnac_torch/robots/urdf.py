@@ -100,6 +100,7 @@ class ChainData:
     tree_rotations: np.ndarray  # [n, 3, 3] body i-1 → joint i frame (columns: joint axes)
     tree_translations: np.ndarray  # [n, 3] joint i origin in body i-1
     limits: np.ndarray  # [n, 2] lower, upper (±inf for continuous)
+    velocity_limits: np.ndarray  # [n] URDF <limit velocity> (inf where absent)
     damping: np.ndarray  # [n] URDF <dynamics damping>, viscous coefficient
     friction: np.ndarray  # [n] URDF <dynamics friction>, Coulomb coefficient
     mass: np.ndarray  # [n] lumped body masses
@@ -444,6 +445,7 @@ def parse_chain(
     n = len(moving)
     axes = np.zeros((n, 3))
     limits = np.zeros((n, 2))
+    velocity_limits = np.full(n, np.inf)
     damping = np.zeros(n)
     friction = np.zeros(n)
     for i, joint in enumerate(moving):
@@ -461,6 +463,9 @@ def parse_chain(
                     f"{where}: joint {joint.name!r} has lower limit {lower:g} > upper {upper:g}"
                 )
         limits[i] = lower, upper
+        velocity = getattr(joint.limit, "velocity", None) if joint.limit is not None else None
+        if velocity is not None and float(velocity) > 0:
+            velocity_limits[i] = float(velocity)
         if joint.dynamics is not None:
             damping[i] = float(joint.dynamics.damping or 0.0)
             friction[i] = float(joint.dynamics.friction or 0.0)
@@ -500,6 +505,7 @@ def parse_chain(
         tree_rotations=tree[:, :3, :3].copy(),
         tree_translations=tree[:, :3, 3].copy(),
         limits=limits,
+        velocity_limits=velocity_limits,
         damping=damping,
         friction=friction,
         mass=mass,
