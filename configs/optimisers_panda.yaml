@@ -1,0 +1,65 @@
+# The optimiser study of configs/optimisers.yaml on the Panda, at a much smaller budget so that
+# it fits ~15 minutes on 2 cores: every method at 200 objective evaluations per run, 2 seeds;
+# the gradient method at 8 (two Adam steps of 4 starts: its differentiable 7-joint rollout costs
+# ~80 s per step here), so it is NOT at the equal budget. Otherwise exactly configs/panda.yaml.
+#
+# ARNAC on a 7-joint arm: the Franka Panda of example-robot-data (pip install example-robot-data),
+# chain root -> panda_link8 (the fingers are locked and lumped into the hand). Nothing below
+# names a Panda link: another 7-joint arm runs by changing robot.urdf and robot.end_link only.
+#
+# Gains, one rule for every controller (none tuned to win): a critically damped joint of
+# natural frequency w = 10 rad/s on the diagonal of M at the middle of the joint ranges,
+# m_i = M_ii(q_mid): PD K_p = m_i w^2, K_d = 2 m_i w; CTC (which multiplies by M itself)
+# K_c = w^2, K_t = 2 w; the adaptive law K = 2 m_i w, Lambda = w / 2 (so K Lambda = m_i w^2).
+name: optimisers_panda
+seed: 0
+
+robot:
+  urdf: panda
+  end_link: panda_link8
+  q0: null                 # q_d(0) + trajectory.q0_offset
+
+trajectory:
+  kind: auto               # two sines per joint around the middle of its range
+  amplitude: 0.25          # of each half-range
+  frequencies: [0.5, 1.0]  # rad/s
+  q0_offset: 0.1           # rad, every joint
+
+sim:
+  T: 10.0
+  dt: 0.001
+
+scenario:
+  payload_time: 3.0          # a 1-kg payload appears at panda_link8 at 3 s
+  payload_mass: 1.0
+  disturbance_time: 6.0
+  disturbance_amplitude: 1.0 # N m on every joint (cos on joints 1, 3, 5, 7; sin on 2, 4, 6)
+  disturbance_frequency: 10
+
+gains:
+  kp: [145.5, 279.1, 141.8, 100.0, 3.58, 5.30, 0.668]
+  kd: [29.10, 55.83, 28.35, 20.01, 0.716, 1.061, 0.134]
+  kc: 100.0
+  kt: 20.0
+  k: [29.10, 55.83, 28.35, 20.01, 0.716, 1.061, 0.134]
+  lam: 5.0
+  adaptation_rate: 20
+  k_sigma: 0.05
+  k_u: 0.05
+
+network:
+  hidden: 10                 # D = r (1 + 6 n) = 430
+
+baselines:
+  controllers: [nnbc]
+  nnbc_seeds: 2
+
+pretrain:
+  horizon: 2.0              # s: >= 2000 steps, so the rollouts run compiled
+  methods: [acroa, cmaes, de, random, grad]
+  seeds: 2
+  evaluations: 200
+  budgets: {grad: 8}
+  options:
+    acroa: {reac_num: 20}
+    grad: {starts: 4}
