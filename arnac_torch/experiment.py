@@ -9,6 +9,8 @@ that ``train`` and ``sweep`` refuse such a config before they write anything.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 
 from .config import Config, ConfigError, check_dof
@@ -41,15 +43,9 @@ class Experiment:
         self.device = config.device
         self.robot = build_robot(config, self.dtype, self.device)
         self.trajectory = build_trajectory(config, self.robot)
-        s = config.scenario
-        self.scenario = Scenario(
-            friction=s.friction,
-            payload_time=s.payload_time,
-            payload_mass=s.payload_mass,
-            disturbance_time=s.disturbance_time,
-            disturbance_amplitude=s.disturbance_amplitude,
-            disturbance_frequency=s.disturbance_frequency,
-        )
+        # the scenario section minus payload_link (a property of the robot's model)
+        events = {f.name: getattr(config.scenario, f.name) for f in dataclasses.fields(Scenario)}
+        self.scenario = Scenario(**events)
         sim = config.sim
         #: the full scenario every controller is deployed on
         self.spec = RolloutSpec(
