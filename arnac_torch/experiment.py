@@ -34,6 +34,11 @@ def controller_name(method: str) -> str:
     return "arnac" if method == "acroa" else method
 
 
+def method_of(controller: str) -> str:
+    """The pretraining method behind a deployed controller (inverse of :func:`controller_name`)."""
+    return "acroa" if controller == "arnac" else controller
+
+
 class Experiment:
     """The objects a config describes, built once: robot, scenario, trajectory, rollouts."""
 
@@ -86,13 +91,49 @@ class Experiment:
         return self.problem.network(torch.cat(draws))
 
     def controller(self, name: str, network: RBFNN | None = None) -> Controller:
-        """A deployed controller with the config's gains (``network`` for the adaptive ones)."""
+        """A deployed controller with the config's gains (``network`` for the adaptive ones).
+
+        The ablation controllers (``pd_matched``, ``linear``, ``robust``, ``<name>_frozen``)
+        are the same laws with the same gains: PD with K_p = KΛ, K_d = K; eq. 20 without Ŵᵀφ
+        (and without the sgn term for ``linear``); eq. 20 with X = 0.
+        """
         g = self.config.gains
         if name == "ctc":  # the nominal model: no friction, no payload, no disturbance
             return ComputedTorque(g.kc, g.kt, model=self.robot.without_friction())
         if name == "pd":
             return PD(g.kp, g.kd)
-        return self.gains.controller(network)
+        if name == "pd_matched":
+            return PD(*self.gains.linear_part(self.robot.dof))
+        if name in ("linear", "robust"):
+            return self.gains.controller(None, robust=name == "robust", dof=self.robot.dof)
+        if network is None:
+            raise ValueError(f"controller {name!r} needs a network")
+        return self.gains.controller(network, frozen=name.endswith("_frozen"))
+
+    def linear_part(self, name: str) -> dict:
+        """The stiffness and damping of a controller's linear feedback, per joint (the number
+        that explains most of a PD comparison): K_p, K_d for PD; KΛ, K for every law built on
+        Kδ; M̂(q(0))·K_c and M̂(q(0))·K_t (diagonal) for CTC, whose gains act through M̂(q)."""
+        g = self.config.gains
+        n = self.robot.dof
+        if name == "ctc":
+            q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
+            diag = self.robot.without_friction().mass_matrix(q0).diagonal().double().cpu()
+            kc = torch.as_tensor(g.kc, dtype=torch.float64).expand(n)
+            kt = torch.as_tensor(g.kt, dtype=torch.float64).expand(n)
+            return {
+                "stiffness": (diag * kc).tolist(),
+                "damping": (diag * kt).tolist(),
+                "form": "diag M̂(q(0))·K_c, M̂(q(0))·K_t",
+            }
+        if name == "pd":
+            return {
+                "stiffness": list(torch.as_tensor(g.kp, dtype=torch.float64).expand(n).tolist()),
+                "damping": list(torch.as_tensor(g.kd, dtype=torch.float64).expand(n).tolist()),
+                "form": "K_p, K_d",
+            }
+        stiffness, damping = self.gains.linear_part(n)
+        return {"stiffness": stiffness, "damping": damping, "form": "KΛ, K"}
 
 
 def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:

@@ -38,16 +38,34 @@ class AdaptiveGains:
     k_sigma: float = 0.5
     k_u: float = 0.5
 
-    def controller(self, rbf: RBFNN, differentiable: bool = False) -> AdaptiveRBF:
+    def controller(
+        self,
+        rbf: RBFNN | None,
+        differentiable: bool = False,
+        *,
+        frozen: bool = False,
+        robust: bool = True,
+        dof: int | None = None,
+    ) -> AdaptiveRBF:
+        """The law with these gains; ``frozen``: X = 0 (Ŵ stays Ŵ(0)); ``robust=False``:
+        k_σ = k_u = 0; ``rbf=None``: no network term (give ``dof``)."""
         return AdaptiveRBF(
             rbf,
             lam=self.lam,
             k=self.k,
-            adaptation_rate=self.adaptation_rate,
-            k_sigma=self.k_sigma,
-            k_u=self.k_u,
+            adaptation_rate=0.0 if frozen else self.adaptation_rate,
+            k_sigma=self.k_sigma if robust else 0.0,
+            k_u=self.k_u if robust else 0.0,
             differentiable=differentiable,
+            dof=dof,
         )
+
+    def linear_part(self, dof: int) -> tuple[list[float], list[float]]:
+        """Stiffness KΛ and damping K of Kδ = K(ε̇ + Λε) (eqs. 10, 20), one entry per joint:
+        what a PD controller with the same linear feedback has as K_p and K_d."""
+        lam = torch.as_tensor(self.lam, dtype=torch.float64).expand(dof)
+        k = torch.as_tensor(self.k, dtype=torch.float64).expand(dof)
+        return (k * lam).tolist(), k.tolist()
 
 
 @dataclass(frozen=True)

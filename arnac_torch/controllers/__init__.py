@@ -17,6 +17,13 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "nnbc": AdaptiveRBF,  # random initial network
     "arnac": AdaptiveRBF,  # initial network from ACROA
     "grad": AdaptiveRBF,  # initial network from gradient pretraining
+    # the ablation (issue 14): the same laws and gains with terms switched off
+    "pd_matched": PD,  # K_p = KΛ, K_d = K: PD with the adaptive law's linear feedback
+    "linear": AdaptiveRBF,  # rbf=None, k_σ = k_u = 0: τ = Kδ
+    "robust": AdaptiveRBF,  # rbf=None: τ = Kδ + (k_σ + k_u) sgn δ
+    "nnbc_frozen": AdaptiveRBF,  # adaptation_rate=0: a network, never adapted
+    "arnac_frozen": AdaptiveRBF,
+    "grad_frozen": AdaptiveRBF,
 }
 
 

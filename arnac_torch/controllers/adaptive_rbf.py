@@ -24,33 +24,44 @@ class AdaptiveRBF(Controller):
     all robots or a population with one network per robot; for an n-joint robot it has 5n
     inputs (ϑ) and n outputs.
 
+    The ablation controllers are this law with terms switched off, so that they share every
+    line of it: ``rbf=None`` drops Ŵᵀφ (``linear``: τ = Kδ with k_σ = k_u = 0; ``robust``: Kδ
+    plus the sgn term), and ``adaptation_rate=0`` keeps Ŵ at its initial value (``*_frozen``).
+
     Args:
-        rbf: the network (b, Z, Ŵ(0)).
+        rbf: the network (b, Z, Ŵ(0)), or None for the law without a network (give ``dof``).
         lam: Λ of eq. 10, a number or one entry per joint (paper: diag(10, 5)).
         k: K of eq. 20 (paper: diag(55, 40)).
         adaptation_rate: X of eq. 22, a scalar (paper: 20; its 2x2 diag(20, 20) multiplies an
-            r x n matrix, so it acts as a scalar).
+            r x n matrix, so it acts as a scalar); 0 freezes Ŵ.
         k_sigma, k_u: the robust gains of the sgn term (paper: 0.5 each).
         differentiable: keep the update in the autograd graph (the gradient pretraining
             back-propagates through the adaptation); otherwise it runs under ``no_grad``.
+        dof: the number of joints n when ``rbf`` is None (else ``rbf.outputs``).
     """
 
     gain_names = ("lam", "k")
 
     def __init__(
         self,
-        rbf: RBFNN,
+        rbf: RBFNN | None,
         lam: Gain = (10.0, 5.0),
         k: Gain = (55.0, 40.0),
         adaptation_rate: float = 20.0,
         k_sigma: float = 0.5,
         k_u: float = 0.5,
         differentiable: bool = False,
+        dof: int | None = None,
     ) -> None:
         """The adaptive law around ``rbf``; the arguments are described in the class docstring
         (``help(AdaptiveRBF)``): Λ, K, X, k_σ, k_u and whether the update is differentiable."""
         super().__init__()
-        if rbf.inputs != 5 * rbf.outputs:
+        if rbf is None:
+            if dof is None or isinstance(dof, bool) or int(dof) != dof or dof < 1:
+                raise ValueError(f"the law without a network needs dof = n >= 1, got {dof!r}")
+        elif dof is not None and dof != rbf.outputs:
+            raise ValueError(f"dof={dof} but the network has {rbf.outputs} outputs")
+        elif rbf.inputs != 5 * rbf.outputs:
             raise ValueError(
                 "the adaptive law needs an RBFNN with 5n inputs (ϑ of eq. 13) and n outputs, "
                 f"got inputs={rbf.inputs}, outputs={rbf.outputs}"
@@ -60,14 +71,17 @@ class AdaptiveRBF(Controller):
         if k_sigma < 0 or k_u < 0:
             raise ValueError(f"k_sigma and k_u must be >= 0, got {k_sigma}, {k_u}")
         self.rbf = rbf
+        self.dof = int(dof) if rbf is None else rbf.outputs
         self.register_buffer("lam", gain("lam", lam))
         self.register_buffer("k", gain("k", k))
-        self.check_dof(rbf.outputs)
+        self.check_dof(self.dof)
         self.adaptation_rate = float(adaptation_rate)
         self.robust_gain = float(k_sigma + k_u)
         self.differentiable = differentiable
 
     def init_state(self, batch, dtype, device):
+        if self.rbf is None:
+            return ()
         weights = self.rbf.weights
         if self.rbf.population is not None and self.rbf.population != batch:
             raise ValueError(
@@ -83,17 +97,22 @@ class AdaptiveRBF(Controller):
         return ed + self.lam * e
 
     def step(self, state, q, qd, reference, dt):
+        e, ed = tracking_errors(q, qd, reference)
+        delta = self.filtered_error(e, ed)
+        if self.rbf is None:  # the ablation's linear / robust law: eq. 20 without Ŵᵀφ
+            tau = (self.k * delta).add_(torch.sign(delta), alpha=self.robust_gain)
+            return tau, state, None
         (weights,) = state
         rbf = self.rbf
         centres, widths = rbf.centres, rbf.widths
         if not self.differentiable:  # b and Z are fixed online: no autograd graph through them
             centres, widths = centres.detach(), widths.detach()
-        e, ed = tracking_errors(q, qd, reference)
-        delta = self.filtered_error(e, ed)
         phi = rbf_features(network_input(e, ed, reference), centres, widths, rbf.width_floor)
         y_hat = (phi.unsqueeze(-1) * weights).sum(-2)  # Ŵᵀφ, eq. 19
         # eq. 20; fused forms (addcmul, add with alpha): fewer tiny kernels per control step.
         tau = torch.addcmul(y_hat, self.k, delta).add_(torch.sign(delta), alpha=self.robust_gain)
+        if self.adaptation_rate == 0:  # frozen: Ŵ stays Ŵ(0) exactly
+            return tau, state, y_hat
         # Eq. 22 by explicit Euler; outside pretraining no graph is recorded (weights are
         # detached by init_state, and the update never records one unless differentiable).
         step = ((dt * self.adaptation_rate) * phi).unsqueeze(-1)
