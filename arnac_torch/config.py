@@ -95,8 +95,16 @@ class NetworkConfig:
     weight_range: Pair = (-5.0, 5.0)  # W
 
 
+#: What ``baselines.controllers`` may name besides ``<c>_frozen`` for the controller ``c`` of a
+#: pretraining method (``arnac_frozen`` for acroa, ``grad_frozen`` for grad, ...). ``pd_matched``,
+#: ``linear``, ``robust`` and the ``_frozen`` ones are the ablation (arnac_torch.experiment).
+BASELINE_CONTROLLERS = ("ctc", "pd", "pd_matched", "linear", "robust", "nnbc", "nnbc_frozen")
+
+
 @dataclass
 class BaselinesConfig:
+    """Controllers deployed besides each pretraining method's own (paper: ctc, pd, nnbc)."""
+
     controllers: list[str] = field(default_factory=lambda: ["ctc", "pd", "nnbc"])
     nnbc_seeds: int = 10  # nnbc is random: report mean ± std over this many draws
 
@@ -310,23 +318,51 @@ def from_dict(data: dict[str, Any]) -> Config:
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate."""
     path = Path(path)
-    if not path.is_file():
-        what = "is a directory, not a YAML file" if path.is_dir() else "not found"
-        raise ConfigError(f"config file {what}: {path}")
-    data = read_yaml(path) or {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: a config must be a mapping of settings")
+    data = _read_config_file(path)
     data.setdefault("name", path.stem)
     for item in overrides:
         apply_override(data, item)
-    robot = data.get("robot")
-    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str):
-        robot["urdf"] = _resolve_urdf(robot["urdf"], path.parent)
     config = from_dict(data)
     from .experiment import check  # the checks against the robot itself
 
     check(config)
     return config
+
+
+def _read_config_file(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """One config file as a dict, on top of the file its ``extends`` key names (a path
+    relative to it): its own mappings merge into the base's key by key, every other value
+    (a list included) replaces the base's. The name is the file's own, never the base's."""
+    if not path.is_file():
+        what = "is a directory, not a YAML file" if path.is_dir() else "not found"
+        where = f"{chain[-1]}: extends: " if chain else ""
+        raise ConfigError(f"{where}config file {what}: {path}")
+    data = read_yaml(path) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a config must be a mapping of settings")
+    robot = data.get("robot")
+    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str):
+        robot["urdf"] = _resolve_urdf(robot["urdf"], path.parent)
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: 'extends' must be the path of a config file, got {base!r}")
+    base_path = path.parent / base
+    if base_path.resolve() in {p.resolve() for p in (*chain, path)}:
+        raise ConfigError(f"{path}: 'extends: {base}' makes a cycle of config files")
+    merged = _read_config_file(base_path, (*chain, path))
+    merged.pop("name", None)
+    _merge_into(merged, data)
+    return merged
+
+
+def _merge_into(base: dict[str, Any], changes: dict[str, Any]) -> None:
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge_into(base[key], value)
+        else:
+            base[key] = value
 
 
 def _resolve_urdf(source: str, folder: Path) -> str:
@@ -362,7 +398,31 @@ def _check(ok: bool, message: str) -> None:
 
 
 def _check_choice(key: str, value: str, valid) -> None:
-    _check(value in valid, f"config key '{key}': unknown name {value!r}; valid: {', '.join(valid)}")
+    if value in valid:
+        return
+    close = difflib.get_close_matches(str(value), list(valid), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    raise ConfigError(
+        f"config key '{key}': unknown name {value!r}; {hint}valid: {', '.join(valid)}"
+    )
+
+
+def _check_baseline(name: str, methods: list[str]) -> None:
+    """A baseline, or ``<c>_frozen`` whose pretraining method is in ``methods``."""
+    from .experiment import controller_name, method_of
+
+    frozen = [f"{controller_name(m)}_frozen" for m in methods]
+    if name in BASELINE_CONTROLLERS or name in frozen:
+        return
+    from .optim import methods as optimisers
+
+    method = method_of(name.removesuffix("_frozen"))
+    if name.endswith("_frozen") and method in optimisers():
+        raise ConfigError(
+            f"config key 'baselines.controllers': {name!r} deploys the network of pretraining "
+            f"method {method!r}, which is not in pretrain.methods {methods}"
+        )
+    _check_choice("baselines.controllers", name, [*BASELINE_CONTROLLERS, *frozen])
 
 
 def _whole_steps(duration: float, dt: float) -> bool:
@@ -453,7 +513,11 @@ def validate(c: Config) -> None:
         lo, hi = getattr(n, name)
         _check(lo < hi, f"config key 'network.{name}': lower bound {lo} must be < upper bound {hi}")
     for name in c.baselines.controllers:
-        _check_choice("baselines.controllers", name, ["ctc", "pd", "nnbc"])
+        _check_baseline(name, c.pretrain.methods)
+    _check(
+        len(set(c.baselines.controllers)) == len(c.baselines.controllers),
+        "config key 'baselines.controllers' repeats a name",
+    )
     _check(
         c.baselines.nnbc_seeds >= 1,
         f"config key 'baselines.nnbc_seeds' must be >= 1, got {c.baselines.nnbc_seeds}",
