@@ -38,6 +38,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from . import ablation
 from ._files import atomic_write_with
 from .simulation import Rollout
 
@@ -47,13 +48,19 @@ FIGURE_DIR = "figures"
 MAX_COLUMNS = 4
 
 #: Preferred order and display names; unknown controller names are drawn after these.
-CONTROLLER_ORDER = ("ctc", "pd", "nnbc", "arnac", "grad")
+CONTROLLER_ORDER = ("ctc", "pd", *ablation.ORDER)
 DISPLAY_NAMES = {
     "ctc": "CTC",
     "pd": "PD",
     "nnbc": "NNBC",
     "arnac": "ARNAC",
     "grad": "grad-pretrained",
+    "pd_matched": "PD, K_p = KΛ, K_d = K",
+    "linear": "linear Kδ",
+    "robust": "Kδ + sgn δ",
+    "nnbc_frozen": "NNBC frozen",
+    "arnac_frozen": "ARNAC frozen",
+    "grad_frozen": "grad frozen",
 }
 CONTROLLER_COLORS = {
     "ctc": "tab:red",
@@ -61,6 +68,13 @@ CONTROLLER_COLORS = {
     "nnbc": "tab:blue",
     "arnac": "tab:green",
     "grad": "tab:purple",
+    "pd_matched": "peru",
+    "linear": "0.55",
+    "robust": "0.35",
+    # a frozen network has its adapted twin's colour, hatched (see _ablation_figure)
+    "nnbc_frozen": "tab:blue",
+    "arnac_frozen": "tab:green",
+    "grad_frozen": "tab:purple",
 }
 _EXTRA_COLORS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 ACTUAL_COLOR, ERROR_COLOR = "tab:blue", "tab:red"
@@ -767,6 +781,60 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
     return fig
 
 
+def _ablation_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
+    """The ablation (:mod:`arnac_torch.ablation`): per joint, one bar per step in order, top to
+    bottom, with PD and CTC at their own gains as dashed reference lines."""
+    steps = ablation.steps_present(entries)
+    names = [step.name for step in steps]
+    n = len(next(iter(entries.values()))[0])
+    width, _ = _grid_size(n, 1)
+    fig = _new_figure(max(width, 9.0), 1.4 + math.ceil(n / MAX_COLUMNS) * (0.42 * len(names) + 1))
+    cells = _joint_grid(fig, n, 1)
+    y = np.arange(len(names))
+    for j, (ax,) in enumerate(cells):
+        values = np.array([entries[m][0][j] for m in names], dtype=np.float64)
+        stds = np.array(
+            [np.nan if entries[m][1] is None else entries[m][1][j] for m in names],
+            dtype=np.float64,
+        )
+        finite = np.isfinite(values)
+        ax.barh(
+            y,
+            np.where(finite, values, 0.0),
+            xerr=np.where(np.isfinite(stds) & finite, stds, 0.0),
+            color=[_color(m, names) for m in names],
+            hatch=["//" if m.endswith("_frozen") else "" for m in names],
+            edgecolor="white",
+            alpha=0.85,
+            error_kw={"elinewidth": 1.0, "capsize": 2},
+        )
+        top = np.nanmax(np.where(finite, values + np.nan_to_num(stds), np.nan), initial=0.0)
+        for yi, v, sd in zip(y, values, stds, strict=True):
+            text = f"{v:.4g}" if np.isfinite(v) else "diverged"
+            at = v + (sd if np.isfinite(sd) else 0.0) if np.isfinite(v) else 0.0
+            ax.text(at, yi, f" {text}", va="center", fontsize="x-small")
+        for ref, style in (("pd", "--"), ("ctc", ":")):
+            if ref in entries and np.isfinite(entries[ref][0][j]):
+                value = entries[ref][0][j]
+                label = f"{_display(ref)} at its own gains"
+                ax.axvline(value, color=_color(ref, names), ls=style, lw=1.5, label=label)
+                top = max(top, value)
+        ax.set_xlim(0.0, 1.25 * top if top > 0 else 1.0)
+        ax.set_yticks(y, [f"{i + 1}. {_display(m)}" for i, m in enumerate(names)])
+        ax.invert_yaxis()
+        if j % MAX_COLUMNS:
+            ax.tick_params(labelleft=False)
+        ax.set_title(_joint_name(j, joint_names), fontsize="medium")
+        ax.set_xlabel("RMSE (eq. 31) [rad]")
+        ax.grid(axis="x", alpha=0.3)
+    fig.suptitle(
+        "Ablation of the adaptive law at ARNAC's gains: the terms added step by step "
+        "(hatched: network not adapted; whiskers: sample std over seeds)"
+    )
+    _figure_legend(fig, [c[0] for c in cells])
+    return fig
+
+
 # --------------------------------------------------------------------------- pretraining
 
 
@@ -1142,6 +1210,8 @@ def _figures(
         )
     if entries:
         plan.append(("rmse_bars", lambda: _rmse_bars_figure(entries, joint_names)))
+    if ablation.is_ablation(entries):
+        plan.append(("ablation", lambda: _ablation_figure(entries, joint_names)))
     if any(history.values()):
         plan.append(
             ("pretrain_convergence", lambda: _pretrain_figure(pretrain_history, seeds, saved_seed))
@@ -1220,6 +1290,8 @@ def make_figures(
       (optional), "seeds": [...] / "rmse_per_seed": [...] (optional)}}`` (the
       ``metrics.json`` "controllers" block) or, without a table, from the rollouts (mean ±
       sample std over the non-diverged elements of a batch);
+    * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.ablation`) is among
+      them: per joint, the RMSE of each ablation step in order, PD and CTC as references;
     * ``pretrain_convergence`` — best J so far against objective evaluations consumed and
       (if recorded) wall seconds, from ``pretrain_history = {method: history}`` where a
       history is one seed's ``{"evaluations": [...], "best": [...], "seconds": [...],

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from . import ablation
 from .simulation import Rollout
 
 CONTROLLER_TITLES = {
@@ -38,12 +39,19 @@ CONTROLLER_TITLES = {
     "nnbc": "NNBC (random init)",
     "arnac": "ARNAC (ACROA init)",
     "grad": "grad (gradient init)",
+    "pd_matched": "PD, K_p = KΛ, K_d = K",
+    "linear": "linear Kδ",
+    "robust": "Kδ + sgn term",
+    "nnbc_frozen": "NNBC frozen (X = 0)",
+    "arnac_frozen": "ARNAC frozen (X = 0)",
+    "grad_frozen": "grad frozen (X = 0)",
 }
 
 #: Figures logged as TensorBoard images by default: the comparisons. The per-controller
 #: figures stay in ``figures/*.png`` (they would bury the scalar groups under image cards).
 TENSORBOARD_FIGURES = (
     "rmse_bars",
+    "ablation",
     "pretrain_convergence",
     "approximation_error",
     "end_effector_path",
@@ -462,6 +470,8 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
     ]
     if metrics.get("pretrain"):
         lines += ["", *pretrain_markdown(metrics)]
+    if ablation.is_ablation(metrics["controllers"]):
+        lines += ["", *ablation_markdown(metrics)]
     lines += ["", *claims_markdown(metrics)]
     return "\n".join(lines) + "\n"
 
@@ -538,6 +548,137 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
         "run had reached when the fastest method's runs ended. The deployed RMSE is over the "
         "full scenario, mean over the seeds' networks. " + STD_NOTE,
     ]
+
+
+def _change(value: float | None, reference: float | None) -> str:
+    """The relative RMSE change from ``reference`` to ``value`` (−: ``value`` tracks better)."""
+    if not (_is_number(value) and _is_number(reference)) or not reference:
+        return "—"
+    return f"{100.0 * (value / reference - 1.0):+.1f} %"
+
+
+def _linear_part_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    n = joint_count(metrics)
+    rows = []
+    for name, entry in metrics["controllers"].items():
+        part = entry.get("linear_part")
+        if not part:
+            continue
+        rows.append(
+            (
+                CONTROLLER_TITLES.get(name, name),
+                *(f"{v:.4g}" for v in part["stiffness"][:n]),
+                *(f"{v:.4g}" for v in part["damping"][:n]),
+                part.get("form", ""),
+            )
+        )
+    return rows
+
+
+def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The ablation (:mod:`arnac_torch.ablation`): RMSE per step, what each step changes,
+    every controller's linear feedback side by side, and the PD comparison in those terms."""
+    controllers = metrics["controllers"]
+    headers = joint_headers(metrics)
+    n = len(headers)
+
+    def rmse(name: str) -> list[float | None]:
+        values = (controllers.get(name) or {}).get("rmse")
+        return list(values) if values else [None] * n
+
+    rows = []
+    steps = ablation.steps_present(controllers)
+    for i, step in enumerate(steps, 1):
+        entry = controllers[step.name]
+        std = entry.get("rmse_std")
+        cells = [_fmt(rmse(step.name)[j], std[j] if std else None) for j in range(n)]
+        rows.append((str(i), CONTROLLER_TITLES.get(step.name, step.name), *cells, step.adds))
+    for name in ("pd", "ctc"):
+        if name in controllers:
+            cells = [_fmt(v) for v in rmse(name)]
+            rows.append(("ref.", CONTROLLER_TITLES[name], *cells, "the config's own gains"))
+    lines = [
+        "## Ablation — where the adaptive controller's tracking comes from",
+        "",
+        "Every step is eq. 20 (with the eq. 22 update) at the same gains as ARNAC, with terms "
+        "switched off (`arnac_torch.ablation`); the reference rows use their own gains.",
+        "",
+        *_markdown_table(["step", "controller", *headers, "what it adds"], rows),
+        "",
+        STD_NOTE,
+        "",
+        "What each step changes (relative RMSE change from the controller compared with; "
+        "negative: the step tracks better):",
+        "",
+    ]
+    for step in steps:
+        for other, measures in step.against:
+            if other not in controllers:
+                continue
+            changes = ", ".join(
+                f"{h} {_change(a, b)}"
+                for h, a, b in zip(headers, rmse(step.name), rmse(other), strict=True)
+            )
+            lines.append(f"- {step.name} vs {other} ({measures}): {changes}.")
+    parts = _linear_part_rows(metrics)
+    if parts:
+        lines += [
+            "",
+            "The linear feedback of every controller (torque per rad of error, per rad/s of "
+            "error rate; CTC's gains act through the nominal M̂(q), shown at q(0)):",
+            "",
+            *_markdown_table(
+                [
+                    "controller",
+                    *(f"stiffness {h}" for h in headers),
+                    *(f"damping {h}" for h in headers),
+                    "form",
+                ],
+                parts,
+            ),
+        ]
+    lines += _pd_comparison(metrics, headers, rmse)
+    return lines
+
+
+def _pd_comparison(metrics, headers, rmse) -> list[str]:
+    """The paper's PD comparison read through the matched-gain PD, joint by joint."""
+    controllers = metrics["controllers"]
+    if not all(name in controllers for name in ("pd", "pd_matched", "arnac")):
+        return []
+    pd_part = controllers["pd"].get("linear_part") or {}
+    arnac_part = controllers["arnac"].get("linear_part") or {}
+    lines = ["", "The PD comparison, joint by joint:", ""]
+    for j, header in enumerate(headers):
+        pd, matched, arnac = rmse("pd")[j], rmse("pd_matched")[j], rmse("arnac")[j]
+        if not all(_is_number(v) for v in (pd, matched, arnac)):
+            lines.append(f"- {header}: a controller diverged; no comparison.")
+            continue
+        ratio = ""
+        if pd_part.get("stiffness") and arnac_part.get("stiffness"):
+            k_pd, k_arnac = pd_part["stiffness"][j], arnac_part["stiffness"][j]
+            d_pd, d_arnac = pd_part["damping"][j], arnac_part["damping"][j]
+            ratio = (
+                f" PD's stiffness is {k_pd / k_arnac:.3g}× and its damping {d_pd / d_arnac:.3g}× "
+                "those of ARNAC's linear part."
+            )
+        if pd < arnac <= matched:
+            verdict = (
+                f"PD ({pd:.5f}) beats ARNAC ({arnac:.5f}) only with its own gains: with ARNAC's "
+                f"linear gains it has {matched:.5f}, {matched / arnac:.3g}× ARNAC's RMSE."
+            )
+        elif pd < arnac:
+            verdict = (
+                f"PD beats ARNAC ({arnac:.5f}) with its own gains ({pd:.5f}) and with ARNAC's "
+                f"linear gains ({matched:.5f})."
+            )
+        else:
+            verdict = (
+                f"ARNAC ({arnac:.5f}) beats PD with its own gains ({pd:.5f}) and with ARNAC's "
+                f"linear gains ({matched:.5f})."
+            )
+        lines.append(f"- {header}: {verdict}{ratio}")
+    return lines
 
 
 def _objective_pm(mean: float | None, std: float | None) -> str:

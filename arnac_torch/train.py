@@ -106,17 +106,19 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
         rollouts[name] = rollout
         metrics["controllers"][name] = controller_metrics(rollout, seeds)
+        metrics["controllers"][name]["linear_part"] = exp.linear_part(name)
         if tb:
             tb.rollout(name, rollout)
 
     t0 = time.perf_counter()
     base = config.baselines
-    for name in ("ctc", "pd"):
+    for name in ("ctc", "pd", "pd_matched", "linear", "robust"):
         if name in base.controllers:
             deploy(name, exp.controller(name), 1)
-    if "nnbc" in base.controllers:
-        seeds = [config.seed + i for i in range(base.nnbc_seeds)]
-        deploy("nnbc", exp.controller("nnbc", exp.random_networks(seeds)), len(seeds), seeds)
+    seeds = [config.seed + i for i in range(base.nnbc_seeds)]
+    for name in ("nnbc", "nnbc_frozen"):
+        if name in base.controllers:
+            deploy(name, exp.controller(name, exp.random_networks(seeds)), len(seeds), seeds)
     timings["baselines"] = time.perf_counter() - t0
 
     pc = config.pretrain
@@ -162,6 +164,10 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         name = controller_name(method)
         population = exp.problem.network(torch.stack([r.x for r in results]))
         deploy(name, exp.controller(name, population), len(seeds), seeds)
+        if f"{name}_frozen" in base.controllers:  # the ablation: the same networks, X = 0
+            deploy(
+                f"{name}_frozen", exp.controller(f"{name}_frozen", population), len(seeds), seeds
+            )
         metadata = {
             "method": method,
             "seed": best.seed,
