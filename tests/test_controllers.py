@@ -241,14 +241,21 @@ def test_differentiable_update_gradient_is_correct():
 
 # -- registry and validation ----------------------------------------------------------------------
 def test_make_controller_builds_registered_laws():
-    assert set(CONTROLLERS) == {"ctc", "pd", "nnbc", "arnac", "grad"}
+    ablation = {"pd_matched", "linear", "robust", "nnbc_frozen", "arnac_frozen", "grad_frozen"}
+    assert set(CONTROLLERS) == {"ctc", "pd", "nnbc", "arnac", "grad"} | ablation
     assert isinstance(make_controller("ctc"), ComputedTorque)
     pd = make_controller("pd", kp=(1.0, 2.0), kd=(3.0, 4.0))
     assert isinstance(pd, PD) and pd.kp.tolist() == [1.0, 2.0] and pd.kd.tolist() == [3.0, 4.0]
     for name in ("nnbc", "arnac", "grad"):
         ctrl = make_controller(name, rbf=random_rbf(16), adaptation_rate=3.0)
         assert isinstance(ctrl, AdaptiveRBF) and ctrl.adaptation_rate == 3.0
-    with pytest.raises(ValueError, match="valid names: ctc, pd, nnbc, arnac, grad") as info:
+    linear = make_controller("linear", rbf=None, dof=2, k_sigma=0, k_u=0)
+    assert isinstance(linear, AdaptiveRBF) and linear.init_state(4, D64, "cpu") == ()
+    with pytest.raises(ValueError, match=r"the law without a network needs dof = n >= 1, got None"):
+        AdaptiveRBF(None)
+    with pytest.raises(ValueError, match=r"dof=3 but the network has 2 outputs"):
+        AdaptiveRBF(random_rbf(16), dof=3)
+    with pytest.raises(ValueError, match="valid names: ctc, pd, nnbc, arnac, grad, pd_m") as info:
         make_controller("lqr")
     assert "'lqr'" in str(info.value)
 
