@@ -42,8 +42,11 @@ TINY = CONFIGS / "sweep_tiny.yaml"
 BASE = CONFIGS / "tiny.yaml"
 FAST = {"output.figures": False, "output.tensorboard": False}
 FAST_GRID = "  output.figures: [false]\n  output.tensorboard: [false]\n"
+ABLATION = {"baselines.controllers": ["ctc", "pd", "linear", "robust", "nnbc", "arnac_frozen"]}
 TINY_CELLS = [
-    {"seed": s, "scenario.disturbance_time": t, **FAST} for s in (0, 1) for t in (0.1, None)
+    {"seed": s, "scenario.disturbance_time": t, **FAST, **ABLATION}
+    for s in (0, 1)
+    for t in (0.1, None)
 ]
 
 
@@ -167,8 +170,11 @@ def test_sweep_completes_with_every_output(finished):
     assert {r["cell"] for r in rows} == set(ids)
     assert {r["scenario.disturbance_time"] for r in rows} == {"0.1", "null"}
     assert {r["output.figures"] for r in rows} == {"false"}
-    assert {r["controller"] for r in rows} >= {"arnac", "pd"}
+    # the ablation controllers of the grid are ordinary controllers of every cell
+    ablation = {"linear", "robust", "arnac_frozen"}
+    assert {r["controller"] for r in rows} == {"ctc", "pd", "nnbc", "arnac", "grad"} | ablation
     summary = (out / "summary.md").read_text()
+    assert all(f"| {name} |" in summary for name in ablation)
     assert "4 cells: 4 complete, 0 failed, 0 pending." in summary
     assert "95 % Student t" in summary and "## Win rate of arnac" in summary
     assert report.claim_sentence(report.collect(out)) in summary
