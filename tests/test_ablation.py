@@ -219,3 +219,46 @@ def test_extends_merges_sections_and_keeps_its_own_name(tmp_path):
     (tmp_path / "c.yaml").write_text("extends: nowhere.yaml\n")
     with pytest.raises(ConfigError, match=r"c.yaml: extends: config file not found: .*nowhere"):
         load_config(tmp_path / "c.yaml")
+
+
+@pytest.mark.parametrize(
+    ("pd", "matched", "verdict"),
+    [
+        (
+            0.02,
+            0.07,
+            "PD (0.02000) beats ARNAC (0.03000) only with its own gains: with ARNAC's "
+            "linear gains it has 0.07000, 2.33× ARNAC's RMSE.",
+        ),
+        (
+            0.02,
+            0.025,
+            "PD beats ARNAC (0.03000) with its own gains (0.02000) and with ARNAC's "
+            "linear gains (0.02500).",
+        ),
+        (
+            0.04,
+            0.07,
+            "ARNAC (0.03000) beats PD with its own gains (0.04000) and with ARNAC's "
+            "linear gains (0.07000).",
+        ),
+    ],
+)
+def test_pd_comparison_says_what_the_numbers_say(pd, matched, verdict):
+    from arnac_torch.reporting import ablation_markdown
+
+    def entry(rmse, stiffness, damping):
+        return {"rmse": [rmse], "linear_part": {"stiffness": [stiffness], "damping": [damping]}}
+
+    metrics = {
+        "controllers": {
+            "pd": entry(pd, 800.0, 20.0),
+            "pd_matched": entry(matched, 200.0, 40.0),
+            "arnac": entry(0.03, 200.0, 40.0),
+        }
+    }
+    lines = ablation_markdown(metrics)
+    assert lines[-1] == (
+        f"- joint 1: {verdict} PD's stiffness is 4× and its damping 0.5× those of ARNAC's "
+        "linear part."
+    )
