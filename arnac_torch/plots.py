@@ -819,14 +819,20 @@ def _ablation_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
                 label = f"{_display(ref)} at its own gains"
                 ax.axvline(value, color=_color(ref, names), ls=style, lw=1.5, label=label)
                 top = max(top, value)
-        ax.set_xlim(0.0, 1.25 * top if top > 0 else 1.0)
+        positive = values[finite & (values > 0)]
+        if positive.size and positive.max() / positive.min() > 30.0:  # bars over decades
+            ax.set_xscale("log")
+            ax.set_xlim(positive.min() / 3.0, 4.0 * top)
+            ax.set_xlabel("RMSE (eq. 31) [rad], log scale")
+        else:
+            ax.set_xlim(0.0, 1.25 * top if top > 0 else 1.0)
+            ax.set_xlabel("RMSE (eq. 31) [rad]")
         ax.set_yticks(y, [f"{i + 1}. {_display(m)}" for i, m in enumerate(names)])
         ax.invert_yaxis()
         if j % MAX_COLUMNS:
             ax.tick_params(labelleft=False)
         ax.set_title(_joint_name(j, joint_names), fontsize="medium")
-        ax.set_xlabel("RMSE (eq. 31) [rad]")
-        ax.grid(axis="x", alpha=0.3)
+        ax.grid(axis="x", alpha=0.3, which="both")
     fig.suptitle(
         "Ablation of the adaptive law at ARNAC's gains: the terms added step by step "
         "(hatched: network not adapted; whiskers: sample std over seeds)"
