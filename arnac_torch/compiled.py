@@ -103,7 +103,11 @@ def code_fingerprint(controller, robot) -> tuple:
     """The identity of every method the step can reach through the controller's and the robot's
     classes (and their sub-modules'). Dynamo guards the objects it traced, but not a method
     replaced on a class afterwards (an edited law, a monkeypatch); a changed fingerprint makes
-    :func:`runner` drop the cached graphs, so the compiled path always runs today's code."""
+    :func:`runner` drop the cached graphs, so the compiled path always runs today's code.
+
+    torch's own base classes (``nn.Module``, ``object``) are left out: dynamo patches
+    ``nn.Module.__init__`` and ``__setstate__`` on its first compile, which would change the
+    fingerprint after every process's first compile and drop the graphs just built."""
     classes = {type(robot)}
     for module in controller.modules():
         classes.add(type(module))
@@ -111,6 +115,8 @@ def code_fingerprint(controller, robot) -> tuple:
     entries = []
     for cls in sorted(classes, key=lambda c: (c.__module__, c.__qualname__)):
         for klass in cls.__mro__:
+            if klass is object or klass.__module__.split(".")[0] == "torch":
+                continue
             for name, value in vars(klass).items():
                 func = getattr(value, "__func__", value)
                 code = getattr(func, "__code__", None)
