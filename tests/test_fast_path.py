@@ -221,3 +221,20 @@ def test_without_a_compiler_the_package_warns_once_and_runs_eager(tmp_path):
     first, message = out.stdout.strip().splitlines()
     assert first == "1 eager eager True"
     assert "no C++ compiler" in message and "running the eager loop" in message
+
+
+def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
+    """Dynamo patches ``nn.Module.__init__`` on its first compile; that is no edited law, and
+    must not drop the graphs just compiled (it did: every process compiled its first
+    configuration twice)."""
+    from arnac_torch.compiled import code_fingerprint
+
+    controller, robot = AdaptiveRBF(_network(2, 2)), TwoLinkArm()
+    before = code_fingerprint(controller, robot)
+    original = torch.nn.Module.__init__
+
+    def tagged(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.nn.Module, "__init__", tagged)
+    assert code_fingerprint(controller, robot) == before
