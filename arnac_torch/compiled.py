@@ -30,28 +30,58 @@ edit recompile instead of reusing a stale graph.
 from __future__ import annotations
 
 import os
+import time
 import warnings
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
+import torch._functorch.config
 
 from .simulation import run_steps
 
-#: "auto" compiles a rollout of at least this many control periods; shorter ones are quicker
-#: eagerly than the compile (or a recompile for a new configuration) they might need.
-AUTO_MIN_STEPS = 2000
+#: "auto" is a tiered JIT: a configuration runs eagerly until its eager work (this rollout's,
+#: projected from its first ``PROBE_STEPS`` steps, plus its earlier rollouts') reaches the cost
+#: of a compile, then it is compiled (a rent-or-buy rule: never more than about twice the
+#: better of the two). The cost of a compile is the mean of the compiles this process has made,
+#: ``COMPILE_SECONDS`` before the first (a warm on-disk cache; a cold compile takes ~30 s).
+COMPILE_SECONDS = 5.0
+PROBE_STEPS = 16
 #: A configuration's first batch size gets a static graph when at least this large (static code
 #: is faster per step; for a handful of robots inductor's static code was slower, measured
-#: ~675 µs against ~90 µs per step at B = 2, so small batches start dynamic).
+#: ~675 µs against ~90 µs per step at B = 2, so small batches start dynamic). With autograd the
+#: first size is always static: the gradient pretraining keeps one batch size (its starts), and
+#: its static graph was faster (24 starts x 3000 steps forward + backward: 0.78 s against 1.3 s).
 STATIC_MIN_BATCH = 32
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
 INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
+#: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
+#: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
+#: the compiled region). The default partition saved ~170 tiny tensors per chunk, and their
+#: allocation cost more than recomputing them: 24 starts x 3000 steps forward + backward took
+#: 0.40 s against 0.78 s. The maths and the gradient are the same (to round-off, 2e-15).
+GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 
 _compiled_run_steps = None
 _batch_sizes: dict[tuple, set[int]] = {}  # per configuration: the batch sizes compiled for
 _traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
 _failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
+_dynamic: set[tuple] = set()  # configurations with a graph for every batch size >= 2
+_eager_seconds: dict[tuple, float] = {}  # per configuration: eager seconds run by "auto"
+_compile_seconds: list[float] = []  # the compiles this process has made
+
+
+def compile_cost() -> float:
+    """The expected seconds of a new compile: the mean of this process's compiles so far."""
+    if not _compile_seconds:
+        return COMPILE_SECONDS
+    return sum(_compile_seconds) / len(_compile_seconds)
+
+
+def _grad_signature(state) -> tuple:
+    tensors = (state.q, state.qd, state.squared_error, *state.controller)
+    return tuple(t.requires_grad for t in tensors)
 
 
 def chunk_for(dof: int) -> int:
@@ -139,24 +169,57 @@ def _warn_once(key, reason: str) -> None:
 
 @dataclass
 class Runner:
-    """Runs ``chunk`` control periods per call; the eager reference when not compiled."""
+    """Runs ``chunk`` control periods per call: the eager reference (``backend`` "eager"), the
+    compiled loop ("compiled"), or "tiered" ("auto" before it has decided: eager steps, timed,
+    until :data:`PROBE_STEPS` tell what the rollout would cost eagerly)."""
 
     backend: str
     chunk: int
     key: tuple | None = None
     batch: int = 1
     calls: int = 0
+    steps: int = 0  # control periods of the whole rollout
+    grad: bool = False
+    compiled_chunk: int = 1
+    done: int = 0
+    seconds: float = 0.0  # eager seconds of this rollout's probe
+    settling: bool = False
+
+    def __post_init__(self) -> None:
+        if self.backend == "compiled" and self.grad:
+            self._settle()
+
+    def _settle(self) -> None:
+        """With autograd the state's requires_grad pattern changes over the first steps (q(0)
+        is a constant, q(dt) depends on the parameters); a graph traced then would be
+        recompiled a step later. Run single eager steps until the pattern is steady."""
+        self.settling, self.chunk = True, 1
 
     def __call__(self, *args):
         if self.backend == "eager":
             return run_steps(*args)
+        if self.backend == "tiered":
+            return self._probe(*args)
+        if self.settling:
+            out = run_steps(*args)
+            self.done += args[7].time.shape[0]
+            if _grad_signature(out[0]) == _grad_signature(args[6]) or self.done >= 8:
+                self.settling, self.chunk = False, self.compiled_chunk
+            return out
         if self.calls:  # compiled already (or found in dynamo's cache) for this batch
             self.calls += 1
             return _compiled()(*args)
+        with torch._functorch.config.patch(**GRAD_OPTIONS) if self.grad else nullcontext():
+            return self._first_call(args)
+
+    def _first_call(self, args):
         sizes = _batch_sizes.setdefault(self.key, set())
         sizes.add(self.batch)
+        graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+        start = time.perf_counter()
         try:
-            if self.batch > 1 and (len(sizes) > 1 or self.batch < STATIC_MIN_BATCH):
+            small = self.batch < STATIC_MIN_BATCH and not self.grad
+            if self.batch > 1 and (len(sizes) > 1 or small):
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration): compile one graph for every size >= 2. A population
                 # network's parameters carry the batch dimension too; dynamo would otherwise
@@ -165,6 +228,7 @@ class Runner:
                 mark_batch_dynamic(args[0], args[6])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled()(*args)
+                _dynamic.add(self.key)
             else:
                 out = _compiled()(*args)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
@@ -172,8 +236,35 @@ class Runner:
             _warn_once(self.key, reason)
             self.backend = "eager"
             return run_steps(*args)
+        if torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs:
+            _compile_seconds.append(time.perf_counter() - start)
         self.calls = 1
         return out
+
+    def _probe(self, *args):
+        start = time.perf_counter()
+        out = run_steps(*args)
+        self.seconds += time.perf_counter() - start
+        self.done += args[7].time.shape[0]
+        if self.done < min(PROBE_STEPS, self.steps):
+            return out
+        # The rollout's eager cost, projected; a backward pass through eager steps costs about
+        # as much again.
+        projected = self.seconds / self.done * self.steps * (2.0 if self.grad else 1.0)
+        spent = _eager_seconds.get(self.key, 0.0)
+        if self.done < self.steps and spent + projected >= compile_cost():
+            self.backend, self.chunk = "compiled", self.compiled_chunk
+            if self.grad and _grad_signature(out[0]) != _grad_signature(args[6]):
+                self._settle()
+        else:
+            self.backend = "eager"
+            _eager_seconds[self.key] = spent + projected
+        return out
+
+    @property
+    def used(self) -> str:
+        """The backend that ran (most of) the rollout."""
+        return "eager" if self.backend == "tiered" else self.backend
 
 
 def mark_batch_dynamic(controller, state) -> None:
@@ -215,8 +306,6 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
     key = _key(controller, spec, batch, record, grad)
     if compile is False:
         return Runner("eager", 1)
-    if compile == "auto" and spec.steps < AUTO_MIN_STEPS:
-        return Runner("eager", 1)
     if key in _failed:
         return Runner("eager", 1)
     missing = _compiler_missing(spec.device)
@@ -228,5 +317,17 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
         torch._dynamo.reset()  # a method changed since the cached graphs were traced
         _traced_code.clear()
         _batch_sizes.clear()
+        _dynamic.clear()
         _traced_code[key] = fingerprint
-    return Runner("compiled", chunk_for(spec.robot.dof), key, batch)
+    chunk = chunk_for(spec.robot.dof)
+    ready = batch in _batch_sizes.get(key, ()) or (batch > 1 and key in _dynamic)
+    backend = "tiered" if compile == "auto" and not ready else "compiled"
+    return Runner(
+        backend,
+        1 if backend == "tiered" else chunk,
+        key,
+        batch,
+        steps=spec.steps,
+        grad=grad,
+        compiled_chunk=chunk,
+    )

@@ -307,9 +307,11 @@ def simulate(
             ``[B, S, n]``); ``False`` keeps only the RMSE/objective accumulators.
         compile: the backend. ``False``: the eager reference loop. ``True``: the compiled loop
             (``torch.compile`` of :func:`run_steps`, the same functions), falling back to eager
-            with one warning if it cannot be compiled. ``"auto"`` (default): compiled for
-            rollouts of at least ``compiled.AUTO_MIN_STEPS`` = 2 000 control periods (shorter
-            ones run faster eagerly than they would compile; see :mod:`arnac_torch.compiled`).
+            with one warning if it cannot be compiled. ``"auto"`` (default): a tiered JIT — eager
+            until the configuration's eager work (this rollout's, projected from its first
+            steps, plus its earlier ones') reaches the expected cost of a compile, then
+            compiled, mid-rollout if need be; a configuration compiled already runs compiled
+            at once (see :mod:`arnac_torch.compiled`).
             Gradients flow through either backend when the controller is differentiable or
             ``q0`` requires grad.
         progress: called with the number of samples done, every ``progress_every`` samples.
@@ -382,7 +384,7 @@ def simulate(
         rmse=torch.where(state.alive[:, None], mean_sq.sqrt(), inf),
         objective=torch.where(state.alive, 0.5 * mean_sq.sum(-1), inf[:, 0]),
         diverged_at=state.diverged_at,
-        backend=runner.backend,
+        backend=runner.used,
     )
     if record:
         final = Trace(state.q[:, None], state.qd[:, None], tau[:, None], None)
