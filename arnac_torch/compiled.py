@@ -13,9 +13,10 @@ edit recompile instead of reusing a stale graph.
   many joints, whose single step is already a big graph.
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask),
-  ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call), and
-  ``cpp.threads=1``: a control step is dozens of tiny loops, and an OpenMP barrier after each
-  cost more than the second core gave back — measured 166 µs per step single-threaded against
+  ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call),
+  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets) and ``cpp.threads=1``: a
+  control step is dozens of tiny loops, and an OpenMP barrier after each cost more than the
+  second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
   rollouts in parallel (processes, Ray cells) to use more cores.
 * Graphs per (controller and robot structure, chunk, dtype, device, grad mode, record): a
@@ -23,6 +24,15 @@ edit recompile instead of reusing a stale graph.
   populations change size every iteration) one with a dynamic batch dimension that serves every
   size >= 2; inductor caches kernels on disk, so another process compiles the same
   configuration in a few seconds.
+* With autograd (the gradient pretraining) the graph saves only each chunk's inputs and the
+  backward pass recomputes the chunk (:data:`GRAD_OPTIONS`): cheaper than keeping ~170 tiny
+  activations per chunk. The first steps of such a rollout run eagerly until the state's
+  requires_grad pattern is steady, so that one graph is compiled, not two.
+* ``compile="auto"`` is a tiered JIT (:data:`COMPILE_SECONDS`): a configuration runs eagerly
+  until its eager work reaches the expected cost of a compile, then compiles — mid-rollout if
+  this rollout alone is worth it. Short rollouts stay eager; ACROA's populations and the
+  gradient passes compile (a configuration seen at several batch sizes compiles its dynamic
+  graph at once).
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -47,6 +57,8 @@ from .simulation import run_steps
 #: ``COMPILE_SECONDS`` before the first (a warm on-disk cache; a cold compile takes ~30 s).
 COMPILE_SECONDS = 5.0
 PROBE_STEPS = 16
+#: The probe's first steps are not timed (the first eager calls pay one-off costs).
+PROBE_SKIP = 4
 #: A configuration's first batch size gets a static graph when at least this large (static code
 #: is faster per step; for a handful of robots inductor's static code was slower, measured
 #: ~675 µs against ~90 µs per step at B = 2, so small batches start dynamic). With autograd the
@@ -55,7 +67,15 @@ PROBE_STEPS = 16
 STATIC_MIN_BATCH = 32
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
-INDUCTOR_OPTIONS = {"cpp.simdlen": 1, "cpp_wrapper": True, "cpp.threads": 1}
+#: ``cpp.vec_isa_ok``: trust /proc/cpuinfo for the vector instruction sets instead of
+#: test-building and loading each one in a fresh Python process (~10 processes, ~1 s of every
+#: process's first compile, warm cache included). With ``simdlen=1`` none is used anyway.
+INDUCTOR_OPTIONS = {
+    "cpp.simdlen": 1,
+    "cpp_wrapper": True,
+    "cpp.threads": 1,
+    "cpp.vec_isa_ok": True,
+}
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
 #: the compiled region). The default partition saved ~170 tiny tensors per chunk, and their
@@ -69,6 +89,7 @@ _traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached 
 _failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
 _dynamic: set[tuple] = set()  # configurations with a graph for every batch size >= 2
 _eager_seconds: dict[tuple, float] = {}  # per configuration: eager seconds run by "auto"
+_eager_sizes: dict[tuple, set[int]] = {}  # per configuration: batch sizes "auto" ran eagerly
 _compile_seconds: list[float] = []  # the compiles this process has made
 
 
@@ -219,12 +240,13 @@ class Runner:
         start = time.perf_counter()
         try:
             small = self.batch < STATIC_MIN_BATCH and not self.grad
-            if self.batch > 1 and (len(sizes) > 1 or small):
+            varied = len(sizes | _eager_sizes.get(self.key, set())) > 1
+            if self.batch > 1 and (varied or small):
                 # A second batch size for this configuration (ACROA's populations change size
-                # every iteration): compile one graph for every size >= 2. A population
-                # network's parameters carry the batch dimension too; dynamo would otherwise
-                # keep every parameter's shape static. The first size keeps its static graph,
-                # which is faster per step.
+                # every iteration; "auto" may have seen them on the eager loop already):
+                # compile one graph for every size >= 2. A population network's parameters
+                # carry the batch dimension too; dynamo would otherwise keep every parameter's
+                # shape static. The first size keeps its static graph, which is faster per step.
                 mark_batch_dynamic(args[0], args[6])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled()(*args)
@@ -244,14 +266,17 @@ class Runner:
     def _probe(self, *args):
         start = time.perf_counter()
         out = run_steps(*args)
-        self.seconds += time.perf_counter() - start
+        if self.done >= PROBE_SKIP:
+            self.seconds += time.perf_counter() - start
         self.done += args[7].time.shape[0]
         if self.done < min(PROBE_STEPS, self.steps):
             return out
         # The rollout's eager cost, projected; a backward pass through eager steps costs about
         # as much again.
-        projected = self.seconds / self.done * self.steps * (2.0 if self.grad else 1.0)
+        timed = max(1, self.done - PROBE_SKIP)
+        projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
         spent = _eager_seconds.get(self.key, 0.0)
+        _eager_sizes.setdefault(self.key, set()).add(self.batch)
         if self.done < self.steps and spent + projected >= compile_cost():
             self.backend, self.chunk = "compiled", self.compiled_chunk
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[6]):
@@ -318,6 +343,7 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
         _traced_code.clear()
         _batch_sizes.clear()
         _dynamic.clear()
+        _eager_sizes.clear()
         _traced_code[key] = fingerprint
     chunk = chunk_for(spec.robot.dof)
     ready = batch in _batch_sizes.get(key, ()) or (batch > 1 and key in _dynamic)

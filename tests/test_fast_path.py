@@ -238,3 +238,26 @@ def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
 
     monkeypatch.setattr(torch.nn.Module, "__init__", tagged)
     assert code_fingerprint(controller, robot) == before
+
+
+class TieredPD(PD):
+    """PD under a class of its own: a configuration no other test has compiled."""
+
+
+def test_auto_is_a_tiered_jit(monkeypatch):
+    """ "auto" runs eagerly while its eager work is below the cost of a compile, and compiles
+    mid-rollout once it is not; either way the numbers are the eager loop's."""
+    from arnac_torch import compiled
+
+    monkeypatch.setattr(compiled, "_compile_seconds", [])
+    monkeypatch.setattr(compiled, "_eager_seconds", {})
+    with torch.no_grad():
+        eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
+        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 1e9)
+        rented = simulate(TieredPD(), TWO_LINK, batch=3)
+        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 0.0)
+        bought = simulate(TieredPD(), TWO_LINK, batch=3)  # switches after PROBE_STEPS steps
+        again = simulate(TieredPD(), TWO_LINK, batch=3)  # compiled now: no probe
+    assert (rented.backend, bought.backend, again.backend) == ("eager", "compiled", "compiled")
+    for run in (rented, bought, again):
+        _assert_same(eager, run)
