@@ -221,3 +221,43 @@ def test_without_a_compiler_the_package_warns_once_and_runs_eager(tmp_path):
     first, message = out.stdout.strip().splitlines()
     assert first == "1 eager eager True"
     assert "no C++ compiler" in message and "running the eager loop" in message
+
+
+def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
+    """Dynamo patches ``nn.Module.__init__`` on its first compile; that is no edited law, and
+    must not drop the graphs just compiled (it did: every process compiled its first
+    configuration twice)."""
+    from arnac_torch.compiled import code_fingerprint
+
+    controller, robot = AdaptiveRBF(_network(2, 2)), TwoLinkArm()
+    before = code_fingerprint(controller, robot)
+    original = torch.nn.Module.__init__
+
+    def tagged(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.nn.Module, "__init__", tagged)
+    assert code_fingerprint(controller, robot) == before
+
+
+class TieredPD(PD):
+    """PD under a class of its own: a configuration no other test has compiled."""
+
+
+def test_auto_is_a_tiered_jit(monkeypatch):
+    """ "auto" runs eagerly while its eager work is below the cost of a compile, and compiles
+    mid-rollout once it is not; either way the numbers are the eager loop's."""
+    from arnac_torch import compiled
+
+    monkeypatch.setattr(compiled, "_compile_seconds", [])
+    monkeypatch.setattr(compiled, "_eager_seconds", {})
+    with torch.no_grad():
+        eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
+        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 1e9)
+        rented = simulate(TieredPD(), TWO_LINK, batch=3)
+        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 0.0)
+        bought = simulate(TieredPD(), TWO_LINK, batch=3)  # switches after PROBE_STEPS steps
+        again = simulate(TieredPD(), TWO_LINK, batch=3)  # compiled now: no probe
+    assert (rented.backend, bought.backend, again.backend) == ("eager", "compiled", "compiled")
+    for run in (rented, bought, again):
+        _assert_same(eager, run)
