@@ -206,7 +206,7 @@ BAD_INPUT = [
         "unknown-controller",
         "baselines:\n  controllers: [ctc, pid]\n",
         [],
-        ["'baselines.controllers'", "'pid'", "ctc, pd, nnbc"],
+        ["'baselines.controllers'", "'pid'", "did you mean 'pd'?", "ctc, pd, pd_matched"],
     ),
     (
         "unknown-integrator",
