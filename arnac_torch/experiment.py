@@ -128,8 +128,8 @@ class Experiment:
             }
         if name == "pd":
             return {
-                "stiffness": list(torch.as_tensor(g.kp, dtype=torch.float64).expand(n).tolist()),
-                "damping": list(torch.as_tensor(g.kd, dtype=torch.float64).expand(n).tolist()),
+                "stiffness": torch.as_tensor(g.kp, dtype=torch.float64).expand(n).tolist(),
+                "damping": torch.as_tensor(g.kd, dtype=torch.float64).expand(n).tolist(),
                 "form": "K_p, K_d",
             }
         stiffness, damping = self.gains.linear_part(n)
