@@ -315,12 +315,19 @@ def main(argv=None) -> int:
         specs["panda"] = panda_spec()
     except ValueError as exc:  # example-robot-data missing
         print(f"panda: not available ({exc})")
-    print(f"\n{'robot':>28} {'B':>5} {'molecule-steps/s':>17}")
+    print(f"\n{'robot':>28} {'B':>5} {'molecule-steps/s':>17}  graph")
+    # A configuration's first batch size gets a static graph, later ones the dynamic-batch graph
+    # (compiled.py); the rollout table above has compiled the closed form at four sizes already.
+    seen = {"two_link (closed form)"}
     for name, spec in specs.items():
         for batch in (50, 500):
-            rate = _rate(batch, 0.1 if "panda" in name else 0.5, True, spec)
-            robot_rows.append({"robot": name, "batch": batch, "molecule_steps_per_s": rate})
-            print(f"{name:>28} {batch:>5} {rate:>17.3e}")
+            graph = "dynamic batch" if name in seen else "static"
+            seen.add(name)
+            rate = _rate(batch, 0.3 if "panda" in name else 0.5, True, spec)
+            robot_rows.append(
+                {"robot": name, "batch": batch, "molecule_steps_per_s": rate, "graph": graph}
+            )
+            print(f"{name:>28} {batch:>5} {rate:>17.3e}  {graph}")
 
     step_us = controller_step_us()
     print(f"\ncontroller step (AdaptiveRBF.step, B=1, no_grad): median {step_us:.1f} us")
