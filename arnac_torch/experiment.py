@@ -14,7 +14,7 @@ import dataclasses
 import torch
 
 from .config import Config, ConfigError, check_dof
-from .controllers import PD, ComputedTorque, Controller
+from .controllers import PD, ComputedTorque, Controller, gain
 from .pretrain import AdaptiveGains, PretrainProblem
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
@@ -119,17 +119,15 @@ class Experiment:
         if name == "ctc":
             q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
             diag = self.robot.without_friction().mass_matrix(q0).diagonal().double().cpu()
-            kc = torch.as_tensor(g.kc, dtype=torch.float64).expand(n)
-            kt = torch.as_tensor(g.kt, dtype=torch.float64).expand(n)
             return {
-                "stiffness": (diag * kc).tolist(),
-                "damping": (diag * kt).tolist(),
+                "stiffness": (diag * gain("kc", g.kc).expand(n)).tolist(),
+                "damping": (diag * gain("kt", g.kt).expand(n)).tolist(),
                 "form": "diag M̂(q(0))·K_c, M̂(q(0))·K_t",
             }
         if name == "pd":
             return {
-                "stiffness": torch.as_tensor(g.kp, dtype=torch.float64).expand(n).tolist(),
-                "damping": torch.as_tensor(g.kd, dtype=torch.float64).expand(n).tolist(),
+                "stiffness": gain("kp", g.kp).expand(n).tolist(),
+                "damping": gain("kd", g.kd).expand(n).tolist(),
                 "form": "K_p, K_d",
             }
         stiffness, damping = self.gains.linear_part(n)

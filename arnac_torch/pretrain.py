@@ -22,7 +22,7 @@ from torch import Tensor, nn
 
 from . import optim
 from .controllers import AdaptiveRBF
-from .controllers.base import Gain
+from .controllers.base import Gain, gain
 from .rbfnn import RBFNN, WIDTH_FLOOR
 from .scenario import Scenario
 from .simulation import RolloutSpec, simulate
@@ -63,8 +63,7 @@ class AdaptiveGains:
     def linear_part(self, dof: int) -> tuple[list[float], list[float]]:
         """Stiffness KΛ and damping K of Kδ = K(ε̇ + Λε) (eqs. 10, 20), one entry per joint:
         what a PD controller with the same linear feedback has as K_p and K_d."""
-        lam = torch.as_tensor(self.lam, dtype=torch.float64).expand(dof)
-        k = torch.as_tensor(self.k, dtype=torch.float64).expand(dof)
+        lam, k = gain("lam", self.lam).expand(dof), gain("k", self.k).expand(dof)
         return (k * lam).tolist(), k.tolist()
 
 
