@@ -116,9 +116,12 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         if name in base.controllers:
             deploy(name, exp.controller(name), 1)
     seeds = [config.seed + i for i in range(base.nnbc_seeds)]
+    random_networks = None  # drawn once: nnbc_frozen is the very networks of nnbc, X = 0
     for name in ("nnbc", "nnbc_frozen"):
         if name in base.controllers:
-            deploy(name, exp.controller(name, exp.random_networks(seeds)), len(seeds), seeds)
+            if random_networks is None:
+                random_networks = exp.random_networks(seeds)
+            deploy(name, exp.controller(name, random_networks), len(seeds), seeds)
     timings["baselines"] = time.perf_counter() - t0
 
     pc = config.pretrain
