@@ -83,6 +83,10 @@ INDUCTOR_OPTIONS = {
 #: 0.40 s against 0.78 s. The maths and the gradient are the same (to round-off, 2e-15).
 GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 
+#: Positions of the controller, the carried state and the step inputs in the arguments of
+#: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
+_CONTROLLER, _STATE, _SERIES = 0, 6, 7
+
 _compiled_run_steps = None
 _batch_sizes: dict[tuple, set[int]] = {}  # per configuration: the batch sizes compiled for
 _traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
@@ -223,8 +227,8 @@ class Runner:
             return self._probe(*args)
         if self.settling:
             out = run_steps(*args)
-            self.done += args[7].time.shape[0]
-            if _grad_signature(out[0]) == _grad_signature(args[6]) or self.done >= 8:
+            self.done += args[_SERIES].time.shape[0]
+            if _grad_signature(out[0]) == _grad_signature(args[_STATE]) or self.done >= 8:
                 self.settling, self.chunk = False, self.compiled_chunk
             return out
         if self.calls:  # compiled already (or found in dynamo's cache) for this batch
@@ -247,7 +251,7 @@ class Runner:
                 # compile one graph for every size >= 2. A population network's parameters
                 # carry the batch dimension too; dynamo would otherwise keep every parameter's
                 # shape static. The first size keeps its static graph, which is faster per step.
-                mark_batch_dynamic(args[0], args[6])
+                mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled()(*args)
                 _dynamic.add(self.key)
@@ -268,7 +272,7 @@ class Runner:
         out = run_steps(*args)
         if self.done >= PROBE_SKIP:
             self.seconds += time.perf_counter() - start
-        self.done += args[7].time.shape[0]
+        self.done += args[_SERIES].time.shape[0]
         if self.done < min(PROBE_STEPS, self.steps):
             return out
         # The rollout's eager cost, projected; a backward pass through eager steps costs about
@@ -279,7 +283,7 @@ class Runner:
         _eager_sizes.setdefault(self.key, set()).add(self.batch)
         if self.done < self.steps and spent + projected >= compile_cost():
             self.backend, self.chunk = "compiled", self.compiled_chunk
-            if self.grad and _grad_signature(out[0]) != _grad_signature(args[6]):
+            if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
             self.backend = "eager"

@@ -261,3 +261,17 @@ def test_auto_is_a_tiered_jit(monkeypatch):
     assert (rented.backend, bought.backend, again.backend) == ("eager", "compiled", "compiled")
     for run in (rented, bought, again):
         _assert_same(eager, run)
+
+
+def test_the_runner_reads_run_steps_arguments_by_their_positions():
+    """compiled.Runner picks the controller, the state and the series out of run_steps'
+    positional arguments; a reordered signature must fail here, not silently there."""
+    import inspect
+
+    from arnac_torch import compiled
+    from arnac_torch.simulation import run_steps
+
+    names = list(inspect.signature(run_steps).parameters)
+    assert names[compiled._CONTROLLER] == "controller"
+    assert names[compiled._STATE] == "state"
+    assert names[compiled._SERIES] == "series"
