@@ -76,7 +76,9 @@ def robot(request) -> RigidBodyRobot:
 
 
 @pytest.fixture(scope="module")
-def test_arm() -> RigidBodyRobot:
+def mixed_arm() -> RigidBodyRobot:
+    """tests/assets/test_arm.urdf: rotated origins, an oblique axis, a prismatic and a
+    continuous joint, a fixed joint mid-chain and a locked side branch."""
     return load_robot(TEST_ARM, "flange")
 
 
@@ -348,8 +350,8 @@ def test_power_balance(robot, route):
         torch.testing.assert_close(edot, power, rtol=1e-9, atol=1e-9)
 
 
-def test_energy_conserved_along_rk4(test_arm):
-    robot = test_arm.without_friction()
+def test_energy_conserved_along_rk4(mixed_arm):
+    robot = mixed_arm.without_friction()
     q, qd, *_ = random_state(robot, batch=4, seed=10)
     tau = torch.zeros_like(q)
     e0 = robot.energy(q, qd)
@@ -379,61 +381,61 @@ def test_inverse_of_forward(robot, route):
     assert rel_err(generic, qdd) <= 1e-10
 
 
-def test_friction_closed_form(test_arm):
+def test_friction_closed_form(mixed_arm):
     qd = torch.tensor([[0.5, -2.0, 0.0, 1.5]], dtype=F64)
     expected = torch.tensor([[0.5 * 0.5 + 0.2, 0.3 * -2.0 - 0.1, 0.0, 0.0]], dtype=F64)
-    torch.testing.assert_close(test_arm.friction(qd), expected)
-    q, _, _, tau = random_state(test_arm, batch=1, seed=12)
-    with_f = test_arm.forward_dynamics(q, qd, tau)
-    shifted = test_arm.forward_dynamics(q, qd, tau - expected, friction=False)
+    torch.testing.assert_close(mixed_arm.friction(qd), expected)
+    q, _, _, tau = random_state(mixed_arm, batch=1, seed=12)
+    with_f = mixed_arm.forward_dynamics(q, qd, tau)
+    shifted = mixed_arm.forward_dynamics(q, qd, tau - expected, friction=False)
     torch.testing.assert_close(with_f, shifted, rtol=1e-12, atol=1e-12)
-    custom = test_arm.with_friction(viscous=[1, 2, 3, 4], coulomb=0.5)
+    custom = mixed_arm.with_friction(viscous=[1, 2, 3, 4], coulomb=0.5)
     torch.testing.assert_close(custom.viscous, torch.tensor([1.0, 2.0, 3.0, 4.0], dtype=F64))
     torch.testing.assert_close(custom.coulomb, torch.full((4,), 0.5, dtype=F64))
     assert torch.equal(custom.friction(qd), torch.tensor([[0.5 + 0.5, -4 - 0.5, 0, 6 + 0.5]]))
-    free = test_arm.without_friction()
+    free = mixed_arm.without_friction()
     assert torch.equal(free.friction(qd), torch.zeros_like(qd))
-    assert torch.equal(test_arm.viscous, torch.tensor([0.5, 0.3, 2.0, 0.0], dtype=F64))
+    assert torch.equal(mixed_arm.viscous, torch.tensor([0.5, 0.3, 2.0, 0.0], dtype=F64))
 
 
-def test_batched_equals_loop_and_leading_dims(test_arm, route):
-    q, qd, _, tau = random_state(test_arm, batch=12, seed=13)
+def test_batched_equals_loop_and_leading_dims(mixed_arm, route):
+    q, qd, _, tau = random_state(mixed_arm, batch=12, seed=13)
     payload = torch.linspace(0, 1, 12, dtype=F64)
-    batched = test_arm.forward_dynamics(q, qd, tau, payload)
+    batched = mixed_arm.forward_dynamics(q, qd, tau, payload)
     looped = torch.stack(
-        [test_arm.forward_dynamics(q[k], qd[k], tau[k], payload[k]) for k in range(12)]
+        [mixed_arm.forward_dynamics(q[k], qd[k], tau[k], payload[k]) for k in range(12)]
     )
     torch.testing.assert_close(batched, looped, rtol=1e-12, atol=1e-12)
     shaped = [x.reshape(3, 4, -1) for x in (q, qd, tau)]
-    out = test_arm.forward_dynamics(*shaped, payload.reshape(3, 4))
+    out = mixed_arm.forward_dynamics(*shaped, payload.reshape(3, 4))
     assert out.shape == (3, 4, 4)
     torch.testing.assert_close(out.reshape(12, -1), batched, rtol=1e-12, atol=1e-12)
-    assert test_arm.mass_matrix(shaped[0]).shape == (3, 4, 4, 4)
-    assert test_arm.energy(shaped[0], shaped[1]).shape == (3, 4)
-    assert test_arm.end_pose(shaped[0]).shape == (3, 4, 4, 4)
-    assert test_arm.gravity(q[0]).shape == (4,)
+    assert mixed_arm.mass_matrix(shaped[0]).shape == (3, 4, 4, 4)
+    assert mixed_arm.energy(shaped[0], shaped[1]).shape == (3, 4)
+    assert mixed_arm.end_pose(shaped[0]).shape == (3, 4, 4, 4)
+    assert mixed_arm.gravity(q[0]).shape == (4,)
     # q broadcast against a batch of velocities, payload a 0-d tensor
-    out = test_arm.forward_dynamics(q[0], qd, tau, torch.tensor(0.5, dtype=F64))
+    out = mixed_arm.forward_dynamics(q[0], qd, tau, torch.tensor(0.5, dtype=F64))
     assert out.shape == (12, 4)
 
 
-def test_gradcheck(test_arm, route):
-    q, qd, _, tau = random_state(test_arm, batch=2, seed=14)
+def test_gradcheck(mixed_arm, route):
+    q, qd, _, tau = random_state(mixed_arm, batch=2, seed=14)
     payload = torch.tensor([0.3, 0.6], dtype=F64)
     inputs = tuple(x.clone().requires_grad_() for x in (q, qd, tau, payload))
 
     def fd(a, b, c, m):
-        return test_arm.forward_dynamics(a, b, c, m, friction=False)
+        return mixed_arm.forward_dynamics(a, b, c, m, friction=False)
 
     assert torch.autograd.gradcheck(fd, inputs)
-    assert torch.autograd.gradcheck(lambda a: test_arm.end_pose(a), inputs[:1])
+    assert torch.autograd.gradcheck(lambda a: mixed_arm.end_pose(a), inputs[:1])
 
 
-def test_nonfinite_state_stays_per_sample(test_arm, route):
+def test_nonfinite_state_stays_per_sample(mixed_arm, route):
     """A diverged (NaN) sample gives NaN for itself only, and never raises."""
-    q, qd, _, tau = random_state(test_arm, batch=3, seed=15)
+    q, qd, _, tau = random_state(mixed_arm, batch=3, seed=15)
     q[1, 0] = torch.nan
-    out = test_arm.forward_dynamics(q, qd, tau)
+    out = mixed_arm.forward_dynamics(q, qd, tau)
     assert torch.isnan(out[1]).all() and torch.isfinite(out[[0, 2]]).all()
 
 
@@ -461,19 +463,19 @@ def test_metadata_to_and_builtins():
 
 
 @pytest.mark.slow
-def test_torch_compile_fullgraph(test_arm):
+def test_torch_compile_fullgraph(mixed_arm):
     """The simulator's compile settings: fullgraph, static shapes, C++ wrapper, no SIMD."""
     if shutil.which("gcc") is None and shutil.which("c++") is None:
         pytest.skip("no C++ compiler")
-    q, qd, qdd, tau = random_state(test_arm, batch=8, seed=16)
+    q, qd, qdd, tau = random_state(mixed_arm, batch=8, seed=16)
     payload = torch.full((8,), 0.25, dtype=F64)
 
     def step(q, qd, qdd, tau, payload):
         return (
-            test_arm.forward_dynamics(q, qd, tau, payload),
-            test_arm.inverse_dynamics(q, qd, qdd, payload),
-            test_arm.mass_matrix(q, payload),
-            test_arm.energy(q, qd, payload),
+            mixed_arm.forward_dynamics(q, qd, tau, payload),
+            mixed_arm.inverse_dynamics(q, qd, qdd, payload),
+            mixed_arm.mass_matrix(q, payload),
+            mixed_arm.energy(q, qd, payload),
         )
 
     compiled = torch.compile(
@@ -635,11 +637,11 @@ def test_error_joint_types(tmp_path):
     raises("no moving joint between the root 'base' and end_link 'l1'", write(tmp_path, fixed_only))
 
 
-def test_error_friction_lengths(test_arm):
+def test_error_friction_lengths(mixed_arm):
     with pytest.raises(RobotError, match=r"viscous needs 1 or 4 values \(one per joint\), got 3"):
-        test_arm.with_friction(viscous=[1, 2, 3])
+        mixed_arm.with_friction(viscous=[1, 2, 3])
     with pytest.raises(RobotError, match="coulomb needs 1 or 4 values"):
-        test_arm.with_friction(coulomb=[[1, 2], [3, 4]])
+        mixed_arm.with_friction(coulomb=[[1, 2], [3, 4]])
 
 
 def test_error_example_robot_data_missing(monkeypatch, tmp_path):
