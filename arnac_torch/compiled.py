@@ -33,6 +33,9 @@ edit recompile instead of reusing a stale graph.
   this rollout alone is worth it. Short rollouts stay eager; ACROA's populations and the
   gradient passes compile (a configuration seen at several batch sizes compiles its dynamic
   graph at once).
+* Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
+  :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
+  the number of substeps is part of a configuration's key.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -146,6 +149,7 @@ def _key(controller, spec, batch, record, grad) -> tuple:
         getattr(robot, "name", None),
         robot.dof,
         spec.integrator,
+        spec.substeps,
         batch == 1,
         record,
         grad,

@@ -35,7 +35,10 @@ class ConfigError(ValueError):
 class SimConfig:
     T: float = 10.0  # s, the paper's figures
     dt: float = 1e-3  # s, control period (SPEC §2)
-    integrator: str = "rk4"
+    integrator: str = "rk4"  # rk4 | euler | implicit_euler (implicit in the joint damping)
+    # plant steps per control period (τ held, samples at dt); auto: the fewest that are stable
+    # with margin on the robot's damping (1 for the paper's arm)
+    substeps: int | str = "auto"
     divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
 
 
@@ -74,6 +77,16 @@ class TrajectoryConfig:
 
 
 @dataclass
+class GainsRule:
+    """Gains from the loaded robot: critically damped joints of natural frequency ``omega`` on
+    m_i = M_ii(q_mid) (q_mid: the middle of the joint ranges, 0 for a continuous joint):
+    K_p = m_i ω², K_d = K = 2 m_i ω, K_c = ω², K_t = 2ω, Λ = ω/2."""
+
+    kind: str = "critically_damped"
+    omega: float = 10.0  # rad/s
+
+
+@dataclass
 class GainsConfig:  # eqs. 33, 35, 36; each a number (every joint) or one entry per joint
     kc: PerJoint = (60.0, 80.0)
     kt: PerJoint = (15.0, 35.0)
@@ -84,6 +97,7 @@ class GainsConfig:  # eqs. 33, 35, 36; each a number (every joint) or one entry 
     adaptation_rate: float = 20.0  # X, a scalar (SPEC §3)
     k_sigma: float = 0.5
     k_u: float = 0.5
+    rule: GainsRule | None = None  # set: kc, kt, kp, kd, lam, k come from it (the loaded robot)
 
 
 @dataclass
@@ -225,6 +239,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if value is None and type(None) in options:
             return None
         inner = [t for t in options if t is not type(None)]
+        if set(inner) == {int, str}:  # a name or a whole number (sim.substeps: auto | N)
+            return _coerce(value, str if isinstance(value, str) else int, key)
         if len(inner) == 1:
             return _coerce(value, inner[0], key)
         # PerJoint: a number, or a list of numbers
@@ -475,6 +491,16 @@ def validate(c: Config) -> None:
         f"config key 'sim.T' ({s.T}) must be a whole number of steps of sim.dt ({s.dt})",
     )
     _check_choice("sim.integrator", s.integrator, list(INTEGRATORS))
+    _check(
+        s.substeps == "auto" or (isinstance(s.substeps, int) and s.substeps >= 1),
+        f"config key 'sim.substeps' must be auto or a whole number >= 1, got {s.substeps!r}",
+    )
+    if c.gains.rule is not None:
+        _check_choice("gains.rule.kind", c.gains.rule.kind, ["critically_damped"])
+        _check(
+            c.gains.rule.omega > 0,
+            f"config key 'gains.rule.omega' must be > 0, got {c.gains.rule.omega}",
+        )
     _check_choice("dtype", c.dtype, ["float64", "float32"])
     if c.trajectory.kind is not None:
         _check_choice("trajectory.kind", c.trajectory.kind, TRAJECTORIES)

@@ -19,7 +19,7 @@ from .pretrain import AdaptiveGains, PretrainProblem
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
-from .simulation import Rollout, RolloutSpec, simulate
+from .simulation import Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
 from .trajectory import Trajectory, auto_trajectory, paper_trajectory
 
 #: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
@@ -52,6 +52,8 @@ class Experiment:
         events = {f.name: getattr(config.scenario, f.name) for f in dataclasses.fields(Scenario)}
         self.scenario = Scenario(**events)
         sim = config.sim
+        #: the plant's stiffness and the substeps it runs with (robot-dependent settings)
+        self.stiffness = fit_to_robot(config, self.robot)
         #: the full scenario every controller is deployed on
         self.spec = RolloutSpec(
             robot=self.robot,
@@ -60,6 +62,7 @@ class Experiment:
             T=sim.T,
             dt=sim.dt,
             integrator=sim.integrator,
+            substeps=self.stiffness.substeps,
             q0=initial_position(config, self.trajectory, self.robot.dof),
             divergence_limit=sim.divergence_limit,
             dtype=self.dtype,
@@ -151,6 +154,7 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
                 f"payload at 'tip' only, got {payload_link!r} (set robot.dynamics: rigid_body)"
             )
         robot: RobotModel = TwoLinkArm(g=-gz)
+        gains_rule(config, robot)
     else:
         try:
             robot = load_robot(
@@ -163,10 +167,42 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
             )
         except RobotError as exc:
             raise ConfigError(str(exc)) from None
+        gains_rule(config, robot)
     check_dof(config, robot.dof, robot.name)
     if r.viscous is not None or r.coulomb is not None:
         robot = robot.with_friction(r.viscous, r.coulomb)
     return robot
+
+
+def gains_rule(config: Config, robot: RobotModel) -> None:
+    """Fill ``config.gains`` (kc, kt, kp, kd, lam, k) from ``gains.rule`` on the loaded robot,
+    in place, so that the run's config.yaml holds the numbers (none: leave them). The rule
+    (:class:`~arnac_torch.config.GainsRule`): m_i = M_ii at the middle of the joint ranges
+    (0 for a continuous joint: its limits are ±inf), ω² and 2ω scaled by m_i."""
+    rule = config.gains.rule
+    if rule is None:
+        return
+    from .robots.stiffness import configurations
+
+    q_mid = configurations(robot, 0)[0].to(dtype=robot.dtype, device=robot.device)
+    m = robot.mass_matrix(q_mid).diagonal().detach().double().cpu()
+    w = rule.omega
+    stiffness = tuple((m * w * w).tolist())
+    damping = tuple((2 * w * m).tolist())
+    config.gains = dataclasses.replace(
+        config.gains, kp=stiffness, kd=damping, k=damping, kc=w * w, kt=2 * w, lam=w / 2
+    )
+
+
+def fit_to_robot(config: Config, robot: RobotModel) -> Stiffness:
+    """The plant's stiffness and ``sim.substeps`` settled for ``robot`` (``auto``: the fewest
+    plant steps per control period stable with margin); ConfigError, one line, for a plant
+    unstable under τ = G(q) with the integrator and step it would run with."""
+    s = config.sim
+    try:
+        return plant_stiffness(robot, s.dt, s.integrator, s.substeps, config.scenario.friction)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def build_trajectory(config: Config, robot: RobotModel) -> Trajectory:
@@ -205,6 +241,7 @@ def initial_position(config: Config, trajectory: Trajectory, dof: int) -> tuple[
 def check(config: Config) -> None:
     """Raise ConfigError if ``config`` does not fit its robot (loads the URDF, nothing else)."""
     robot = build_robot(config)
+    fit_to_robot(config, robot)
     trajectory = build_trajectory(config, robot)
     initial_position(config, trajectory, robot.dof)
     try:

@@ -1,9 +1,10 @@
 """Batched closed-loop rollout (the reference loop) and the RMSE of eq. 31.
 
 Per control step k (t_k = k·dt): read the state, compute τ_k, hold it over the step
-(zero-order hold), integrate the plant over [t_k, t_k + dt] with RK4 (or semi-implicit Euler),
-and let the controller advance its own state (the eq. 22 Euler update). Samples are taken at
-t = 0, dt, …, T (T/dt + 1 of them).
+(zero-order hold), integrate the plant over [t_k, t_k + dt] with RK4 (or semi-implicit Euler,
+or implicit Euler in the damping) in ``substeps`` plant steps of dt/substeps, and let the
+controller advance its own state (the eq. 22 Euler update). Samples are taken at the control
+rate, t = 0, dt, …, T (T/dt + 1 of them), whatever the number of substeps.
 
 A batch of B robots is one set of tensors ``[B, ...]``; elements never interact, so a diverging
 robot is flagged at its time of divergence, its state is zeroed from then on, and the others are
@@ -18,6 +19,7 @@ objects, to ``torch.compile``. Edit a law or the dynamics in Python and both pat
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,6 +30,7 @@ from torch import Tensor
 
 from .controllers import Controller, State, tracking_errors
 from .robots import RobotModel, TwoLinkArm
+from .robots.rigid_body import _solve_spd as solve_spd
 from .scenario import Scenario
 from .trajectory import Trajectory, paper_trajectory
 
@@ -61,7 +64,117 @@ def semi_implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, fricti
     return q + dt * qd_next, qd_next
 
 
-INTEGRATORS: dict[str, Callable] = {"rk4": rk4_step, "euler": semi_implicit_euler_step}
+def implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
+    """Euler, implicit in the viscous friction D = diag(viscous) (MuJoCo's Euler/implicitfast
+    treat joint damping so): (M + dt·D) q̇' = M q̇ + dt (τ − C q̇ − G − F_c − u), then
+    q' = q + dt q̇'. Written as q̇' = q̇ + dt (M + dt·D)⁻¹ M q̈ with q̈ the explicit forward
+    dynamics (the D q̇ terms cancel), so the dynamics have one statement. First order; on a
+    pure damper q̇' = q̇ / (1 + dt·D/M), stable for every dt."""
+    qdd = robot.forward_dynamics(q, qd, tau, payload, disturbance[0], friction)
+    if not friction:  # no damping in the plant: semi-implicit Euler
+        qd_next = qd + dt * qdd
+        return q + dt * qd_next, qd_next
+    mass = robot.mass_matrix(q, payload)
+    damping = robot.viscous.to(dtype=qd.dtype, device=qd.device)
+    lhs = mass + dt * torch.diag_embed(damping.expand_as(qd))
+    qd_next = qd + dt * solve_spd(lhs, (mass @ qdd.unsqueeze(-1)).squeeze(-1))
+    return q + dt * qd_next, qd_next
+
+
+INTEGRATORS: dict[str, Callable] = {
+    "rk4": rk4_step,
+    "euler": semi_implicit_euler_step,
+    "implicit_euler": implicit_euler_step,
+}
+#: The largest λ·h for which each integrator's step is stable on a damped mode q̈ = −λ q̇
+#: (RK4: the real root of |1 − z + z²/2 − z³/6 + z⁴/24| = 1; Euler: |1 − z| = 1).
+DAMPING_LIMITS: dict[str, float] = {
+    "rk4": 2.7852935634052933,
+    "euler": 2.0,
+    "implicit_euler": math.inf,
+}
+#: ``substeps: auto`` keeps λ·h at most this fraction of the limit (stable with margin, and
+#: RK4's decay within ~10 % of exp(−λh) there).
+SUBSTEP_MARGIN = 0.5
+#: ``auto`` refuses a plant that would need more plant steps than this per control period.
+MAX_SUBSTEPS = 1000
+
+
+def needed_step(rate: float, name: str, margin: float = 1.0) -> float:
+    """The largest plant step ``name`` is stable with on a mode decaying at ``rate`` 1/s."""
+    return math.inf if rate <= 0 else margin * DAMPING_LIMITS[name] / rate
+
+
+def auto_substeps(rate: float, dt: float, name: str) -> int:
+    """The smallest N for which dt/N is within :data:`SUBSTEP_MARGIN` of stability."""
+    step = needed_step(rate, name, SUBSTEP_MARGIN)
+    return 1 if dt <= step else math.ceil(dt / step * (1 - 1e-12))
+
+
+@dataclass(frozen=True)
+class Stiffness:
+    """The plant's fastest damped mode and what the integrator needs for it (metrics.json)."""
+
+    rate: float  # 1/s, the largest eigenvalue of M(q)⁻¹D over the configurations tried
+    joint: str | None  # the joint that dominates that mode
+    integrator: str
+    stable_step: float  # s, the largest stable plant step of the integrator (inf: any)
+    needed_step: float  # s, the step ``auto`` keeps to (stable_step · SUBSTEP_MARGIN)
+    substeps: int  # plant steps per control period in use
+    dt: float  # the control period
+
+    def as_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "plant_step": self.dt / self.substeps}
+
+
+def plant_stiffness(
+    robot: RobotModel, dt: float, name: str, substeps: int | str = "auto", friction: bool = True
+) -> Stiffness:
+    """Estimate the plant's stiffness (:func:`~arnac_torch.robots.stiffness.damping_rate`;
+    no friction in the plant: no damping) and settle ``substeps``: ``auto`` takes
+    :func:`auto_substeps`, a number is kept. Raises ValueError, one line naming the joint, its
+    rate and the step it needs, when the plant is unstable under τ = G(q) with that step
+    (N > :data:`MAX_SUBSTEPS` for ``auto``)."""
+    from .robots.stiffness import damping_rate
+
+    integrator(name)
+    found = damping_rate(robot) if friction else None
+    rate, joint = (found.rate, found.joint) if found and found.rate > 0 else (0.0, None)
+    n = auto_substeps(rate, dt, name) if substeps == "auto" else int(substeps)
+    stiffness = Stiffness(
+        rate, joint, name, needed_step(rate, name), needed_step(rate, name, SUBSTEP_MARGIN), n, dt
+    )
+    if dt / n > stiffness.stable_step or n > MAX_SUBSTEPS:
+        fix = auto_substeps(rate, dt, name)
+        advice = "" if fix > MAX_SUBSTEPS else f"set sim.substeps: auto (= {fix}) or "
+        raise ValueError(
+            f"robot {robot.name!r} is unstable even without a controller: joint {joint!r} damps "
+            f"at {rate:.3g} 1/s, {name} needs a plant step < {stiffness.stable_step * 1e3:.3g} "
+            f"ms but sim.dt / sim.substeps = {dt * 1e3:g} ms / {n}; {advice}"
+            "use sim.integrator: implicit_euler"
+        )
+    return stiffness
+
+
+@functools.cache
+def plant_step(name: str, substeps: int = 1) -> Callable:
+    """One control period of the plant: ``substeps`` steps of ``integrator(name)`` of dt/N with
+    τ held (ZOH). The disturbance is ``[2N + 1, n]`` (u at t_k + j·dt/(2N)); plant step j
+    reads rows 2j, 2j + 1, 2j + 2. N = 1 is the integrator itself (the same numbers); cached,
+    so the compiled path sees one function per (integrator, N)."""
+    step = integrator(name)
+    if substeps == 1:
+        return step
+
+    def stepped(robot, q, qd, tau, payload, disturbance, dt, friction):
+        h = dt / substeps
+        for j in range(substeps):
+            u = disturbance[2 * j : 2 * j + 3]
+            q, qd = step(robot, q, qd, tau, payload, u, h, friction)
+        return q, qd
+
+    stepped.__name__ = f"{step.__name__}_x{substeps}"
+    return stepped
 
 
 def integrator(name: str) -> Callable:
@@ -88,6 +201,7 @@ class RolloutSpec:
     T: float = 10.0
     dt: float = 1e-3
     integrator: str = "rk4"
+    substeps: int = 1  # plant steps per control period (τ held); samples stay at dt
     q0: Sequence[float] | Tensor = PAPER_Q0
     qd0: Sequence[float] | Tensor | None = None
     divergence_limit: float = 1e3
@@ -109,6 +223,10 @@ class RolloutSpec:
         if not math.isclose(self.steps * self.dt, self.T, rel_tol=1e-9, abs_tol=1e-12):
             raise ValueError(f"T={self.T} is not a whole number of steps dt={self.dt}")
         integrator(self.integrator)
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int):
+            raise ValueError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
+        if self.substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if not self.divergence_limit > 0:
             raise ValueError(f"divergence_limit must be > 0, got {self.divergence_limit}")
 
@@ -129,7 +247,7 @@ class StepInput(NamedTuple):
 
     reference: Tensor  # [S, 1, 3, n] (q_d, q̇_d, q̈_d) at t_k
     payload: Tensor  # [S] extra mass at the payload link during step k
-    disturbance: Tensor  # [S, 3, n] u at t_k, t_k + dt/2, t_k + dt
+    disturbance: Tensor  # [S, 2N + 1, n] u at t_k + j·dt/(2N) (N substeps; N = 1: t_k, +dt/2, +dt)
     time: Tensor  # [S] t_k
 
     def at(self, k) -> StepInput:
@@ -253,7 +371,10 @@ def time_series(spec: RolloutSpec) -> tuple[Tensor, StepInput]:
     dtype, device, dt = spec.dtype, spec.device, spec.dt
     times = torch.arange(spec.steps + 1, dtype=dtype, device=device) * dt
     starts = times[:, None]
-    stage_times = starts + torch.tensor([0.0, 0.5, 1.0], dtype=dtype, device=device) * dt
+    # RK4's stage times of every plant substep; N = 1: (0, 0.5, 1)·dt exactly
+    stages = 2 * spec.substeps
+    fractions = torch.arange(stages + 1, dtype=dtype, device=device) / stages
+    stage_times = starts + fractions * dt
     inputs = StepInput(
         reference=spec.trajectory(times)[:, None],
         payload=spec.scenario.payload(times),
@@ -299,7 +420,8 @@ def simulate(
     Args:
         controller: any :class:`~arnac_torch.controllers.Controller`; it is moved to the
             spec's dtype/device in place.
-        spec: the robot, scenario, trajectory, horizon, integrator and initial state
+        spec: the robot, scenario, trajectory, horizon, integrator (and its substeps per
+            control period) and initial state
             (:class:`RolloutSpec`); keyword ``changes`` replace fields of it (or of the
             default, the paper's experiment), e.g. ``simulate(ctrl, T=3.0, batch=50)``.
         batch: number of robots B; every robot has its own controller state.
@@ -340,7 +462,7 @@ def simulate(
     )
     runner = compiled.runner(compile, controller, spec, batch, record)
     traces: list[Trace] = []
-    integrate = integrator(spec.integrator)
+    integrate = plant_step(spec.integrator, spec.substeps)
     reported = 0
 
     def report(samples_done: int) -> None:

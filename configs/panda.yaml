@@ -2,10 +2,14 @@
 # chain root -> panda_link8 (the fingers are locked and lumped into the hand). Nothing below
 # names a Panda link: another 7-joint arm runs by changing robot.urdf and robot.end_link only.
 #
-# Gains, one rule for every controller (none tuned to win): a critically damped joint of
-# natural frequency w = 10 rad/s on the diagonal of M at the middle of the joint ranges,
-# m_i = M_ii(q_mid): PD K_p = m_i w^2, K_d = 2 m_i w; CTC (which multiplies by M itself)
-# K_c = w^2, K_t = 2 w; the adaptive law K = 2 m_i w, Lambda = w / 2 (so K Lambda = m_i w^2).
+# Gains, one rule for every controller (none tuned to win), computed from the loaded robot
+# (gains.rule): a critically damped joint of natural frequency w = 10 rad/s on the diagonal of
+# M at the middle of the joint ranges (0 for a continuous joint), m_i = M_ii(q_mid): PD
+# K_p = m_i w^2, K_d = 2 m_i w; CTC (which multiplies by M itself) K_c = w^2, K_t = 2 w; the
+# adaptive law K = 2 m_i w, Lambda = w / 2 (so K Lambda = m_i w^2).
+#
+# A stiff vendor URDF (joint damping on light links, e.g. the xArm7's) is integrated with
+# plant substeps: sim.substeps (default auto) picks the fewest that are stable, see README.
 name: panda
 seed: 0
 
@@ -32,12 +36,7 @@ scenario:
   disturbance_frequency: 10
 
 gains:
-  kp: [145.5, 279.1, 141.8, 100.0, 3.58, 5.30, 0.668]
-  kd: [29.10, 55.83, 28.35, 20.01, 0.716, 1.061, 0.134]
-  kc: 100.0
-  kt: 20.0
-  k: [29.10, 55.83, 28.35, 20.01, 0.716, 1.061, 0.134]
-  lam: 5.0
+  rule: {kind: critically_damped, omega: 10}  # kp, kd, k, kc, kt, lam from the loaded robot
   adaptation_rate: 20
   k_sigma: 0.05
   k_u: 0.05
