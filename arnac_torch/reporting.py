@@ -450,6 +450,31 @@ def _objective(value: Any) -> str:
     return f"{value:.4e}" if math.isfinite(value) else "inf (diverged)"
 
 
+def plant_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The plant's stiffness and substeps, and a warning for every controller that diverged
+    (above the tables, so that a "—" in them is never the only sign)."""
+    from .simulation import divergence_message
+
+    lines = []
+    st = metrics.get("stiffness")
+    if st:
+        rate = f"{st['rate']:.3g} 1/s (joint {st['joint']})" if st["rate"] else "0 (no damping)"
+        step = st["stable_step"]
+        finite = _is_number(step) and math.isfinite(step)  # null in metrics.json: no limit
+        limit = f"< {step * 1e3:.3g} ms" if finite else "of any size"
+        lines += [
+            f"Plant stiffness: fastest damped mode {rate}; {st['integrator']} is stable on it for "
+            f"plant steps {limit}; {st['substeps']} substep(s) of {st['plant_step'] * 1e3:.3g} ms "
+            "per control period.",
+            "",
+        ]
+    for name, entry in metrics.get("controllers", {}).items():
+        warning = divergence_message(name, entry.get("diverged_at") or [])
+        if warning:
+            lines += [f"> **Warning:** {warning}.", ">"]
+    return lines[:-1] + [""] if lines and lines[-1] == ">" else lines
+
+
 def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
     """The paper's Table 2 (which prints no numbers) for n joints, plus the pretraining table."""
     sim = metrics["sim"]
@@ -457,6 +482,7 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
     lines = [f"# Results — {run_name}", ""]
     if robot.get("name"):
         lines += [f"Robot: {robot['name']} ({joint_count(metrics)} joints).", ""]
+    lines += plant_markdown(metrics)
     lines += [
         f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
         f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",

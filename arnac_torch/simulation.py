@@ -294,6 +294,19 @@ class Rollout:
         return (self.error.square().cumsum(1) / count[:, None]).sqrt()
 
 
+def divergence_message(name: str, diverged_at: Sequence[float | None]) -> str | None:
+    """One line for a controller some of whose robots (seeds) left the envelope, or None.
+    ``diverged_at``: per robot, the time it diverged (None or inf: it did not)."""
+    times = [t for t in diverged_at if t is not None and math.isfinite(t)]
+    if not times:
+        return None
+    runs = "seed" if len(diverged_at) > 1 else "run"
+    return (
+        f"controller {name} diverged at t = {min(times):g} s "
+        f"({len(times)} of {len(diverged_at)} {runs}{'s' if len(diverged_at) > 1 else ''})"
+    )
+
+
 def rmse(error: Tensor, dim: int = -2) -> Tensor:
     """Eq. 31: sqrt of the mean squared error over the sample dimension ``dim``."""
     return error.square().mean(dim).sqrt()

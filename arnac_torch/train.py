@@ -29,7 +29,7 @@ from .controllers import Controller
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
 from .pretrain import pretrain
 from .reporting import TensorBoardLog, results_markdown, summary_table
-from .simulation import Rollout
+from .simulation import Rollout, divergence_message
 
 INCOMPLETE_MARKER = "INCOMPLETE"
 EXIT_USAGE = 2
@@ -97,7 +97,15 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "joint_names": list(exp.robot.joint_names),
         },
         "scenario": dataclasses.asdict(config.scenario),
+        "stiffness": exp.stiffness.as_dict(),
     }
+    if exp.stiffness.substeps > 1:
+        st = exp.stiffness
+        print(
+            f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
+            f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
+            file=sys.stderr,
+        )
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
@@ -107,6 +115,9 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         rollouts[name] = rollout
         metrics["controllers"][name] = controller_metrics(rollout, seeds)
         metrics["controllers"][name]["linear_part"] = exp.linear_part(name)
+        warning = divergence_message(name, rollout.diverged_at.tolist())
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
         if tb:
             tb.rollout(name, rollout)
 
@@ -177,7 +188,17 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "objective": best.objective,
             "config": config.to_dict(),
         }
-        best.network(exp.problem).save(run_dir / f"rbf_{name}.pt", metadata)
+        if math.isfinite(best.objective):
+            best.network(exp.problem).save(run_dir / f"rbf_{name}.pt", metadata)
+        else:  # every candidate diverged: there is no network to keep
+            print(
+                f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
+                f"finite); rbf_{name}.pt not written",
+                file=sys.stderr,
+            )
+        metrics["pretrain"][method]["checkpoint"] = (
+            f"rbf_{name}.pt" if math.isfinite(best.objective) else None
+        )
         timings[method] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -185,6 +206,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         "T": config.sim.T,
         "dt": config.sim.dt,
         "integrator": config.sim.integrator,
+        "substeps": exp.stiffness.substeps,
         "dtype": config.dtype,
     }
     metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}

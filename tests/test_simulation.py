@@ -33,6 +33,7 @@ from arnac_torch.simulation import (
     LoopState,
     StepInput,
     closed_loop_step,
+    implicit_euler_step,
     rk4_step,
     run_steps,
     semi_implicit_euler_step,
@@ -520,7 +521,11 @@ def test_rk4_step_is_classic_rk4():
     q1, qd1 = semi_implicit_euler_step(free, q0, qd0, tau, None, u, h, True)
     torch.testing.assert_close(qd1, qd0 + h * (tau - u[0]))
     torch.testing.assert_close(q1, q0 + h * qd1)
-    assert dict(INTEGRATORS) == {"rk4": rk4_step, "euler": semi_implicit_euler_step}
+    assert dict(INTEGRATORS) == {
+        "rk4": rk4_step,
+        "euler": semi_implicit_euler_step,
+        "implicit_euler": implicit_euler_step,
+    }
 
 
 def test_closed_loop_step_and_run_steps_are_the_rollout(sim):
