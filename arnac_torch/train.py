@@ -206,7 +206,6 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         "T": config.sim.T,
         "dt": config.sim.dt,
         "integrator": config.sim.integrator,
-        "substeps": exp.stiffness.substeps,
         "dtype": config.dtype,
     }
     metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}

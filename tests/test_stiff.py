@@ -253,8 +253,8 @@ def test_auto_substeps_run_says_so_and_reports_the_stiffness(tmp_path, damper):
         "period\n"
     )
     m = json.loads((out / "metrics.json").read_text())
-    assert m["sim"]["substeps"] == 3
     st = m["stiffness"]
+    assert st["substeps"] == 3 and st["plant_step"] == pytest.approx(1e-3 / 3)
     assert st["rate"] == pytest.approx(DAMPING / IZZ) and st["joint"] == "hinge"
     assert st["stable_step"] == pytest.approx(DAMPING_LIMITS["rk4"] * IZZ / DAMPING)
     assert m["controllers"]["pd"]["diverged_at"] == [None]
