@@ -29,6 +29,7 @@ from .controllers import Controller
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
 from .pretrain import pretrain
 from .reporting import TensorBoardLog, results_markdown, summary_table
+from .robots.stiffness import closed_loop_rate
 from .simulation import Rollout, divergence_message
 
 INCOMPLETE_MARKER = "INCOMPLETE"
@@ -50,6 +51,18 @@ def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict
             r if f else None for r, f in zip(rollout.rmse.tolist(), finite.tolist(), strict=True)
         ]
     return entry
+
+
+def closed_loop_rates(exp: Experiment) -> dict[str, float]:
+    """Per linear feedback (PD's K_p, K_d; CTC's and the adaptive law's linear parts) the
+    fastest |eigenvalue| of the linearised closed loop at the middle of the ranges, 1/s: what
+    the controller, sampled every dt, has to keep up with (substeps do not help there)."""
+    rates = {}
+    for name in ("ctc", "pd", "linear"):
+        part = exp.linear_part(name)
+        gains = (torch.tensor(part[k], dtype=torch.float64) for k in ("stiffness", "damping"))
+        rates[name] = closed_loop_rate(exp.robot, *gains)
+    return rates
 
 
 def json_safe(value: Any) -> Any:
@@ -97,7 +110,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "joint_names": list(exp.robot.joint_names),
         },
         "scenario": dataclasses.asdict(config.scenario),
-        "stiffness": exp.stiffness.as_dict(),
+        "stiffness": {**exp.stiffness.as_dict(), "closed_loop_rate": closed_loop_rates(exp)},
     }
     if exp.stiffness.substeps > 1:
         st = exp.stiffness

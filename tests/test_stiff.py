@@ -255,6 +255,9 @@ def test_auto_substeps_run_says_so_and_reports_the_stiffness(tmp_path, damper):
     m = json.loads((out / "metrics.json").read_text())
     st = m["stiffness"]
     assert st["substeps"] == 3 and st["plant_step"] == pytest.approx(1e-3 / 3)
+    # PD's closed loop I s² + (D + K_d) s + K_p with the rule's K_p = 100 I, K_d = 20 I
+    b, c = (DAMPING + 20 * IZZ) / IZZ, 100.0
+    assert st["closed_loop_rate"]["pd"] == pytest.approx((b + math.sqrt(b * b - 4 * c)) / 2)
     assert st["rate"] == pytest.approx(DAMPING / IZZ) and st["joint"] == "hinge"
     assert st["stable_step"] == pytest.approx(DAMPING_LIMITS["rk4"] * IZZ / DAMPING)
     assert m["controllers"]["pd"]["diverged_at"] == [None]
