@@ -35,7 +35,8 @@ edit recompile instead of reusing a stale graph.
   graph at once).
 * Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
   :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
-  the number of substeps is part of a configuration's key.
+  the number of substeps is part of a configuration's key. The graph grows with it, and so
+  does its compile: "auto" weighs a compile as :func:`compile_cost` times the substeps.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -213,6 +214,7 @@ class Runner:
     done: int = 0
     seconds: float = 0.0  # eager seconds of this rollout's probe
     settling: bool = False
+    compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -285,7 +287,7 @@ class Runner:
         projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
         spent = _eager_seconds.get(self.key, 0.0)
         _eager_sizes.setdefault(self.key, set()).add(self.batch)
-        if self.done < self.steps and spent + projected >= compile_cost():
+        if self.done < self.steps and spent + projected >= compile_cost() * self.compile_scale:
             self.backend, self.chunk = "compiled", self.compiled_chunk
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
@@ -364,4 +366,5 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
+        compile_scale=float(spec.substeps),
     )
