@@ -3,11 +3,25 @@
 The public surface is listed in ``__all__``; everything else is internal.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
-from .controllers import CONTROLLERS, PD, AdaptiveRBF, ComputedTorque, Controller, make_controller
-from .rbfnn import RBFNN, CheckpointError, load_rbf
-from .robots import RobotModel, TwoLinkArm, load_robot
+from . import optim
+from .checkpoint import (
+    CheckpointError,
+    checkpoint_info,
+    load_controller,
+    load_plant,
+    load_rbf,
+    save_controller,
+)
+from .config import ConfigError
+from .controllers import PD, AdaptiveRBF, ComputedTorque, Controller, make_controller, registry
+from .controllers.registry import register as register_controller
+from .export import export_controller
+from .paper import GAINS, Gains
+from .pretrain import PretrainProblem, pretrain
+from .rbfnn import RBFNN
+from .robots import RigidBodyRobot, RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
 from .simulation import Rollout, RolloutSpec, rmse, simulate
 from .trajectory import SineSum, auto_trajectory, paper_trajectory
@@ -16,6 +30,8 @@ __all__ = [
     "__version__",
     "load_robot",
     "RobotModel",
+    "RigidBodyRobot",
+    "RobotError",
     "TwoLinkArm",
     "Scenario",
     "SineSum",
@@ -24,12 +40,24 @@ __all__ = [
     "RBFNN",
     "load_rbf",
     "CheckpointError",
+    "ConfigError",
     "Controller",
     "ComputedTorque",
     "PD",
     "AdaptiveRBF",
-    "CONTROLLERS",
+    "Gains",
+    "GAINS",
+    "registry",
+    "register_controller",
     "make_controller",
+    "save_controller",
+    "load_controller",
+    "load_plant",
+    "checkpoint_info",
+    "export_controller",
+    "PretrainProblem",
+    "pretrain",
+    "optim",
     "RolloutSpec",
     "Rollout",
     "simulate",

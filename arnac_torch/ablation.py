@@ -16,13 +16,17 @@ sweep cell), built by :meth:`arnac_torch.experiment.Experiment.controller` from 
 ==============  ================================================================================
 
 :data:`STEPS` is that order with what each step adds and the comparisons that isolate it; the
-results table, the figure and the README read it from here.
+results table, the figure and the README read it from here; the steps themselves (what each adds,
+against what it is measured) are registered with their controllers
+(:mod:`arnac_torch.controllers.registry`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+
+from .controllers import registry
 
 
 @dataclass(frozen=True)
@@ -35,48 +39,17 @@ class Step:
     against: tuple[tuple[str, str], ...] = ()
 
 
-STEPS: tuple[Step, ...] = (
-    Step("linear", "Kδ = K(ε̇ + Λε) alone: the linear feedback every RBF controller shares"),
-    Step("robust", "+ the robust term (k_σ + k_u) sgn δ", (("linear", "the sgn term"),)),
-    Step(
-        "pd_matched",
-        "PD with K_p = KΛ, K_d = K: the linear law written as PD (a check: equals linear)",
-        (("linear", "nothing: the same law"),),
-    ),
-    Step(
-        "nnbc_frozen",
-        "+ a random network Ŵᵀφ, never adapted (X = 0)",
-        (("robust", "a random network"),),
-    ),
-    Step(
-        "arnac_frozen",
-        "+ the ACROA-pretrained network, never adapted (X = 0)",
-        (("robust", "the pretrained network"), ("nnbc_frozen", "ACROA over a random network")),
-    ),
-    Step(
-        "nnbc",
-        "random network + online adaptation (eq. 22): the paper's NNBC",
-        (("nnbc_frozen", "adaptation"), ("robust", "network + adaptation")),
-    ),
-    Step(
-        "arnac",
-        "ACROA network + online adaptation: the full method",
-        (("arnac_frozen", "adaptation"), ("nnbc", "ACROA pretraining")),
-    ),
-    Step(
-        "grad_frozen",
-        "+ the gradient-pretrained network, never adapted (X = 0)",
-        (("robust", "the pretrained network"), ("arnac_frozen", "gradient over ACROA")),
-    ),
-    Step(
-        "grad",
-        "gradient-pretrained network + online adaptation",
-        (("grad_frozen", "adaptation"), ("arnac", "gradient over ACROA pretraining")),
-    ),
+#: The registered controllers that are ablation steps, in registry order.
+STEPS: tuple[Step, ...] = tuple(
+    Step(e.name, e.adds, e.against)
+    for e in (registry.lookup(n, ("acroa", "grad")) for n in registry.names(("acroa", "grad")))
+    if e.adds is not None
 )
 ORDER: tuple[str, ...] = tuple(step.name for step in STEPS)
 #: Controllers that only the ablation deploys; a run with any of them gets the ablation report.
-ABLATION_ONLY = frozenset({"linear", "robust", "pd_matched", *(n for n in ORDER if "_frozen" in n)})
+ABLATION_ONLY = frozenset(
+    {"linear", "robust", "pd_matched", *(n for n in ORDER if n.endswith("_frozen"))}
+)
 
 
 def steps_present(names: Iterable[str]) -> list[Step]:

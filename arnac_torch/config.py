@@ -19,8 +19,7 @@ from typing import Any
 
 import yaml
 
-from .simulation import INTEGRATORS
-from .trajectory import TRAJECTORIES
+from . import paper
 
 Pair = tuple[float, float]
 #: A per-joint setting: one number for every joint, or a list with one entry per joint.
@@ -33,8 +32,8 @@ class ConfigError(ValueError):
 
 @dataclass
 class SimConfig:
-    T: float = 10.0  # s, the paper's figures
-    dt: float = 1e-3  # s, control period (SPEC §2)
+    T: float = paper.T  # s, the paper's figures
+    dt: float = paper.DT  # s, control period (SPEC §2)
     integrator: str = "rk4"
     divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
 
@@ -47,7 +46,7 @@ class RobotConfig:
     urdf: str = "two_link"
     end_link: str | None = None  # the chain is root -> end_link; null: the tip of a single chain
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # in the root link's frame
-    q0: tuple[float, ...] | None = (0.6, 0.4)  # null: q_d(0) + trajectory.q0_offset
+    q0: tuple[float, ...] | None = paper.Q0  # null: q_d(0) + trajectory.q0_offset
     viscous: PerJoint | None = None  # friction override (eq. 28 form); null: URDF damping
     coulomb: PerJoint | None = None  # null: URDF friction
     dynamics: str = "auto"  # auto: the closed form for two_link, rigid_body otherwise
@@ -56,12 +55,13 @@ class RobotConfig:
 @dataclass
 class ScenarioConfig:  # eqs. 28–30 generalised; null switches an event off
     friction: bool = True
-    payload_time: float | None = 3.0  # eq. 29: a point mass appears at the payload link ...
-    payload_mass: float = 0.5  # ... of this many kg (two_link: m2 1 -> 1.5 kg)
+    payload_time: float | None = paper.PAYLOAD_TIME  # eq. 29: a point mass at the payload link ...
+    payload_mass: float = paper.PAYLOAD_MASS  # ... of this many kg (two_link: m2 1 -> 1.5 kg)
     payload_link: str | None = None  # null: the end link
-    disturbance_time: float | None = 6.0  # eq. 30
-    disturbance_amplitude: PerJoint = (2.0, 10.0)  # a_i: u_i = a_i cos(w t) (odd i) / sin (even i)
-    disturbance_frequency: float = 10.0  # w, rad/s
+    disturbance_time: float | None = paper.DISTURBANCE_TIME  # eq. 30
+    # a_i: u_i = a_i cos(w t) (odd i) / sin (even i)
+    disturbance_amplitude: PerJoint = paper.DISTURBANCE_AMPLITUDE
+    disturbance_frequency: float = paper.DISTURBANCE_FREQUENCY  # w, rad/s
 
 
 @dataclass
@@ -73,32 +73,31 @@ class TrajectoryConfig:
     q0_offset: PerJoint | None = None  # q(0) - q_d(0) when robot.q0 is null; null: +0.3, -0.3, ...
 
 
+_G = paper.GAINS
+
+
 @dataclass
 class GainsConfig:  # eqs. 33, 35, 36; each a number (every joint) or one entry per joint
-    kc: PerJoint = (60.0, 80.0)
-    kt: PerJoint = (15.0, 35.0)
-    kp: PerJoint = (1400.0, 800.0)
-    kd: PerJoint = (35.0, 20.0)
-    lam: PerJoint = (10.0, 5.0)
-    k: PerJoint = (55.0, 40.0)
-    adaptation_rate: float = 20.0  # X, a scalar (SPEC §3)
-    k_sigma: float = 0.5
-    k_u: float = 0.5
+    """Every controller's gains: the fields of :class:`arnac_torch.paper.Gains`."""
+
+    kc: PerJoint = _G.kc
+    kt: PerJoint = _G.kt
+    kp: PerJoint = _G.kp
+    kd: PerJoint = _G.kd
+    lam: PerJoint = _G.lam
+    k: PerJoint = _G.k
+    adaptation_rate: float = _G.adaptation_rate  # X, a scalar (SPEC §3)
+    k_sigma: float = _G.k_sigma
+    k_u: float = _G.k_u
 
 
 @dataclass
 class NetworkConfig:
-    hidden: int = 10  # r
-    width_floor: float = 1e-3
-    width_range: Pair = (-10.0, 10.0)  # b (eq. 36 text)
-    centre_range: Pair = (-1.0, 1.0)  # Z
-    weight_range: Pair = (-5.0, 5.0)  # W
-
-
-#: What ``baselines.controllers`` may name besides ``<c>_frozen`` for the controller ``c`` of a
-#: pretraining method (``arnac_frozen`` for acroa, ``grad_frozen`` for grad, ...). ``pd_matched``,
-#: ``linear``, ``robust`` and the ``_frozen`` ones are the ablation (arnac_torch.experiment).
-BASELINE_CONTROLLERS = ("ctc", "pd", "pd_matched", "linear", "robust", "nnbc", "nnbc_frozen")
+    hidden: int = paper.HIDDEN  # r
+    width_floor: float = paper.WIDTH_FLOOR
+    width_range: Pair = paper.WIDTH_RANGE  # b (eq. 36 text)
+    centre_range: Pair = paper.CENTRE_RANGE  # Z
+    weight_range: Pair = paper.WEIGHT_RANGE  # W
 
 
 @dataclass
@@ -113,7 +112,7 @@ class BaselinesConfig:
 class PretrainConfig:
     """Which optimisers find the initial network, with what budget (paper §3.3)."""
 
-    horizon: float = 3.0  # s, the stage before the first change, on the design model
+    horizon: float = paper.PRETRAIN_HORIZON  # s, the stage before the first change
     methods: list[str] = field(default_factory=lambda: ["acroa", "grad"])  # arnac_torch.optim
     seeds: int = 3  # independent runs per method (seeds seed + 1000 + i)
     evaluations: int = 10_000  # objective rows per run: the same budget for every method ...
@@ -138,6 +137,9 @@ class OutputConfig:
 class Config:
     name: str = "paper"
     seed: int = 0
+    #: Python modules imported before the config is checked: where a user's own controllers
+    #: (arnac_torch.controllers.register) or optimisers are registered.
+    plugins: list[str] = field(default_factory=list)
     device: str = "cpu"
     dtype: str = "float64"
     sim: SimConfig = field(default_factory=SimConfig)
@@ -316,17 +318,15 @@ def from_dict(data: dict[str, Any]) -> Config:
 
 
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
-    """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate."""
+    """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate
+    what the schema alone can tell. :func:`arnac_torch.experiment.load` adds the checks against
+    the robot, the controller registry and the optimisers (what ``train`` and ``sweep`` use)."""
     path = Path(path)
     data = _read_config_file(path)
     data.setdefault("name", path.stem)
     for item in overrides:
         apply_override(data, item)
-    config = from_dict(data)
-    from .experiment import check  # the checks against the robot itself
-
-    check(config)
-    return config
+    return from_dict(data)
 
 
 def _read_config_file(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -397,7 +397,8 @@ def _check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
-def _check_choice(key: str, value: str, valid) -> None:
+def check_choice(key: str, value: str, valid) -> None:
+    """ConfigError unless ``value`` is one of ``valid`` (with the closest name as a hint)."""
     if value in valid:
         return
     close = difflib.get_close_matches(str(value), list(valid), n=1)
@@ -405,24 +406,6 @@ def _check_choice(key: str, value: str, valid) -> None:
     raise ConfigError(
         f"config key '{key}': unknown name {value!r}; {hint}valid: {', '.join(valid)}"
     )
-
-
-def _check_baseline(name: str, methods: list[str]) -> None:
-    """A baseline, or ``<c>_frozen`` whose pretraining method is in ``methods``."""
-    from .experiment import controller_name, method_of
-
-    frozen = [f"{controller_name(m)}_frozen" for m in methods]
-    if name in BASELINE_CONTROLLERS or name in frozen:
-        return
-    from .optim import methods as optimisers
-
-    method = method_of(name.removesuffix("_frozen"))
-    if name.endswith("_frozen") and method in optimisers():
-        raise ConfigError(
-            f"config key 'baselines.controllers': {name!r} deploys the network of pretraining "
-            f"method {method!r}, which is not in pretrain.methods {methods}"
-        )
-    _check_choice("baselines.controllers", name, [*BASELINE_CONTROLLERS, *frozen])
 
 
 def _whole_steps(duration: float, dt: float) -> bool:
@@ -474,10 +457,7 @@ def validate(c: Config) -> None:
         _whole_steps(s.T, s.dt),
         f"config key 'sim.T' ({s.T}) must be a whole number of steps of sim.dt ({s.dt})",
     )
-    _check_choice("sim.integrator", s.integrator, list(INTEGRATORS))
-    _check_choice("dtype", c.dtype, ["float64", "float32"])
-    if c.trajectory.kind is not None:
-        _check_choice("trajectory.kind", c.trajectory.kind, TRAJECTORIES)
+    check_choice("dtype", c.dtype, ["float64", "float32"])
     t = c.trajectory
     _check(
         0 < t.amplitude <= 1,
@@ -488,7 +468,7 @@ def validate(c: Config) -> None:
         min(t.frequencies) > 0,
         f"config key 'trajectory.frequencies' must be positive, got {list(t.frequencies)}",
     )
-    _check_choice("robot.dynamics", c.robot.dynamics, ["auto", "rigid_body"])
+    check_choice("robot.dynamics", c.robot.dynamics, ["auto", "rigid_body"])
     _check(
         c.device == "cpu" or c.device == "cuda" or re.fullmatch(r"cuda:\d+", c.device) is not None,
         f"config key 'device': unknown device {c.device!r}; use cpu, cuda or cuda:N",
@@ -512,8 +492,6 @@ def validate(c: Config) -> None:
     for name in ("width_range", "centre_range", "weight_range"):
         lo, hi = getattr(n, name)
         _check(lo < hi, f"config key 'network.{name}': lower bound {lo} must be < upper bound {hi}")
-    for name in c.baselines.controllers:
-        _check_baseline(name, c.pretrain.methods)
     _check(
         len(set(c.baselines.controllers)) == len(c.baselines.controllers),
         "config key 'baselines.controllers' repeats a name",
@@ -532,29 +510,13 @@ def validate(c: Config) -> None:
         f"config key 'pretrain.horizon' ({h}) must be a whole number of steps of sim.dt ({s.dt})",
     )
     p = c.pretrain
-    from . import optim
-    from .optim.base import get_method, resolve_options
-
-    valid = optim.methods()
-    for name in p.methods:
-        _check_choice("pretrain.methods", name, valid)
     _check(len(set(p.methods)) == len(p.methods), "config key 'pretrain.methods' repeats a name")
     _check(p.seeds >= 1, f"config key 'pretrain.seeds' must be >= 1, got {p.seeds}")
     _check(
         p.evaluations >= 1, f"config key 'pretrain.evaluations' must be >= 1, got {p.evaluations}"
     )
-    for group, entries in (("budgets", p.budgets), ("options", p.options)):
-        for name in entries:
-            _check_choice(f"pretrain.{group}", name, valid)
     for name, budget in p.budgets.items():
         _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
-    for name, options in p.options.items():
-        try:  # names and values: build the optimiser once on a small box, then drop it
-            cls = get_method(name)
-            resolve_options(cls, options)
-            cls([0.0, 0.0], [1.0, 1.0], seed=0, budget=1, **options).close()
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
     _check(
         c.output.log_every >= 1,
         f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",

@@ -10,33 +10,26 @@ that ``train`` and ``sweep`` refuse such a config before they write anything.
 from __future__ import annotations
 
 import dataclasses
+import importlib
+from pathlib import Path
 
 import torch
 
-from .config import Config, ConfigError, check_dof
-from .controllers import PD, ComputedTorque, Controller, gain
-from .pretrain import AdaptiveGains, PretrainProblem
+from . import optim
+from .config import Config, ConfigError, check_choice, check_dof, load_config
+from .controllers import Controller, LinearPart, registry
+from .optim.base import get_method, resolve_options
+from .pretrain import PretrainProblem
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
-from .simulation import Rollout, RolloutSpec, simulate
-from .trajectory import Trajectory, auto_trajectory, paper_trajectory
+from .simulation import INTEGRATORS, Rollout, RolloutSpec, simulate
+from .trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
 
 #: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
 #: candidate is, by construction, one of the nnbc networks it is compared with. Every method
 #: gets the same seeds (common random numbers: a fairer comparison of methods).
 OPTIMISER_SEED_OFFSET = 1000
-
-
-def controller_name(method: str) -> str:
-    """The deployed controller of a pretraining method: ``arnac`` for ACROA (the paper's
-    name), the method's own name otherwise (``grad``, ``cmaes``, ...)."""
-    return "arnac" if method == "acroa" else method
-
-
-def method_of(controller: str) -> str:
-    """The pretraining method behind a deployed controller (inverse of :func:`controller_name`)."""
-    return "acroa" if controller == "arnac" else controller
 
 
 class Experiment:
@@ -65,8 +58,7 @@ class Experiment:
             dtype=self.dtype,
             device=self.device,
         )
-        g = config.gains
-        self.gains = AdaptiveGains(g.lam, g.k, g.adaptation_rate, g.k_sigma, g.k_u)
+        self.gains = config.gains
         n = config.network
         self.problem = PretrainProblem(
             rollout=self.spec.replace(
@@ -90,48 +82,24 @@ class Experiment:
         draws = [self.problem.sample(1, torch.Generator().manual_seed(s)) for s in seeds]
         return self.problem.network(torch.cat(draws))
 
+    def entry(self, name: str) -> registry.Entry:
+        """The registry entry of a controller this run may deploy."""
+        return registry.lookup(name, self.config.pretrain.methods)
+
     def controller(self, name: str, network: RBFNN | None = None) -> Controller:
-        """A deployed controller with the config's gains (``network`` for the adaptive ones).
+        """The controller ``name`` as this run deploys it: the registry's builder with the
+        config's gains on this robot (``network`` for the adaptive ones)."""
+        return registry.build(name, self.gains, self.robot, network, self.config.pretrain.methods)
 
-        The ablation controllers (``pd_matched``, ``linear``, ``robust``, ``<name>_frozen``)
-        are the same laws with the same gains: PD with K_p = KΛ, K_d = K; eq. 20 without Ŵᵀφ
-        (and without the sgn term for ``linear``); eq. 20 with X = 0.
-        """
-        g = self.config.gains
-        if name == "ctc":  # the nominal model: no friction, no payload, no disturbance
-            return ComputedTorque(g.kc, g.kt, model=self.robot.without_friction())
-        if name == "pd":
-            return PD(g.kp, g.kd)
-        if name == "pd_matched":
-            return PD(*self.gains.linear_part(self.robot.dof))
-        if name in ("linear", "robust"):
-            return self.gains.controller(None, robust=name == "robust", dof=self.robot.dof)
-        if network is None:
-            raise ValueError(f"controller {name!r} needs a network")
-        return self.gains.controller(network, frozen=name.endswith("_frozen"))
-
-    def linear_part(self, name: str) -> dict:
+    def linear_part(self, name: str, network: RBFNN | None = None) -> LinearPart:
         """The stiffness and damping of a controller's linear feedback, per joint (the number
-        that explains most of a PD comparison): K_p, K_d for PD; KΛ, K for every law built on
-        Kδ; M̂(q(0))·K_c and M̂(q(0))·K_t (diagonal) for CTC, whose gains act through M̂(q)."""
-        g = self.config.gains
-        n = self.robot.dof
-        if name == "ctc":
-            q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
-            diag = self.robot.without_friction().mass_matrix(q0).diagonal().double().cpu()
-            return {
-                "stiffness": (diag * gain("kc", g.kc).expand(n)).tolist(),
-                "damping": (diag * gain("kt", g.kt).expand(n)).tolist(),
-                "form": "diag M̂(q(0))·K_c, M̂(q(0))·K_t",
-            }
-        if name == "pd":
-            return {
-                "stiffness": gain("kp", g.kp).expand(n).tolist(),
-                "damping": gain("kd", g.kd).expand(n).tolist(),
-                "form": "K_p, K_d",
-            }
-        stiffness, damping = self.gains.linear_part(n)
-        return {"stiffness": stiffness, "damping": damping, "form": "KΛ, K"}
+        that explains most of a PD comparison); CTC's gains act through M̂(q(0))."""
+        if self.entry(name).network is not None and network is None:
+            network = self.problem.network(self.problem.sample(1, torch.Generator()))
+        controller = self.controller(name, network)
+        q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
+        nominal_mass = self.robot.without_friction().mass_matrix(q0)
+        return controller.linear_part(self.robot.dof, nominal_mass)
 
 
 def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:
@@ -202,8 +170,71 @@ def initial_position(config: Config, trajectory: Trajectory, dof: int) -> tuple[
     return tuple(float(v) for v in q_d0 + torch.tensor(offset, dtype=torch.float64))
 
 
+def load(path: str | Path, overrides: list[str] = ()) -> Config:
+    """A config file with ``key=value`` overrides, validated and :func:`check` ed: what
+    ``train``, ``evaluate`` and ``sweep`` run. Raises ConfigError."""
+    config = load_config(path, overrides)
+    check(config)
+    return config
+
+
+def import_plugins(config: Config) -> None:
+    """Import the config's ``plugins`` (modules that register controllers or optimisers)."""
+    for module in config.plugins:
+        try:
+            importlib.import_module(module)
+        except Exception as exc:
+            raise ConfigError(
+                f"config key 'plugins': cannot import {module!r}: {type(exc).__name__}: {exc}"
+            ) from None
+
+
+def check_names(config: Config) -> None:
+    """The names a config gives: integrator, trajectory, optimisers and their options, and
+    controllers (against the registry, after the plugins are imported)."""
+    import_plugins(config)
+    check_choice("sim.integrator", config.sim.integrator, list(INTEGRATORS))
+    if config.trajectory.kind is not None:
+        check_choice("trajectory.kind", config.trajectory.kind, TRAJECTORIES)
+    p = config.pretrain
+    valid = optim.methods()
+    for name in p.methods:
+        check_choice("pretrain.methods", name, valid)
+    for group, entries in (("budgets", p.budgets), ("options", p.options)):
+        for name in entries:
+            check_choice(f"pretrain.{group}", name, valid)
+    for name, options in p.options.items():
+        try:  # names and values: build the optimiser once on a small box, then drop it
+            cls = get_method(name)
+            resolve_options(cls, options)
+            cls([0.0, 0.0], [1.0, 1.0], seed=0, budget=1, **options).close()
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
+    # A method's own controller is deployed by pretraining; its _frozen twin may be listed.
+    own = {registry.controller_name(m) for m in p.methods}
+    choices = [n for n in registry.names(p.methods) if n not in own]
+    for name in config.baselines.controllers:
+        if name in choices:
+            continue
+        key = "config key 'baselines.controllers'"
+        if name in own:
+            raise ConfigError(
+                f"{key}: {name!r} is deployed by pretrain.methods already (its method "
+                f"{registry.method_of(name)!r}); list only other controllers here"
+            )
+        method = registry.method_of(name)
+        if name.endswith("_frozen") and method in valid:
+            raise ConfigError(
+                f"{key}: {name!r} deploys the network of pretraining method {method!r}, which "
+                f"is not in pretrain.methods {p.methods}"
+            )
+        check_choice("baselines.controllers", name, choices)
+
+
 def check(config: Config) -> None:
-    """Raise ConfigError if ``config`` does not fit its robot (loads the URDF, nothing else)."""
+    """Raise ConfigError if ``config`` names something unknown or does not fit its robot
+    (imports its plugins and loads the URDF, nothing else)."""
+    check_names(config)
     robot = build_robot(config)
     trajectory = build_trajectory(config, robot)
     initial_position(config, trajectory, robot.dof)

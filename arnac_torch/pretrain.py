@@ -20,51 +20,12 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor, nn
 
-from . import optim
+from . import optim, paper
 from .controllers import AdaptiveRBF
-from .controllers.base import Gain, gain
-from .rbfnn import RBFNN, WIDTH_FLOOR
+from .paper import Gains
+from .rbfnn import RBFNN
 from .scenario import Scenario
 from .simulation import RolloutSpec, simulate
-
-
-@dataclass(frozen=True)
-class AdaptiveGains:
-    """The eq. 36 parameters shared by `nnbc`, `arnac` and `grad`."""
-
-    lam: Gain = (10.0, 5.0)
-    k: Gain = (55.0, 40.0)
-    adaptation_rate: float = 20.0
-    k_sigma: float = 0.5
-    k_u: float = 0.5
-
-    def controller(
-        self,
-        rbf: RBFNN | None,
-        differentiable: bool = False,
-        *,
-        frozen: bool = False,
-        robust: bool = True,
-        dof: int | None = None,
-    ) -> AdaptiveRBF:
-        """The law with these gains; ``frozen``: X = 0 (Ŵ stays Ŵ(0)); ``robust=False``:
-        k_σ = k_u = 0; ``rbf=None``: no network term (give ``dof``)."""
-        return AdaptiveRBF(
-            rbf,
-            lam=self.lam,
-            k=self.k,
-            adaptation_rate=0.0 if frozen else self.adaptation_rate,
-            k_sigma=self.k_sigma if robust else 0.0,
-            k_u=self.k_u if robust else 0.0,
-            differentiable=differentiable,
-            dof=dof,
-        )
-
-    def linear_part(self, dof: int) -> tuple[list[float], list[float]]:
-        """Stiffness KΛ and damping K of Kδ = K(ε̇ + Λε) (eqs. 10, 20), one entry per joint:
-        what a PD controller with the same linear feedback has as K_p and K_d."""
-        lam, k = gain("lam", self.lam).expand(dof), gain("k", self.k).expand(dof)
-        return (k * lam).tolist(), k.tolist()
 
 
 @dataclass(frozen=True)
@@ -77,14 +38,17 @@ class PretrainProblem:
     """
 
     rollout: RolloutSpec = field(
-        default_factory=lambda: RolloutSpec(scenario=Scenario.design_model(), T=3.0)
+        default_factory=lambda: RolloutSpec(
+            scenario=Scenario.design_model(), T=paper.PRETRAIN_HORIZON
+        )
     )
-    gains: AdaptiveGains = field(default_factory=AdaptiveGains)
-    hidden: int = 10
-    width_floor: float = WIDTH_FLOOR
-    width_range: tuple[float, float] = (-10.0, 10.0)
-    centre_range: tuple[float, float] = (-1.0, 1.0)
-    weight_range: tuple[float, float] = (-5.0, 5.0)
+    #: Λ, K, X, k_σ, k_u of the adaptive law (the other fields of :class:`Gains` are unused)
+    gains: Gains = paper.GAINS
+    hidden: int = paper.HIDDEN
+    width_floor: float = paper.WIDTH_FLOOR
+    width_range: tuple[float, float] = paper.WIDTH_RANGE
+    centre_range: tuple[float, float] = paper.CENTRE_RANGE
+    weight_range: tuple[float, float] = paper.WEIGHT_RANGE
 
     @property
     def outputs(self) -> int:
@@ -136,7 +100,7 @@ class PretrainProblem:
 
     def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
         """J ``[B]`` of a population network, one batched rollout."""
-        controller = self.gains.controller(rbf, differentiable)
+        controller = AdaptiveRBF.from_gains(self.gains, rbf, differentiable=differentiable)
         run = simulate(controller, self.rollout, batch=rbf.population, record=False)
         return run.objective
 
@@ -163,7 +127,7 @@ class _Rollout(nn.Module):
     def __init__(self, problem: PretrainProblem, rbf: RBFNN) -> None:
         super().__init__()
         self.problem = problem
-        self.controller = problem.gains.controller(rbf, differentiable=True)
+        self.controller = AdaptiveRBF.from_gains(problem.gains, rbf, differentiable=True)
 
     def forward(self) -> Tensor:
         run = simulate(

@@ -1,4 +1,4 @@
-"""Radial-basis-function network of paper §2.2 (eqs. 4–6, 19) and its checkpoints.
+"""Radial-basis-function network of paper §2.2 (eqs. 4–6, 19); :mod:`.checkpoint` loads it.
 
 One module can hold a *population* of independent networks (a leading dimension B on every
 parameter), so that a whole ACROA population is evaluated in a single forward call.
@@ -8,31 +8,16 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
-import re
-import zipfile
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from ._files import atomic_write_with
-
-#: |b_j| is floored here before it divides (eq. 4), so a width of exactly 0 stays finite.
-WIDTH_FLOOR = 1e-3
-
-#: The paper's random-initialisation / search ranges (eq. 36 text).
-WIDTH_RANGE = (-10.0, 10.0)
-CENTRE_RANGE = (-1.0, 1.0)
-WEIGHT_RANGE = (-5.0, 5.0)
+from .paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
 
 CHECKPOINT_FORMAT = "arnac_torch.rbfnn"
 CHECKPOINT_VERSION = 1
-
-
-class CheckpointError(ValueError):
-    """A file that is not a loadable RBFNN checkpoint; the message names file and problem."""
 
 
 def rbf_features(x: Tensor, centres: Tensor, widths: Tensor, width_floor: float) -> Tensor:
@@ -69,7 +54,7 @@ class RBFNN(nn.Module):
     def __init__(
         self,
         inputs: int = 10,
-        hidden: int = 10,
+        hidden: int = HIDDEN,
         outputs: int = 2,
         *,
         population: int | None = None,
@@ -102,7 +87,7 @@ class RBFNN(nn.Module):
     @staticmethod
     def bounds(
         inputs: int = 10,
-        hidden: int = 10,
+        hidden: int = HIDDEN,
         outputs: int = 2,
         *,
         width: tuple[float, float] = WIDTH_RANGE,
@@ -139,7 +124,7 @@ class RBFNN(nn.Module):
 
     @classmethod
     def from_vector(
-        cls, vector: Tensor, inputs: int = 10, hidden: int = 10, outputs: int = 2, **kwargs: Any
+        cls, vector: Tensor, inputs: int = 10, hidden: int = HIDDEN, outputs: int = 2, **kwargs: Any
     ) -> RBFNN:
         """A network (``vector [D]``) or a population (``vector [B, D]``) from parameter vectors."""
         if vector.dim() not in (1, 2):
@@ -167,7 +152,7 @@ class RBFNN(nn.Module):
     def random(
         cls,
         inputs: int = 10,
-        hidden: int = 10,
+        hidden: int = HIDDEN,
         outputs: int = 2,
         *,
         population: int | None = None,
@@ -207,7 +192,9 @@ class RBFNN(nn.Module):
 
     # -- checkpoints ------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> None:
-        """Write a weights-only checkpoint atomically (temporary file, then rename)."""
+        """Write the network alone as a weights-only checkpoint, atomically (format
+        ``arnac_torch.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run writes
+        whole controllers instead (:func:`arnac_torch.save_controller`, version 2)."""
         from . import __version__
 
         try:  # JSON round trip: only plain data survives, so weights_only loading accepts it
@@ -229,83 +216,3 @@ class RBFNN(nn.Module):
             "metadata": metadata,
         }
         atomic_write_with(path, lambda handle: torch.save(payload, handle))
-
-    @classmethod
-    def from_checkpoint(
-        cls, path: str | os.PathLike, map_location: str | torch.device | None = None
-    ) -> RBFNN:
-        return load_rbf(path, map_location)
-
-
-def _first_line(exc: BaseException) -> str:
-    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """The raw checkpoint dictionary, loaded weights-only (never runs pickled code)."""
-    path = Path(path)
-    if path.is_dir():
-        raise CheckpointError(
-            f"{path}: is a directory, not a checkpoint file (e.g. {path}/rbf_arnac.pt)"
-        )
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    if not zipfile.is_zipfile(path):
-        raise CheckpointError(
-            f"{path}: not a torch checkpoint: not a zip archive (truncated or corrupt?)"
-        )
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
-        forbidden = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
-        what = f" (it references {forbidden.group(1)})" if forbidden else f": {_first_line(exc)}"
-        raise CheckpointError(
-            f"{path}: refused to load — the file holds objects other than tensors and plain "
-            f"data, which weights-only loading never executes{what}"
-        ) from None
-    except Exception as exc:  # torch raises many types for a damaged archive
-        raise CheckpointError(
-            f"{path}: not a readable torch checkpoint (truncated or corrupt?): "
-            f"{type(exc).__name__}: {_first_line(exc)}"
-        ) from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not an arnac_torch RBFNN checkpoint")
-    version = payload.get("format_version")
-    if version != CHECKPOINT_VERSION:
-        raise CheckpointError(
-            f"{path}: checkpoint format version {version!r} is not supported "
-            f"(this arnac_torch reads version {CHECKPOINT_VERSION})"
-        )
-    return payload
-
-
-def load_rbf(path: str | os.PathLike, map_location: str | torch.device | None = None) -> RBFNN:
-    """Rebuild the :class:`RBFNN` saved at ``path`` (e.g. a run's ``rbf_arnac.pt``).
-
-    Loaded with ``torch.load(weights_only=True)``: a checkpoint cannot run code. ``map_location``
-    (e.g. ``"cuda"``) moves the network; by default it stays on the CPU. Raises
-    :class:`CheckpointError` (a ``ValueError``) naming the file and the problem for a missing,
-    truncated, foreign, wrong-version or shape-mismatched file.
-    ``load_checkpoint(path)["metadata"]`` holds the method, seed, pretraining J and config.
-    """
-    payload = load_checkpoint(path)
-    try:
-        shapes = payload["shapes"]
-        state = payload["state_dict"]
-        net = RBFNN(
-            shapes["inputs"],
-            shapes["hidden"],
-            shapes["outputs"],
-            population=shapes["population"],
-            width_floor=payload["width_floor"],
-            dtype=state["weights"].dtype,
-        )
-        net.load_state_dict(state)
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
-        detail = " ".join(re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).split()) or repr(exc)
-        raise CheckpointError(
-            f"{path}: checkpoint contents do not match its declared shapes: {detail}"
-        ) from None
-    return net.to(map_location) if map_location is not None else net

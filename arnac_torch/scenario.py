@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from . import paper
+
 #: k·dt is not exact in binary; an event at 3 s must still start at the step k = 3000.
 EVENT_TOLERANCE = 1e-9
 
@@ -28,11 +30,11 @@ class Scenario:
     """Which perturbations act on the plant, and when."""
 
     friction: bool = True
-    payload_time: float | None = 3.0  # eq. 29
-    payload_mass: float = 0.5
-    disturbance_time: float | None = 6.0  # eq. 30
-    disturbance_amplitude: float | Sequence[float] = (2.0, 10.0)
-    disturbance_frequency: float = 10.0
+    payload_time: float | None = paper.PAYLOAD_TIME  # eq. 29
+    payload_mass: float = paper.PAYLOAD_MASS
+    disturbance_time: float | None = paper.DISTURBANCE_TIME  # eq. 30
+    disturbance_amplitude: float | Sequence[float] = paper.DISTURBANCE_AMPLITUDE
+    disturbance_frequency: float = paper.DISTURBANCE_FREQUENCY
 
     @classmethod
     def design_model(cls, **overrides) -> Scenario:

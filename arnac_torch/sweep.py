@@ -90,7 +90,8 @@ import yaml
 from . import __version__, train
 from . import sweep_report as report
 from ._files import atomic_write_text
-from .config import Config, ConfigError, DuplicateKeyError, load_config, read_yaml
+from .config import Config, ConfigError, DuplicateKeyError, read_yaml
+from .experiment import load as load_config
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 SWEEP_KEYS = ("name", "base", "grid", "random", "cell")

@@ -24,9 +24,11 @@ import yaml
 
 from . import __version__
 from ._files import atomic_write_text
-from .config import Config, ConfigError, load_config
+from .checkpoint import save_controller
+from .config import Config, ConfigError
 from .controllers import Controller
-from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
+from .controllers.registry import controller_name
+from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .pretrain import pretrain
 from .reporting import TensorBoardLog, results_markdown, summary_table
 from .simulation import Rollout
@@ -106,22 +108,40 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
         rollouts[name] = rollout
         metrics["controllers"][name] = controller_metrics(rollout, seeds)
-        metrics["controllers"][name]["linear_part"] = exp.linear_part(name)
+        network = getattr(controller, "rbf", None)
+        metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
         if tb:
             tb.rollout(name, rollout)
 
+    def save(name: str, controller: Controller, prefix: str, metadata: dict) -> None:
+        """The deployed controller as a checkpoint that load_controller rebuilds."""
+        save_controller(
+            run_dir / f"{prefix}_{name}.pt",
+            controller,
+            name=name,
+            dt=config.sim.dt,
+            robot=exp.robot,
+            dtype=exp.dtype,
+            metadata={**metadata, "config": config.to_dict()},
+        )
+
     t0 = time.perf_counter()
     base = config.baselines
-    for name in ("ctc", "pd", "pd_matched", "linear", "robust"):
-        if name in base.controllers:
-            deploy(name, exp.controller(name), 1)
+    entries = [exp.entry(name) for name in base.controllers]
+    for entry in entries:  # memory-less and user controllers: one robot
+        if entry.network is None:
+            controller = exp.controller(entry.name)
+            deploy(entry.name, controller, 1)
+            save(entry.name, exp.controller(entry.name), "ctrl", {})
     seeds = [config.seed + i for i in range(base.nnbc_seeds)]
     random_networks = None  # drawn once: nnbc_frozen is the very networks of nnbc, X = 0
-    for name in ("nnbc", "nnbc_frozen"):
-        if name in base.controllers:
+    for entry in entries:
+        if entry.network == "random":
             if random_networks is None:
                 random_networks = exp.random_networks(seeds)
-            deploy(name, exp.controller(name, random_networks), len(seeds), seeds)
+            deploy(entry.name, exp.controller(entry.name, random_networks), len(seeds), seeds)
+            # the population of networks, one per seed: load_controller gives all of them
+            save(entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds})
     timings["baselines"] = time.perf_counter() - t0
 
     pc = config.pretrain
@@ -167,17 +187,15 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         name = controller_name(method)
         population = exp.problem.network(torch.stack([r.x for r in results]))
         deploy(name, exp.controller(name, population), len(seeds), seeds)
-        if f"{name}_frozen" in base.controllers:  # the ablation: the same networks, X = 0
-            deploy(
-                f"{name}_frozen", exp.controller(f"{name}_frozen", population), len(seeds), seeds
-            )
-        metadata = {
-            "method": method,
-            "seed": best.seed,
-            "objective": best.objective,
-            "config": config.to_dict(),
-        }
-        best.network(exp.problem).save(run_dir / f"rbf_{name}.pt", metadata)
+        for entry in entries:  # the ablation: the same networks, X = 0
+            if entry.network == "pretrained" and entry.method == method:
+                deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
+        metadata = {"method": method, "seed": best.seed, "objective": best.objective}
+        network = best.network(exp.problem)
+        save(name, exp.controller(name, network), "rbf", metadata)
+        for entry in entries:
+            if entry.network == "pretrained" and entry.method == method:
+                save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
         timings[method] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -240,6 +258,7 @@ OUTPUT_PATTERNS = (
     "metrics.json",
     "results.md",
     "rbf_*.pt",
+    "ctrl_*.pt",
     "events.out.tfevents.*",
     INCOMPLETE_MARKER,
 )
@@ -297,7 +316,7 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
         overrides.append(f"seed={args.seed}")
     if args.device is not None:
         overrides.append(f"device={args.device}")
-    config = load_config(args.config, overrides)
+    config = load(args.config, overrides)
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device {config.device!r} requested but CUDA is not available here")
     if args.out:

@@ -12,7 +12,8 @@ import torch
 
 import arnac_torch
 from arnac_torch import RBFNN, CheckpointError, load_rbf
-from arnac_torch.rbfnn import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint
+from arnac_torch.checkpoint import load_checkpoint
+from arnac_torch.rbfnn import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 
 D64 = torch.float64
 
@@ -99,12 +100,13 @@ def test_save_load_round_trip(tmp_path, kwargs):
 
 
 def test_package_version_is_the_projects():
-    """Checkpoints record ``arnac_torch.__version__``: it must be the version pyproject.toml
-    gives the distribution."""
+    """Checkpoints record ``arnac_torch.__version__``: the distribution takes its version from
+    there (one source), and the installed metadata agrees."""
     pyproject = pathlib.Path(__file__).resolve().parents[1] / "pyproject.toml"
-    declared = re.search(r'^version = "([^"]+)"', pyproject.read_text(), re.MULTILINE)
-    assert declared is not None
-    assert arnac_torch.__version__ == declared.group(1)
+    text = pyproject.read_text()
+    assert re.search(r'^dynamic = \["version"\]', text, re.MULTILINE)
+    assert 'version = {attr = "arnac_torch.__version__"}' in text
+    assert not re.search(r'^version = "', text, re.MULTILINE)
 
 
 @pytest.mark.parametrize("joints", [2, 7])
@@ -132,7 +134,7 @@ def test_checkpoint_is_plain_weights_only_data(saved):
 
 def test_from_checkpoint_and_map_location(saved):
     net, path = saved
-    loaded = RBFNN.from_checkpoint(path, map_location="cpu")
+    loaded = load_rbf(path, map_location="cpu")
     assert loaded.weights.device.type == "cpu"
     x = batch((4, 10))
     assert torch.equal(outputs(loaded, x), outputs(net, x))
@@ -217,7 +219,7 @@ def test_random_bytes_first_seed(tmp_path):
 def test_valid_torch_file_that_is_not_a_checkpoint(tmp_path, obj):
     path = tmp_path / "other.pt"
     torch.save(obj, path)
-    with pytest.raises(CheckpointError, match=names_file(path) + ".*not an arnac_torch RBFNN"):
+    with pytest.raises(CheckpointError, match=names_file(path) + ".*not an arnac_torch"):
         load_rbf(path)
 
 

@@ -29,7 +29,7 @@ import arnac_torch
 from arnac_torch import RBFNN, load_rbf, reporting, train
 from arnac_torch.config import from_dict, load_config
 from arnac_torch.experiment import Experiment
-from arnac_torch.rbfnn import load_checkpoint
+from arnac_torch.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"

@@ -25,11 +25,11 @@ from arnac_torch.config import (
     apply_override,
     check_dof,
     from_dict,
-    load_config,
     per_joint_keys,
     validate,
 )
 from arnac_torch.experiment import build_robot, build_trajectory, initial_position
+from arnac_torch.experiment import load as load_config  # the schema plus the checks of a run
 from arnac_torch.robots import RigidBodyRobot
 
 ROOT = Path(__file__).resolve().parents[1]

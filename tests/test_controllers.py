@@ -6,7 +6,6 @@ a list's length is checked against the robot by ``Controller.check_dof`` (``simu
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -14,7 +13,6 @@ import pytest
 import torch
 
 from arnac_torch import (
-    CONTROLLERS,
     PD,
     RBFNN,
     AdaptiveRBF,
@@ -22,7 +20,6 @@ from arnac_torch import (
     Controller,
     TwoLinkArm,
     load_robot,
-    make_controller,
 )
 from arnac_torch.controllers import gain, network_input
 
@@ -64,7 +61,7 @@ def hand_features(theta, centres, widths):
 # -- CTC ------------------------------------------------------------------------------------------
 def test_ctc_matches_eq32_by_hand():
     arm = TwoLinkArm()
-    ctc = ComputedTorque()
+    ctc = ComputedTorque(model=TwoLinkArm())
     q, qd, ref = random_states(6, 0)
     tau, state, y_hat = ctc.step((), q, qd, ref, DT)
     assert state == () and y_hat is None
@@ -85,12 +82,9 @@ def test_ctc_uses_its_nominal_model_without_friction():
     v = ref[:, 2] + torch.tensor([7.0, 8.0], dtype=D64) * ed + torch.tensor([5.0, 6.0]) * e
     expected = model.inverse_dynamics(q, qd, v, friction=False)
     torch.testing.assert_close(tau, expected, rtol=1e-14, atol=1e-13)
-    # the nominal model of the default CTC is the Table 1 arm (m2 = 1), never the changed one
-    default = ComputedTorque().step((), q, qd, ref, DT)[0]
-    assert (default - tau).abs().max() > 1e-3
-    nominal = ComputedTorque().model
-    assert isinstance(nominal, TwoLinkArm)
-    assert dataclasses.astuple(nominal) == dataclasses.astuple(TwoLinkArm())
+    # a CTC with the Table 1 arm (m2 = 1) as its model computes other torques
+    default = ComputedTorque(kc=(5.0, 6.0), kt=(7.0, 8.0), model=TwoLinkArm())
+    assert (default.step((), q, qd, ref, DT)[0] - tau).abs().max() > 1e-3
 
 
 # -- PD -------------------------------------------------------------------------------------------
@@ -240,31 +234,30 @@ def test_differentiable_update_gradient_is_correct():
 
 
 # -- registry and validation ----------------------------------------------------------------------
-def test_make_controller_builds_registered_laws():
-    ablation = {"pd_matched", "linear", "robust", "nnbc_frozen", "arnac_frozen", "grad_frozen"}
-    assert set(CONTROLLERS) == {"ctc", "pd", "nnbc", "arnac", "grad"} | ablation
-    assert isinstance(make_controller("ctc"), ComputedTorque)
-    pd = make_controller("pd", kp=(1.0, 2.0), kd=(3.0, 4.0))
-    assert isinstance(pd, PD) and pd.kp.tolist() == [1.0, 2.0] and pd.kd.tolist() == [3.0, 4.0]
-    for name in ("nnbc", "arnac", "grad"):
-        ctrl = make_controller(name, rbf=random_rbf(16), adaptation_rate=3.0)
-        assert isinstance(ctrl, AdaptiveRBF) and ctrl.adaptation_rate == 3.0
-    linear = make_controller("linear", rbf=None, dof=2, k_sigma=0, k_u=0)
-    assert isinstance(linear, AdaptiveRBF) and linear.init_state(4, D64, "cpu") == ()
+def test_adaptive_law_without_network_needs_dof():
     with pytest.raises(ValueError, match=r"the law without a network needs dof = n >= 1, got None"):
         AdaptiveRBF(None)
     with pytest.raises(ValueError, match=r"dof=3 but the network has 2 outputs"):
         AdaptiveRBF(random_rbf(16), dof=3)
-    with pytest.raises(ValueError, match="valid names: ctc, pd, nnbc, arnac, grad, pd_m") as info:
-        make_controller("lqr")
-    assert "'lqr'" in str(info.value)
+
+
+def test_ctc_has_no_default_model():
+    with pytest.raises(TypeError, match="model"):
+        ComputedTorque()
+    with pytest.raises(TypeError, match="ComputedTorque needs its nominal model, a RobotModel"):
+        ComputedTorque(model="two_link")
+
+
+def test_a_control_law_is_not_a_layer():
+    with pytest.raises(TypeError, match=r"call step\(state, q, qd, reference, dt\)"):
+        PD()(torch.zeros(1, 2))
 
 
 @pytest.mark.parametrize(
     ("factory", "gain"),
     [
-        (lambda: ComputedTorque(kc=(0.0, 80.0)), "kc"),
-        (lambda: ComputedTorque(kt=(15.0, -35.0)), "kt"),
+        (lambda: ComputedTorque(kc=(0.0, 80.0), model=TwoLinkArm()), "kc"),
+        (lambda: ComputedTorque(kt=(15.0, -35.0), model=TwoLinkArm()), "kt"),
         (lambda: PD(kp=(-1.0, 800.0)), "kp"),
         (lambda: PD(kd=(35.0, 0.0)), "kd"),
         (lambda: AdaptiveRBF(random_rbf(0), lam=(0.0, 5.0)), "lam"),
@@ -272,7 +265,7 @@ def test_make_controller_builds_registered_laws():
         (lambda: AdaptiveRBF(random_rbf(0), adaptation_rate=-1.0), "adaptation_rate"),
         (lambda: AdaptiveRBF(random_rbf(0), k_sigma=-0.5), "k_sigma"),
         (lambda: AdaptiveRBF(random_rbf(0), k_u=-0.5), "k_u"),
-        (lambda: ComputedTorque(kc=(math.nan, 1.0)), "kc"),
+        (lambda: ComputedTorque(kc=(math.nan, 1.0), model=TwoLinkArm()), "kc"),
         (lambda: PD(kp=0.0), "kp"),
         (lambda: PD(kd=-1.0), "kd"),
         (lambda: PD(kp=[[1.0, 2.0]]), "kp"),
@@ -343,7 +336,10 @@ def test_scalar_gains_equal_repeated_lists():
     q, qd, ref = random_states(5, 19)
     pairs = [
         (PD(kp=900.0, kd=30.0), PD(kp=(900.0, 900.0), kd=[30.0, 30.0])),
-        (ComputedTorque(kc=50.0, kt=12.0), ComputedTorque(kc=(50.0, 50.0), kt=(12.0, 12.0))),
+        (
+            ComputedTorque(kc=50.0, kt=12.0, model=TwoLinkArm()),
+            ComputedTorque(kc=(50.0, 50.0), kt=(12.0, 12.0), model=TwoLinkArm()),
+        ),
         (
             AdaptiveRBF(random_rbf(20), lam=7.0, k=44.0),
             AdaptiveRBF(random_rbf(20), lam=(7.0, 7.0), k=(44.0, 44.0)),
@@ -379,8 +375,8 @@ def test_pd_with_seven_gains_by_hand():
     [
         (lambda: PD(kp=(1.0, 2.0, 3.0)), "kp", 3),
         (lambda: PD(kd=[1.0]), "kd", 1),
-        (lambda: ComputedTorque(kc=(1.0, 2.0, 3.0)), "kc", 3),
-        (lambda: ComputedTorque(kt=(1.0, 2.0, 3.0, 4.0)), "kt", 4),
+        (lambda: ComputedTorque(kc=(1.0, 2.0, 3.0), model=TwoLinkArm()), "kc", 3),
+        (lambda: ComputedTorque(kt=(1.0, 2.0, 3.0, 4.0), model=TwoLinkArm()), "kt", 4),
     ],
 )
 def test_gain_list_of_the_wrong_length_names_gain_and_robot(make, name, entries):

@@ -251,7 +251,7 @@ def test_save_load_round_trip_identical_outputs(tmp_path):
         for key, value in net.state_dict().items():
             assert torch.equal(loaded.state_dict()[key], value)
             assert loaded.state_dict()[key].dtype == value.dtype
-        assert torch.equal(RBFNN.from_checkpoint(path).to_vector(), net.to_vector())
+        assert torch.equal(load_rbf(path).to_vector(), net.to_vector())
 
 
 def test_save_load_keeps_float32_and_width_floor(tmp_path):

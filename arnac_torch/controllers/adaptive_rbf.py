@@ -5,8 +5,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..paper import GAINS
 from ..rbfnn import RBFNN, rbf_features
-from .base import Controller, Gain, gain, tracking_errors
+from .base import Controller, Gain, LinearPart, gain, tracking_errors
 
 
 def network_input(e: Tensor, ed: Tensor, reference: Tensor) -> Tensor:
@@ -45,11 +46,11 @@ class AdaptiveRBF(Controller):
     def __init__(
         self,
         rbf: RBFNN | None,
-        lam: Gain = (10.0, 5.0),
-        k: Gain = (55.0, 40.0),
-        adaptation_rate: float = 20.0,
-        k_sigma: float = 0.5,
-        k_u: float = 0.5,
+        lam: Gain = GAINS.lam,
+        k: Gain = GAINS.k,
+        adaptation_rate: float = GAINS.adaptation_rate,
+        k_sigma: float = GAINS.k_sigma,
+        k_u: float = GAINS.k_u,
         differentiable: bool = False,
         dof: int | None = None,
     ) -> None:
@@ -76,10 +77,55 @@ class AdaptiveRBF(Controller):
         self.register_buffer("k", gain("k", k))
         self.check_dof(self.dof)
         self.adaptation_rate = float(adaptation_rate)
+        self.k_sigma, self.k_u = float(k_sigma), float(k_u)
         self.robust_gain = float(k_sigma + k_u)
         self.differentiable = differentiable
 
+    @classmethod
+    def from_gains(
+        cls,
+        gains,
+        rbf: RBFNN | None,
+        *,
+        frozen: bool = False,
+        robust: bool = True,
+        differentiable: bool = False,
+        dof: int | None = None,
+    ) -> AdaptiveRBF:
+        """The law with a run's Λ, K, X, k_σ, k_u (any object with the fields of
+        :class:`arnac_torch.paper.Gains`, e.g. the config's ``gains``); ``frozen``: X = 0 (Ŵ
+        stays Ŵ(0)); ``robust=False``: k_σ = k_u = 0; ``rbf=None``: no network term (give
+        ``dof``)."""
+        return cls(
+            rbf,
+            lam=gains.lam,
+            k=gains.k,
+            adaptation_rate=0.0 if frozen else gains.adaptation_rate,
+            k_sigma=gains.k_sigma if robust else 0.0,
+            k_u=gains.k_u if robust else 0.0,
+            differentiable=differentiable,
+            dof=dof,
+        )
+
+    def settings(self):
+        return {
+            "lam": self.lam.tolist(),
+            "k": self.k.tolist(),
+            "adaptation_rate": self.adaptation_rate,
+            "k_sigma": self.k_sigma,
+            "k_u": self.k_u,
+            "dof": self.dof,
+        }
+
+    def linear_part(self, dof, nominal_mass=None):
+        """KΛ and K of Kδ = K(ε̇ + Λε) (eqs. 10, 20): a PD with the same linear feedback has
+        them as K_p and K_d."""
+        lam, k = self.lam.double().cpu().expand(dof), self.k.double().cpu().expand(dof)
+        return LinearPart((k * lam).tolist(), k.tolist(), "KΛ, K")
+
     def init_state(self, batch, dtype, device):
+        """``(Ŵ(0) [batch, r, n],)``: the network's weights, one copy per robot (a population
+        network must have ``batch`` members); ``()`` for the law without a network."""
         if self.rbf is None:
             return ()
         weights = self.rbf.weights
@@ -97,6 +143,12 @@ class AdaptiveRBF(Controller):
         return ed + self.lam * e
 
     def step(self, state, q, qd, reference, dt):
+        """τ of eq. 20 and the eq. 22 update of Ŵ by one explicit Euler step of ``dt``.
+
+        ``state = (Ŵ [B, r, n],)``, ``q, qd [B, n]``, ``reference [B or 1, 3, n]`` (q_d, q̇_d,
+        q̈_d). Returns ``(tau [B, n], (Ŵ_next,), y_hat [B, n])`` with ŷ = Ŵᵀφ(ϑ) (eq. 19);
+        Ŵ_next is Ŵ itself when X = 0. Without a network: ``(tau, (), None)``.
+        """
         e, ed = tracking_errors(q, qd, reference)
         delta = self.filtered_error(e, ed)
         if self.rbf is None:  # the ablation's linear / robust law: eq. 20 without Ŵᵀφ

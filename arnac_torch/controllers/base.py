@@ -17,12 +17,22 @@ compiled like the built-in ones; one that cannot be traced runs eagerly, with on
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 State = tuple[Tensor, ...]
 Gain = float | Sequence[float]
+
+
+class LinearPart(NamedTuple):
+    """The stiffness and damping of a law's linear feedback, per joint (what explains most of a
+    PD comparison), and the form they were read from (e.g. ``"K_p, K_d"``)."""
+
+    stiffness: list[float]
+    damping: list[float]
+    form: str
 
 
 def gain(name: str, value: Gain, *, positive: bool = True) -> Tensor:
@@ -55,18 +65,57 @@ def tracking_errors(q: Tensor, qd: Tensor, reference: Tensor) -> tuple[Tensor, T
 
 
 class Controller(nn.Module):
-    """Base class: memory-less by default."""
+    """A joint-torque control law for the closed loop of :func:`arnac_torch.simulate`.
+
+    Subclasses implement :meth:`step` (and :meth:`init_state` if the law has memory),
+    :meth:`settings` (the constructor arguments a checkpoint stores to rebuild it) and
+    :meth:`linear_part`. Gains are float64 buffers: ``.to(dtype/device)`` moves them.
+    Register a new law under a name with :func:`arnac_torch.controllers.registry.register`.
+    """
 
     #: names of the gain buffers; :meth:`check_dof` checks their lengths against a robot.
     gain_names: tuple[str, ...] = ()
 
     def init_state(self, batch: int, dtype: torch.dtype, device: torch.device | str) -> State:
+        """The law's state at reset, for ``batch`` robots: a tuple of tensors, each with
+        leading dimension ``batch`` (``()`` for a memory-less law; ``(Ŵ [B, r, n],)`` for the
+        adaptive law of eq. 22)."""
         return ()
 
     def step(
         self, state: State, q: Tensor, qd: Tensor, reference: Tensor, dt: float
     ) -> tuple[Tensor, State, Tensor | None]:
+        """One control period: the torque for the current sample and the state for the next.
+
+        Args:
+            state: what :meth:`init_state` (or the previous ``step``) returned.
+            q, qd: joint positions and velocities ``[B, n]``.
+            reference: ``[B or 1, 3, n]``, the stack (q_d, q̇_d, q̈_d) at this sample.
+            dt: the control period in s (the adaptive law's Euler step of eq. 22).
+
+        Returns:
+            ``(tau [B, n], next_state, y_hat)``; ``y_hat [B, n]`` is the network's estimate
+            Ŵᵀφ of eq. 19, or ``None`` for a law without a network. Outputs have the dtype of
+            the inputs (move the controller with ``.to(dtype)`` to match them).
+        """
         raise NotImplementedError
+
+    def forward(self, *args, **kwargs):
+        raise TypeError(
+            f"{type(self).__name__} is a control law, not a layer: call "
+            "step(state, q, qd, reference, dt) with state = init_state(batch, dtype, device), "
+            "or run a closed loop with arnac_torch.simulate(controller, spec)"
+        )
+
+    def settings(self) -> dict[str, Any]:
+        """The constructor arguments (plain JSON data) that rebuild this law, networks and
+        models excluded: what a checkpoint stores (:func:`arnac_torch.save_controller`)."""
+        raise NotImplementedError(f"{type(self).__name__} does not describe its settings")
+
+    def linear_part(self, dof: int, nominal_mass: Tensor | None = None) -> LinearPart:
+        """Stiffness and damping of the law's linear feedback per joint (``nominal_mass``:
+        M̂(q(0)), for a law whose gains act through the inertia, like CTC)."""
+        raise NotImplementedError(f"{type(self).__name__} does not describe its linear part")
 
     def check_dof(self, dof: int) -> None:
         """Raise ValueError if a gain list does not fit a robot with ``dof`` joints."""
