@@ -3,21 +3,19 @@
 The public surface is listed in ``__all__``; everything else is internal.
 """
 
-__version__ = "0.3.0"
-
 from . import optim
+from ._version import __version__
 from .checkpoint import (
     CheckpointError,
     checkpoint_info,
     load_controller,
-    load_plant,
     load_rbf,
+    rollout_spec,
     save_controller,
 )
 from .config import ConfigError
 from .controllers import PD, AdaptiveRBF, ComputedTorque, Controller, make_controller, registry
 from .controllers.registry import register as register_controller
-from .export import export_controller
 from .paper import GAINS, Gains
 from .pretrain import PretrainProblem, pretrain
 from .rbfnn import RBFNN
@@ -52,7 +50,7 @@ __all__ = [
     "make_controller",
     "save_controller",
     "load_controller",
-    "load_plant",
+    "rollout_spec",
     "checkpoint_info",
     "export_controller",
     "PretrainProblem",
@@ -63,3 +61,13 @@ __all__ = [
     "simulate",
     "rmse",
 ]
+
+
+def __getattr__(name: str):
+    # The exporter pulls in torch._inductor: imported on first use, not with the package (and
+    # not before ``python -m arnac_torch.export`` runs it as __main__).
+    if name == "export_controller":
+        from .export import export_controller
+
+        return export_controller
+    raise AttributeError(f"module 'arnac_torch' has no attribute {name!r}")

@@ -200,19 +200,90 @@ def numpy_rate(n=2, steps=1500):
     return n * steps / (time.perf_counter() - start)
 
 
-def controller_step_us(repeats=3000):
+def _percentiles(times_ns) -> dict[str, float]:
+    ordered = sorted(times_ns)
+    return {
+        "median": statistics.median(ordered) / 1e3,
+        "p99": ordered[min(len(ordered) - 1, len(ordered) * 99 // 100)] / 1e3,
+    }
+
+
+def controller_latency(repeats=3000) -> dict:
+    """µs per controller step at B = 1, one thread, float64, for the paper's nnbc law: the
+    eager ``AdaptiveRBF.step``, the exported ``.pt2`` step from Python, and from the C++ example
+    (built here when cmake and a compiler exist); plus the seconds of the export itself, in a
+    fresh process with an empty compile cache."""
+    from .checkpoint import save_controller
+    from .export import StepFunction
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     ctrl = AdaptiveRBF(RBFNN.random(generator=torch.Generator().manual_seed(0)))
-    state = ctrl.init_state(1, torch.float64, "cpu")
     q = torch.tensor([PAPER_Q0], dtype=torch.float64)
     qd = torch.zeros(1, 2, dtype=torch.float64)
     ref = paper_trajectory()(torch.zeros(1, dtype=torch.float64))
-    times = []
-    with torch.no_grad():
-        for _ in range(repeats):
-            t0 = time.perf_counter_ns()
-            ctrl.step(state, q, qd, ref, DT)
-            times.append(time.perf_counter_ns() - t0)
-    return statistics.median(times) / 1e3
+    inputs = (q, qd, ref[:, 0], ref[:, 1], ref[:, 2], ctrl.init_state(1, torch.float64, "cpu")[0])
+    eager = StepFunction(ctrl, DT)
+    result: dict = {}
+
+    def timed(step) -> dict[str, float]:
+        times = []
+        with torch.no_grad():
+            for _ in range(repeats):
+                t0 = time.perf_counter_ns()
+                step(*inputs)
+                times.append(time.perf_counter_ns() - t0)
+        return _percentiles(times)
+
+    result["eager"] = timed(eager)
+    with tempfile.TemporaryDirectory() as folder:
+        checkpoint, package = Path(folder) / "rbf_nnbc.pt", Path(folder) / "nnbc.pt2"
+        save_controller(checkpoint, ctrl, name="nnbc", dt=DT, robot=TwoLinkArm())
+        env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(Path(folder) / "cache")}
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package)],
+            check=True, capture_output=True, env=env,
+        )  # fmt: skip
+        result["export_seconds_cold"] = time.perf_counter() - t0
+        from torch._inductor.package import load_package
+
+        result["pt2_python"] = timed(load_package(str(package), "step"))
+        result["pt2_cpp"] = _cpp_latency(package, inputs, Path(folder))
+    torch.set_num_threads(threads)
+    return result
+
+
+def _cpp_latency(package: Path, inputs, folder: Path) -> dict[str, float] | None:
+    """Median and p99 µs per step of ``examples/cpp`` on the package, or None if it cannot be
+    built here (no cmake / compiler, or no examples/ folder next to the package)."""
+    import re
+    import shutil
+
+    source = Path(__file__).resolve().parents[1] / "examples" / "cpp"
+    if not source.is_dir() or not shutil.which("cmake") or not shutil.which("c++"):
+        return None
+    from torch.utils import cmake_prefix_path
+
+    build = folder / "cpp"
+    try:
+        subprocess.run(
+            ["cmake", "-S", str(source), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
+             f"-DCMAKE_PREFIX_PATH={cmake_prefix_path}"],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True)
+    except subprocess.CalledProcessError:
+        return None
+    rows = 3000
+    values = " ".join(repr(v) for x in inputs[:5] for v in x.flatten().tolist())
+    (folder / "in.txt").write_text(f"{rows} 1 2\n" + (values + "\n") * rows)
+    run = subprocess.run(
+        [str(build / "arnac_step"), str(package), str(folder / "in.txt"), str(folder / "o.txt")],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    found = re.search(r"median ([\d.]+) us, p99 ([\d.]+) us", run.stderr)
+    return {"median": float(found.group(1)), "p99": float(found.group(2))} if found else None
 
 
 def grad_step(starts: int = 24, repeats: int = 2):
@@ -329,8 +400,14 @@ def main(argv=None) -> int:
             )
             print(f"{name:>28} {batch:>5} {rate:>17.3e}  {graph}")
 
-    step_us = controller_step_us()
-    print(f"\ncontroller step (AdaptiveRBF.step, B=1, no_grad): median {step_us:.1f} us")
+    latency = controller_latency()
+    print(f"\n{'controller step (nnbc, B=1, 1 thread)':>40} {'median us':>10} {'p99 us':>8}")
+    for path, label in (("eager", "eager Python"), ("pt2_python", ".pt2 from Python"),
+                        ("pt2_cpp", ".pt2 from C++ (examples/cpp)")):  # fmt: skip
+        row = latency[path]
+        shown = f"{row['median']:>10.1f} {row['p99']:>8.1f}" if row else f"{'not built':>19}"
+        print(f"{label:>40} {shown}")
+    print(f"export of the controller (empty compile cache): {latency['export_seconds_cold']:.1f} s")
     print(
         f"gradient step: {grad['seconds']:.2f} s, peak RSS growth {grad['peak_memory_mb']:.0f} MB"
         f" ({grad['how']}; max-RSS delta via resource.getrusage)"
@@ -352,7 +429,7 @@ def main(argv=None) -> int:
             "eager_b50_molecule_steps_per_s": eager50,
             "rollout": rows,
             "rollout_robot": robot_rows,
-            "controller_step_us": {"median": step_us},
+            "controller_step_us": latency,
             "grad_step": {k: grad[k] for k in ("seconds", "peak_memory_mb")},
             "paper_config_seconds": paper,
         }

@@ -18,6 +18,7 @@ Version 1 files (``format: arnac_torch.rbfnn``: a network and the run's config) 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import json
@@ -31,16 +32,17 @@ from typing import Any
 
 import torch
 
-from . import __version__
 from ._files import atomic_write_with
+from ._version import __version__
 from .config import ConfigError, from_dict
 from .controllers import AdaptiveRBF, ComputedTorque, Controller, registry
-from .experiment import build_robot
+from .experiment import Experiment
 from .rbfnn import CHECKPOINT_FORMAT as LEGACY_FORMAT
 from .rbfnn import CHECKPOINT_VERSION as LEGACY_VERSION
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from .robots.urdf import resolve_source
+from .simulation import RolloutSpec
 
 FORMAT = "arnac_torch.controller"
 VERSION = 2
@@ -275,6 +277,15 @@ def _law(path, law: str, plugins: list[str]) -> type[Controller]:
     return cls
 
 
+def _same_urdf(info: dict[str, Any]) -> bool:
+    """Whether the recorded URDF source is here with the recorded contents."""
+    try:
+        _, data, _ = resolve_source(info["source"])
+    except RobotError:
+        return False
+    return hashlib.sha256(data).hexdigest() == info["urdf_sha256"]
+
+
 def robot_from_info(
     info: dict[str, Any], dtype: torch.dtype = torch.float64, device: str | torch.device = "cpu"
 ) -> RobotModel:
@@ -283,17 +294,11 @@ def robot_from_info(
     if info["closed_form"]:
         robot: RobotModel = TwoLinkArm(g=-info["gravity"][2])
     else:
-        source = info["source"]
-        try:
-            _, data, _ = resolve_source(source)
-            same = hashlib.sha256(data).hexdigest() == info["urdf_sha256"]
-        except RobotError:
-            same = False
         kwargs = dict(
             gravity=info["gravity"], payload_link=info["payload_link"], dtype=dtype, device=device
         )
-        if same:
-            robot = load_robot(source, info["end_link"], **kwargs)
+        if _same_urdf(info):
+            robot = load_robot(info["source"], info["end_link"], **kwargs)
         else:
             with tempfile.TemporaryDirectory() as folder:
                 urdf = Path(folder) / f"{info['name']}.urdf"
@@ -341,21 +346,31 @@ def load_controller(
     return controller.to(dtype=dtype, device=device)
 
 
-def load_plant(
+def rollout_spec(
     path: str | os.PathLike,
     *,
     dtype: torch.dtype = torch.float64,
     device: str | torch.device = "cpu",
-) -> RobotModel:
-    """The robot (with its friction) that the controller at ``path`` was deployed on."""
+) -> RolloutSpec:
+    """The closed loop the controller at ``path`` was deployed in: the run's robot (with its
+    friction), scenario, trajectory, T, dt, integrator and q(0), from the config the checkpoint
+    carries (a moved URDF is taken from the checkpoint's own copy)."""
     payload = load_checkpoint(path)
-    info = payload.get("robot")
-    if info is None:
-        config = (payload.get("metadata") or {}).get("config")
-        if not config:
-            raise CheckpointError(f"{path}: the checkpoint records no robot")
-        return build_robot(from_dict(config), dtype, device)
-    return robot_from_info(info, dtype, device)
+    data = (payload.get("metadata") or {}).get("config")
+    if not data:
+        raise CheckpointError(f"{path}: the checkpoint records no run config")
+    config = from_dict(data)
+    with tempfile.TemporaryDirectory() as folder:
+        info = payload.get("robot")
+        if info is not None and not info["closed_form"] and not _same_urdf(info):
+            urdf = Path(folder) / f"{info['name']}.urdf"
+            urdf.write_text(info["urdf_text"])
+            config = dataclasses.replace(
+                config, robot=dataclasses.replace(config.robot, urdf=str(urdf))
+            )
+        config = dataclasses.replace(config, dtype=str(dtype).removeprefix("torch."))
+        config.device = str(device)
+        return Experiment(config).spec
 
 
 __all__ = [
@@ -363,7 +378,7 @@ __all__ = [
     "checkpoint_info",
     "load_checkpoint",
     "load_controller",
-    "load_plant",
+    "rollout_spec",
     "load_rbf",
     "robot_from_info",
     "robot_info",

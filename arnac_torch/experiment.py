@@ -138,8 +138,10 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
 
 
 def build_trajectory(config: Config, robot: RobotModel) -> Trajectory:
+    """The trajectory the config names; ``kind: null`` is the paper's for the builtin
+    ``two_link`` (whatever its dynamics class) and ``auto`` for every other robot."""
     t = config.trajectory
-    kind = t.kind or ("paper" if isinstance(robot, TwoLinkArm) else "auto")
+    kind = t.kind or ("paper" if config.robot.urdf == "two_link" else "auto")
     if kind == "paper":
         if robot.dof != 2:
             raise ConfigError(

@@ -38,7 +38,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from . import __version__
+from ._version import __version__
 from .checkpoint import DTYPES, CheckpointError, checkpoint_info, load_controller
 from .controllers import Controller
 

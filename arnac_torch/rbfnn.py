@@ -14,6 +14,7 @@ import torch
 from torch import Tensor, nn
 
 from ._files import atomic_write_with
+from ._version import __version__
 from .paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
 
 CHECKPOINT_FORMAT = "arnac_torch.rbfnn"
@@ -195,8 +196,6 @@ class RBFNN(nn.Module):
         """Write the network alone as a weights-only checkpoint, atomically (format
         ``arnac_torch.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run writes
         whole controllers instead (:func:`arnac_torch.save_controller`, version 2)."""
-        from . import __version__
-
         try:  # JSON round trip: only plain data survives, so weights_only loading accepts it
             metadata = json.loads(json.dumps(metadata or {}))
         except TypeError as exc:

@@ -87,9 +87,10 @@ from typing import Any
 
 import yaml
 
-from . import __version__, train
 from . import sweep_report as report
+from . import train
 from ._files import atomic_write_text
+from ._version import __version__
 from .config import Config, ConfigError, DuplicateKeyError, read_yaml
 from .experiment import load as load_config
 

@@ -22,8 +22,8 @@ from typing import Any
 import torch
 import yaml
 
-from . import __version__
 from ._files import atomic_write_text
+from ._version import __version__
 from .checkpoint import save_controller
 from .config import Config, ConfigError
 from .controllers import Controller

@@ -14,10 +14,11 @@ import pytest
 import torch
 
 from arnac_torch import ablation, simulate
-from arnac_torch.config import ConfigError, load_config
-from arnac_torch.controllers import PD, network_input
+from arnac_torch.config import ConfigError
+from arnac_torch.controllers import PD, AdaptiveRBF, network_input
 from arnac_torch.experiment import Experiment
-from arnac_torch.pretrain import AdaptiveGains
+from arnac_torch.experiment import load as load_config
+from arnac_torch.paper import Gains
 from arnac_torch.rbfnn import rbf_features
 from arnac_torch.train import main
 
@@ -68,8 +69,8 @@ def test_linear_is_pd_with_k_lambda_and_k(config):
 
 def test_robust_without_robust_gains_is_linear_exactly():
     exp = experiment()
-    gains = AdaptiveGains(lam=exp.config.gains.lam, k=exp.config.gains.k, k_sigma=0.0, k_u=0.0)
-    robust_zero = gains.controller(None, dof=2)
+    gains = Gains(lam=exp.config.gains.lam, k=exp.config.gains.k, k_sigma=0.0, k_u=0.0)
+    robust_zero = AdaptiveRBF.from_gains(gains, None, dof=2)
     assert robust_zero.robust_gain == 0.0
     spec = exp.spec.replace(T=0.3)
     a = simulate(robust_zero, spec, compile=False)
@@ -128,12 +129,12 @@ def test_ablation_controllers_on_panda_have_per_joint_gains():
     part = exp.linear_part("linear")
     k = exp.config.gains.k  # panda.yaml: K per joint, Λ = 5 for every joint
     assert exp.config.gains.lam == 5.0 and len(k) == 7
-    assert part["stiffness"] == pytest.approx([5.0 * v for v in k])
-    assert part["damping"] == pytest.approx(list(k))
+    assert part.stiffness == pytest.approx([5.0 * v for v in k])
+    assert part.damping == pytest.approx(list(k))
     ctc = exp.linear_part("ctc")
     m = exp.robot.mass_matrix(torch.tensor(exp.spec.q0, dtype=D64)).diagonal()
-    assert ctc["stiffness"] == pytest.approx((100.0 * m).tolist())
-    assert ctc["damping"] == pytest.approx((20.0 * m).tolist())
+    assert ctc.stiffness == pytest.approx((100.0 * m).tolist())
+    assert ctc.damping == pytest.approx((20.0 * m).tolist())
 
 
 @pytest.mark.parametrize(
@@ -149,7 +150,13 @@ def test_ablation_controllers_on_panda_have_per_joint_gains():
             "[linar]",
             "[acroa]",
             "config key 'baselines.controllers': unknown name 'linar'; did you mean 'linear'? "
-            "valid: ctc, pd, pd_matched, linear, robust, nnbc, nnbc_frozen, arnac_frozen",
+            "valid: ctc, pd, linear, robust, pd_matched, nnbc_frozen, nnbc, arnac_frozen",
+        ),
+        (
+            "[arnac]",
+            "[acroa]",
+            "config key 'baselines.controllers': 'arnac' is deployed by pretrain.methods "
+            "already (its method 'acroa'); list only other controllers here",
         ),
         ("[linear, linear]", "[acroa]", "config key 'baselines.controllers' repeats a name"),
     ],

@@ -105,7 +105,7 @@ def test_package_version_is_the_projects():
     pyproject = pathlib.Path(__file__).resolve().parents[1] / "pyproject.toml"
     text = pyproject.read_text()
     assert re.search(r'^dynamic = \["version"\]', text, re.MULTILINE)
-    assert 'version = {attr = "arnac_torch.__version__"}' in text
+    assert 'version = {attr = "arnac_torch._version.__version__"}' in text
     assert not re.search(r'^version = "', text, re.MULTILINE)
 
 

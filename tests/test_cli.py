@@ -27,9 +27,10 @@ import yaml
 
 import arnac_torch
 from arnac_torch import RBFNN, load_rbf, reporting, train
-from arnac_torch.config import from_dict, load_config
-from arnac_torch.experiment import Experiment
 from arnac_torch.checkpoint import load_checkpoint
+from arnac_torch.config import from_dict, load_config
+from arnac_torch.controllers.registry import controller_name
+from arnac_torch.experiment import Experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"
@@ -206,7 +207,7 @@ BAD_INPUT = [
         "unknown-controller",
         "baselines:\n  controllers: [ctc, pid]\n",
         [],
-        ["'baselines.controllers'", "'pid'", "did you mean 'pd'?", "ctc, pd, pd_matched"],
+        ["'baselines.controllers'", "'pid'", "did you mean 'pd'?", "ctc, pd, linear"],
     ),
     (
         "unknown-integrator",
@@ -358,14 +359,15 @@ def full_run(tmp_path_factory):
     """tiny.yaml with every output on; records the networks the run saved, as objects."""
     run_dir = tmp_path_factory.mktemp("e2e") / "run"
     networks: dict[str, RBFNN] = {}
-    real_save = RBFNN.save
+    real_save = train.save_controller
 
-    def spy(self, path, metadata=None):
-        networks[Path(path).name] = copy.deepcopy(self)
-        return real_save(self, path, metadata)
+    def spy(path, controller, **kwargs):
+        if getattr(controller, "rbf", None) is not None and controller.rbf.population is None:
+            networks[Path(path).name] = copy.deepcopy(controller.rbf)
+        return real_save(path, controller, **kwargs)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(RBFNN, "save", spy)
+        mp.setattr(train, "save_controller", spy)
         code, stdout, stderr = run_main(["--config", TINY, "--out", run_dir, "--quiet"])
     assert code == 0, stderr
     return {"dir": run_dir, "networks": networks, "stdout": stdout, "stderr": stderr}
@@ -540,7 +542,7 @@ torch.save(out, sys.argv[2])
 
 def test_checkpoints_load_in_another_process_with_same_outputs(full_run, tmp_path):
     d, networks = full_run["dir"], full_run["networks"]
-    assert set(networks) == {"rbf_arnac.pt", "rbf_grad.pt"}
+    assert set(networks) == {"rbf_arnac.pt", "rbf_grad.pt"}  # rbf_nnbc.pt: a population
     x = torch.rand(7, 10, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     x = 4 * x - 2
     torch.save(x, tmp_path / "x.pt")
@@ -574,20 +576,31 @@ def test_checkpoint_metadata_matches_the_run(full_run):
         assert meta["seed"] in m["pretrain"][method]["seeds"]
         assert meta["seed"] == m["pretrain"][method]["best_seed"]
         assert meta["config"] == load_config(TINY).to_dict()
+        assert load_checkpoint(d / name)["controller"]["name"] == controller_name(method)
         net = load_rbf(d / name)
         assert (net.inputs, net.hidden, net.outputs) == (10, 10, 2)
 
 
-def test_readme_example_loads_a_checkpoint(full_run):
-    """README.md, "Using a pretrained network in your own code", line by line."""
-    net = arnac_torch.load_rbf(full_run["dir"] / "rbf_arnac.pt")
-    theta = torch.zeros(5, 10, dtype=torch.float64)
-    y_hat = net(theta)
-    controller = arnac_torch.AdaptiveRBF(net)
-    assert isinstance(net, torch.nn.Module)
-    assert y_hat.shape == (5, 2)
-    assert torch.isfinite(y_hat).all()
-    assert controller.rbf is net
+def test_every_row_of_a_run_loads_as_its_controller(full_run):
+    """Each deployed controller has a checkpoint that load_controller rebuilds: the torques of
+    its closed loop give the RMSE of metrics.json."""
+    d = full_run["dir"]
+    m = strict_json(d / "metrics.json")
+    spec = arnac_torch.rollout_spec(d / "ctrl_ctc.pt")
+    for name, row in m["controllers"].items():
+        path = d / (f"ctrl_{name}.pt" if name in ("ctc", "pd") else f"rbf_{name}.pt")
+        controller = arnac_torch.load_controller(path)
+        network = arnac_torch.checkpoint_info(path)["network"]
+        batch = (network["population"] or 1) if network else 1
+        with torch.no_grad():
+            rollout = arnac_torch.simulate(controller, spec, batch=batch, compile=False)
+        if name in ("arnac", "grad"):  # the saved network is the best seed's
+            i = row["seeds"].index(load_checkpoint(path)["metadata"]["seed"])
+            expected = row["rmse_per_seed"][i]
+        else:
+            expected = row["rmse"]
+        # the run may have taken the compiled path (equal to eager to ~1e-10), this one is eager
+        assert rollout.rmse.mean(0).tolist() == pytest.approx(expected, rel=1e-9), name
 
 
 def test_same_config_and_seed_give_identical_metrics(plain_run, tmp_path):

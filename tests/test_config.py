@@ -464,6 +464,15 @@ def test_build_robot_rigid_body_two_link_equals_the_closed_form():
     torch.testing.assert_close(urdf.gravity(q), closed.gravity(q), rtol=1e-12, atol=1e-12)
 
 
+def test_the_trajectory_follows_the_config_not_the_dynamics_class():
+    """two_link keeps the paper's trajectory whether its plant is the closed form or RNEA."""
+    t = torch.linspace(0, 2, 5, dtype=D64)
+    closed, urdf = load_config(TINY), load_config(TINY, ["robot.dynamics=rigid_body"])
+    a = build_trajectory(closed, build_robot(closed))(t)
+    b = build_trajectory(urdf, build_robot(urdf))(t)
+    assert torch.equal(a, b) and torch.equal(a, paper_trajectory()(t))
+
+
 @pytest.mark.parametrize(
     ("items", "match"),
     [
