@@ -533,7 +533,7 @@ def validate(c: Config) -> None:
     )
     p = c.pretrain
     from . import optim
-    from .optim.base import get_method, resolve_options
+    from .optim.options import check_options
 
     valid = optim.methods()
     for name in p.methods:
@@ -549,10 +549,8 @@ def validate(c: Config) -> None:
     for name, budget in p.budgets.items():
         _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
     for name, options in p.options.items():
-        try:  # names and values: build the optimiser once on a small box, then drop it
-            cls = get_method(name)
-            resolve_options(cls, options)
-            cls([0.0, 0.0], [1.0, 1.0], seed=0, budget=1, **options).close()
+        try:  # names and values, from the options each optimiser declares (nothing is built)
+            check_options(name, options)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
     _check(

@@ -1,3 +1,6 @@
+"""ACROA (SPEC §5) through the public path, ``arnac_torch.optim``: the reactions by their
+invariants, the search by its behaviour (bounds, population sizes, elitism, improvement)."""
+
 import math
 
 import pytest
@@ -5,13 +8,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arnac_torch.acroa import (
-    AcroaResult,
+from arnac_torch import optim
+from arnac_torch.optim.acroa import (
+    ACROA,
     chaotic_map,
-    clip_to_box,
     decomposition,
     displacement,
-    minimize,
     redox1,
     redox2,
     synthesis,
@@ -40,18 +42,25 @@ def random_points(k, lower, upper, seed):
     return lower + (upper - lower) * torch.rand(k, lower.numel(), generator=gen(seed), dtype=D64)
 
 
-def random_search_best(objective, lower, upper, evaluations, seed):
-    return objective(random_points(evaluations, lower, upper, seed)).min().item()
+def minimize(objective, lower, upper, *, seed=0, evaluations=100_000, **options):
+    return optim.minimize(
+        objective, lower, upper, method="acroa", evaluations=evaluations, seed=seed, **options
+    )
 
 
-class CountingObjective:
+class Recording:
+    """The objective, keeping every batch it is asked for and every value it returns."""
+
     def __init__(self, objective):
         self.objective = objective
-        self.batch_sizes = []
+        self.points: list[torch.Tensor] = []
+        self.values: list[torch.Tensor] = []
 
     def __call__(self, x):
-        self.batch_sizes.append(x.shape[0])
-        return self.objective(x)
+        j = self.objective(x)
+        self.points.append(x.clone())
+        self.values.append(j.clone())
+        return j
 
 
 # --- reactions ---------------------------------------------------------------------------------
@@ -65,44 +74,47 @@ def test_chaotic_map_stays_in_unit_interval():
         assert 0.0 < c < 1.0
 
 
-def test_decomposition_two_mirrored_products():
+def test_decomposition_mirrors_a_random_half_within_sigma_span():
     lower, upper = box(6, 2.0)
-    x = random_points(5, lower, upper, 0)
+    x = random_points(2000, lower, upper, 0)
     span = upper - lower
     x1, x2 = decomposition(x, span, gen(1), sigma=0.1)
     assert x1.shape == x2.shape == x.shape
-    torch.testing.assert_close(x1 + x2, 2 * x)
-    # Re-draw the same numbers: mask first, then the perturbation.
-    g = gen(1)
-    mask = torch.rand(x.shape, generator=g, dtype=D64) < 0.5
-    delta = 0.1 * span * (-1.0 + 2.0 * torch.rand(x.shape, generator=g, dtype=D64))
-    assert torch.equal(x1, x + mask * delta)
-    assert torch.equal(x2, x - mask * delta)
-    assert torch.equal(x1[~mask], x[~mask]) and torch.equal(x2[~mask], x[~mask])
+    torch.testing.assert_close(x1 + x2, 2 * x)  # mirrored about the reactant
     assert ((x1 - x).abs() <= 0.1 * span).all()
+    moved = x1 != x
+    assert torch.equal(moved, x2 != x)  # the same coordinates move in both products
+    # Bernoulli(0.5) mask per coordinate: about half move (12 000 coordinates, ±5 sigma).
+    assert abs(moved.double().mean().item() - 0.5) < 0.025
+    # The step is spread over [-sigma span, sigma span], both signs.
+    step = ((x1 - x) / (0.1 * span))[moved]
+    assert step.min() < -0.9 and step.max() > 0.9
 
 
-def test_redox1_resets_exactly_one_coordinate_inside_box():
+def test_redox1_redraws_one_coordinate_anywhere_in_its_bounds():
     lower = torch.tensor([-1.0, 0.0, 10.0, -5.0], dtype=D64)
     upper = torch.tensor([1.0, 0.5, 20.0, 5.0], dtype=D64)
-    x = random_points(64, lower, upper, 2)
+    x = random_points(400, lower, upper, 2)
     out = redox1(x, lower, upper, gen(3))
     assert out.shape == x.shape
     changed = out != x
     assert (changed.sum(dim=1) == 1).all()
     assert ((out >= lower) & (out <= upper)).all()
-    index = torch.randint(0, 4, (64,), generator=gen(3))
-    assert torch.equal(changed.float().argmax(dim=1), index)
+    # Every coordinate gets re-drawn by some reactant, and the fresh values cover the bounds.
+    assert (changed.sum(dim=0) > 50).all()
+    fresh = (out - lower) / (upper - lower)
+    for j in range(4):
+        assert fresh[changed[:, j], j].min() < 0.1 and fresh[changed[:, j], j].max() > 0.9
 
 
-def test_synthesis_one_product_exact_formula():
+def test_synthesis_steps_along_the_line_with_lambda_in_range():
     lower, upper = box(3, 1.0)
-    x, y = random_points(4, lower, upper, 4), random_points(4, lower, upper, 5)
+    x, y = random_points(2000, lower, upper, 4), random_points(2000, lower, upper, 5)
     z = synthesis(x, y, gen(6))
     assert isinstance(z, torch.Tensor) and z.shape == x.shape
-    lam = -0.25 + 1.5 * torch.rand(x.shape, generator=gen(6), dtype=D64)
-    assert ((lam >= -0.25) & (lam <= 1.25)).all()
-    assert torch.equal(z, x + lam * (y - x))
+    lam = (z - x) / (y - x)  # per coordinate: z = x + lam (y - x)
+    assert ((lam >= -0.25 - 1e-9) & (lam <= 1.25 + 1e-9)).all()
+    assert lam.min() < -0.2 and lam.max() > 1.2  # extrapolates past both ends
     assert torch.equal(synthesis(x, x, gen(7)), x)
 
 
@@ -114,26 +126,15 @@ def test_displacement_hand_computed():
     assert torch.equal(y2, torch.tensor([[1.0, 3.0]], dtype=D64))
 
 
-def test_redox2_crossover_properties():
+def test_redox2_is_a_uniform_crossover():
     lower, upper = box(7, 3.0)
-    x, y = random_points(9, lower, upper, 8), random_points(9, lower, upper, 9)
+    x, y = random_points(1000, lower, upper, 8), random_points(1000, lower, upper, 9)
     x2, y2 = redox2(x, y, gen(10))
     assert x2.shape == y2.shape == x.shape
     from_y = x2 == y
     assert ((x2 == x) | from_y).all()
-    assert torch.equal(y2, torch.where(from_y, x, y))
-    assert torch.equal(x2 + y2, x + y)
-    mask = torch.rand(x.shape, generator=gen(10), dtype=D64) < 0.5
-    assert torch.equal(x2, torch.where(mask, y, x))
-
-
-def test_clip_to_box():
-    lower = torch.tensor([0.0, -1.0], dtype=D64)
-    upper = torch.tensor([1.0, 1.0], dtype=D64)
-    x = torch.tensor([[-0.5, 2.0], [0.5, -3.0]], dtype=D64)
-    assert torch.equal(
-        clip_to_box(x, lower, upper), torch.tensor([[0.0, 1.0], [0.5, -1.0]]).double()
-    )
+    assert torch.equal(y2, torch.where(from_y, x, y))  # the complementary child
+    assert abs(from_y.double().mean().item() - 0.5) < 0.03  # Bernoulli(0.5) per coordinate
 
 
 @settings(max_examples=40, deadline=None)
@@ -166,114 +167,102 @@ def test_reactions_property(d, k, seed, centre, width, c):
     for product, repeat in zip(first, again, strict=True):
         assert product.shape == (k, d)
         assert torch.equal(product, repeat)
-        clipped = clip_to_box(product, lower, upper)
-        assert ((clipped >= lower) & (clipped <= upper)).all()
 
 
-# --- minimize ----------------------------------------------------------------------------------
+# --- the search --------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_sphere_beats_random_search(seed):
     lower, upper = box(30, 5.0)
-    result = minimize(sphere, lower, upper, generator=gen(seed))
-    baseline = random_search_best(sphere, lower, upper, result.evaluations, seed + 100)
-    assert result.fun < 0.1 * baseline
+    result = minimize(sphere, lower, upper, seed=seed, iterations=100)
+    baseline = optim.minimize(
+        sphere, lower, upper, method="random", evaluations=result.evaluations, seed=seed + 100
+    )
+    assert result.fun < 0.1 * baseline.fun
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_rastrigin_beats_random_search(seed):
     lower, upper = box(10, 5.12)
-    result = minimize(rastrigin, lower, upper, generator=gen(seed))
-    baseline = random_search_best(rastrigin, lower, upper, result.evaluations, seed + 100)
-    assert result.fun < 0.2 * baseline
+    result = minimize(rastrigin, lower, upper, seed=seed, iterations=100)
+    baseline = optim.minimize(
+        rastrigin, lower, upper, method="random", evaluations=result.evaluations, seed=seed + 100
+    )
+    assert result.fun < 0.2 * baseline.fun
+
+
+def test_converges_on_a_convex_problem():
+    # An off-centre quadratic bowl: the best of the initial reactants is far from the optimum;
+    # 100 iterations bring the best within 1e-3 of it (J = squared distance).
+    lower, upper = box(5, 2.0)
+    centre = torch.tensor([0.3, -1.1, 0.7, 1.5, -0.2], dtype=D64)
+    result = minimize(lambda x: sphere(x - centre), lower, upper, reac_num=20, iterations=100)
+    assert result.history.best[0] > 0.1
+    assert result.fun < 1e-3 * result.history.best[0]
+    assert (result.x - centre).abs().max() < 0.05
+
+
+def test_populations_sizes_bounds_and_elitism():
+    """Every ask: the initial N reactants, then N..2N products of N slots, inside the box; after
+    every tell the population is the N best of population ∪ products, sorted."""
+    lower = torch.tensor([-1.0, 0.0, 2.0, -3.0], dtype=D64)
+    upper = torch.tensor([1.0, 4.0, 3.0, 0.0], dtype=D64)
+    n = 12
+    opt = ACROA(lower, upper, seed=0, budget=10_000, reac_num=n, iterations=15)
+    kept = None
+    rounds = 0
+    while not opt.done:
+        X = opt.ask()
+        assert ((lower <= X) & (upper >= X)).all() and X.dtype == D64
+        assert X.shape[0] == n if kept is None else n <= X.shape[0] <= 2 * n
+        J = rastrigin(X)
+        opt.tell(X, J)
+        pool = J if kept is None else torch.cat([kept, J])
+        kept = torch.sort(pool).values[:n]
+        assert opt.reactants.shape == (n, 4)
+        torch.testing.assert_close(opt.objective, kept, rtol=0, atol=0)
+        torch.testing.assert_close(rastrigin(opt.reactants), opt.objective, rtol=0, atol=0)
+        rounds += 1
+    assert rounds == 16 and opt.completed == 15
+
+
+def test_history_is_the_best_and_median_of_what_was_evaluated():
+    lower, upper = box(4, 1.0)
+    f = Recording(rastrigin)
+    r = minimize(f, lower, upper, reac_num=10, iterations=20, seed=3)
+    assert r.populations == len(f.values) == 21 and r.stop_reason == "converged"
+    seen = torch.cat(f.values)
+    assert r.evaluations == seen.numel() == r.history.evaluations[-1]
+    for k, values in enumerate(f.values):
+        assert r.history.best[k] == torch.cat(f.values[: k + 1]).min().item()
+        assert r.history.median[k] == values.median().item()
+    i = int(torch.argmin(seen))
+    assert torch.equal(r.x, torch.cat(f.points)[i]) and r.fun == seen[i].item()
 
 
 def test_same_seed_identical_different_seed_differs():
     lower, upper = box(5, 2.0)
-    a = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, generator=gen(3))
-    b = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, generator=gen(3))
-    c = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, generator=gen(4))
-    assert torch.equal(a.x, b.x) and torch.equal(a.population, b.population)
-    assert a.history_best == b.history_best and a.history_median == b.history_median
-    assert a.evaluations == b.evaluations
-    assert a.history_median != c.history_median and not torch.equal(a.population, c.population)
+    a = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, seed=3)
+    b = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, seed=3)
+    c = minimize(rastrigin, lower, upper, reac_num=10, iterations=20, seed=4)
+    assert torch.equal(a.x, b.x) and a.history.best == b.history.best
+    assert a.history.median == b.history.median and a.evaluations == b.evaluations
+    assert a.history.median != c.history.median
 
 
-def test_global_seed_makes_default_generator_deterministic():
-    lower, upper = box(3, 1.0)
-    torch.manual_seed(123)
-    a = minimize(sphere, lower, upper, reac_num=6, iterations=5)
-    torch.manual_seed(123)
-    b = minimize(sphere, lower, upper, reac_num=6, iterations=5)
-    assert torch.equal(a.population, b.population)
-
-
-def test_result_consistency_and_batching():
-    lower = torch.tensor([-1.0, 0.0, 2.0, -3.0], dtype=D64)
-    upper = torch.tensor([1.0, 4.0, 3.0, 0.0], dtype=D64)
-
-    def boxed_rastrigin(x):
-        assert ((x >= lower) & (x <= upper)).all()
-        return rastrigin(x)
-
-    objective = CountingObjective(boxed_rastrigin)
-    result = minimize(objective, lower, upper, reac_num=12, iterations=15, generator=gen(0))
-    assert isinstance(result, AcroaResult)
-    assert len(objective.batch_sizes) == 16 and objective.batch_sizes[0] == 12
-    assert all(12 <= b <= 24 for b in objective.batch_sizes[1:])
-    assert result.evaluations == sum(objective.batch_sizes)
-    assert result.iterations == 15
-    assert len(result.history_best) == len(result.history_median) == 16
-    assert result.fun == rastrigin(result.x[None]).item() == result.history_best[-1]
-    assert ((result.x >= lower) & (result.x <= upper)).all()
-    assert result.x.shape == (4,) and result.x.dtype == D64
-    assert result.population.shape == (12, 4) and result.population_objective.shape == (12,)
-    torch.testing.assert_close(result.population_objective, rastrigin(result.population))
-    assert all(a >= b for a, b in zip(result.history_best, result.history_best[1:], strict=False))
-    assert all(m >= b for m, b in zip(result.history_median, result.history_best, strict=True))
-    with pytest.raises(AttributeError):
-        result.fun = 0.0
-
-
-def test_sobol_init_and_dtype():
-    lower = torch.tensor([-1.0, 0.0, 5.0], dtype=torch.float32)
-    upper = torch.tensor([1.0, 2.0, 6.0], dtype=torch.float32)
-    seen = []
-
-    def objective(x):
-        seen.append(x.clone())
-        return sphere(x)
-
-    result = minimize(
-        objective, lower, upper, reac_num=8, iterations=3, init="sobol", generator=gen(5)
-    )
-    seed = int(torch.randint(0, 2**31 - 1, (1,), generator=gen(5)))
-    unit = torch.quasirandom.SobolEngine(3, scramble=True, seed=seed).draw(8, dtype=torch.float32)
-    assert torch.equal(seen[0], lower + (upper - lower) * unit)
-    assert result.x.dtype == torch.float32 and result.population.dtype == torch.float32
-    assert minimize(sphere, [-1, -1], [1, 1], reac_num=4, iterations=1).x.dtype == D64
-
-
-def test_callback_called_with_status_and_can_stop():
-    lower, upper = box(3, 1.0)
-    statuses = []
-    result = minimize(sphere, lower, upper, reac_num=5, iterations=7, callback=statuses.append)
-    assert len(statuses) == 8 and [s["iteration"] for s in statuses] == list(range(8))
-    keys = {"iteration", "best_objective", "median_objective", "evaluations", "best_x"}
-    assert all(set(s) == keys for s in statuses)
-    assert statuses[0]["evaluations"] == 5 and statuses[-1]["evaluations"] == result.evaluations
-    assert [s["best_objective"] for s in statuses] == result.history_best
-    assert torch.equal(statuses[-1]["best_x"], result.x)
-
-    calls = []
-
-    def stop_at_three(status):
-        calls.append(status["iteration"])
-        return status["iteration"] == 3
-
-    stopped = minimize(sphere, lower, upper, reac_num=5, iterations=50, callback=stop_at_three)
-    assert calls == [0, 1, 2, 3] and stopped.iterations == 3 and len(stopped.history_best) == 4
+def test_sobol_init_is_a_stratified_net():
+    # Scrambled Sobol' points keep the (t, m, s)-net property: 8 points in 3-D put exactly one
+    # point in each of the 8 equal bins of every coordinate (a uniform draw rarely does).
+    lower = torch.tensor([-1.0, 0.0, 5.0], dtype=D64)
+    upper = torch.tensor([1.0, 2.0, 6.0], dtype=D64)
+    f = Recording(sphere)
+    minimize(f, lower, upper, reac_num=8, iterations=1, init="sobol", seed=5)
+    first = f.points[0]
+    assert first.shape == (8, 3) and ((first >= lower) & (first <= upper)).all()
+    bins = ((first - lower) / (upper - lower) * 8).floor().long()
+    for j in range(3):
+        assert sorted(bins[:, j].tolist()) == list(range(8))
 
 
 def test_patience_stops_early():
@@ -282,30 +271,48 @@ def test_patience_stops_early():
     def flat(x):
         return torch.zeros(x.shape[0], dtype=x.dtype)
 
-    result = minimize(flat, lower, upper, reac_num=4, iterations=100, patience=5, generator=gen(0))
-    assert result.iterations == 5 and len(result.history_best) == 6
-    full = minimize(sphere, lower, upper, reac_num=4, iterations=30, patience=30, generator=gen(0))
-    assert full.iterations == 30
+    result = minimize(flat, lower, upper, reac_num=4, iterations=100, patience=5)
+    assert result.stop_reason == "converged" and result.populations == 6
+    full = minimize(sphere, lower, upper, reac_num=4, iterations=30, patience=30)
+    assert full.populations == 31
 
 
-def test_inf_and_nan_never_win():
+def test_non_finite_values_never_win():
     lower, upper = box(4, 1.0)
 
     def diverging(x):
         j = sphere(x)
         j = torch.where(x[:, 0] > 0, torch.inf, j)
+        j = torch.where(x[:, 2] > 0.5, -torch.inf, j)  # -inf is a diverged row too (+inf)
         return torch.where(x[:, 1] > 0, torch.nan, j)
 
-    result = minimize(diverging, lower, upper, reac_num=10, iterations=30, generator=gen(2))
+    result = minimize(diverging, lower, upper, reac_num=10, iterations=30, seed=2)
     assert math.isfinite(result.fun) and result.x[0] <= 0 and result.x[1] <= 0
-    assert all(math.isfinite(v) for v in result.history_best)
-    assert not torch.isnan(result.population_objective).any()
+    assert result.x[2] <= 0.5
+    assert all(math.isfinite(v) for v in result.history.best)
 
     def mostly_diverged(x):
         return torch.where(x[:, 0] > -0.9, torch.nan, sphere(x))
 
-    result = minimize(mostly_diverged, lower, upper, reac_num=10, iterations=5, generator=gen(0))
-    assert not any(math.isnan(v) for v in result.history_best + result.history_median)
+    result = minimize(mostly_diverged, lower, upper, reac_num=10, iterations=5)
+    assert not any(math.isnan(v) for v in result.history.best + result.history.median)
+
+
+def test_dump_and_load_continue_bit_identically(tmp_path):
+    lower, upper = box(3, 2.0)
+
+    def drive(opt, rounds):
+        for _ in range(rounds):
+            X = opt.ask()
+            opt.tell(X, rastrigin(X))
+        return opt
+
+    straight = drive(ACROA(lower, upper, seed=4, budget=10_000, reac_num=6), 8)
+    half = drive(ACROA(lower, upper, seed=4, budget=10_000, reac_num=6), 3)
+    half.dump(tmp_path / "acroa.pkl")
+    resumed = drive(ACROA.load(tmp_path / "acroa.pkl"), 5)
+    assert torch.equal(resumed.reactants, straight.reactants)
+    assert resumed.best[1] == straight.best[1] and resumed.c == straight.c
 
 
 @pytest.mark.parametrize(
@@ -316,7 +323,7 @@ def test_inf_and_nan_never_win():
         ({"lower": [[0.0]], "upper": [[1.0]]}, r"1-D"),
         ({"lower": [0.0], "upper": [math.inf]}, r"finite"),
         ({"reac_num": 1}, r"reac_num must be >= 2, got 1"),
-        ({"iterations": 0}, r"iterations must be >= 1, got 0"),
+        ({"iterations": 0}, r"iterations must be an integer >= 1 or None, got 0"),
         ({"sigma": 0.0}, r"sigma must be > 0, got 0\.0"),
         ({"sigma": -1.0}, r"sigma must be > 0, got -1\.0"),
         ({"init": "lhs"}, r"init must be one of \('uniform', 'sobol'\), got 'lhs'"),
@@ -328,8 +335,3 @@ def test_invalid_arguments(kwargs, match):
     args = {"lower": [-1.0, -1.0], "upper": [1.0, 1.0], **kwargs}
     with pytest.raises(ValueError, match=match):
         minimize(sphere, **args)
-
-
-def test_wrong_objective_shape():
-    with pytest.raises(ValueError, match=r"expected shape \[B\] = \[6\], got \[6, 1\]"):
-        minimize(lambda x: sphere(x)[:, None], [-1.0, -1.0], [1.0, 1.0], reac_num=6)

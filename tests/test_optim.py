@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from arnac_torch import acroa
-from arnac_torch.optim import Result, methods, minimize, minimize_many
+from arnac_torch import optim
+from arnac_torch.optim import (
+    METHODS,
+    OPTIONS,
+    Result,
+    check_options,
+    methods,
+    minimize,
+    minimize_many,
+)
 from arnac_torch.optim.base import finite_penalty
 from arnac_torch.optim.benchmarks import rastrigin, rosenbrock, sphere
 
@@ -31,10 +42,13 @@ class Counting:
     def __init__(self, objective):
         self.objective = objective
         self.rows: list[int] = []
+        self.values: list[float] = []  # every J returned, in order
 
     def __call__(self, x):
         self.rows.append(x.shape[0])
-        return self.objective(x)
+        j = self.objective(x)
+        self.values.extend(j.detach().tolist())
+        return j
 
 
 def same(a: Result, b: Result):
@@ -91,6 +105,53 @@ def test_bad_option_values(method, options):
         minimize(sphere, *box(3, -1, 1), method=method, evaluations=100, seed=0, **options)
 
 
+@pytest.mark.parametrize(
+    ("method", "options", "message"),
+    [
+        ("acroa", {"reac_num": 1}, "reac_num must be >= 2, got 1"),
+        ("acroa", {"reac_num": 2.5}, "reac_num must be >= 2, got 2.5"),
+        ("acroa", {"sigma": True}, "sigma must be > 0, got True"),
+        ("acroa", {"iterations": "100"}, "iterations must be an integer >= 1 or None, got '100'"),
+        ("cmaes", {"sigma0": math.inf}, "sigma0 must be a positive number"),
+        ("de", {"popsize": 4}, "popsize (rows) must be an integer >= 5, got 4"),
+        ("de", {"mutation": (0.5, 2.0)}, "mutation must be a number or a pair (min, max)"),
+        ("de", {"recombination": 1.5}, "recombination must be a number in [0, 1], got 1.5"),
+        ("grad", {"lr": 0}, "lr must be a positive number, got 0"),
+        ("random", {"popsize": None}, "popsize must be an integer >= 1, got None"),
+    ],
+)
+def test_check_options_names_the_value(method, options, message):
+    with pytest.raises(ValueError) as error:
+        check_options(method, options)
+    assert str(error.value).startswith(message)
+
+
+def test_check_options_builds_nothing_and_agrees_with_the_optimisers():
+    # Every registered method declares its options, and its defaults are those declarations.
+    assert set(OPTIONS) == set(methods())
+    for name, cls in METHODS.items():
+        assert cls.defaults == {k: o.default for k, o in OPTIONS[name].items()}
+        check_options(name, cls.defaults)
+        check_options(name, {})
+    check_options("acroa", {"reac_num": 50.0, "patience": None, "init": "sobol"})
+    check_options("de", {"mutation": [0.5, 1], "tol": 0})
+    with pytest.raises(TypeError, match="unknown option.*'popsiz'.*valid options: popsize"):
+        check_options("random", {"popsiz": 3})
+    with pytest.raises(ValueError, match="unknown optimiser method 'pso'.*acroa, cmaes, de"):
+        check_options("pso", {})
+    # The declarations import neither torch nor an optimiser library (a config check is cheap).
+    path = Path(optim.__file__).with_name("options.py")
+    code = (
+        "import importlib.util, sys\n"
+        f"spec = importlib.util.spec_from_file_location('options', {str(path)!r})\n"
+        "module = sys.modules['options'] = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(module)\n"
+        "print(sorted({'torch', 'numpy', 'scipy', 'cma'} & set(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 def test_bad_arguments():
     lo, hi = box(3, -1, 1)
     with pytest.raises(ValueError, match="lower must be < upper"):
@@ -129,7 +190,8 @@ def test_budget_rule_and_history(method, budget):
     assert r.evaluations >= budget or r.stop_reason == "converged"
     if r.stop_reason == "budget":
         assert r.evaluations >= budget
-    assert all(b1 >= b2 for b1, b2 in zip(h.best, h.best[1:], strict=False))
+    # The history is the running minimum of what the objective returned, population by population.
+    assert h.best == [min(f.values[:n]) for n in h.evaluations]
     assert h.best[-1] == r.fun == float(sphere(r.x[None])[0])
     assert all(t1 <= t2 for t1, t2 in zip(h.seconds, h.seconds[1:], strict=False))
     assert r.x.shape == (4,) and r.x.dtype == D64
@@ -195,37 +257,6 @@ def test_lockstep_equals_separate_runs(method):
     assert sum(counting.rows) == sum(r.evaluations for r in together)
     for seed, r in zip(seeds, together, strict=True):
         same(r, minimize(f, lo, hi, method=method, evaluations=1200, seed=seed))
-
-
-@pytest.mark.parametrize("options", [{}, {"reac_num": 12, "init": "sobol", "sigma": 0.2}])
-def test_acroa_is_bit_identical_to_arnac_torch_acroa(options):
-    f, lo, hi = SPHERE30
-    r = minimize(f, lo, hi, method="acroa", evaluations=3000, seed=11, **options)
-    ref = acroa.minimize(
-        f,
-        lo,
-        hi,
-        iterations=r.populations - 1,
-        generator=torch.Generator().manual_seed(11),
-        **options,
-    )
-    assert torch.equal(r.x, ref.x)
-    assert r.fun == ref.fun
-    assert r.history.best == ref.history_best
-    assert r.evaluations == ref.evaluations
-    many = minimize_many(f, lo, hi, method="acroa", evaluations=3000, seeds=[11, 12], **options)
-    k = min(m.populations for m in many) - 1
-    refs = acroa.minimize_many(
-        f,
-        lo,
-        hi,
-        iterations=k,
-        generators=[torch.Generator().manual_seed(s) for s in (11, 12)],
-        **options,
-    )
-    for m, ref in zip(many, refs, strict=True):
-        assert m.history.best[: k + 1] == ref.history_best
-        assert m.history.evaluations[k] == ref.evaluations
 
 
 def test_acroa_patience_stops_as_converged():

@@ -39,12 +39,15 @@ from .base import (
     minimize_many,
     register,
 )
+from .options import OPTIONS, check_options
 
 __all__ = [
     "METHODS",
+    "OPTIONS",
     "History",
     "Optimizer",
     "Result",
+    "check_options",
     "finite_penalty",
     "methods",
     "minimize",

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import operator
+import pickle
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
@@ -30,6 +31,9 @@ from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
+
+from ..sampling import in_box
+from .options import OPTIONS, check_options
 
 DTYPE = torch.float64
 
@@ -141,11 +145,22 @@ def finite_penalty(worst_finite: float) -> float:
     return penalty if math.isfinite(penalty) else float(torch.finfo(DTYPE).max)
 
 
+def penalise(J: Tensor, worst_finite: float) -> tuple[Tensor, float]:
+    """``J`` with its non-finite rows replaced by :func:`finite_penalty`, and the new largest
+    finite J seen (``worst_finite`` updated with this population): what pycma and scipy get."""
+    finite = torch.isfinite(J)
+    if finite.any():
+        worst_finite = max(worst_finite, float(J[finite].max()))
+    return torch.where(finite, J, finite_penalty(worst_finite)), worst_finite
+
+
 class Optimizer(ABC):
     """Ask/tell core of one run of one method.
 
-    Subclasses set ``name``, ``defaults`` (every option with its default; nothing else is
-    accepted) and implement :meth:`ask` and :meth:`_tell`. ``ask()`` returns the next
+    Subclasses set ``name`` and implement :meth:`_ask` and :meth:`_tell`; their options (and
+    ``defaults``) are declared as data in :data:`~arnac_torch.optim.options.OPTIONS` under that
+    name (a method registered from outside may set ``defaults`` itself; nothing else is
+    accepted). ``ask()`` returns the next
     population ``[P, D]`` (inside the box); ``tell(X, J)`` gives back its objective values
     ``[P]``. A method with ``needs_gradient`` also receives ``dJ/dX`` (rows of non-finite J, and
     non-finite entries, zeroed). The best point seen is tracked here for every method.
@@ -154,6 +169,11 @@ class Optimizer(ABC):
     name: ClassVar[str]
     defaults: ClassVar[dict[str, Any]]
     needs_gradient: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "defaults" not in cls.__dict__ and getattr(cls, "name", None) in OPTIONS:
+            cls.defaults = {k: option.default for k, option in OPTIONS[cls.name].items()}
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         self.lower, self.upper = as_box(lower, upper)
@@ -217,8 +237,20 @@ class Optimizer(ABC):
 
     def uniform(self, rows: int, generator: torch.Generator) -> Tensor:
         """``rows`` points uniform in the box, drawn on the CPU from ``generator``."""
-        u = torch.rand(rows, self.dimension, generator=generator, dtype=DTYPE)
-        return self.lower + (self.upper - self.lower) * u.to(self.lower.device)
+        return in_box(rows, self.lower, self.upper, generator)
+
+    def dump(self, path) -> None:
+        """Pickle this run's whole state to ``path`` (between a ``tell`` and the next ``ask``);
+        :meth:`load` continues it bit-identically. Methods whose state holds a library object
+        that does not pickle raise ``TypeError`` here."""
+        with open(path, "wb") as f:
+            pickle.dump(self, f)
+
+    @staticmethod
+    def load(path) -> Optimizer:
+        """The optimiser :meth:`dump` wrote (pickle: load only files you wrote yourself)."""
+        with open(path, "rb") as f:
+            return pickle.load(f)
 
 
 def check_budget(evaluations) -> int:
@@ -232,6 +264,9 @@ def check_budget(evaluations) -> int:
 
 
 def resolve_options(cls: type[Optimizer], options: dict) -> dict[str, Any]:
+    """Every option in effect: ``options`` over ``cls.defaults``, checked (names and values)."""
+    if cls.name in OPTIONS:
+        check_options(cls.name, options)
     unknown = sorted(set(options) - set(cls.defaults))
     if unknown:
         valid = ", ".join(cls.defaults) or "none"

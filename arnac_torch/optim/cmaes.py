@@ -31,13 +31,22 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .base import DTYPE, Optimizer, finite_penalty, register
+from .base import DTYPE, Optimizer, penalise, register
+
+
+class _StandardNormal:
+    """pycma's ``randn(*shape)`` from a private generator (a class, not a lambda: it pickles)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+
+    def __call__(self, *shape):
+        return self.rng.standard_normal(shape)
 
 
 @register
 class CMAES(Optimizer):
     name = "cmaes"
-    defaults = {"popsize": None, "sigma0": 0.3}
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         super().__init__(lower, upper, seed=seed, budget=budget, **options)
@@ -46,21 +55,12 @@ class CMAES(Optimizer):
         if self.dimension < 2:  # pycma 4.6 fails in 1-D with bounds (DiagonalDecoding)
             raise ValueError(f"cmaes needs a box of dimension D >= 2, got D = {self.dimension}")
         popsize, sigma0 = self.options["popsize"], self.options["sigma0"]
-        if popsize is not None and (
-            isinstance(popsize, bool) or int(popsize) != popsize or popsize < 2
-        ):
-            raise ValueError(f"popsize must be an integer >= 2 or None, got {popsize!r}")
-        if not (isinstance(sigma0, (int, float)) and 0 < sigma0 < math.inf):
-            raise ValueError(
-                f"sigma0 must be a positive number (a fraction of the span), got {sigma0!r}"
-            )
         x0 = self.uniform(1, torch.Generator().manual_seed(self.seed))[0]
-        rng = np.random.default_rng(self.seed)
         lo = self.lower.cpu().numpy()
         hi = self.upper.cpu().numpy()
         opts = {
             "bounds": [lo.tolist(), hi.tolist()],
-            "randn": lambda *shape: rng.standard_normal(shape),
+            "randn": _StandardNormal(np.random.default_rng(self.seed)),
             "seed": float("nan"),  # never reseed NumPy's global generator
             "verbose": -9,
             "verb_disp": 0,
@@ -82,12 +82,8 @@ class CMAES(Optimizer):
         return torch.clamp(X.to(self.lower.device), self.lower, self.upper)
 
     def _tell(self, X: Tensor, J: Tensor, grad: Tensor | None) -> None:
-        values = J.cpu().numpy()
-        finite = np.isfinite(values)
-        if finite.any():
-            self._worst_finite = max(self._worst_finite, float(values[finite].max()))
-        values = np.where(finite, values, finite_penalty(self._worst_finite))
-        self.es.tell(self._solutions, values.tolist())
+        values, self._worst_finite = penalise(J, self._worst_finite)
+        self.es.tell(self._solutions, values.cpu().tolist())
         self._solutions = None
 
     @property

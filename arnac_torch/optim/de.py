@@ -34,22 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .base import DTYPE, Optimizer, finite_penalty, register
-
-_STRATEGIES = (
-    "best1bin",
-    "best1exp",
-    "rand1bin",
-    "rand1exp",
-    "rand2bin",
-    "rand2exp",
-    "randtobest1bin",
-    "randtobest1exp",
-    "currenttobest1bin",
-    "currenttobest1exp",
-    "best2exp",
-    "best2bin",
-)
+from .base import DTYPE, Optimizer, penalise, register
 
 
 class _Abort(Exception):
@@ -59,29 +44,13 @@ class _Abort(Exception):
 @register
 class DifferentialEvolution(Optimizer):
     name = "de"
-    defaults = {
-        "popsize": 50,
-        "strategy": "best1bin",
-        "mutation": (0.5, 1),
-        "recombination": 0.7,
-        "tol": 0.01,
-        "atol": 0.0,
-    }
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         super().__init__(lower, upper, seed=seed, budget=budget, **options)
         from scipy.optimize import differential_evolution
         from scipy.stats import qmc
 
-        popsize = self.options["popsize"]
-        if isinstance(popsize, bool) or int(popsize) != popsize or popsize < 5:
-            raise ValueError(f"popsize (rows) must be an integer >= 5, got {popsize!r}")
-        if self.options["strategy"] not in _STRATEGIES:
-            raise ValueError(
-                f"strategy must be one of {', '.join(_STRATEGIES)}, "
-                f"got {self.options['strategy']!r}"
-            )
-        self.popsize = int(popsize)
+        self.popsize = int(self.options["popsize"])
         rng = np.random.default_rng(self.seed)
         lo = self.lower.cpu().numpy()
         hi = self.upper.cpu().numpy()
@@ -154,11 +123,8 @@ class DifferentialEvolution(Optimizer):
         return torch.clamp(X, self.lower, self.upper)
 
     def _tell(self, X: Tensor, J: Tensor, grad: Tensor | None) -> None:
-        values = J.cpu().numpy()
-        finite = np.isfinite(values)
-        if finite.any():
-            self._worst_finite = max(self._worst_finite, float(values[finite].max()))
-        self._replies.put(np.where(finite, values, finite_penalty(self._worst_finite)))
+        values, self._worst_finite = penalise(J, self._worst_finite)
+        self._replies.put(values.cpu().numpy())
         self._receive()
 
     @property

@@ -19,8 +19,6 @@ by the span.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import Tensor
 
@@ -30,17 +28,11 @@ from .base import Optimizer, register
 @register
 class Gradient(Optimizer):
     name = "grad"
-    defaults = {"starts": 8, "lr": 0.05}
     needs_gradient = True
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         super().__init__(lower, upper, seed=seed, budget=budget, **options)
-        starts, lr = self.options["starts"], self.options["lr"]
-        if isinstance(starts, bool) or int(starts) != starts or starts < 1:
-            raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
-        if not (isinstance(lr, (int, float)) and 0 < lr < math.inf):
-            raise ValueError(f"lr must be a positive number, got {lr!r}")
-        self.starts = int(starts)
+        self.starts, lr = int(self.options["starts"]), float(self.options["lr"])
         x = self.uniform(self.starts, torch.Generator().manual_seed(self.seed))
         self._x = x.requires_grad_(True)
         self._adam = torch.optim.Adam([self._x], lr=float(lr))

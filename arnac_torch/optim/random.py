@@ -15,14 +15,10 @@ from .base import Optimizer, register
 @register
 class RandomSearch(Optimizer):
     name = "random"
-    defaults = {"popsize": 50}
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         super().__init__(lower, upper, seed=seed, budget=budget, **options)
-        popsize = self.options["popsize"]
-        if isinstance(popsize, bool) or int(popsize) != popsize or popsize < 1:
-            raise ValueError(f"popsize must be an integer >= 1, got {popsize!r}")
-        self.popsize = int(popsize)
+        self.popsize = int(self.options["popsize"])
         self._generator = torch.Generator().manual_seed(self.seed)
 
     def _ask(self) -> Tensor:
