@@ -81,7 +81,6 @@ import signal
 import sys
 import time
 import traceback
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +90,7 @@ from . import __version__, train
 from . import sweep_report as report
 from ._files import atomic_write_text
 from .config import Config, ConfigError, DuplicateKeyError, load_config, read_yaml
+from .rundir import new_run_dir
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 SWEEP_KEYS = ("name", "base", "grid", "random", "cell")
@@ -521,16 +521,6 @@ OWN_FILES = (
 )
 
 
-def default_out(name: str) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = Path("runs") / f"{name}-{stamp}"
-    suffix = 1
-    while out.exists():
-        suffix += 1
-        out = Path("runs") / f"{name}-{stamp}-{suffix}"
-    return out
-
-
 def check_out(sweep: Sweep, out: Path, *, resume: bool, overwrite: bool) -> None:
     """Refuse a directory the sweep may not write into (raises SweepError; writes nothing)."""
     if resume and overwrite:
@@ -794,7 +784,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and not args.out:
             raise SweepError("--resume needs --out DIR (the sweep directory to finish)")
         sweep = load_sweep(args.config)
-        out = Path(args.out) if args.out else default_out(sweep.name)
+        out = Path(args.out) if args.out else new_run_dir(sweep.name)
         outcome = run_sweep(
             sweep,
             out,

@@ -15,7 +15,6 @@ import signal
 import sys
 import time
 from contextlib import nullcontext
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ from .controllers import Controller
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
 from .pretrain import pretrain
 from .reporting import TensorBoardLog, results_markdown, summary_table
+from .rundir import new_run_dir
 from .simulation import Rollout
 
 INCOMPLETE_MARKER = "INCOMPLETE"
@@ -309,12 +309,7 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
                 f"run directory {run_dir} already exists; pass --overwrite to reuse it"
             )
     else:
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        run_dir = Path("runs") / f"{config.name}-{stamp}"
-        suffix = 1
-        while run_dir.exists():
-            suffix += 1
-            run_dir = Path("runs") / f"{config.name}-{stamp}-{suffix}"
+        run_dir = new_run_dir(config.name)
     return config, run_dir
 
 
