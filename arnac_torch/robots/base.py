@@ -26,6 +26,15 @@ from torch import Tensor
 Mass = float | Tensor
 
 
+def net_torque(tau: Tensor, bias: Tensor, disturbance: Tensor | None = None) -> Tensor:
+    """τ − (C q̇ + G (+ F)) (− u): what M(q) q̈ equals in eq. 1 (u: the disturbance of eq. 30).
+
+    The one statement of the forward dynamics' right-hand side; every model passes its own bias
+    torque (closed form, or RNEA sharing the kinematics pass with CRBA)."""
+    rhs = tau - bias
+    return rhs if disturbance is None else rhs - disturbance
+
+
 class RobotModel(abc.ABC):
     """Rigid-body dynamics of an n-joint serial manipulator, batched, autograd-friendly.
 
@@ -147,9 +156,7 @@ class RobotModel(abc.ABC):
         friction: bool = True,
     ) -> Tensor:
         """q̈ solving M q̈ + C q̇ + G (+ F) + u = τ (Cholesky of M): ``[..., n]``."""
-        rhs = tau - self.bias_torque(q, qd, payload, friction)
-        if disturbance is not None:
-            rhs = rhs - disturbance
+        rhs = net_torque(tau, self.bias_torque(q, qd, payload, friction), disturbance)
         chol = torch.linalg.cholesky(self.mass_matrix(q, payload))
         return torch.cholesky_solve(rhs.unsqueeze(-1), chol).squeeze(-1)
 

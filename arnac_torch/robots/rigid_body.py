@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .base import Mass, RobotModel
+from .base import Mass, RobotModel, net_torque
 from .urdf import ChainData, RobotError, parse_chain
 
 
@@ -526,14 +526,13 @@ class RigidBodyRobot(RobotModel):
         friction: bool = True,
     ) -> Tensor:
         """q̈ = M⁻¹ (τ − C q̇ − G − F − u): RNEA bias + CRBA + SPD solve, one kinematics pass."""
-        if disturbance is not None:
-            tau = tau - disturbance
-        batch, (qf, qdf, tauf), payload = self._flat(q, qd, tau, payload=payload)
+        extra = () if disturbance is None else (disturbance,)
+        batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
-        rhs = tauf - self._rnea(s, inert, qdf, None, True)
+        bias = self._rnea(s, inert, qdf, None, True)
         if friction:
-            rhs = rhs - self._friction_flat(qdf)
-        qdd = _solve_spd(self._crba(s, inert), rhs)
+            bias = bias + self._friction_flat(qdf)
+        qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
         return qdd.reshape(*batch, self.dof)
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from .base import RobotModel
+from .base import RobotModel, net_torque
 
 Mass = float | Tensor
 
@@ -149,9 +149,7 @@ class TwoLinkArm(RobotModel):
     ) -> Tensor:
         """Solve eq. 1 for q̈: ``[..., 2]``. ``disturbance`` is u of eq. 30 (``[..., 2]``)."""
         m11, m12, m22 = self._mass_entries(q, self._m2(payload))
-        rhs = tau - self.bias_torque(q, qd, payload, friction)
-        if disturbance is not None:
-            rhs = rhs - disturbance
+        rhs = net_torque(tau, self.bias_torque(q, qd, payload, friction), disturbance)
         # Closed-form 2x2 inverse: an order of magnitude cheaper than a batched solve.
         det = m11 * m22 - m12 * m12
         r1, r2 = rhs[..., 0], rhs[..., 1]
