@@ -166,14 +166,17 @@ def compile_seconds() -> dict[str, float]:
     return out
 
 
-def check_numpy(n=3, T=0.5):
-    """Max |q_torch - q_numpy| after T over n molecules (fast and eager torch paths)."""
+def check_numpy(n=3, T=0.5, paths=("fast", "eager")):
+    """Max |q_torch - q_numpy| after T over n molecules, per torch path (``"fast"``: compiled,
+    ``"eager"``); the test suite runs the eager one on a short horizon."""
     net = _population(n, seed=1)
     with torch.no_grad():
-        fast = simulate(AdaptiveRBF(net), T=T, batch=n, compile=True)
-        eager = simulate(AdaptiveRBF(net), T=T, batch=n, compile=False)
+        rollouts = {
+            name: simulate(AdaptiveRBF(net), T=T, batch=n, compile=name == "fast")
+            for name in paths
+        }
     steps = round(T / DT)
-    devs = {"fast": 0.0, "eager": 0.0}
+    devs = dict.fromkeys(paths, 0.0)
     for i in range(n):
         q, _, _ = numpy_rollout(
             net.centres[i].detach().numpy(),
@@ -181,7 +184,7 @@ def check_numpy(n=3, T=0.5):
             net.weights[i].detach().numpy(),
             steps,
         )
-        for name, r in (("fast", fast), ("eager", eager)):
+        for name, r in rollouts.items():
             # the rollout's q at sample `steps` is the state after `steps` integrations
             devs[name] = max(devs[name], float(np.abs(r.q[i, steps].numpy() - q).max()))
     return devs
