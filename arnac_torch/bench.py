@@ -172,8 +172,7 @@ def check_numpy(n=3, T=0.5, paths=("fast", "eager")):
     net = _population(n, seed=1)
     with torch.no_grad():
         rollouts = {
-            name: simulate(AdaptiveRBF(net), T=T, batch=n, compile=name == "fast")
-            for name in paths
+            name: simulate(AdaptiveRBF(net), T=T, batch=n, compile=name == "fast") for name in paths
         }
     steps = round(T / DT)
     devs = dict.fromkeys(paths, 0.0)

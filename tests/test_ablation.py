@@ -40,7 +40,9 @@ def random_states(batch: int, n: int, seed: int):
 
 
 @pytest.mark.parametrize(
-    "config", [TINY, ROOT / "configs" / "panda.yaml"], ids=["two_link", "panda"]
+    "config",
+    [TINY, pytest.param(ROOT / "configs" / "panda.yaml", marks=pytest.mark.slow)],
+    ids=["two_link", "panda"],
 )
 def test_linear_is_pd_with_k_lambda_and_k(config):
     exp = experiment(config)
@@ -84,7 +86,9 @@ def test_robust_without_robust_gains_is_linear_exactly():
     torch.testing.assert_close(c.tau, k * delta + torch.sign(delta), rtol=1e-13, atol=1e-12)
 
 
-@pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
+@pytest.mark.parametrize(
+    "compile", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["eager", "compiled"]
+)
 def test_frozen_network_keeps_its_weights_through_a_rollout(compile):
     exp = experiment()
     networks = exp.random_networks([3, 4, 5])
@@ -160,6 +164,7 @@ def test_bad_ablation_configs(controllers, methods, message):
     assert str(info.value) == message
 
 
+@pytest.mark.slow
 def test_run_with_the_ablation_reports_it(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(

@@ -154,6 +154,7 @@ def finished(local_ray, tmp_path_factory):
 
 
 # -- (a) a sweep completes ---------------------------------------------------------------------
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_sweep_completes_with_every_output(finished):
     out, code, stdout, stderr = finished
     assert code == 0, stderr
@@ -183,6 +184,7 @@ def test_sweep_completes_with_every_output(finished):
     assert f"results in {out}" in stdout
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_cell_dirs_are_train_run_dirs(finished):
     """Each cell is what ``python -m arnac_torch.train --config base --set ...`` writes."""
     out = finished[0]
@@ -210,6 +212,7 @@ def two_cells(tmp_path: Path) -> tuple[Path, list[str]]:
     return spec, [sweep.cell_id({"seed": s, **FAST}) for s in (0, 1)]
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_killed_worker_is_retried(local_ray, tmp_path):
     spec, ids = two_cells(tmp_path)
     local_ray.unlink()  # arm: the next cell to start kills its worker once
@@ -222,6 +225,7 @@ def test_killed_worker_is_retried(local_ray, tmp_path):
     assert len(read_csv(out / "results.csv")) == expected_rows(out)
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_killed_worker_without_retries_fails_only_its_cell_then_resume(local_ray, tmp_path):
     spec, ids = two_cells(tmp_path)
     local_ray.unlink()
@@ -264,6 +268,7 @@ def test_a_cell_that_raises_is_marked_failed(tmp_path):
 
 
 # -- (c) the driver killed, then --resume ------------------------------------------------------
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_killed_driver_then_resume_keeps_finished_cells(local_ray, tmp_path):
     """The driver joins this module's Ray (``--address``, which this also tests) and is
     SIGKILLed once two cells are complete; Ray ends that driver's workers itself."""
@@ -490,6 +495,7 @@ def test_existing_dir_needs_resume_or_overwrite(tmp_path):
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_resume_refuses_another_sweep(finished, tmp_path):
     out = finished[0]
     before = (out / "cells.json").read_bytes()
@@ -503,6 +509,7 @@ def test_resume_refuses_another_sweep(finished, tmp_path):
     assert (out / "cells.json").read_bytes() == before
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_resume_of_a_complete_sweep_reruns_nothing(finished):
     out = finished[0]
     ids = complete_cells(out)
@@ -512,6 +519,7 @@ def test_resume_of_a_complete_sweep_reruns_nothing(finished):
     assert {i: snapshot(out / "cells" / i) for i in ids} == kept
 
 
+@pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
 def test_overwrite_starts_over(local_ray, tmp_path):
     spec = tiny_sweep(tmp_path, "name: one\ngrid:\n  seed: [3]\n" + FAST_GRID)
     out = tmp_path / "over"
