@@ -456,8 +456,12 @@ def import_ray(local: bool):
     except ImportError:
         raise RayMissing() from None
     if local:
+        # Private on purpose: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER is Ray's public switch (added for
+        # ray-project/ray#30770 by #31166), but Ray reads it once, into ray._private.ray_constants,
+        # when ray is first imported; a ray imported earlier in this process needs the constant
+        # itself. Suppressed if a Ray release moves it: the GCS check in init_ray still guards.
         with contextlib.suppress(ImportError, AttributeError):
-            from ray._private import ray_constants  # ray was imported before the variable
+            from ray._private import ray_constants
 
             ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
@@ -494,6 +498,9 @@ def init_ray(address: str | None = None, *, num_cpus: int | None = None):
             address="local",
             num_cpus=num_cpus or local_cpus(),
             include_dashboard=False,
+            # No public ray.init argument sets the node's own address (only the CLI's
+            # `ray start --node-ip-address`); Ray's maintainers give this one as the workaround
+            # (ray-project/ray#30770, #37314). Checked below: the GCS must be on 127.0.0.1.
             _node_ip_address="127.0.0.1",
             **common,
         )
