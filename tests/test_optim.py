@@ -372,3 +372,40 @@ def test_standard_study_rows_and_table():
     assert all(r["evaluations"] >= 150 and r["std"] >= 0 and r["seconds"] > 0 for r in rows)
     table = markdown(rows, 2, 150)
     assert table.count("\n| rosenbrock-10 |") == 2
+
+
+# --- a run's state pickles (nevergrad's dump/load habit) -----------------------------------------
+
+
+@pytest.mark.parametrize("method", ["acroa", "cmaes", "grad", "random"])
+def test_dump_load_continues_bit_identically(method, tmp_path):
+    f, lo, hi = ROSENBROCK10
+
+    def drive(opt, rounds):
+        for _ in range(rounds):
+            X = opt.ask()
+            if opt.needs_gradient:
+                X.requires_grad_(True)
+                J = f(X)
+                (G,) = torch.autograd.grad(J.sum(), X)
+                opt.tell(X.detach(), J.detach(), G)
+            else:
+                opt.tell(X, f(X))
+        return opt
+
+    cls = METHODS[method]
+    straight = drive(cls(lo, hi, seed=2, budget=10_000), 6)
+    first = drive(cls(lo, hi, seed=2, budget=10_000), 2)
+    first.dump(tmp_path / "run.pkl")
+    resumed = drive(cls.load(tmp_path / "run.pkl"), 4)
+    assert torch.equal(resumed.best[0], straight.best[0]) and resumed.best[1] == straight.best[1]
+    assert torch.equal(resumed.ask(), straight.ask())
+
+
+def test_de_state_does_not_pickle(tmp_path):
+    opt = METHODS["de"](*box(3, -1, 1), seed=0, budget=100)
+    try:
+        with pytest.raises(TypeError):  # its scipy solver runs on a worker thread
+            opt.dump(tmp_path / "de.pkl")
+    finally:
+        opt.close()

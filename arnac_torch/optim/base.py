@@ -242,7 +242,7 @@ class Optimizer(ABC):
     def dump(self, path) -> None:
         """Pickle this run's whole state to ``path`` (between a ``tell`` and the next ``ask``);
         :meth:`load` continues it bit-identically. Methods whose state holds a library object
-        that does not pickle raise ``TypeError`` here."""
+        that does not pickle raise ``TypeError`` here (DE: its scipy solver is on a thread)."""
         with open(path, "wb") as f:
             pickle.dump(self, f)
 
