@@ -99,9 +99,6 @@ CELL_KEYS = ("num_cpus", "retries")
 DEFAULT_NUM_CPUS = 1
 DEFAULT_RETRIES = 2
 RAY_MISSING = 'the sweep needs Ray: pip install "arnac-torch[ray]"'
-#: Test hook: a cell's task exits its worker process (``os._exit(1)``) right after writing its
-#: config.yaml if this file does not exist yet, creating it (with the cell directory) first.
-KILL_ONCE_ENV = "ARNAC_SWEEP_TEST_KILL_ONCE"
 REPORT_EVERY_S = 5.0
 ID_LENGTH = 10
 
@@ -372,19 +369,6 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-def _kill_hook(run_dir: Path) -> None:
-    path = os.environ.get(KILL_ONCE_ENV)
-    if not path:
-        return
-    try:
-        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return
-    os.write(fd, f"{run_dir}\n".encode())
-    os.close(fd)
-    os._exit(1)
-
-
 def run_cell(
     cell_dir: str | Path, base: str | Path, overrides: list[str], *, num_threads: int | None = None
 ) -> dict[str, Any]:
@@ -417,7 +401,6 @@ def run_cell(
         config = load_config(base, overrides)
         config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
         atomic_write_text(run_dir / "config.yaml", config_text)
-        _kill_hook(run_dir)
         metrics = train.run(config, run_dir, quiet=True)
     except KeyboardInterrupt:
         if mine():

@@ -6,10 +6,9 @@ the missing-Ray test run the CLI in a subprocess (a new session), and they kill 
 started by pid. The cells are tests/configs/tiny.yaml (T = 0.2 s) with figures and TensorBoard
 off: a second or two each.
 
-The worker-death tests use the test hook ``ARNAC_SWEEP_TEST_KILL_ONCE=<path>``: a cell's task
-exits its worker process (``os._exit(1)``) if the file does not exist yet, creating it first.
-The module's Ray starts with the variable pointing at an existing file (disarmed); a test arms
-it by deleting the file.
+The worker-death tests swap the sweep's Ray task for one that kills its worker process
+(``os._exit(1)``) once, right after the cell has written its config.yaml (fixture
+``kill_once``); the production code has no hook for it.
 """
 
 from __future__ import annotations
@@ -61,7 +60,6 @@ def run_main(argv: list) -> tuple[int, str, str]:
 
 def subprocess_env() -> dict[str, str]:
     env = dict(os.environ)
-    env.pop(sweep.KILL_ONCE_ENV, None)
     env.pop("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", None)  # the sweep must bind to 127.0.0.1 itself
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     return env
@@ -126,23 +124,53 @@ def tiny_sweep(tmp_path: Path, body: str, name: str = "s.yaml") -> Path:
 
 
 @pytest.fixture(scope="module")
-def local_ray(tmp_path_factory):
-    """One local Ray for the module; the kill hook points at an existing (disarmed) file."""
-    hook = tmp_path_factory.mktemp("hook") / "killed"
-    hook.write_text("disarmed\n")
-    previous = os.environ.get(sweep.KILL_ONCE_ENV)
-    os.environ[sweep.KILL_ONCE_ENV] = str(hook)  # before ray.init: the workers inherit it
+def local_ray():
+    """One local Ray for the module, bound to 127.0.0.1."""
     ray_module, started = sweep.init_ray(None, num_cpus=2)
     assert started
     assert ray_module.get_runtime_context().gcs_address.startswith("127.0.0.1:")
     try:
-        yield hook
+        yield ray_module
     finally:
         ray_module.shutdown()
-        if previous is None:
-            os.environ.pop(sweep.KILL_ONCE_ENV, None)
-        else:
-            os.environ[sweep.KILL_ONCE_ENV] = previous
+
+
+def _killing_task(real_task, record: str):
+    """The sweep's Ray task, but the first cell to reach ``train.run`` exits its worker process
+    (a crash, as an OOM kill would) after writing ``record`` (its cell directory). A nested
+    function, so Ray's cloudpickle ships it by value: it runs in the worker."""
+
+    def task(cell_dir, base, overrides, num_threads):
+        import os
+
+        from arnac_torch import train
+
+        real_run = train.run
+
+        def run(config, run_dir, **kwargs):
+            try:  # O_EXCL: only the first attempt of all cells dies, a retry runs through
+                fd = os.open(record, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                return real_run(config, run_dir, **kwargs)
+            os.write(fd, f"{run_dir}\n".encode())
+            os.close(fd)
+            os._exit(1)
+
+        train.run = run  # in this worker only, for this task
+        try:
+            return real_task(cell_dir, base, overrides, num_threads)
+        finally:
+            train.run = real_run
+
+    return task
+
+
+@pytest.fixture
+def kill_once(local_ray, tmp_path, monkeypatch):
+    """Arms one worker death; the file it returns names the killed cell's directory after."""
+    record = tmp_path / "killed"
+    monkeypatch.setattr(sweep, "_cell_task", _killing_task(sweep._cell_task, str(record)))
+    return record
 
 
 @pytest.fixture(scope="module")
@@ -213,26 +241,24 @@ def two_cells(tmp_path: Path) -> tuple[Path, list[str]]:
 
 
 @pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
-def test_killed_worker_is_retried(local_ray, tmp_path):
+def test_killed_worker_is_retried(kill_once, tmp_path):
     spec, ids = two_cells(tmp_path)
-    local_ray.unlink()  # arm: the next cell to start kills its worker once
     out = tmp_path / "retried"
     code, _, stderr = run_main(["--config", spec, "--out", out, "--quiet"])
     assert code == 0, stderr
-    killed = Path(local_ray.read_text().strip())  # the hook wrote the cell it killed
+    killed = Path(kill_once.read_text().strip())  # the cell whose worker died
     assert killed.parent == out.resolve() / "cells" and killed.name in ids
     assert complete_cells(out) == sorted(ids)
     assert len(read_csv(out / "results.csv")) == expected_rows(out)
 
 
 @pytest.mark.slow  # a local Ray (started once per module) and whole sweeps
-def test_killed_worker_without_retries_fails_only_its_cell_then_resume(local_ray, tmp_path):
+def test_killed_worker_without_retries_fails_only_its_cell_then_resume(kill_once, tmp_path):
     spec, ids = two_cells(tmp_path)
-    local_ray.unlink()
     out = tmp_path / "failed"
     code, stdout, _ = run_main(["--config", spec, "--out", out, "--quiet", "--retries", "0"])
     assert code == 1
-    killed = Path(local_ray.read_text().strip()).name
+    killed = Path(kill_once.read_text().strip()).name
     (other,) = [i for i in ids if i != killed]
     assert complete_cells(out) == [other]  # the other cell went on
     assert "2 cells, 1 complete, 1 failed" in stdout
