@@ -7,7 +7,11 @@ Only one of the two threads runs at any time, so a run is exactly as determinist
 and the objective itself always runs on the calling (main) thread. This makes DE a proper
 ask/tell core, so :func:`~arnac_torch.optim.minimize_many` runs several seeds in lockstep
 (one objective call per generation for all of them) like every other method. Only the public
-scipy API is used. :meth:`close` (called by the loop) ends the worker.
+scipy API is used. :meth:`close` (called by the loop) ends the worker. Why not simpler (issue
+19, measured at D = 130, 8 000 rows): one direct ``differential_evolution`` call gives the same
+result bit for bit and saves under ~3 ms per generation, but then scipy owns the loop, so seeds
+could not share objective calls nor the common budget and callback; an own DE would be a second
+copy of scipy's algorithm. The thread is the price of keeping scipy's.
 
 Rule: ``vectorized=True``, ``updating="deferred"`` (the whole trial population is one batched
 call), ``polish=False``, ``rng=numpy.random.default_rng(seed)``; scipy's defaults for
