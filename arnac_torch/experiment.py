@@ -18,7 +18,7 @@ import torch
 from . import optim
 from .config import Config, ConfigError, check_choice, check_dof, load_config
 from .controllers import Controller, LinearPart, registry
-from .optim.base import get_method, resolve_options
+from .optim.options import check_options
 from .pretrain import PretrainProblem
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
@@ -206,10 +206,8 @@ def check_names(config: Config) -> None:
         for name in entries:
             check_choice(f"pretrain.{group}", name, valid)
     for name, options in p.options.items():
-        try:  # names and values: build the optimiser once on a small box, then drop it
-            cls = get_method(name)
-            resolve_options(cls, options)
-            cls([0.0, 0.0], [1.0, 1.0], seed=0, budget=1, **options).close()
+        try:  # names and values, from the options each optimiser declares (nothing is built)
+            check_options(name, options)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"config key 'pretrain.options.{name}': {exc}") from None
     # A method's own controller is deployed by pretraining; its _frozen twin may be listed.

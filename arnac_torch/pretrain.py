@@ -24,6 +24,7 @@ from . import optim, paper
 from .controllers import AdaptiveRBF
 from .paper import Gains
 from .rbfnn import RBFNN
+from .sampling import in_box
 from .scenario import Scenario
 from .simulation import RolloutSpec, simulate
 
@@ -84,9 +85,7 @@ class PretrainProblem:
 
     def sample(self, count: int, generator: torch.Generator) -> Tensor:
         """``count`` molecules ``[count, D]`` uniform in the box (drawn on the CPU generator)."""
-        lower, upper = self.bounds()
-        u = torch.rand(count, lower.numel(), generator=generator, dtype=lower.dtype)
-        return lower + u.to(lower.device) * (upper - lower)
+        return in_box(count, *self.bounds(), generator)
 
     def network(self, molecules: Tensor) -> RBFNN:
         """Molecules ``[D]`` or ``[B, D]`` as an RBFNN (a population for ``[B, D]``)."""

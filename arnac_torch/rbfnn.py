@@ -16,6 +16,7 @@ from torch import Tensor, nn
 from ._files import atomic_write_with
 from ._version import __version__
 from .paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
+from .sampling import in_box
 
 CHECKPOINT_FORMAT = "arnac_torch.rbfnn"
 CHECKPOINT_VERSION = 1
@@ -164,9 +165,7 @@ class RBFNN(nn.Module):
     ) -> RBFNN:
         """Uniform draw in the paper's ranges (the `nnbc` initialisation, eq. 36 text)."""
         lower, upper = cls.bounds(inputs, hidden, outputs, dtype=dtype)
-        lead = () if population is None else (population,)
-        u = torch.rand(*lead, lower.numel(), generator=generator, dtype=dtype)
-        vector = (lower + u * (upper - lower)).to(device)
+        vector = in_box(population, lower, upper, generator).to(device)
         return cls.from_vector(vector, inputs, hidden, outputs, **kwargs)
 
     def to_vector(self) -> Tensor:
