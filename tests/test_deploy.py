@@ -253,9 +253,12 @@ def eager_step(controller, dt):
     return step
 
 
+#: One package per kind of graph (PD's is robust's without the sgn term and the filtered error;
+#: pd_matched, arnac and grad differ from these only in their constants): CTC with its model
+#: inside (the closed form and a URDF's RNEA), a memory-less law, the adaptive law (float64 and
+#: float32) and a frozen network.
 EXPORTS = [
     ("two_link", "ctc", torch.float64),
-    ("two_link", "pd", torch.float64),
     ("two_link", "robust", torch.float64),
     ("two_link", "nnbc", torch.float64),
     ("two_link", "arnac_frozen", torch.float64),
@@ -266,19 +269,28 @@ EXPORTS = [
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """Each exported once: ``{(robot, name, dtype): (experiment, package path, checkpoint)}``."""
-    from arnac_torch import export_controller
+    """Each exported once, by the export command, two at a time (a compile is one core's work):
+    ``{(robot, name, dtype): (experiment, package path, checkpoint)}``."""
+    import sys
 
     folder = tmp_path_factory.mktemp("export")
-    made = {}
+    made, commands = {}, []
     for robot, name, dtype in EXPORTS:
         exp = experiment(TINY if robot == "two_link" else PANDA)
-        controller = deployed(exp, name)
         checkpoint = folder / f"{robot}_{name}.pt"
-        save_controller(checkpoint, controller, name=name, dt=exp.spec.dt, robot=exp.robot)
+        save_controller(checkpoint, deployed(exp, name), name=name, dt=exp.spec.dt, robot=exp.robot)
         package = folder / f"{robot}_{name}_{str(dtype)[6:]}.pt2"
-        export_controller(checkpoint, package, dtype=dtype)
         made[robot, name, dtype] = exp, package, checkpoint
+        commands.append(
+            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package),
+             "--dtype", str(dtype)[6:]]
+        )  # fmt: skip
+    running: list[subprocess.Popen] = []
+    for command in commands:
+        if len(running) == 2:
+            assert running.pop(0).wait() == 0
+        running.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
+    assert all(process.wait() == 0 for process in running)
     return made
 
 
@@ -290,7 +302,7 @@ def test_package_step_equals_the_eager_law_in_a_closed_loop(exported, robot, nam
     from arnac_torch.export import read_metadata
 
     exp, package, checkpoint = exported[robot, name, dtype]
-    T = 10.0 if robot == "two_link" else 1.0
+    T = 10.0 if robot == "two_link" else 0.2  # the Panda's eager plant is slow
     controller = load_controller(checkpoint, dtype=dtype)
     init = load_package(str(package), "init")
     q0 = torch.tensor([exp.spec.q0], dtype=dtype)

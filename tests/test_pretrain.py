@@ -101,7 +101,9 @@ def test_objective_is_mean_half_squared_error(problem):
     # the design model: friction on, no payload, no disturbance (the deployed plant differs)
     events = Scenario(payload_time=0.0, disturbance_time=0.0)
     with torch.no_grad():
-        full = simulate(AdaptiveRBF.from_gains(problem.gains, net), problem.rollout, batch=2, scenario=events)
+        full = simulate(
+            AdaptiveRBF.from_gains(problem.gains, net), problem.rollout, batch=2, scenario=events
+        )
     assert not torch.equal(full.objective, run.objective)
 
 
