@@ -36,7 +36,7 @@ from ._files import atomic_write_with
 from ._version import __version__
 from .config import ConfigError, from_dict
 from .controllers import AdaptiveRBF, ComputedTorque, Controller, registry
-from .experiment import Experiment
+from .experiment import Experiment, build_robot
 from .rbfnn import CHECKPOINT_FORMAT as LEGACY_FORMAT
 from .rbfnn import CHECKPOINT_VERSION as LEGACY_VERSION
 from .rbfnn import RBFNN
@@ -256,9 +256,17 @@ def _upgrade(path, payload: dict[str, Any]) -> dict[str, Any]:
         },
         "dt": config.sim.dt,
         "dtype": config.dtype,
-        "robot": None,
+        "robot": _robot_of(config),
         "network": {k: payload[k] for k in ("shapes", "width_floor", "state_dict")},
     }
+
+
+def _robot_of(config) -> dict[str, Any] | None:
+    """The robot record of a version-1 file, from its config (None if the URDF is gone)."""
+    try:
+        return robot_info(build_robot(config))
+    except (ConfigError, RobotError):
+        return None
 
 
 def _law(path, law: str, plugins: list[str]) -> type[Controller]:

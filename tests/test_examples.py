@@ -19,7 +19,7 @@ EXAMPLE = ROOT / "examples" / "closed_loop.py"
 def _readme_block() -> str:
     text = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    return next(b for b in blocks if "load_rbf(sys.argv[1])" in b)
+    return next(b for b in blocks if "load_controller(path)" in b)
 
 
 def test_readme_shows_the_example_file():
@@ -28,20 +28,51 @@ def test_readme_shows_the_example_file():
     assert _readme_block().strip() == body.strip()
 
 
-@pytest.mark.slow
-def test_the_example_runs_on_a_checkpoint(tmp_path):
-    path = tmp_path / "rbf_arnac.pt"
-    RBFNN.random(generator=torch.Generator().manual_seed(0)).save(path)
+def _run_example(path: Path, cwd: Path) -> list[float]:
     out = subprocess.run(
         [sys.executable, str(EXAMPLE), str(path)],
         capture_output=True,
         text=True,
         timeout=600,
-        cwd=tmp_path,
+        cwd=cwd,
     )
     assert out.returncode == 0, out.stderr
     line = next(x for x in out.stdout.splitlines() if x.startswith("RMSE per joint"))
-    rmse = [float(v) for v in re.findall(r"[0-9.]+(?:e-?[0-9]+)?", line.split(":", 1)[1])]
+    return [float(v) for v in re.findall(r"[0-9.]+(?:e-?[0-9]+)?", line.split(":", 1)[1])]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("config", "name", "dof"),
+    [("tests/configs/tiny.yaml", "arnac", 2), ("configs/panda.yaml", "ctc", 7)],
+    ids=["two_link-arnac", "panda-ctc"],
+)
+def test_the_example_runs_unchanged_on_any_robots_checkpoint(tmp_path, config, name, dof):
+    """The same file on a two-link network checkpoint and on a Panda's CTC: the checkpoint
+    carries the robot, the gains and the run's closed loop."""
+    from arnac_torch import save_controller
+    from arnac_torch.experiment import Experiment, load
+
+    exp = Experiment(load(ROOT / config, ["sim.T=0.05", "pretrain.horizon=0.05"]))
+    network = exp.problem.network(exp.problem.sample(1, torch.Generator().manual_seed(0))[0])
+    controller = exp.controller(name, network if name == "arnac" else None)
+    path = tmp_path / f"{name}.pt"
+    metadata = {"config": exp.config.to_dict()}
+    save_controller(path, controller, name=name, dt=1e-3, robot=exp.robot, metadata=metadata)
+    rmse = _run_example(path, tmp_path)
+    assert len(rmse) == dof and all(0 < v < 1 for v in rmse)
+
+
+@pytest.mark.slow
+def test_the_example_runs_on_a_version_1_checkpoint(tmp_path):
+    from arnac_torch.config import Config
+
+    path = tmp_path / "rbf_arnac.pt"
+    net = RBFNN.random(generator=torch.Generator().manual_seed(0))
+    config = Config()
+    config.sim.T, config.pretrain.horizon = 0.2, 0.2
+    net.save(path, {"method": "acroa", "config": config.to_dict()})
+    rmse = _run_example(path, tmp_path)
     assert len(rmse) == 2 and all(0 < v < 1 for v in rmse)
 
 

@@ -39,7 +39,10 @@ REDUCED = [
     "output.figures=false",
     "output.tensorboard=false",
 ]
-REDUCED_VALUES: dict[str, list[float]] = {}  # filled below
+REDUCED_VALUES = {
+    "arnac": [0.027833685022313596, 0.04075132807916212],
+    "grad": [0.03253678025728956, 0.04731172986225781],
+}
 
 
 @pytest.mark.slow
