@@ -34,7 +34,17 @@ class SineSum:
     def dof(self) -> int:
         return len(self.amplitude[0])
 
-    def __call__(self, t: Tensor) -> Tensor:
+    def __call__(self, t: Tensor | float) -> Tensor:
+        """(q_d, q̇_d, q̈_d) at times ``t [...]`` (a tensor, or a number: float64):
+        ``[..., 3, n]``.
+
+        >>> paper_trajectory()(0.0)  # q_d1 = 0.3 cos t + 0.7 sin 2t, q_d2 = 0.3 sin t + 0.7 cos 2t
+        tensor([[ 0.3000,  0.7000],
+                [ 1.4000,  0.3000],
+                [-0.3000, -2.8000]], dtype=torch.float64)
+        """
+        if not isinstance(t, Tensor):
+            t = torch.as_tensor(t, dtype=torch.float64)
         a, w, phi = (t.new_tensor(v) for v in (self.amplitude, self.frequency, self.phase))
         angle = w * t[..., None, None] + phi  # [..., K, n]
         s, c = torch.sin(angle), torch.cos(angle)

@@ -59,6 +59,18 @@ def check_gain_length(name: str, tensor: Tensor, dof: int) -> None:
         )
 
 
+def _checked(name: str, value, dtype: torch.dtype) -> Tensor:
+    """An input of :meth:`Controller.forward` as a tensor of the controller's dtype."""
+    if not isinstance(value, Tensor):
+        return torch.as_tensor(value, dtype=dtype)
+    if value.dtype != dtype:
+        raise TypeError(
+            f"{name} is {value.dtype} but the controller is {dtype}: move the controller "
+            f"with .to({value.dtype}) or cast the inputs"
+        )
+    return value
+
+
 def tracking_errors(q: Tensor, qd: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
     """ε = q_d − q (eq. 9) and ε̇: two ``[B, n]``."""
     return reference.select(-2, 0) - q, reference.select(-2, 1) - qd
@@ -100,12 +112,61 @@ class Controller(nn.Module):
         """
         raise NotImplementedError
 
-    def forward(self, *args, **kwargs):
-        raise TypeError(
-            f"{type(self).__name__} is a control law, not a layer: call "
-            "step(state, q, qd, reference, dt) with state = init_state(batch, dtype, device), "
-            "or run a closed loop with arnac_torch.simulate(controller, spec)"
+    def _placement(self) -> tuple[torch.dtype, torch.device]:
+        """The dtype and device of the gains (float64 on the CPU for a law without any)."""
+        buffer = next(iter(self.buffers()), None)
+        if buffer is None:
+            return torch.float64, torch.device("cpu")
+        return buffer.dtype, buffer.device
+
+    def reset(self, batch: int = 1) -> State:
+        """:meth:`init_state` in the controller's own dtype and device."""
+        return self.init_state(batch, *self._placement())
+
+    def forward(self, state, q, qd, reference, dt):
+        """:meth:`step` with its inputs checked: ``controller(state, q, qd, reference, dt)``.
+
+        NumPy arrays and lists become tensors of the controller's dtype; tensors must already
+        have it (outputs follow it); shapes must be ``q, qd [B, n]`` and ``reference [B or 1,
+        3, n]``. The closed loop calls :meth:`step` itself (no checks in the hot loop).
+
+        >>> import torch
+        >>> from arnac_torch import PD
+        >>> pd = PD(kp=100.0, kd=10.0)
+        >>> reference = torch.tensor([[[0.1, 0.2], [0.0, 0.0], [0.0, 0.0]]], dtype=torch.float64)
+        >>> tau, state, _ = pd(pd.reset(1), [[0.0, 0.0]], [[0.0, 0.0]], reference, 1e-3)
+        >>> tau
+        tensor([[10., 20.]], dtype=torch.float64)
+        """
+        dtype, _ = self._placement()
+        q, qd, reference = (
+            _checked(name, value, dtype)
+            for name, value in (("q", q), ("qd", qd), ("reference", reference))
         )
+        if q.dim() != 2 or qd.shape != q.shape:
+            raise ValueError(
+                f"q and qd must be [B, n] of the same shape, got {tuple(q.shape)} and "
+                f"{tuple(qd.shape)}"
+            )
+        n = q.shape[-1]
+        dof = getattr(self, "dof", None)
+        if dof is not None and n != dof:
+            raise ValueError(f"q has {n} joints but the controller has {dof}")
+        self.check_dof(n)
+        if (
+            reference.dim() != 3
+            or reference.shape[-2:] != (3, n)
+            or reference.shape[0]
+            not in (
+                1,
+                q.shape[0],
+            )
+        ):
+            raise ValueError(
+                f"reference must be [B or 1, 3, n] = [{q.shape[0]} or 1, 3, {n}] (q_d, q̇_d, q̈_d "
+                f"stacked on dim -2), got {tuple(reference.shape)}"
+            )
+        return self.step(state, q, qd, reference, float(dt))
 
     def settings(self) -> dict[str, Any]:
         """The constructor arguments (plain JSON data) that rebuild this law, networks and

@@ -409,6 +409,14 @@ def minimize(
     TypeError. ``callback(status)`` is called after every population with ``{"method", "seed",
     "population", "evaluations", "best_objective", "median_objective", "seconds", "best_x"}``
     (median over the rows of that population); returning a truthy value stops the run.
+
+    >>> import torch
+    >>> from arnac_torch import optim
+    >>> sphere = lambda x: (x - 0.3).square().sum(-1)  # batched: [B, D] -> [B]
+    >>> result = optim.minimize(sphere, [-1.0] * 3, [1.0] * 3, method="acroa", evaluations=2000,
+    ...                         seed=0)
+    >>> bool((result.x - 0.3).abs().max() < 0.1), result.fun < 1e-2, result.stop_reason
+    (True, True, 'budget')
     """
     (result,) = minimize_many(
         objective,

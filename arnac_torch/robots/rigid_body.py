@@ -584,6 +584,14 @@ def load_robot(
     lumped into the body they hang from. ``gravity`` is in the root link's frame.
     ``payload_link`` (default ``end_link``) is where a ``payload`` point mass attaches.
     Raises :class:`RobotError` (a ``ValueError``) with one readable line on any problem.
+
+    >>> import torch
+    >>> arm = load_robot("two_link")  # the paper's arm, as a URDF
+    >>> arm.dof, arm.joint_names, arm.end_link
+    (2, ('joint1', 'joint2'), 'tip')
+    >>> arm.mass_matrix(torch.zeros(2, dtype=torch.float64))  # M(q) of Table 1 at q = 0
+    tensor([[4.5200, 1.8000],
+            [1.8000, 1.0000]], dtype=torch.float64)
     """
     chain = parse_chain(source, end_link, payload_link)
     return RigidBodyRobot(chain, gravity=gravity, dtype=dtype, device=device)
