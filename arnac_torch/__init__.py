@@ -3,11 +3,23 @@
 The public surface is listed in ``__all__``; everything else is internal.
 """
 
-__version__ = "0.2.0"
-
-from .controllers import CONTROLLERS, PD, AdaptiveRBF, ComputedTorque, Controller, make_controller
-from .rbfnn import RBFNN, CheckpointError, load_rbf
-from .robots import RobotModel, TwoLinkArm, load_robot
+from . import optim
+from ._version import __version__
+from .checkpoint import (
+    CheckpointError,
+    checkpoint_info,
+    load_controller,
+    load_rbf,
+    rollout_spec,
+    save_controller,
+)
+from .config import ConfigError
+from .controllers import PD, AdaptiveRBF, ComputedTorque, Controller, make_controller, registry
+from .controllers.registry import register as register_controller
+from .paper import GAINS, Gains
+from .pretrain import PretrainProblem, pretrain
+from .rbfnn import RBFNN
+from .robots import RigidBodyRobot, RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
 from .simulation import Rollout, RolloutSpec, rmse, simulate
 from .trajectory import SineSum, auto_trajectory, paper_trajectory
@@ -16,6 +28,8 @@ __all__ = [
     "__version__",
     "load_robot",
     "RobotModel",
+    "RigidBodyRobot",
+    "RobotError",
     "TwoLinkArm",
     "Scenario",
     "SineSum",
@@ -24,14 +38,36 @@ __all__ = [
     "RBFNN",
     "load_rbf",
     "CheckpointError",
+    "ConfigError",
     "Controller",
     "ComputedTorque",
     "PD",
     "AdaptiveRBF",
-    "CONTROLLERS",
+    "Gains",
+    "GAINS",
+    "registry",
+    "register_controller",
     "make_controller",
+    "save_controller",
+    "load_controller",
+    "rollout_spec",
+    "checkpoint_info",
+    "export_controller",
+    "PretrainProblem",
+    "pretrain",
+    "optim",
     "RolloutSpec",
     "Rollout",
     "simulate",
     "rmse",
 ]
+
+
+def __getattr__(name: str):
+    # The exporter pulls in torch._inductor: imported on first use, not with the package (and
+    # not before ``python -m arnac_torch.export`` runs it as __main__).
+    if name == "export_controller":
+        from .export import export_controller
+
+        return export_controller
+    raise AttributeError(f"module 'arnac_torch' has no attribute {name!r}")

@@ -81,16 +81,18 @@ import signal
 import sys
 import time
 import traceback
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from . import __version__, train
 from . import sweep_report as report
+from . import train
 from ._files import atomic_write_text
-from .config import Config, ConfigError, DuplicateKeyError, load_config, read_yaml
+from ._version import __version__
+from .config import Config, ConfigError, DuplicateKeyError, read_yaml
+from .experiment import load as load_config
+from .rundir import new_run_dir
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 SWEEP_KEYS = ("name", "base", "grid", "random", "cell")
@@ -99,9 +101,6 @@ CELL_KEYS = ("num_cpus", "retries")
 DEFAULT_NUM_CPUS = 1
 DEFAULT_RETRIES = 2
 RAY_MISSING = 'the sweep needs Ray: pip install "arnac-torch[ray]"'
-#: Test hook: a cell's task exits its worker process (``os._exit(1)``) right after writing its
-#: config.yaml if this file does not exist yet, creating it (with the cell directory) first.
-KILL_ONCE_ENV = "ARNAC_SWEEP_TEST_KILL_ONCE"
 REPORT_EVERY_S = 5.0
 ID_LENGTH = 10
 
@@ -372,19 +371,6 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-def _kill_hook(run_dir: Path) -> None:
-    path = os.environ.get(KILL_ONCE_ENV)
-    if not path:
-        return
-    try:
-        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return
-    os.write(fd, f"{run_dir}\n".encode())
-    os.close(fd)
-    os._exit(1)
-
-
 def run_cell(
     cell_dir: str | Path, base: str | Path, overrides: list[str], *, num_threads: int | None = None
 ) -> dict[str, Any]:
@@ -417,7 +403,6 @@ def run_cell(
         config = load_config(base, overrides)
         config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
         atomic_write_text(run_dir / "config.yaml", config_text)
-        _kill_hook(run_dir)
         metrics = train.run(config, run_dir, quiet=True)
     except KeyboardInterrupt:
         if mine():
@@ -456,8 +441,12 @@ def import_ray(local: bool):
     except ImportError:
         raise RayMissing() from None
     if local:
+        # Private on purpose: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER is Ray's public switch (added for
+        # ray-project/ray#30770 by #31166), but Ray reads it once, into ray._private.ray_constants,
+        # when ray is first imported; a ray imported earlier in this process needs the constant
+        # itself. Suppressed if a Ray release moves it: the GCS check in init_ray still guards.
         with contextlib.suppress(ImportError, AttributeError):
-            from ray._private import ray_constants  # ray was imported before the variable
+            from ray._private import ray_constants
 
             ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
@@ -494,6 +483,9 @@ def init_ray(address: str | None = None, *, num_cpus: int | None = None):
             address="local",
             num_cpus=num_cpus or local_cpus(),
             include_dashboard=False,
+            # No public ray.init argument sets the node's own address (only the CLI's
+            # `ray start --node-ip-address`); Ray's maintainers give this one as the workaround
+            # (ray-project/ray#30770, #37314). Checked below: the GCS must be on 127.0.0.1.
             _node_ip_address="127.0.0.1",
             **common,
         )
@@ -519,16 +511,6 @@ OWN_FILES = (
     report.SUMMARY_MD,
     report.SUMMARY_PNG,
 )
-
-
-def default_out(name: str) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = Path("runs") / f"{name}-{stamp}"
-    suffix = 1
-    while out.exists():
-        suffix += 1
-        out = Path("runs") / f"{name}-{stamp}-{suffix}"
-    return out
 
 
 def check_out(sweep: Sweep, out: Path, *, resume: bool, overwrite: bool) -> None:
@@ -794,7 +776,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and not args.out:
             raise SweepError("--resume needs --out DIR (the sweep directory to finish)")
         sweep = load_sweep(args.config)
-        out = Path(args.out) if args.out else default_out(sweep.name)
+        out = Path(args.out) if args.out else new_run_dir(sweep.name)
         outcome = run_sweep(
             sweep,
             out,

@@ -25,11 +25,11 @@ from arnac_torch.config import (
     apply_override,
     check_dof,
     from_dict,
-    load_config,
     per_joint_keys,
     validate,
 )
 from arnac_torch.experiment import build_robot, build_trajectory, initial_position
+from arnac_torch.experiment import load as load_config  # the schema plus the checks of a run
 from arnac_torch.robots import RigidBodyRobot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -462,6 +462,15 @@ def test_build_robot_rigid_body_two_link_equals_the_closed_form():
     q = torch.rand(6, 2, dtype=D64, generator=torch.Generator().manual_seed(0)) * 4 - 2
     torch.testing.assert_close(urdf.mass_matrix(q), closed.mass_matrix(q), rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(urdf.gravity(q), closed.gravity(q), rtol=1e-12, atol=1e-12)
+
+
+def test_the_trajectory_follows_the_config_not_the_dynamics_class():
+    """two_link keeps the paper's trajectory whether its plant is the closed form or RNEA."""
+    t = torch.linspace(0, 2, 5, dtype=D64)
+    closed, urdf = load_config(TINY), load_config(TINY, ["robot.dynamics=rigid_body"])
+    a = build_trajectory(closed, build_robot(closed))(t)
+    b = build_trajectory(urdf, build_robot(urdf))(t)
+    assert torch.equal(a, b) and torch.equal(a, paper_trajectory()(t))
 
 
 @pytest.mark.parametrize(

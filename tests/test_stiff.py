@@ -16,8 +16,9 @@ import torch
 import yaml
 
 from arnac_torch import PD, RolloutSpec, Scenario, TwoLinkArm, simulate, train
-from arnac_torch.config import ConfigError, from_dict, load_config
+from arnac_torch.config import ConfigError, from_dict
 from arnac_torch.experiment import Experiment
+from arnac_torch.experiment import load as load_config
 from arnac_torch.robots import load_robot
 from arnac_torch.robots.stiffness import closed_loop_rate, configurations, damping_rate
 from arnac_torch.simulation import (

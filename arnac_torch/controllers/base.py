@@ -17,12 +17,22 @@ compiled like the built-in ones; one that cannot be traced runs eagerly, with on
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 State = tuple[Tensor, ...]
 Gain = float | Sequence[float]
+
+
+class LinearPart(NamedTuple):
+    """The stiffness and damping of a law's linear feedback, per joint (what explains most of a
+    PD comparison), and the form they were read from (e.g. ``"K_p, K_d"``)."""
+
+    stiffness: list[float]
+    damping: list[float]
+    form: str
 
 
 def gain(name: str, value: Gain, *, positive: bool = True) -> Tensor:
@@ -49,24 +59,124 @@ def check_gain_length(name: str, tensor: Tensor, dof: int) -> None:
         )
 
 
+def _checked(name: str, value, dtype: torch.dtype) -> Tensor:
+    """An input of :meth:`Controller.forward` as a tensor of the controller's dtype."""
+    if not isinstance(value, Tensor):
+        return torch.as_tensor(value, dtype=dtype)
+    if value.dtype != dtype:
+        raise TypeError(
+            f"{name} is {value.dtype} but the controller is {dtype}: move the controller "
+            f"with .to({value.dtype}) or cast the inputs"
+        )
+    return value
+
+
 def tracking_errors(q: Tensor, qd: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
     """ε = q_d − q (eq. 9) and ε̇: two ``[B, n]``."""
     return reference.select(-2, 0) - q, reference.select(-2, 1) - qd
 
 
 class Controller(nn.Module):
-    """Base class: memory-less by default."""
+    """A joint-torque control law for the closed loop of :func:`arnac_torch.simulate`.
+
+    Subclasses implement :meth:`step` (and :meth:`init_state` if the law has memory),
+    :meth:`settings` (the constructor arguments a checkpoint stores to rebuild it) and
+    :meth:`linear_part`. Gains are float64 buffers: ``.to(dtype/device)`` moves them.
+    Register a new law under a name with :func:`arnac_torch.controllers.registry.register`.
+    """
 
     #: names of the gain buffers; :meth:`check_dof` checks their lengths against a robot.
     gain_names: tuple[str, ...] = ()
 
     def init_state(self, batch: int, dtype: torch.dtype, device: torch.device | str) -> State:
+        """The law's state at reset, for ``batch`` robots: a tuple of tensors, each with
+        leading dimension ``batch`` (``()`` for a memory-less law; ``(Ŵ [B, r, n],)`` for the
+        adaptive law of eq. 22)."""
         return ()
 
     def step(
         self, state: State, q: Tensor, qd: Tensor, reference: Tensor, dt: float
     ) -> tuple[Tensor, State, Tensor | None]:
+        """One control period: the torque for the current sample and the state for the next.
+
+        Args:
+            state: what :meth:`init_state` (or the previous ``step``) returned.
+            q, qd: joint positions and velocities ``[B, n]``.
+            reference: ``[B or 1, 3, n]``, the stack (q_d, q̇_d, q̈_d) at this sample.
+            dt: the control period in s (the adaptive law's Euler step of eq. 22).
+
+        Returns:
+            ``(tau [B, n], next_state, y_hat)``; ``y_hat [B, n]`` is the network's estimate
+            Ŵᵀφ of eq. 19, or ``None`` for a law without a network. Outputs have the dtype of
+            the inputs (move the controller with ``.to(dtype)`` to match them).
+        """
         raise NotImplementedError
+
+    def _placement(self) -> tuple[torch.dtype, torch.device]:
+        """The dtype and device of the gains (float64 on the CPU for a law without any)."""
+        buffer = next(iter(self.buffers()), None)
+        if buffer is None:
+            return torch.float64, torch.device("cpu")
+        return buffer.dtype, buffer.device
+
+    def reset(self, batch: int = 1) -> State:
+        """:meth:`init_state` in the controller's own dtype and device."""
+        return self.init_state(batch, *self._placement())
+
+    def forward(self, state, q, qd, reference, dt):
+        """:meth:`step` with its inputs checked: ``controller(state, q, qd, reference, dt)``.
+
+        NumPy arrays and lists become tensors of the controller's dtype; tensors must already
+        have it (outputs follow it); shapes must be ``q, qd [B, n]`` and ``reference [B or 1,
+        3, n]``. The closed loop calls :meth:`step` itself (no checks in the hot loop).
+
+        >>> import torch
+        >>> from arnac_torch import PD
+        >>> pd = PD(kp=100.0, kd=10.0)
+        >>> reference = torch.tensor([[[0.1, 0.2], [0.0, 0.0], [0.0, 0.0]]], dtype=torch.float64)
+        >>> tau, state, _ = pd(pd.reset(1), [[0.0, 0.0]], [[0.0, 0.0]], reference, 1e-3)
+        >>> tau
+        tensor([[10., 20.]], dtype=torch.float64)
+        """
+        dtype, _ = self._placement()
+        q, qd, reference = (
+            _checked(name, value, dtype)
+            for name, value in (("q", q), ("qd", qd), ("reference", reference))
+        )
+        if q.dim() != 2 or qd.shape != q.shape:
+            raise ValueError(
+                f"q and qd must be [B, n] of the same shape, got {tuple(q.shape)} and "
+                f"{tuple(qd.shape)}"
+            )
+        n = q.shape[-1]
+        dof = getattr(self, "dof", None)
+        if dof is not None and n != dof:
+            raise ValueError(f"q has {n} joints but the controller has {dof}")
+        self.check_dof(n)
+        if (
+            reference.dim() != 3
+            or reference.shape[-2:] != (3, n)
+            or reference.shape[0]
+            not in (
+                1,
+                q.shape[0],
+            )
+        ):
+            raise ValueError(
+                f"reference must be [B or 1, 3, n] = [{q.shape[0]} or 1, 3, {n}] (q_d, q̇_d, q̈_d "
+                f"stacked on dim -2), got {tuple(reference.shape)}"
+            )
+        return self.step(state, q, qd, reference, float(dt))
+
+    def settings(self) -> dict[str, Any]:
+        """The constructor arguments (plain JSON data) that rebuild this law, networks and
+        models excluded: what a checkpoint stores (:func:`arnac_torch.save_controller`)."""
+        raise NotImplementedError(f"{type(self).__name__} does not describe its settings")
+
+    def linear_part(self, dof: int, nominal_mass: Tensor | None = None) -> LinearPart:
+        """Stiffness and damping of the law's linear feedback per joint (``nominal_mass``:
+        M̂(q(0)), for a law whose gains act through the inertia, like CTC)."""
+        raise NotImplementedError(f"{type(self).__name__} does not describe its linear part")
 
     def check_dof(self, dof: int) -> None:
         """Raise ValueError if a gain list does not fit a robot with ``dof`` joints."""

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .base import Mass, RobotModel
+from .base import Mass, RobotModel, net_torque
 from .urdf import ChainData, RobotError, parse_chain
 
 
@@ -526,14 +526,13 @@ class RigidBodyRobot(RobotModel):
         friction: bool = True,
     ) -> Tensor:
         """q̈ = M⁻¹ (τ − C q̇ − G − F − u): RNEA bias + CRBA + SPD solve, one kinematics pass."""
-        if disturbance is not None:
-            tau = tau - disturbance
-        batch, (qf, qdf, tauf), payload = self._flat(q, qd, tau, payload=payload)
+        extra = () if disturbance is None else (disturbance,)
+        batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
-        rhs = tauf - self._rnea(s, inert, qdf, None, True)
+        bias = self._rnea(s, inert, qdf, None, True)
         if friction:
-            rhs = rhs - self._friction_flat(qdf)
-        qdd = _solve_spd(self._crba(s, inert), rhs)
+            bias = bias + self._friction_flat(qdf)
+        qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
         return qdd.reshape(*batch, self.dof)
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
@@ -585,6 +584,14 @@ def load_robot(
     lumped into the body they hang from. ``gravity`` is in the root link's frame.
     ``payload_link`` (default ``end_link``) is where a ``payload`` point mass attaches.
     Raises :class:`RobotError` (a ``ValueError``) with one readable line on any problem.
+
+    >>> import torch
+    >>> arm = load_robot("two_link")  # the paper's arm, as a URDF
+    >>> arm.dof, arm.joint_names, arm.end_link
+    (2, ('joint1', 'joint2'), 'tip')
+    >>> arm.mass_matrix(torch.zeros(2, dtype=torch.float64))  # M(q) of Table 1 at q = 0
+    tensor([[4.5200, 1.8000],
+            [1.8000, 1.0000]], dtype=torch.float64)
     """
     chain = parse_chain(source, end_link, payload_link)
     return RigidBodyRobot(chain, gravity=gravity, dtype=dtype, device=device)
