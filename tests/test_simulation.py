@@ -6,6 +6,7 @@ Every rollout here is short (T ≤ 2 s) and runs the eager reference loop (the `
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -160,14 +161,17 @@ def test_ctc_on_exact_model_follows_the_linear_error_dynamics(sim):
     kc, kt = (60.0, 80.0), (15.0, 35.0)
     residual = {}
     for dt in (2e-3, 1e-3):
-        r = sim(ComputedTorque(), scenario=Scenario.nominal(), T=1.0, dt=dt, q0=q0)
+        r = sim(
+            ComputedTorque(model=TwoLinkArm()), scenario=Scenario.nominal(), T=1.0, dt=dt, q0=q0
+        )
         expected = linear_error(r.times, ref0[0] - q0, ref0[1], kc, kt)
         residual[dt] = (r.error[0] - expected).abs().max().item()
         assert r.error[0, 0].abs().max() > 0.29  # the initial error really is there
     assert residual[1e-3] < 1e-3
     assert 1.8 < residual[2e-3] / residual[1e-3] < 2.2
     # A wrong nominal model (plant m2 = 1.5) does not linearise: its residual is far larger.
-    wrong = sim(ComputedTorque(), robot=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), T=1.0)
+    nominal = ComputedTorque(model=TwoLinkArm())
+    wrong = sim(nominal, robot=TwoLinkArm(m2=1.5), scenario=Scenario.nominal(), T=1.0)
     expected = linear_error(wrong.times, ref0[0] - q0, ref0[1], kc, kt)
     assert (wrong.error[0] - expected).abs().max().item() > 10 * residual[1e-3]
 
@@ -183,7 +187,7 @@ def test_ctc_on_exact_model_regulates_to_below_1e_6(sim):
     setpoint = SineSum(
         amplitude=((0.2, -0.3),), frequency=((0.0, 0.0),), phase=((half_pi, half_pi),)
     )
-    ctc = ComputedTorque(kc=(400.0, 400.0), kt=(40.0, 40.0))
+    ctc = ComputedTorque(kc=(400.0, 400.0), kt=(40.0, 40.0), model=TwoLinkArm())
     r = sim(ctc, scenario=Scenario.nominal(), trajectory=setpoint, T=1.5)
     assert r.error[0, 0].abs().min() > 0.3  # starts far from the set point
     after = r.times > 1.0
@@ -302,7 +306,9 @@ def test_same_seed_gives_bit_identical_rollouts(sim):
     assert not torch.equal(a.q, c.q)
 
 
-@pytest.mark.parametrize("controller", [PD, ComputedTorque])
+@pytest.mark.parametrize(
+    "controller", [PD, functools.partial(ComputedTorque, model=TwoLinkArm())], ids=["PD", "CTC"]
+)
 def test_float32_rollout_close_to_float64(sim, controller):
     """float32 rounds each step to 2⁻²³ relative; the closed loop is exponentially stable, so the
     rounding of S steps cannot add up to more than S · eps32 · max|q| (worst case, no damping)."""
@@ -569,7 +575,7 @@ def test_gain_list_of_the_wrong_length_is_refused_before_the_rollout(sim):
     with pytest.raises(ValueError, match=message):
         sim(PD(kp=(1.0, 2.0, 3.0)), T=0.01)
     with pytest.raises(ValueError, match="gain kt has 1 entries but the robot has 2 joints"):
-        sim(ComputedTorque(kt=[15.0]), T=0.01)
+        sim(ComputedTorque(kt=[15.0], model=TwoLinkArm()), T=0.01)
     with pytest.raises(ValueError, match=r"q0 must have 2 entries"):
         sim(PD(), T=0.01, q0=(0.1, 0.2, 0.3))
 
