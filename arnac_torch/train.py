@@ -28,7 +28,8 @@ from .config import Config, ConfigError, load_config
 from .controllers import Controller
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, controller_name
 from .pretrain import pretrain
-from .reporting import TensorBoardLog, results_markdown, summary_table
+from .report.tables import results_markdown, summary_table
+from .report.tensorboard import TensorBoardLog
 from .simulation import Rollout
 
 INCOMPLETE_MARKER = "INCOMPLETE"
@@ -189,7 +190,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     }
     metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}
     if config.output.figures:
-        from .plots import make_figures
+        from .report.figures import make_figures  # imported lazily: matplotlib
 
         sc = config.scenario
         figures = make_figures(
@@ -253,7 +254,7 @@ def remove_outputs(run_dir: Path) -> None:
     for pattern in OUTPUT_PATTERNS:
         for path in run_dir.glob(pattern):
             path.unlink()
-    for folder in ("figures", "hparams"):
+    for folder in ("figures", "hparams", "tb"):
         if (run_dir / folder).is_dir():
             shutil.rmtree(run_dir / folder)
 

@@ -245,7 +245,7 @@ def test_extends_merges_sections_and_keeps_its_own_name(tmp_path):
     ],
 )
 def test_pd_comparison_says_what_the_numbers_say(pd, matched, verdict):
-    from arnac_torch.reporting import ablation_markdown
+    from arnac_torch.report.tables import ablation_markdown
 
     def entry(rmse, stiffness, damping):
         return {"rmse": [rmse], "linear_part": {"stiffness": [stiffness], "damping": [damping]}}

@@ -26,10 +26,11 @@ import torch
 import yaml
 
 import arnac_torch
-from arnac_torch import RBFNN, load_rbf, reporting, train
+from arnac_torch import RBFNN, load_rbf, train
 from arnac_torch.config import from_dict, load_config
 from arnac_torch.experiment import Experiment
 from arnac_torch.rbfnn import load_checkpoint
+from arnac_torch.report import tensorboard as reporting
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"
@@ -385,7 +386,7 @@ def test_run_writes_the_section_7_files(full_run):
     for name in ("config.yaml", "metrics.json", "rbf_arnac.pt", "rbf_grad.pt", "results.md"):
         assert (d / name).is_file(), name
         assert (d / name).stat().st_size > 0, name
-    assert list(d.glob("events.out.tfevents.*")), "no TensorBoard event file"
+    assert list(d.glob("tb/*/events.out.tfevents.*")), "no TensorBoard event file"
     assert not (d / train.INCOMPLETE_MARKER).exists()
     assert not [p.name for p in d.rglob("*.tmp")], "temporary files left behind"
     assert f"results in {d}" in full_run["stdout"]
@@ -412,7 +413,7 @@ def test_run_writes_figures(full_run):
     # TensorBoard holds the comparison figures as images (the per-controller ones stay files)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    events = EventAccumulator(str(full_run["dir"]), size_guidance={"images": 1})
+    events = EventAccumulator(str(full_run["dir"] / "tb" / "summary"), size_guidance={"images": 1})
     events.Reload()
     images = set(events.Tags()["images"])
     for key in reporting.TENSORBOARD_FIGURES:
@@ -498,28 +499,29 @@ def test_results_md_describes_the_configured_scenario(tmp_path):
 def test_tensorboard_has_rmse_and_pretraining_curves(full_run):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    events = EventAccumulator(str(full_run["dir"]), size_guidance={"scalars": 0})
-    events.Reload()
-    tags = set(events.Tags()["scalars"])
+    def run(name):  # one TensorBoard run per controller and pretraining method
+        events = EventAccumulator(str(full_run["dir"] / "tb" / name), size_guidance={"scalars": 0})
+        events.Reload()
+        return events
+
     m = strict_json(full_run["dir"] / "metrics.json")
     for name in CONTROLLERS:
+        events = run(name)
         for joint in (1, 2):
-            tag = f"rmse/{name}/joint{joint}"
-            assert tag in tags, tag
+            tag = f"rmse/joint{joint}"
+            assert tag in events.Tags()["scalars"], (name, tag)
             series = events.Scalars(tag)
             assert series[0].step == 0 and len(series) >= 2
             assert all(math.isfinite(s.value) for s in series)
-    # the last point of the running RMSE is the final RMSE (batch mean for nnbc)
-    last = events.Scalars("rmse/ctc/joint1")[-1]
-    assert last.step == round(0.2 / 0.001)
+    # the last point of the running RMSE is the final RMSE (batch mean for nnbc); steps in ms
+    last = run("ctc").Scalars("rmse/joint1")[-1]
+    assert last.step == round(0.2 * 1000)
     assert last.value == pytest.approx(m["controllers"]["ctc"]["rmse"][0], rel=1e-6)
-    for tag in (
-        "pretrain/acroa/best_objective",
-        "pretrain/acroa/median_objective",
-        "pretrain/grad/best_objective",
-    ):
-        assert tag in tags, tag
-    best = [s.value for s in events.Scalars("pretrain/acroa/best_objective")]
+    for method, tags in (("acroa", ("best", "median")), ("grad", ("best",))):
+        present = run(f"pretrain_{method}").Tags()["scalars"]
+        for what in tags:
+            assert f"pretrain/{what}_objective" in present, (method, what)
+    best = [s.value for s in run("pretrain_acroa").Scalars("pretrain/best_objective")]
     assert all(b <= a * (1 + 1e-6) for a, b in zip(best, best[1:], strict=False)), best
     assert best[-1] == pytest.approx(m["pretrain"]["acroa"]["best_objective"], rel=1e-6)
 
@@ -709,7 +711,7 @@ def test_ctrl_c_marks_the_run_incomplete(tmp_path):
         marker = out / train.INCOMPLETE_MARKER
         deadline = time.monotonic() + 90
         # started means: marker written and the experiment running (its TensorBoard file open)
-        while not (marker.exists() and list(out.glob("events.out.tfevents.*"))):
+        while not (marker.exists() and list(out.glob("tb/*/events.out.tfevents.*"))):
             assert proc.poll() is None, f"exited early ({proc.returncode}): {proc.stderr.read()}"
             assert time.monotonic() < deadline, "the run never started"
             time.sleep(0.05)

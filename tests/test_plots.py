@@ -18,7 +18,9 @@ import pytest
 import torch
 from matplotlib.collections import PolyCollection
 
-from arnac_torch.plots import build_figures, make_figures, panel_label, planar_axes
+from arnac_torch.report._plot_base import panel_label
+from arnac_torch.report.end_effector import planar_axes
+from arnac_torch.report.figures import build_figures, make_figures
 from arnac_torch.simulation import Rollout
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

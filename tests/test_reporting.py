@@ -9,16 +9,19 @@ import pytest
 import torch
 from test_plots import synthetic_rollout
 
-from arnac_torch.reporting import (
-    FIGURE_TAG_GROUP,
+from arnac_torch.report.tables import (
     STD_NOTE,
-    TENSORBOARD_FIGURES,
-    TensorBoardLog,
     describe_scenario,
     joint_count,
     results_markdown,
     rmse_rows,
     summary_table,
+)
+from arnac_torch.report.tensorboard import (
+    FIGURE_TAG_GROUP,
+    TB_DIR,
+    TENSORBOARD_FIGURES,
+    TensorBoardLog,
 )
 
 N = 7
@@ -41,9 +44,12 @@ def _layout(events):
     return layout
 
 
+RUNS = {"ctc", "nnbc", "pretrain_acroa", "pretrain_acroa_run1", "pretrain_grad", "summary"}
+
+
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
-    """A run of 7 joints logged the way train.py does it, read back from the event file."""
+    """A run of 7 joints logged the way train.py does it, read back from the event files."""
     log_dir = tmp_path_factory.mktemp("tb")
     nnbc = synthetic_rollout(N, 3, seed=5)
     nnbc.diverged_at = torch.tensor([math.inf, 0.5, math.inf], dtype=torch.float64)
@@ -76,97 +82,106 @@ def logged(tmp_path_factory):
     tb.text("results", "# Results\n| a | b |\n|---|---|\n| 1 | 2 |")
     tb.hparams({"seed": 0, "gains.k": [55.0] * N}, {"rmse_ctc_joint1": 0.1})
     tb.close()
-    return {
-        "dir": log_dir,
-        "events": _accumulator(log_dir),
-        "rollouts": rollouts,
-        "figures": logged_figures,
-    }
+    runs = {p.name: _accumulator(p) for p in (log_dir / TB_DIR).iterdir() if p.is_dir()}
+    return {"dir": log_dir, "runs": runs, "rollouts": rollouts, "figures": logged_figures}
 
 
-def test_every_joint_has_its_tags(logged):
-    tags = set(logged["events"].Tags()["scalars"])
+def test_one_tensorboard_run_per_controller_and_pretraining_seed(logged):
+    assert set(logged["runs"]) == RUNS
+    assert [p.name for p in logged["dir"].iterdir()] == [TB_DIR]  # nothing else at the top
+
+
+def test_every_controller_run_has_the_same_tags(logged):
+    runs = logged["runs"]
+    expected = {f"{g}/joint{j}" for g in ("rmse", "tracking_error", "torque") for j in range(1, 8)}
     for name in ("ctc", "nnbc"):
-        for group in ("rmse", "tracking_error", "torque"):
-            for j in range(1, N + 1):
-                assert f"{group}/{name}/joint{j}" in tags, (group, name, j)
-    assert not any(tag.startswith("hparam") for tag in tags)  # no single-point charts
-    assert {t for t in tags if t.startswith("pretrain/")} == {
-        "pretrain/acroa/best_objective",
-        "pretrain/acroa/median_objective",
-        "pretrain/acroa_run1/best_objective",
-        "pretrain/acroa_run1/median_objective",
-        "pretrain/grad/best_objective",  # an infinite median is not logged
+        assert set(runs[name].Tags()["scalars"]) == expected, name
+    assert set(runs["pretrain_acroa"].Tags()["scalars"]) == {
+        "pretrain/best_objective",
+        "pretrain/median_objective",
     }
+    # an infinite median is not logged
+    assert set(runs["pretrain_grad"].Tags()["scalars"]) == {"pretrain/best_objective"}
+    assert runs["summary"].Tags()["scalars"] == []
 
 
-def test_rmse_ends_at_the_final_rmse_of_the_seeds_that_did_not_diverge(logged):
-    events, rollouts = logged["events"], logged["rollouts"]
-    samples = rollouts["ctc"].times.numel()
-    ctc = events.Scalars("rmse/ctc/joint7")
-    assert [s.step for s in ctc][:3] == [0, 10, 20]
-    assert ctc[-1].step == samples - 1  # the last sample is logged even off the grid of 10
+def test_steps_are_milliseconds_and_rmse_ends_at_the_final_rmse(logged):
+    runs, rollouts = logged["runs"], logged["rollouts"]
+    times = rollouts["ctc"].times  # dt = 10 ms, a point every 10 samples: every 100 ms
+    ctc = runs["ctc"].Scalars("rmse/joint7")
+    assert [s.step for s in ctc][:3] == [0, 100, 200]
+    assert ctc[-1].step == round(1000 * float(times[-1]))  # the last sample is always logged
     assert ctc[-1].value == pytest.approx(float(rollouts["ctc"].rmse[0, 6]), rel=1e-6)
-    nnbc = events.Scalars("rmse/nnbc/joint3")
+    nnbc = runs["nnbc"].Scalars("rmse/joint3")
     kept = rollouts["nnbc"].rmse[[0, 2], 2].mean()
     assert nnbc[-1].value == pytest.approx(float(kept), rel=1e-6)
     assert all(math.isfinite(s.value) for s in nnbc)
 
 
 def test_pretraining_steps_are_objective_evaluations(logged):
-    events = logged["events"]
-    acroa = events.Scalars("pretrain/acroa/best_objective")
+    runs = logged["runs"]
+    acroa = runs["pretrain_acroa"].Scalars("pretrain/best_objective")
     assert [s.step for s in acroa] == [50, 100, 150, 200]
     assert [s.value for s in acroa] == pytest.approx([1.0, 0.5, 1 / 3, 0.25])
     # Without "evaluations" in the status the step is the iteration.
-    assert [s.step for s in events.Scalars("pretrain/grad/best_objective")] == [0, 1, 2]
+    assert [s.step for s in runs["pretrain_grad"].Scalars("pretrain/best_objective")] == [0, 1, 2]
 
 
 def test_custom_scalars_overlay_the_controllers_per_joint(logged):
-    layout = _layout(logged["events"])
+    runs = logged["runs"]
+    layout = _layout(runs["summary"])
     categories = {c.title: c for c in layout.category}
-    rmse = next(c for title, c in categories.items() if title.startswith("RMSE"))
-    assert not rmse.closed
+    rmse = next(c for title, c in categories.items() if title.startswith("running RMSE"))
+    assert "simulated time [ms]" in rmse.title
     assert len(rmse.chart) == N
     for j, chart in enumerate(rmse.chart, start=1):
         assert chart.title.startswith(f"joint {j} (panda_joint{j})")
         (regex,) = chart.multiline.tag
-        matched = {t for t in logged["events"].Tags()["scalars"] if re.search(regex, t)}
-        assert matched == {f"rmse/ctc/joint{j}", f"rmse/nnbc/joint{j}"}, (j, matched)
+        matched = {
+            (run, t) for run, e in runs.items() for t in e.Tags()["scalars"] if re.search(regex, t)
+        }
+        assert matched == {("ctc", f"rmse/joint{j}"), ("nnbc", f"rmse/joint{j}")}, (j, matched)
     # joint1's regex must not catch joint10, joint11, ... of a bigger robot.
-    assert not re.search(rmse.chart[0].multiline.tag[0], "rmse/ctc/joint10")
+    assert not re.search(rmse.chart[0].multiline.tag[0], "rmse/joint10")
     pretrain = next(c for title, c in categories.items() if title.startswith("pretraining"))
     (best,) = pretrain.chart[0].multiline.tag
-    assert re.search(best, "pretrain/acroa/best_objective")
-    assert re.search(best, "pretrain/acroa_run1/best_objective")
-    assert re.search(best, "pretrain/grad/best_objective")
-    folded = [c for c in layout.category if c.closed]
-    assert {c.title.split()[0] for c in folded} == {"tracking", "torque"}
-    assert all(len(c.chart) == N for c in folded)
+    matched = {
+        run for run, e in runs.items() if any(re.search(best, t) for t in e.Tags()["scalars"])
+    }
+    assert matched == {"pretrain_acroa", "pretrain_acroa_run1", "pretrain_grad"}
+    assert {c.title.split()[0] for c in layout.category} == {
+        "running",
+        "tracking",
+        "torque",
+        "pretraining,",
+    }
 
 
-def test_one_run_only_hparams_text_and_few_images(logged):
-    log_dir, events = logged["dir"], logged["events"]
-    assert [p for p in log_dir.iterdir() if p.is_dir()] == []  # no 'hparams' sub-run
-    hparams = events.PluginTagToContent("hparams")
-    assert "_hparams_/session_start_info" in hparams
-    assert "_hparams_/experiment" in hparams
+def test_hparams_one_session_per_controller_text_and_few_images(logged):
+    runs = logged["runs"]
     from tensorboard.plugins.hparams import plugin_data_pb2
 
-    data = plugin_data_pb2.HParamsPluginData.FromString(hparams["_hparams_/experiment"])
-    metrics = {m.name.tag for m in data.experiment.metric_infos}
-    assert metrics == {f"rmse/{c}/joint{j}" for c in ("ctc", "nnbc") for j in range(1, N + 1)}
-    texts = set(events.Tags()["tensors"])
-    assert {"results/text_summary", "hparams/text_summary"} <= texts
-    table = events.Tensors("hparams/text_summary")[0].tensor_proto.string_val[0].decode()
+    for name in ("ctc", "nnbc"):
+        content = runs[name].PluginTagToContent("hparams")
+        start = plugin_data_pb2.HParamsPluginData.FromString(
+            content["_hparams_/session_start_info"]
+        ).session_start_info
+        assert start.hparams["controller"].string_value == name
+        assert start.hparams["seed"].number_value == 0
+        data = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"])
+        assert {m.name.tag for m in data.experiment.metric_infos} == {
+            f"rmse/joint{j}" for j in range(1, N + 1)
+        }
+    summary = runs["summary"]
+    texts = set(summary.Tags()["tensors"])
+    assert {"results/text_summary", "hparams/text_summary", "about/text_summary"} <= texts
+    table = summary.Tensors("hparams/text_summary")[0].tensor_proto.string_val[0].decode()
     assert "| gains.k | [55.0," in table and "| rmse_ctc_joint1 | 0.1 |" in table
-    images = set(events.Tags()["images"])
+    images = set(summary.Tags()["images"])
     assert images == {"summary_figures/rmse_bars", "summary_figures/pretrain_convergence"}
     assert logged["figures"] == ["rmse_bars", "pretrain_convergence"]
     assert set(logged["figures"]) < set(TENSORBOARD_FIGURES)
-    # TensorBoard's Time Series opens the first two tag groups: pretrain and rmse, not images.
-    groups = {tag.split("/")[0] for kind in ("scalars", "images") for tag in events.Tags()[kind]}
-    assert sorted(groups)[:2] == ["pretrain", "rmse"] and FIGURE_TAG_GROUP in groups
+    assert FIGURE_TAG_GROUP == "summary_figures"
 
 
 def test_rollouts_of_one_run_must_share_n(tmp_path):
@@ -174,8 +189,10 @@ def test_rollouts_of_one_run_must_share_n(tmp_path):
         tb.rollout("ctc", synthetic_rollout(2))
         with pytest.raises(ValueError, match="share n"):
             tb.rollout("pd", synthetic_rollout(3))
-        with pytest.raises(ValueError, match="TensorBoard tag"):
+        with pytest.raises(ValueError, match="TensorBoard run name"):
             tb.rollout("a/b", synthetic_rollout(2))
+        with pytest.raises(ValueError, match="reserved"):
+            tb.rollout("summary", synthetic_rollout(2))
 
 
 def _metrics(n: int, names=None):

@@ -1,331 +1,30 @@
-"""What a run shows people: TensorBoard scalars, the RMSE table, the stdout summary.
+"""What a run writes in words: the RMSE table (results.md and the stdout summary), the
+pretraining and ablation tables, and the paper's claims answered from them.
 
-Everything here consumes finished results (rollouts, metrics dictionaries, optimiser status
-dicts); nothing is called from inside the simulation loop. Any number of joints n: it is read
-from the rollouts (``q [B, S, n]``) and from the ``rmse`` lists of ``metrics``.
-
-TensorBoard layout (one run per experiment, no sub-runs):
-
-* Scalars / Time Series: ``rmse/<controller>/joint<i>`` (running RMSE, eq. 31 over the samples
-  so far, mean over the seeds still inside the envelope), ``tracking_error/<controller>/joint<i>``
-  and ``torque/<controller>/joint<i>`` (one seed), ``pretrain/<method>/best_objective`` (and
-  ``median_objective``) against the objective evaluations consumed.
-* Custom Scalars: one chart per joint overlaying every controller's running RMSE, one chart
-  overlaying every pretraining method's best J (TensorBoard overlays *runs*, not tags, so this
-  layout is the only way to see the controllers on one set of axes).
-* Images: a few key figures (:data:`TENSORBOARD_FIGURES`) under ``summary_figures/``; the full
-  set is in the run's ``figures/*.png``.
-* HParams: the run's settings, written into the run itself, whose metrics are the final points
-  of the ``rmse`` tags (no ``hparams`` sub-run, no single-point ``hparam/*`` charts).
-* Text: whatever markdown the caller logs (e.g. ``results.md``).
+Any number of joints n, read from the ``rmse`` lists of ``metrics`` (the ``metrics.json``
+structure written by :mod:`arnac_torch.train`).
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
-import numpy as np
+from .. import ablation
+from .stats import mean_std
+from .style import controller_title, joint_label
 
-from . import ablation
-from .simulation import Rollout
-
-CONTROLLER_TITLES = {
-    "ctc": "CTC (eq. 32)",
-    "pd": "PD (eq. 34)",
-    "nnbc": "NNBC (random init)",
-    "arnac": "ARNAC (ACROA init)",
-    "grad": "grad (gradient init)",
-    "pd_matched": "PD, K_p = KΛ, K_d = K",
-    "linear": "linear Kδ",
-    "robust": "Kδ + sgn term",
-    "nnbc_frozen": "NNBC frozen (X = 0)",
-    "arnac_frozen": "ARNAC frozen (X = 0)",
-    "grad_frozen": "grad frozen (X = 0)",
-}
-
-#: Figures logged as TensorBoard images by default: the comparisons. The per-controller
-#: figures stay in ``figures/*.png`` (they would bury the scalar groups under image cards).
-TENSORBOARD_FIGURES = (
-    "rmse_bars",
-    "ablation",
-    "pretrain_convergence",
-    "approximation_error",
-    "end_effector_path",
-)
-#: Tag group of those images. It sorts after ``pretrain`` and ``rmse``: TensorBoard's Time
-#: Series page opens with its first two groups (in tag order) expanded, so the RMSE curves are
-#: open on arrival and the image cards wait below them (``figures/`` would sort first).
-FIGURE_TAG_GROUP = "summary_figures"
-_TAG_PART = re.compile(r"^[A-Za-z0-9_.\-]+$")
 STD_NOTE = (
     "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
     "rollout did not diverge; the value before it is their mean."
 )
 
 
-class TensorBoardLog:
-    """Thin wrapper over ``torch.utils.tensorboard.SummaryWriter`` with the run's tag scheme.
-
-    ``every``: simulation steps between logged points (the last sample is always logged, so the
-    last point of ``rmse/<controller>/joint<i>`` is the full-horizon RMSE of eq. 31).
-    ``joint_names``: optional names of the n joints for the chart titles of the custom-scalars
-    layout (tags always say ``joint<i>``, i = 1..n).
-
-    Call :meth:`rollout` per controller, :meth:`pretrain_callback` per optimiser seed, then
-    optionally :meth:`figures`, :meth:`text`, :meth:`hparams`, and finally :meth:`close`.
-    """
-
-    def __init__(
-        self,
-        log_dir: str | Path,
-        every: int = 10,
-        *,
-        joint_names: Sequence[str] | None = None,
-    ) -> None:
-        from torch.utils.tensorboard import SummaryWriter  # imported lazily: slow import
-
-        if not (isinstance(every, int) and every >= 1):
-            raise ValueError(f"every must be a positive integer, got {every!r}")
-        self.writer = SummaryWriter(log_dir=str(log_dir))
-        self.every = every
-        self.joint_names = None if joint_names is None else [str(n) for n in joint_names]
-        self.joints: int | None = None
-        self._layout_written = False
-        self._rmse_tags: list[str] = []
-
-    # ------------------------------------------------------------------ scalars
-
-    def rollout(self, name: str, rollout: Rollout, *, element: int = 0) -> None:
-        """Log ``rmse/<name>/joint<i>``, ``tracking_error/...`` and ``torque/...``, i = 1..n.
-
-        ``rmse`` is the running RMSE averaged over the batch elements (seeds) still inside the
-        envelope at that sample; a diverged element's samples after its divergence are not
-        logged. ``tracking_error`` and ``torque`` are those of batch element ``element``.
-        Steps are simulation steps (sample index k, t = k·dt).
-        """
-        _check_tag_part("controller name", name)
-        if rollout.error is None or rollout.tau is None:
-            raise ValueError(f"rollout {name!r} has no recorded error/tau: simulate(record=True)")
-        error = _np(rollout.error)  # [B, S, n]
-        tau = _np(rollout.tau)
-        if error.ndim != 3:
-            raise ValueError(f"rollout {name!r}: error must be [B, S, n], got {error.shape}")
-        batch, samples, n = error.shape
-        if not 0 <= element < batch:
-            raise ValueError(f"element {element} out of range for {name!r} (batch {batch})")
-        self._set_joints(n)
-        times = _np(rollout.times).reshape(-1)
-        diverged_at = _np(rollout.diverged_at).reshape(-1)
-        valid = times[None, :] < diverged_at[:, None]  # [B, S]; inf: always valid
-        count = np.arange(1, samples + 1, dtype=np.float64)
-        running = np.sqrt(np.cumsum(error**2, axis=1) / count[None, :, None])
-        running = np.where(valid[:, :, None], running, np.nan)
-        alive = valid.sum(0)  # [S]
-        with np.errstate(invalid="ignore"):
-            mean_running = np.nansum(running, axis=0) / alive[:, None]  # NaN where none alive
-        rows = list(range(0, samples, self.every))
-        if rows[-1] != samples - 1:
-            rows.append(samples - 1)
-        for k in rows:
-            for j in range(n):
-                tag = f"{name}/joint{j + 1}"
-                if alive[k]:
-                    self.writer.add_scalar(f"rmse/{tag}", float(mean_running[k, j]), k)
-                if valid[element, k]:
-                    self.writer.add_scalar(f"tracking_error/{tag}", float(error[element, k, j]), k)
-                    self.writer.add_scalar(f"torque/{tag}", float(tau[element, k, j]), k)
-        for j in range(n):
-            tag = f"rmse/{name}/joint{j + 1}"
-            if tag not in self._rmse_tags:
-                self._rmse_tags.append(tag)
-
-    def pretrain_callback(self, method: str, seed_index: int):
-        """An optimiser callback logging ``pretrain/<method>/best_objective`` (+ median).
-
-        The step is ``status["evaluations"]`` (objective evaluations consumed so far by this
-        seed) when the status has it, else ``status["iteration"]``. Seed index 0 logs under
-        ``pretrain/<method>``, seed index k > 0 under ``pretrain/<method>_run<k>``.
-        """
-        _check_tag_part("method name", method)
-        prefix = f"pretrain/{method}" if seed_index == 0 else f"pretrain/{method}_run{seed_index}"
-
-        def log(status: Mapping[str, Any]) -> None:
-            step = int(status["evaluations"] if "evaluations" in status else status["iteration"])
-            best = float(status["best_objective"])
-            if math.isfinite(best):  # +inf (every candidate diverged) has no point on a chart
-                self.writer.add_scalar(f"{prefix}/best_objective", best, step)
-            median = status.get("median_objective")
-            if median is not None and math.isfinite(median):
-                self.writer.add_scalar(f"{prefix}/median_objective", float(median), step)
-
-        return log
-
-    # ------------------------------------------------------------------ layout
-
-    def _set_joints(self, n: int) -> None:
-        if self.joints is None:
-            if self.joint_names is not None and len(self.joint_names) != n:
-                raise ValueError(
-                    f"joint_names has {len(self.joint_names)} entries but the rollouts have "
-                    f"{n} joints"
-                )
-            self.joints = n
-            self._write_layout()
-        elif n != self.joints:
-            raise ValueError(f"rollouts of one run must share n: got {n} after {self.joints}")
-
-    def _joint_title(self, j: int) -> str:
-        name = f" ({self.joint_names[j]})" if self.joint_names else ""
-        return f"joint {j + 1}{name}"
-
-    def layout(self) -> dict[str, dict[str, list[str]]]:
-        """The custom-scalars layout: ``{category: {chart title: [tag regex, ...]}}``."""
-        n = self.joints or 0
-        per_joint = {
-            "RMSE per joint, all controllers (running RMSE, eq. 31) [rad]": (
-                "rmse",
-                "running RMSE [rad]",
-            ),
-            "tracking error per joint, all controllers (first seed) [rad]": (
-                "tracking_error",
-                "ε = q_d − q [rad]",
-            ),
-            "torque per joint, all controllers (first seed) [N·m]": ("torque", "τ [N·m]"),
-        }
-        layout: dict[str, dict[str, list[str]]] = {}
-        for category, (group, what) in per_joint.items():
-            if n:
-                layout[category] = {
-                    f"{self._joint_title(j)}: {what}": [rf"^{group}/[^/]+/joint{j + 1}$"]
-                    for j in range(n)
-                }
-        layout["pretraining, all methods and seeds (x: objective evaluations)"] = {
-            "best J so far": [r"^pretrain/[^/]+/best_objective$"],
-            "median J of each evaluated population": [r"^pretrain/[^/]+/median_objective$"],
-        }
-        return layout
-
-    def _write_layout(self) -> None:
-        """Write the custom-scalars layout once (TensorBoard reads the first one of a run)."""
-        if self._layout_written:
-            return
-        from tensorboard.compat.proto.summary_pb2 import Summary, SummaryMetadata
-        from tensorboard.compat.proto.tensor_pb2 import TensorProto
-        from tensorboard.compat.proto.tensor_shape_pb2 import TensorShapeProto
-        from tensorboard.plugins.custom_scalar import layout_pb2, metadata
-
-        # The RMSE and pretraining categories open, the per-seed signals folded away.
-        categories = []
-        for title, charts in self.layout().items():
-            chart_protos = [
-                layout_pb2.Chart(title=t, multiline=layout_pb2.MultilineChartContent(tag=tags))
-                for t, tags in charts.items()
-            ]
-            closed = not (title.startswith("RMSE") or title.startswith("pretraining"))
-            categories.append(layout_pb2.Category(title=title, chart=chart_protos, closed=closed))
-        layout = layout_pb2.Layout(category=categories)
-        summary_metadata = SummaryMetadata(
-            plugin_data=SummaryMetadata.PluginData(plugin_name=metadata.PLUGIN_NAME)
-        )
-        tensor = TensorProto(
-            dtype="DT_STRING",
-            string_val=[layout.SerializeToString()],
-            tensor_shape=TensorShapeProto(),
-        )
-        summary = Summary(
-            value=[
-                Summary.Value(
-                    tag=metadata.CONFIG_SUMMARY_TAG, tensor=tensor, metadata=summary_metadata
-                )
-            ]
-        )
-        self.writer._get_file_writer().add_summary(summary)
-        self._layout_written = True
-
-    # ------------------------------------------------------------------ images, text, hparams
-
-    def figures(
-        self, paths: Mapping[str, str | Path], keys: Sequence[str] | None = TENSORBOARD_FIGURES
-    ) -> list[str]:
-        """Log the figures named in ``keys`` (default :data:`TENSORBOARD_FIGURES`; ``None``:
-        all of ``paths``) as images ``summary_figures/<key>``; returns the keys logged.
-        ``paths`` is what :func:`arnac_torch.plots.make_figures` returns; keys it lacks are
-        skipped."""
-        from PIL import Image
-
-        chosen = list(paths) if keys is None else [k for k in keys if k in paths]
-        for key in chosen:
-            with Image.open(paths[key]) as image:
-                array = np.asarray(image.convert("RGB"))
-            self.writer.add_image(f"{FIGURE_TAG_GROUP}/{key}", array, dataformats="HWC")
-        return chosen
-
-    def text(self, tag: str, markdown: str) -> None:
-        """Markdown shown on the Text tab (e.g. ``results_markdown(...)``)."""
-        self.writer.add_text(tag, markdown)
-
-    def hparams(
-        self, hparams: Mapping[str, Any], final: Mapping[str, float | None] | None = None
-    ) -> None:
-        """The run's settings on the HParams tab, written into this run (no sub-run).
-
-        The HParams metrics are the ``rmse/<controller>/joint<i>`` tags logged so far: their
-        last points are the final RMSEs, so no extra scalars are written. Values that are not
-        int/float/str/bool (e.g. a gain list of n entries) are shown as their ``str``.
-        ``final`` (optional ``{name: value}``, e.g. the final RMSEs) is added to a markdown
-        table of the settings on the Text tab (tag ``hparams``), not as scalars.
-        """
-        from torch.utils.tensorboard.summary import hparams as hparams_summaries
-
-        clean = {
-            str(k): v if isinstance(v, (bool, int, float, str)) else str(v)
-            for k, v in hparams.items()
-            if v is not None
-        }
-        metrics = {tag: 0.0 for tag in self._rmse_tags}  # only the names are used
-        for summary in hparams_summaries(clean, metrics):
-            self.writer._get_file_writer().add_summary(summary)
-        lines = ["| setting | value |", "|---|---|"]
-        lines += [f"| {k} | {v} |" for k, v in clean.items()]
-        if final:
-            lines += [f"| {k} | {_number(v)} |" for k, v in final.items()]
-        self.text("hparams", "\n".join(lines))
-
-    def close(self) -> None:
-        if not self._layout_written:  # no rollout logged: the pretraining chart still helps
-            self._write_layout()
-        self.writer.flush()
-        self.writer.close()
-
-    def __enter__(self) -> TensorBoardLog:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _check_tag_part(what: str, name: str) -> None:
-    if not _TAG_PART.match(name):
-        raise ValueError(f"{what} {name!r} is not usable in a TensorBoard tag")
-
-
-def _np(x) -> np.ndarray:
-    if hasattr(x, "detach"):
-        return x.detach().to("cpu").double().numpy()
-    return np.asarray(x, dtype=np.float64)
-
-
 def _number(value: float | None) -> str:
     if value is None:
         return "—"
     return f"{value:.5g}" if math.isfinite(value) else str(value)
-
-
-# ---------------------------------------------------------------------- tables
 
 
 def _is_number(value: Any) -> bool:
@@ -364,15 +63,8 @@ def joint_headers(metrics: Mapping[str, Any]) -> list[str]:
     """Column titles of the n joints: ``joint i``, with the URDF joint name when known."""
     n = joint_count(metrics)
     names = metrics.get("robot", {}).get("joint_names")
-    if names is not None and len(names) == n:
-        return [f"joint {j + 1}" + _name_suffix(j, names[j]) for j in range(n)]
-    return [f"joint {j + 1}" for j in range(n)]
-
-
-def _name_suffix(j: int, name: str) -> str:
-    """' (panda_joint3)', or '' when the name only repeats the number ('joint1', 'Joint 1')."""
-    plain = re.sub(r"[\s_\-]", "", str(name)).lower()
-    return "" if plain in (f"joint{j + 1}", str(j + 1)) else f" ({name})"
+    names = names if names is not None and len(names) == n else None
+    return [joint_label(j, names) for j in range(n)]
 
 
 def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
@@ -402,7 +94,7 @@ def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
             total = len(entry.get("diverged_at") or [])
             every = "all " if len(diverged) == total and total > 1 else ""
             notes.append(f"{every}{len(diverged)} diverged (first at t = {min(diverged):.3f} s)")
-        rows.append((CONTROLLER_TITLES.get(name, name), *cells, "; ".join(notes)))
+        rows.append((controller_title(name, long=True), *cells, "; ".join(notes)))
     return rows
 
 
@@ -476,16 +168,6 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None]:
-    finite = [v for v in values if _is_number(v) and math.isfinite(v)]
-    if not finite:
-        return None, None
-    mean = sum(finite) / len(finite)
-    if len(finite) < 2:
-        return mean, None
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in finite) / (len(finite) - 1))
-
-
 def best_at(history: Mapping[str, Sequence[float]], key: str, limit: float) -> float | None:
     """Best-so-far J of one run once ``history[key]`` (evaluations or seconds) reached at most
     ``limit``; None if the run had evaluated nothing by then."""
@@ -508,11 +190,11 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
     t_equal = min(ends) if ends else None
     rows = []
     for method, p in pretrain.items():
-        mean, std = _mean_std(p.get("objective_per_seed", []))
+        mean, std = mean_std(p.get("objective_per_seed", []))
         controller = "arnac" if method == "acroa" else method
         rmse = (metrics.get("controllers", {}).get(controller) or {}).get("rmse") or [None] * n
         at_t = [best_at(h, "seconds", t_equal) for h in histories[method]] if t_equal else []
-        mean_t, std_t = _mean_std(at_t)
+        mean_t, std_t = mean_std(at_t)
         evals = p.get("evaluations_per_seed") or []
         seconds = p.get("seconds")
         per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
@@ -566,7 +248,7 @@ def _linear_part_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
             continue
         rows.append(
             (
-                CONTROLLER_TITLES.get(name, name),
+                controller_title(name, long=True),
                 *(f"{v:.4g}" for v in part["stiffness"][:n]),
                 *(f"{v:.4g}" for v in part["damping"][:n]),
                 part.get("form", ""),
@@ -592,11 +274,13 @@ def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
         entry = controllers[step.name]
         std = entry.get("rmse_std")
         cells = [_fmt(rmse(step.name)[j], std[j] if std else None) for j in range(n)]
-        rows.append((str(i), CONTROLLER_TITLES.get(step.name, step.name), *cells, step.adds))
+        rows.append((str(i), controller_title(step.name, long=True), *cells, step.adds))
     for name in ("pd", "ctc"):
         if name in controllers:
             cells = [_fmt(v) for v in rmse(name)]
-            rows.append(("ref.", CONTROLLER_TITLES[name], *cells, "the config's own gains"))
+            rows.append(
+                ("ref.", controller_title(name, long=True), *cells, "the config's own gains")
+            )
     lines = [
         "## Ablation — where the adaptive controller's tracking comes from",
         "",
@@ -716,7 +400,7 @@ def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
         lines.append("- No ARNAC row (ACROA not run, or every seed diverged).")
     pretrain = metrics.get("pretrain", {})
     if len(pretrain) > 1 and "acroa" in pretrain:
-        means = {m: _mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
+        means = {m: mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
         ranked = sorted((v, m) for m, v in means.items() if v is not None)
         if ranked:
             order = " < ".join(f"{m} ({v:.3e})" for v, m in ranked)

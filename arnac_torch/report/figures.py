@@ -1,0 +1,223 @@
+"""The paper's figure set (Figs. 6–15) and summary figures, from finished rollouts, n joints.
+
+Everything here works on recorded data only (:class:`~arnac_torch.simulation.Rollout` objects
+with ``q, tau, error [B, S, n]``, ``reference [S, 3, n]``, and plain dicts); nothing is drawn
+inside a simulation or training loop. The number of joints n is read from ``rollout.q``; every
+per-joint figure has one panel (or one stacked pair of panels) per joint, in a grid of at most
+:data:`MAX_COLUMNS` columns. Every panel carries a unique label (a), (b), ...
+
+Figures are :class:`matplotlib.figure.Figure` objects rendered by ``FigureCanvasAgg``: this
+module never touches pyplot's global state nor the user's backend (no ``matplotlib.use``), so it
+is safe inside an interactive session and on a headless machine alike. Files are written
+atomically (a reader never sees half a PNG).
+
+Batched rollouts (e.g. ``nnbc`` over seeds): time histories show one seed — the one whose
+checkpoint was saved when ``saved_seed`` names it, else the first seed that did not diverge —
+labelled by its seed value when ``seeds`` gives them, with the min–max range over all seeds
+shaded where that is meaningful (tracking error, running RMSE). A range too narrow to see is
+not drawn; the figure says how narrow it was instead. Samples of a seed after its divergence
+time are not drawn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from matplotlib.figure import Figure
+
+from .. import ablation
+from ..simulation import Rollout
+from ._plot_base import (
+    FIGURE_DIR,
+    EndPositions,
+    _check_rollout,
+    _events,
+    _save,
+    _seed_info,
+)
+from .bars import _ablation_figure, _rmse_bars_figure, _rmse_entries
+from .end_effector import _end_effector_figure, _positions
+from .pretraining import _curves, _pretrain_figure
+from .style import (
+    controller_order,
+)
+from .time_series import _approximation_figure, _torque_rmse_figure, _tracking_figure
+
+# --------------------------------------------------------------------------- public
+
+
+def _figures(
+    rollouts: Mapping[str, Rollout],
+    *,
+    pretrain_history: Mapping[str, Any] | None,
+    rmse_table: Mapping[str, Mapping] | None,
+    event_times,
+    end_positions: EndPositions | None,
+    seeds: Mapping[str, Sequence[int]] | None,
+    saved_seed: Mapping[str, int] | None,
+    joint_names: Sequence[str] | None,
+) -> list[tuple[str, Callable[[], Figure | None]]]:
+    """Validate every argument, then return ``[(key, build)]``: each ``build()`` draws one
+    figure, so that a caller can draw (and free) one at a time, or only some."""
+    joints = {name: _check_rollout(name, r) for name, r in rollouts.items()}
+    if len(set(joints.values())) > 1:
+        raise ValueError(f"rollouts have different numbers of joints: {joints}")
+    n = next(iter(joints.values())) if joints else None
+    if joint_names is not None:
+        joint_names = [str(j) for j in joint_names]
+        if n is not None and len(joint_names) != n:
+            raise ValueError(f"joint_names has {len(joint_names)} entries, the rollouts {n} joints")
+    if end_positions is not None:
+        if not callable(end_positions):
+            raise TypeError("end_positions must be a callable q [..., n] -> [..., 3]")
+        for name, rollout in rollouts.items():  # fail before any file is written
+            _positions(end_positions, rollout.reference[:2, 0], f"{name}.reference[:2, 0]")
+            break
+    infos = {name: _seed_info(name, r, seeds, saved_seed) for name, r in rollouts.items()}
+    events = _events(event_times)
+    names = controller_order(rollouts)
+    entries = _rmse_entries(rollouts, rmse_table, n)
+    history = {m: _curves(m, v) for m, v in (pretrain_history or {}).items()}  # validates
+
+    plan: list[tuple[str, Callable[[], Figure | None]]] = []
+    for name in names:
+        args = (name, rollouts[name], events, infos[name], joint_names)
+        plan.append((f"{name}_tracking", lambda args=args: _tracking_figure(*args)))
+        plan.append((f"{name}_torque_rmse", lambda args=args: _torque_rmse_figure(*args)))
+    adaptive = [
+        m for m in names if rollouts[m].y_hat is not None and rollouts[m].y_true is not None
+    ]
+    if adaptive:
+        plan.append(
+            (
+                "approximation_error",
+                lambda: _approximation_figure(rollouts, adaptive, events, infos, joint_names),
+            )
+        )
+    if entries:
+        plan.append(("rmse_bars", lambda: _rmse_bars_figure(entries, joint_names)))
+    if ablation.is_ablation(entries):
+        plan.append(("ablation", lambda: _ablation_figure(entries, joint_names)))
+    if any(history.values()):
+        plan.append(
+            ("pretrain_convergence", lambda: _pretrain_figure(pretrain_history, seeds, saved_seed))
+        )
+    if names and end_positions is not None:
+        plan.append(
+            (
+                "end_effector_path",
+                lambda: _end_effector_figure(rollouts, names, events, infos, end_positions),
+            )
+        )
+    return plan
+
+
+def build_figures(
+    rollouts: Mapping[str, Rollout],
+    *,
+    pretrain_history: Mapping[str, Any] | None = None,
+    rmse_table: Mapping[str, Mapping] | None = None,
+    event_times: Mapping[str, float] | Sequence[float] | None = (3.0, 6.0),
+    end_positions: EndPositions | None = None,
+    seeds: Mapping[str, Sequence[int]] | None = None,
+    saved_seed: Mapping[str, int] | None = None,
+    joint_names: Sequence[str] | None = None,
+    keys: Sequence[str] | None = None,
+) -> dict[str, Figure]:
+    """The figures of :func:`make_figures` as ``{key: Figure}``, not saved (for notebooks and
+    tests); ``keys`` draws only those (a key that does not apply is skipped). The other
+    arguments are those of :func:`make_figures`."""
+    plan = _figures(
+        rollouts,
+        pretrain_history=pretrain_history,
+        rmse_table=rmse_table,
+        event_times=event_times,
+        end_positions=end_positions,
+        seeds=seeds,
+        saved_seed=saved_seed,
+        joint_names=joint_names,
+    )
+    figures = {}
+    for key, build in plan:
+        if keys is None or key in keys:
+            fig = build()
+            if fig is not None:
+                figures[key] = fig
+    return figures
+
+
+def make_figures(
+    rollouts: Mapping[str, Rollout],
+    out_dir: str | Path,
+    *,
+    pretrain_history: Mapping[str, Any] | None = None,
+    rmse_table: Mapping[str, Mapping] | None = None,
+    event_times: Mapping[str, float] | Sequence[float] | None = (3.0, 6.0),
+    end_positions: EndPositions | None = None,
+    seeds: Mapping[str, Sequence[int]] | None = None,
+    saved_seed: Mapping[str, int] | None = None,
+    joint_names: Sequence[str] | None = None,
+) -> dict[str, Path]:
+    """Write the figure set into ``out_dir / "figures"`` and return ``{key: path}``.
+
+    ``rollouts``: controller name → recorded :class:`Rollout` with n joints (the same n for
+    all; any subset of ctc, pd, nnbc, arnac, grad; other names are drawn too). Keys written,
+    in this order:
+
+    * ``<name>_tracking`` — per joint, position vs desired and tracking error
+      (Figs. 6, 9, 11, 13);
+    * ``<name>_torque_rmse`` — per joint, control torque and running RMSE (Figs. 7, 10, 12,
+      14); the torque axis is clipped to the bulk of the data when the t = 0 spike would
+      flatten it (the off-scale extremes are written in the panel);
+    * ``approximation_error`` — per joint, y − ŷ of every adaptive controller that recorded
+      ``y_hat``/``y_true`` (Fig. 15);
+    * ``rmse_bars`` — RMSE per joint and controller, from ``rmse_table`` =
+      ``{name: {"rmse": [r_1..r_n] or None (all seeds diverged), "rmse_std": [...]
+      (optional), "seeds": [...] / "rmse_per_seed": [...] (optional)}}`` (the
+      ``metrics.json`` "controllers" block) or, without a table, from the rollouts (mean ±
+      sample std over the non-diverged elements of a batch);
+    * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.ablation`) is among
+      them: per joint, the RMSE of each ablation step in order, PD and CTC as references;
+    * ``pretrain_convergence`` — best J so far against objective evaluations consumed and
+      (if recorded) wall seconds, from ``pretrain_history = {method: history}`` where a
+      history is one seed's ``{"evaluations": [...], "best": [...], "seconds": [...],
+      "seed": s (optional)}`` (``"objective"`` may replace ``"best"``: the best so far is
+      taken), a list of those (one per seed: mean with a min–max band), or a plain list of J
+      per iteration (the x axis is then the record index);
+    * ``end_effector_path`` — only with ``end_positions``, a callable ``q [..., n] ->
+      [..., 3]`` (the end link's origin in the root frame, e.g. ``lambda q:
+      robot.end_pose(q)[..., :3, 3]``): desired and actual paths in the plane of the motion
+      when one root-frame coordinate stays constant (the two-link arm), else the x–y, x–z and
+      y–z projections; plus the Cartesian error ‖p − p_d‖ over time.
+
+    ``seeds``: ``{controller or method: [seed per batch element]}`` names the elements
+    "seed 1000" etc. (without it: "run 2 of 3"); a length that is not the batch size is an
+    error. ``saved_seed``: ``{controller: seed}`` (e.g. ``{"arnac": 1001}``), the seed whose
+    checkpoint was saved: it is the one drawn and the legends say so (pretraining methods find
+    theirs under their own name or their controller's: acroa → arnac).
+    ``joint_names``: n names added to the panel titles ("joint 3 (panda_joint3)").
+    ``event_times``: vertical dashed markers; a sequence is labelled (mass change, disturbance
+    on, ...) by position, a mapping ``{label: time}`` labels itself; ``None``/``()`` for none.
+
+    Everything is validated before the first file is written.
+    """
+    out = Path(out_dir) / FIGURE_DIR
+    plan = _figures(
+        rollouts,
+        pretrain_history=pretrain_history,
+        rmse_table=rmse_table,
+        event_times=event_times,
+        end_positions=end_positions,
+        seeds=seeds,
+        saved_seed=saved_seed,
+        joint_names=joint_names,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    for key, build in plan:  # one figure in memory at a time
+        fig = build()
+        if fig is not None:
+            written[key] = _save(fig, out / f"{key}.png")
+    return written
