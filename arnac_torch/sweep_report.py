@@ -14,14 +14,18 @@ reports can be rebuilt at any time, by any process, after any interruption:
     failed, even after the retries) or ``pending`` (not run yet, running, or interrupted).
     Every cell of ``cells.json`` appears, in its order, exactly once in that sense.
 ``summary.md``
-    Per controller and joint the mean RMSE over cells with a 95 % two-sided Student t
-    confidence interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n over the n cells where it did not diverge);
+    Per controller and joint the mean RMSE over its distinct outcomes with a 95 % two-sided
+    Student t confidence interval (mean ± t₀.₉₇₅,ₙ₋₁ · s/√n over the n distinct outcomes of the
+    cells where it did not diverge: cells in which the controller's RMSE is bit-identical —
+    a deterministic controller in cells that differ only by the seed — are one outcome, not
+    independent samples; one outcome has no interval);
     the win rate of ``arnac`` against each other controller per joint (lower RMSE wins, a
     diverged controller loses, two diverged controllers are no win); the paper's claim
     "ARNAC beats every other controller" counted over cells per joint and on all joints at once;
     the failed and pending cells.
 ``summary.png``
-    Box plots of the per-cell RMSE of each controller, one panel per joint.
+    Box plots of each controller's RMSE over its distinct outcomes, the cells as points, one
+    panel per joint, in the controllers' colours of the run figures.
 
 Files are written atomically. Controller names and the number of joints are read from the
 cells' ``metrics.json``, never assumed.
@@ -38,6 +42,8 @@ from pathlib import Path
 from typing import Any
 
 from ._files import atomic_write_text, atomic_write_with
+from .report.stats import distinct, stats
+from .report.style import controller_colour, controller_order, controller_title
 from .train import INCOMPLETE_MARKER
 
 CELLS_FILE = "cells.json"
@@ -177,6 +183,18 @@ def _rmse(cell: CellResult, name: str, joint: int) -> float | None:
     return entry.rmse[joint]
 
 
+def outcomes(cells: list[CellResult], name: str) -> list[tuple[float, ...]]:
+    """The distinct RMSE vectors (all joints) of controller ``name`` over the complete
+    ``cells`` where it did not diverge: bit-identical results count once."""
+    return distinct(
+        [
+            tuple(entry.rmse)
+            for c in cells
+            if (entry := c.controllers.get(name)) is not None and entry.rmse is not None
+        ]
+    )
+
+
 # -- results.csv -------------------------------------------------------------------------------
 def results_rows(cells: list[CellResult]) -> tuple[list[str], list[list[str]]]:
     keys: list[str] = []
@@ -219,37 +237,7 @@ def write_results_csv(out_dir: Path, cells: list[CellResult]) -> None:
     atomic_write_text(Path(out_dir) / RESULTS_CSV, buffer.getvalue())
 
 
-# -- statistics --------------------------------------------------------------------------------
-def t_quantile(p: float, df: int) -> float:
-    """The ``p`` quantile of Student's t with ``df`` degrees of freedom."""
-    from scipy.stats import t  # imported lazily: a slow import, needed only for summaries
-
-    return float(t.ppf(p, df))
-
-
-@dataclass
-class Stats:
-    n: int
-    mean: float | None
-    low: float | None  # 95 % t-interval; None for n < 2
-    high: float | None
-    std: float | None
-    minimum: float | None
-    maximum: float | None
-
-
-def stats(values: list[float], level: float = 0.95) -> Stats:
-    n = len(values)
-    if n == 0:
-        return Stats(0, None, None, None, None, None, None)
-    mean = math.fsum(values) / n
-    if n < 2:
-        return Stats(1, mean, None, None, None, values[0], values[0])
-    std = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
-    half = t_quantile(0.5 + level / 2, n - 1) * std / math.sqrt(n)
-    return Stats(n, mean, mean - half, mean + half, std, min(values), max(values))
-
-
+# -- statistics (report.stats) ------------------------------------------------------------
 def beats(cell: CellResult, name: str, other: str, joint: int) -> bool:
     """Whether ``name`` beats ``other`` on ``joint`` in ``cell``: lower RMSE wins and a
     controller whose every run diverged loses (two diverged ones: no win)."""
@@ -351,22 +339,28 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
         lines += ["No complete cell yet.", ""]
     else:
         lines += [
-            "Mean over the cells where the controller did not diverge (n), with a two-sided 95 % "
-            "Student t confidence interval, mean ± t(0.975, n−1)·s/√n (– for n < 2); "
-            "'diverged' counts the cells in which every run of the controller diverged.",
+            "Per controller and joint: over the complete cells where it did not diverge "
+            "('cells'), its distinct outcomes (n: cells with a bit-identical RMSE — a "
+            "deterministic controller in cells that differ only by the seed — count once, "
+            "they are not independent samples); the mean over them with a two-sided 95 % "
+            "Student t confidence interval, mean ± t(0.975, n−1)·s/√n (– for n < 2), their "
+            "sample std, min and max. RMSE of eq. 31 [rad]. 'diverged' counts the cells in "
+            "which every run of the controller diverged.",
             "",
-            "| controller | joint | n | mean | 95 % CI | std | min | max | diverged |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| controller | joint | cells | n | mean | 95 % CI | std | min | max | diverged |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name in names:
             present = [c for c in ok if name in c.controllers]
+            distinct_outcomes = outcomes(present, name)
+            finished = sum(c.controllers[name].rmse is not None for c in present)
             for j in range(joints):
-                values = [v for c in present if (v := _rmse(c, name, j)) is not None]
-                s = stats(values)
+                s = stats([v[j] for v in distinct_outcomes if v[j] is not None])
                 interval = "–" if s.low is None else f"[{_f(s.low)}, {_f(s.high)}]"
                 lines.append(
-                    f"| {name} | {j + 1} | {s.n} | {_f(s.mean)} | {interval} | {_f(s.std)} | "
-                    f"{_f(s.minimum)} | {_f(s.maximum)} | {len(present) - s.n} |"
+                    f"| {controller_title(name)} | {j + 1} | {finished} | {s.n} | {_f(s.mean)} | "
+                    f"{interval} | {_f(s.std)} | {_f(s.minimum)} | {_f(s.maximum)} | "
+                    f"{len(present) - finished} |"
                 )
         lines.append("")
         lines += _wins_section(ok, names, joints)
@@ -424,7 +418,7 @@ def _wins_section(ok: list[CellResult], names: list[str], joints: int) -> list[s
         for j in range(joints):
             wins = sum(beats(c, REFERENCE, other, j) for c in both)
             row.append(f"{wins}/{len(both)} ({100 * wins / len(both):.0f} %)" if both else "–")
-        lines.append(f"| {other} | " + " | ".join(row) + " |")
+        lines.append(f"| {controller_title(other)} | " + " | ".join(row) + " |")
     return [*lines, ""]
 
 
@@ -434,44 +428,60 @@ def write_summary_md(out_dir: Path, cells: list[CellResult], title: str = "sweep
 
 # -- summary.png -------------------------------------------------------------------------------
 def summary_figure(cells: list[CellResult], title: str = "sweep"):
-    """Box plots (with the cells as points) of each controller's RMSE, one panel per joint."""
+    """Box plots of each controller's RMSE over its distinct outcomes (the cells as points),
+    one panel per joint, each controller in its colour of the run figures."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     ok = _ok_cells(cells)
-    names = _controller_names(ok)
+    names = controller_order(_controller_names(ok))
     joints = max(_joints(ok), 1)
-    fig = Figure(figsize=(1.0 + max(3.5, 0.9 * len(names)) * joints, 4.2), layout="constrained")
+    width = 0.9 * max(len(names), 3)
+    fig = Figure(figsize=(1.0 + width * min(joints, 4), 1.0 + 3.6 * -(-joints // 4)))
+    fig.set_layout_engine("constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, joints, squeeze=False)[0]
-    for j, ax in enumerate(axes):
+    axes = fig.subplots(-(-joints // 4), min(joints, 4), squeeze=False).ravel()
+    for ax in axes[joints:]:
+        ax.remove()
+    for j, ax in enumerate(axes[:joints]):
         ax.set_title(f"joint {j + 1}")
         if not names:
             ax.text(0.5, 0.5, "no complete cell", ha="center", va="center", transform=ax.transAxes)
             ax.set_xticks([])
             continue
-        data, labels = [], []
-        for name in names:
+        labels = []
+        for p, name in enumerate(names, start=1):
             present = [c for c in ok if name in c.controllers]
             values = [v for c in present if (v := _rmse(c, name, j)) is not None]
+            unique = [v[j] for v in outcomes(present, name) if v[j] is not None]
             diverged = len(present) - len(values)
-            data.append(values)
-            labels.append(name + (f"\n({diverged} div.)" if diverged else ""))
-        positions = list(range(1, len(names) + 1))
-        filled = [(p, d) for p, d in zip(positions, data, strict=True) if d]
-        if filled:
-            ax.boxplot([d for _, d in filled], positions=[p for p, _ in filled], widths=0.6)
-            for p, d in filled:
-                offsets = [((i * 0.618034) % 1 - 0.5) * 0.3 for i in range(len(d))]
-                ax.scatter([p + o for o in offsets], d, s=10, alpha=0.6, zorder=3)
-            finite = [v for d in data for v in d if v > 0]
-            if finite and max(finite) / min(finite) > 100:
-                ax.set_yscale("log")
-        ax.set_xticks(positions, labels)
+            colour = controller_colour(name, names)
+            note = f"n = {len(unique)}" + (f", {diverged} div." if diverged else "")
+            labels.append(f"{controller_title(name)}\n({note})")
+            if len(unique) > 1:
+                ax.boxplot(
+                    [unique],
+                    positions=[p],
+                    widths=0.6,
+                    patch_artist=True,
+                    boxprops={"facecolor": colour, "alpha": 0.35},
+                    medianprops={"color": "black"},
+                )
+            elif unique:  # one outcome: a line, no box
+                ax.hlines(unique, p - 0.3, p + 0.3, colors=colour, linewidth=2.0)
+            offsets = [((i * 0.618034) % 1 - 0.5) * 0.3 for i in range(len(values))]
+            ax.scatter([p + o for o in offsets], values, s=12, color=colour, alpha=0.8, zorder=3)
+        finite = [v for c in ok for n in names if (v := _rmse(c, n, j)) is not None and v > 0]
+        if finite and max(finite) / min(finite) > 100:
+            ax.set_yscale("log")
+        ax.set_xticks(range(1, len(names) + 1), labels, fontsize="small")
         ax.set_xlim(0.4, len(names) + 0.6)
-        ax.set_ylabel("tracking RMSE over the run")
-        ax.grid(True, axis="y", alpha=0.3)
-    fig.suptitle(f"{title}: RMSE per cell ({len(ok)} of {len(cells)} cells complete)")
+        ax.set_ylabel("RMSE over the run (eq. 31) [rad]")
+        ax.grid(True, axis="y", alpha=0.3, which="both")
+    fig.suptitle(
+        f"{title}: RMSE per cell ({len(ok)} of {len(cells)} cells complete); boxes over each "
+        "controller's n distinct outcomes, points: cells"
+    )
     return fig
 
 

@@ -35,6 +35,8 @@ ray = pytest.importorskip("ray")
 from arnac_torch import sweep  # noqa: E402  (after the importorskip)
 from arnac_torch import sweep_report as report  # noqa: E402
 from arnac_torch.config import ConfigError, load_config  # noqa: E402
+from arnac_torch.report.stats import stats, t_quantile  # noqa: E402
+from arnac_torch.report.style import controller_title  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "tests" / "configs"
@@ -174,7 +176,7 @@ def test_sweep_completes_with_every_output(finished):
     ablation = {"linear", "robust", "arnac_frozen"}
     assert {r["controller"] for r in rows} == {"ctc", "pd", "nnbc", "arnac", "grad"} | ablation
     summary = (out / "summary.md").read_text()
-    assert all(f"| {name} |" in summary for name in ablation)
+    assert all(f"| {controller_title(name)} |" in summary for name in ablation)
     assert "4 cells: 4 complete, 0 failed, 0 pending." in summary
     assert "95 % Student t" in summary and "## Win rate of arnac" in summary
     assert report.claim_sentence(report.collect(out)) in summary
@@ -670,18 +672,55 @@ def test_reports_on_three_joints_with_divergence_and_failures(tmp_path):
     assert "4 cells: 2 complete, 1 failed, 1 pending." in summary
     assert "| `cccccccccc` | seed=2 | RuntimeError: boom |" in summary
     assert "- `aaaaaaaaaa` (seed=0): pd on joint 3" in summary
-    assert "| pd | 2/2 (100 %) | 2/2 (100 %) | 1/2 (50 %) |" in summary
+    assert "| PD | 2/2 (100 %) | 2/2 (100 %) | 1/2 (50 %) |" in summary
     assert "| new | 2/2 (100 %) | 2/2 (100 %) | 2/2 (100 %) |" in summary
     # pd on joint 1: one value (0.3) and one diverged cell: no interval for n = 1.
-    assert "| pd | 1 | 1 | 0.3 | – | – | 0.3 | 0.3 | 1 |" in summary
+    assert "| PD | 1 | 1 | 1 | 0.3 | – | – | 0.3 | 0.3 | 1 |" in summary
     assert (out / "summary.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_t_interval():
-    assert report.t_quantile(0.975, 1) == pytest.approx(12.7062047, rel=1e-7)
-    assert report.t_quantile(0.975, 3) == pytest.approx(3.1824463, rel=1e-7)
-    assert report.t_quantile(0.975, 10) == pytest.approx(2.2281389, rel=1e-7)
-    assert report.t_quantile(0.975, 10**6) == pytest.approx(1.9599658, rel=1e-6)
-    s = report.stats([1.0, 2.0, 3.0, 4.0])
+    assert t_quantile(0.975, 1) == pytest.approx(12.7062047, rel=1e-7)
+    assert t_quantile(0.975, 3) == pytest.approx(3.1824463, rel=1e-7)
+    assert t_quantile(0.975, 10) == pytest.approx(2.2281389, rel=1e-7)
+    assert t_quantile(0.975, 10**6) == pytest.approx(1.9599658, rel=1e-6)
+    s = stats([1.0, 2.0, 3.0, 4.0])
     half = 3.1824463 * math.sqrt(5 / 3) / 2
     assert (s.mean, s.low, s.high) == pytest.approx((2.5, 2.5 - half, 2.5 + half))
+
+
+def test_intervals_count_distinct_outcomes_not_cells(tmp_path):
+    """A deterministic controller gives bit-identical results in cells that differ only by the
+    seed: those cells are one outcome (no interval), not independent samples."""
+    out = tmp_path / "fake"
+    fake_sweep(
+        out,
+        {
+            f"cell{seed}{dist}": (
+                {"seed": seed, "scenario.disturbance_time": dist},
+                {
+                    "ctc": entry([0.25, 0.5] if dist is None else [0.5, 1.0]),  # seed-free
+                    "nnbc": entry([0.1 + 0.01 * seed, 0.2]),  # seed 0/1 differ on joint 1
+                },
+            )
+            for seed in (0, 1, 2)
+            for dist in (None, 6.0)
+        },
+    )
+    report.write_reports(out, "fake", figure=False)
+    summary = (out / "summary.md").read_text()
+    # ctc: 6 cells, 2 distinct outcomes (with and without the disturbance)
+    assert "| CTC | 1 | 6 | 2 | 0.375 | [-1.2133, 1.9633] | 0.17678 | 0.25 | 0.5 | 0 |" in summary
+    # nnbc: the same values in both disturbance settings: 3 outcomes (the seeds); joint 2
+    # is one value in all of them: the outcome vectors still differ, the spread is 0
+    assert "| NNBC | 1 | 6 | 3 | 0.11 | [0.085159, 0.13484] | 0.01 | 0.1 | 0.12 | 0 |" in summary
+    assert "| NNBC | 2 | 6 | 3 | 0.2 | [0.2, 0.2] | 0 | 0.2 | 0.2 | 0 |" in summary
+    report.write_reports(out, "fake")  # the figure draws one outcome as a line, not a box
+    assert (out / "summary.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_one_outcome_has_no_interval(tmp_path):
+    out = tmp_path / "fake"
+    fake_sweep(out, {f"c{s}": ({"seed": s}, {"pd": entry([0.3, 0.4])}) for s in range(4)})
+    report.write_reports(out, "fake", figure=False)
+    assert "| PD | 1 | 4 | 1 | 0.3 | – | – | 0.3 | 0.3 | 0 |" in (out / "summary.md").read_text()

@@ -19,6 +19,7 @@ from ._plot_base import (
     _new_figure,
     _np,
 )
+from .stats import sample_std
 from .style import (
     controller_colour,
     controller_order,
@@ -69,7 +70,7 @@ def _rmse_entries(
                 None,
             )
         else:
-            std = finite.std(0, ddof=1) if finite.shape[0] > 1 else None
+            std = sample_std(finite)
             entries[name] = (finite.mean(0), std, finite.shape[0])
     return entries
 

@@ -20,7 +20,9 @@ def sample_std(values, axis: int = 0) -> np.ndarray | None:
     values = np.asarray(values, dtype=np.float64)
     if values.shape[axis] < 2:
         return None
-    return values.std(axis=axis, ddof=1)
+    std = values.std(axis=axis, ddof=1)
+    # equal values have no spread (not the rounding noise of their mean, ~1e-17)
+    return np.where((values == values.take([0], axis=axis)).all(axis=axis), 0.0, std)
 
 
 def mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None]:
