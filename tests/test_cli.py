@@ -422,6 +422,20 @@ def test_run_writes_figures(full_run):
     assert images, "no figure in TensorBoard"
 
 
+def test_outputs_are_readable_by_others_under_the_usual_umask(full_run):
+    """Every file of the run has the mode an ordinary open() gives it (0o666 & ~umask)."""
+    import stat
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    files = [p for p in full_run["dir"].rglob("*") if p.is_file()]
+    assert any(p.suffix == ".pt" for p in files) and any(p.suffix == ".png" for p in files)
+    modes = {
+        p.relative_to(full_run["dir"]).as_posix(): stat.S_IMODE(p.stat().st_mode) for p in files
+    }
+    assert {k: oct(v) for k, v in modes.items() if v != 0o666 & ~mask} == {}
+
+
 def test_config_yaml_is_the_resolved_config(full_run):
     assert load_config(full_run["dir"] / "config.yaml") == load_config(TINY)
 

@@ -284,3 +284,26 @@ def test_joint_headers_skip_names_that_repeat_the_number():
     header = summary_table(metrics).splitlines()[0]
     assert "RMSE joint 1 " in header and "(joint1)" not in header
     assert "RMSE joint 2 (elbow)" in header
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_atomic_writes_get_the_mode_of_an_ordinary_open(tmp_path, umask):
+    import os
+    import stat
+
+    from arnac_torch._files import atomic_write_text, atomic_write_with
+
+    old = os.umask(umask)
+    try:
+        atomic_write_text(tmp_path / "a.md", "text\n")
+        atomic_write_with(tmp_path / "b.png", lambda handle: handle.write(b"\x89PNG"))
+        with open(tmp_path / "plain.txt", "w") as handle:  # the reference
+            handle.write("x")
+    finally:
+        os.umask(old)
+    expected = 0o666 & ~umask
+    assert stat.S_IMODE((tmp_path / "plain.txt").stat().st_mode) == expected
+    for name in ("a.md", "b.png"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == expected, name
+    assert (tmp_path / "a.md").read_text() == "text\n"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temp left
