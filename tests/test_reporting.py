@@ -13,6 +13,7 @@ from arnac_torch.report.tables import (
     STD_NOTE,
     describe_scenario,
     joint_count,
+    joint_headers,
     results_markdown,
     rmse_rows,
     summary_table,
@@ -252,12 +253,28 @@ def test_results_markdown_has_n_joint_columns_and_explains_the_std():
 def test_summary_table_and_rows_for_two_joints():
     metrics = _metrics(2)
     del metrics["robot"]  # the paper's arm, as metrics.json has it today
+    metrics["controllers"]["nnbc"]["diverged_at"] = [None] * 3  # shorter notes: one table
+    metrics["controllers"]["nnbc"]["rmse_per_seed"] = [[0.01] * 2] * 3
     lines = summary_table(metrics).splitlines()
     assert lines[0].split() == ["controller", "RMSE", "joint", "1", "RMSE", "joint", "2", "note"]
-    assert lines[-1] == STD_NOTE
+    assert lines[2].endswith("mean ± sample std over 3 seeds")
+    assert " ".join(lines[-2:]) == STD_NOTE  # wrapped to 100 columns
     rows = rmse_rows(metrics)
     assert [len(r) for r in rows] == [4, 4, 4]
     assert rows[0][1:3] == ("0.10000", "1.10000")
+
+
+@pytest.mark.parametrize("n", [2, 7, 20])
+def test_summary_table_fits_100_columns_for_any_number_of_joints(n):
+    metrics = _metrics(n)
+    text = summary_table(metrics)
+    assert max(len(line) for line in text.splitlines()) <= 100
+    for j in range(n):  # every joint's every value is there, once
+        assert text.count(f"joint {j + 1} (panda_joint{j + 1})") == 1
+        assert f"{0.1 + j:.5f}" in text
+    assert text.count("0.01000 ± 0.00200") == n
+    assert "NNBC (random init): mean ± sample std over 2 of 3 seeds; 1 diverged" in text
+    assert "ARNAC (ACROA init): all 2 diverged" in text
 
 
 def test_joint_count():
@@ -281,9 +298,10 @@ def test_describe_scenario_reads_the_payload_and_the_two_link_forms():
 
 def test_joint_headers_skip_names_that_repeat_the_number():
     metrics = _metrics(2, names=["joint1", "elbow"])
-    header = summary_table(metrics).splitlines()[0]
-    assert "RMSE joint 1 " in header and "(joint1)" not in header
-    assert "RMSE joint 2 (elbow)" in header
+    assert joint_headers(metrics) == ["joint 1", "joint 2 (elbow)"]
+    header = summary_table(metrics).splitlines()[2]  # under the "RMSE (eq. 31) [rad]" title
+    assert "joint 1 " in header and "(joint1)" not in header
+    assert "joint 2 (elbow)" in header
 
 
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])

@@ -8,6 +8,7 @@ structure written by :mod:`arnac_torch.train`).
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -413,12 +414,49 @@ def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def summary_table(metrics: Mapping[str, Any]) -> str:
-    """The RMSE table as aligned plain text (stdout), one column per joint."""
-    header = ("controller", *(f"RMSE {h}" for h in joint_headers(metrics)), "note")
-    rows = [header, *rmse_rows(metrics)]
-    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
-    if any("±" in cell for row in rows[1:] for cell in row):
-        lines.append(STD_NOTE)
+def _aligned(rows: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+
+
+def summary_table(metrics: Mapping[str, Any], width: int = 100) -> str:
+    """The RMSE table as aligned plain text (stdout) in at most ``width`` columns, whatever
+    the number of joints: one column per joint with the notes beside them when that fits,
+    else the joints in blocks of columns that fit and the notes listed below."""
+    headers = joint_headers(metrics)
+    rows = rmse_rows(metrics)
+    wide = _aligned([("controller", *(f"RMSE {h}" for h in headers), "note"), *rows])
+    if max(len(line) for line in wide) <= width:
+        lines = wide
+    else:
+        lines = ["RMSE (eq. 31) [rad]"]
+        first = max(len(r[0]) for r in [("controller",), *rows])
+        columns = [max(len(h), *(len(r[1 + j]) for r in rows)) for j, h in enumerate(headers)]
+        block: list[int] = []
+        blocks = []
+        for j in range(len(columns)):
+            if block and first + sum(columns[k] + 2 for k in [*block, j]) > width:
+                blocks.append(block)
+                block = []
+            block.append(j)
+        blocks.append(block)
+        for block in blocks:
+            lines += [
+                "",
+                *_aligned(
+                    [
+                        ("controller", *(headers[j] for j in block)),
+                        *((r[0], *(r[1 + j] for j in block)) for r in rows),
+                    ]
+                ),
+            ]
+        notes = [(r[0], r[-1]) for r in rows if r[-1]]
+        if notes:
+            lines += ["", "notes:"]
+            for name, note in notes:
+                lines += textwrap.wrap(
+                    f"{name}: {note}", width, initial_indent="  ", subsequent_indent="    "
+                )
+    if any("±" in cell for row in rows for cell in row[1:-1]):
+        lines += textwrap.wrap(STD_NOTE, width)
     return "\n".join(lines)
