@@ -281,7 +281,7 @@ def main(argv=None) -> int:
     compile_s = compile_seconds()
     print(
         "compile of a new configuration (fresh process, two_link nnbc): "
-        f"cold {compile_s['cold']} s, warm (on-disk cache) {compile_s['warm']} s"
+        f"cold {compile_s['cold']:.1f} s, warm (on-disk cache) {compile_s['warm']:.1f} s"
     )
 
     grad = grad_step()  # first: the rollouts below would mask its memory peak
