@@ -161,7 +161,7 @@ def compile_seconds() -> dict[str, float]:
                 [sys.executable, "-c", code], capture_output=True, text=True, env=env
             )
             out[name] = (
-                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None
+                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else math.nan
             )
     return out
 
