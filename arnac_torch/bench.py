@@ -161,7 +161,7 @@ def compile_seconds() -> dict[str, float]:
                 [sys.executable, "-c", code], capture_output=True, text=True, env=env
             )
             out[name] = (
-                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else math.nan
+                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None
             )
     return out
 
@@ -281,7 +281,7 @@ def main(argv=None) -> int:
     compile_s = compile_seconds()
     print(
         "compile of a new configuration (fresh process, two_link nnbc): "
-        f"cold {compile_s['cold']:.1f} s, warm (on-disk cache) {compile_s['warm']:.1f} s"
+        + ", ".join(f"{k} {'failed' if s is None else f'{s:.1f} s'}" for k, s in compile_s.items())
     )
 
     grad = grad_step()  # first: the rollouts below would mask its memory peak

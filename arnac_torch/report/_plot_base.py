@@ -29,13 +29,14 @@ MAX_COLUMNS = 4
 ACTUAL_COLOR, ERROR_COLOR = "tab:blue", "tab:red"
 #: Default labels of the positional ``event_times`` (paper: eq. 29 at 3 s, eq. 30 at 6 s).
 EVENT_LABELS = ("mass change", "disturbance on")
-_EVENT_COLORS = ("dimgray", "tab:brown", "tab:olive", "tab:cyan")
+#: Event markers: colour and line style each, unlike each other and every controller colour.
+_EVENT_STYLES = (("black", "--"), ("deeppink", "-."), ("tab:olive", ":"), ("tab:cyan", "--"))
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 #: A seed range narrower than this fraction of its panel's data span is not drawn.
 _BAND_MIN_FRACTION = 0.02
 _COORDS = "xyz"
 
-Events = list[tuple[float, str, str]]  # (time, label, colour)
+Events = list[tuple[float, str, tuple[str, str]]]  # (time, label, (colour, line style))
 EndPositions = Callable[[torch.Tensor], torch.Tensor]
 
 
@@ -84,15 +85,15 @@ def _events(event_times: Mapping[str, float] | Sequence[float] | None) -> Events
             for i, t in enumerate(event_times)
         ]
     return [
-        (t, f"{label} ({t:g} s)", _EVENT_COLORS[i % len(_EVENT_COLORS)])
+        (t, f"{label} ({t:g} s)", _EVENT_STYLES[i % len(_EVENT_STYLES)])
         for i, (t, label) in enumerate(items)
     ]
 
 
 def _draw_events(ax: Axes, events: Events, t0: float, t1: float) -> None:
-    for t, label, color in events:
+    for t, label, (color, style) in events:
         if t0 <= t <= t1:
-            ax.axvline(t, color=color, linestyle="--", linewidth=1.0, alpha=0.8, label=label)
+            ax.axvline(t, color=color, linestyle=style, linewidth=1.1, alpha=0.75, label=label)
 
 
 def _legend_columns(fig: Figure, labels: Sequence[str]) -> int:

@@ -75,6 +75,15 @@ def _rmse_entries(
     return entries
 
 
+def _seed_note(count: int | None, has_std: bool) -> str:
+    """Legend suffix: ' (mean ± sample std over 3 seeds)', ' (1 seed)' or '' (no seeds)."""
+    if not count:
+        return ""
+    if count == 1 or not has_std:
+        return f" ({count} seed{'s' if count > 1 else ''})"
+    return f" (mean ± sample std over {count} seeds)"
+
+
 def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
     """RMSE per joint: one group of bars per joint, one bar per controller."""
     names = controller_order(entries)
@@ -82,7 +91,9 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
     n = values.shape[1]
     positive = values[np.isfinite(values) & (values > 0)]
     log = positive.size > 0 and positive.max() / positive.min() > 100.0
-    annotate = len(names) * n <= 16  # value labels only while the bars are wide enough
+    # Every bar carries its value: beside the whisker while the bars are wide enough, else
+    # upright above the bar (the value alone).
+    upright = len(names) * n > 16
 
     fig = _new_figure(min(18.0, max(7.0, 0.75 * len(names) * n + 2.5)), 5.4)
     ax = fig.subplots()
@@ -94,7 +105,7 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
         std = entries[name][1]
         stds = np.full(n, np.nan) if std is None else np.asarray(std, dtype=np.float64)
         count = entries[name][2]
-        label = controller_title(name) + (f" (mean ± sample std, {count} seeds)" if count else "")
+        label = controller_title(name) + _seed_note(count, std is not None)
         ax.bar(
             x + offset,
             np.nan_to_num(heights, nan=0.0),
@@ -120,18 +131,19 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
             )
         for xi, raw, h, s in zip(x + offset, values[c], heights, stds, strict=True):
             if np.isfinite(h):
-                if annotate:
-                    text = f"{h:.3g}" + (f"\n±{s:.2g}" if np.isfinite(s) else "")
-                    top = h + (s if np.isfinite(s) else 0.0)
-                    ax.annotate(
-                        text,
-                        (xi, top),
-                        xytext=(0, 3),
-                        textcoords="offset points",
-                        ha="center",
-                        va="bottom",
-                        fontsize="x-small",
-                    )
+                spread = np.isfinite(s) and not upright
+                text = f"{h:.3g}" + (f"\n±{s:.2g}" if spread else "")
+                top = h + (s if np.isfinite(s) else 0.0)
+                ax.annotate(
+                    text,
+                    (xi, top),
+                    xytext=(0, 3),
+                    textcoords="offset points",
+                    ha="center",
+                    va="bottom",
+                    fontsize="xx-small" if upright else "x-small",
+                    rotation=90 if upright else 0,
+                )
             else:
                 ax.text(
                     xi,
@@ -150,9 +162,27 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
         ax.set_yscale("log")
         # Limits from the bars, not the whiskers: a lower whisker through zero (std >= mean)
         # runs off the bottom of the axes instead of stretching it over decades.
-        ax.set_ylim(positive.min() / 5.0, positive.max() * 8.0)
+        ax.set_ylim(positive.min() / 5.0, positive.max() * (20.0 if upright else 8.0))
     else:
-        ax.set_ylim(0.0, (positive.max() if positive.size else 1.0) * 1.3)
+        top = np.nanmax(np.where(np.isfinite(values), values, np.nan), initial=0.0)
+        stds = [e[1] for e in entries.values() if e[1] is not None]
+        if stds:  # the whiskers and their labels stay inside the axes
+            top = max(
+                top,
+                np.nanmax(
+                    values
+                    + np.nan_to_num(
+                        np.array(
+                            [
+                                np.full(n, np.nan) if entries[m][1] is None else entries[m][1]
+                                for m in names
+                            ],
+                            dtype=np.float64,
+                        )
+                    )
+                ),
+            )
+        ax.set_ylim(0.0, (top if top > 0 else 1.0) * (1.4 if upright else 1.3))
     ax.grid(axis="y", alpha=0.3, which="both" if log else "major")
     _figure_legend(fig, [ax])
     ax.set_title(

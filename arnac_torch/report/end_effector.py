@@ -80,8 +80,14 @@ def _end_effector_figure(
     planes = [plane] if plane is not None else [(0, 1), (0, 2), (1, 2)]
 
     if plane is not None:
+        # The path panel as wide as the path (with the root origin) is, for its height: an
+        # equal-aspect panel much wider than the data would draw the path small in white space.
+        shown = np.concatenate([everything[:, list(plane)], np.zeros((1, 2))])
+        shown = shown[np.isfinite(shown).all(1)]
+        extent = np.ptp(shown, axis=0) if shown.size else np.ones(2)
+        aspect = float(extent[0] / max(extent[1], 1e-9))
         fig = _new_figure(13.0, 5.8)
-        axes = list(fig.subplots(1, 2, width_ratios=(1.0, 1.25)))
+        axes = list(fig.subplots(1, 2, width_ratios=(min(max(aspect, 0.45), 1.6) * 1.3, 1.25)))
     else:
         fig = _new_figure(13.0, 10.5)
         axes = list(fig.subplots(2, 2).ravel())
@@ -105,7 +111,18 @@ def _end_effector_figure(
                 + _status_short(rollouts[name], infos[name])
             )
             ax.plot(p[:, i], p[:, j], color=color, linewidth=1.1, label=label)
-            ax.plot(p[0, i], p[0, j], "o", color=color, markersize=5, label="_start")
+        for name in names:  # the start dots above every path, so that none hides them
+            p = actual[name]
+            ax.plot(
+                p[0, i],
+                p[0, j],
+                "o",
+                color=controller_colour(name, names),
+                markersize=7,
+                markeredgecolor="white",
+                zorder=7,
+                label="_start",
+            )
         ax.plot(0.0, 0.0, "ks", markersize=6, label="root frame origin")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(f"{_COORDS[i]} [m]")
