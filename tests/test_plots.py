@@ -348,9 +348,34 @@ def test_rmse_bars_from_a_table_with_a_diverged_controller():
     fig = build_figures({}, rmse_table=table)["rmse_bars"]
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.texts].count("diverged") == 7
-    assert any("mean ± sample std, 3 seeds" in t for t in legend_texts(fig))
+    assert any("mean ± sample std over 3 seeds" in t for t in legend_texts(fig))
     with pytest.raises(ValueError, match="another row"):
         build_figures({}, rmse_table={"a": {"rmse": [1.0, 2.0]}, "b": {"rmse": [1.0]}})
+
+
+@pytest.mark.parametrize("n", [2, 7])
+def test_rmse_bars_say_1_seed_and_label_every_bar(n):
+    table = {
+        "ctc": {"rmse": [0.02 + 0.001 * j for j in range(n)]},
+        "pd": {"rmse": [0.03] * n},
+        "nnbc": {"rmse": [1e-2] * n, "rmse_std": [2e-4] * n, "seeds": [0, 1, 2]},
+        "arnac": {"rmse": [9e-3] * n, "rmse_std": None, "seeds": [1000]},
+        "grad": {"rmse": [8e-3] * n, "rmse_std": None, "rmse_per_seed": [[8e-3] * n]},
+    }
+    fig = build_figures({}, rmse_table=table)["rmse_bars"]
+    legend = legend_texts(fig)
+    assert "ARNAC (1 seed)" in legend and "grad-pretrained (1 seed)" in legend
+    assert "NNBC (mean ± sample std over 3 seeds)" in legend and "CTC" in legend
+    assert not any("1 seeds" in t or ("1 seed" in t and "±" in t) for t in texts_of(fig))
+    labels = [t.get_text().split("\n")[0] for t in fig.axes[0].texts]
+    assert len(labels) == 5 * n  # a value on every bar, for any number of joints
+    assert labels.count("0.009") == n and f"{0.02 + 0.001 * (n - 1):.3g}" in labels
+    # the labels stay inside the axes
+    fig.canvas.draw()
+    box = fig.axes[0].get_window_extent()
+    renderer = fig.canvas.get_renderer()
+    for text in fig.axes[0].texts:
+        assert text.get_window_extent(renderer).y1 <= box.y1 + 1, text.get_text()
 
 
 def test_diverged_seed_is_flagged_by_its_seed():

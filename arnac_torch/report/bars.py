@@ -164,24 +164,12 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
         # runs off the bottom of the axes instead of stretching it over decades.
         ax.set_ylim(positive.min() / 5.0, positive.max() * (20.0 if upright else 8.0))
     else:
-        top = np.nanmax(np.where(np.isfinite(values), values, np.nan), initial=0.0)
-        stds = [e[1] for e in entries.values() if e[1] is not None]
-        if stds:  # the whiskers and their labels stay inside the axes
-            top = max(
-                top,
-                np.nanmax(
-                    values
-                    + np.nan_to_num(
-                        np.array(
-                            [
-                                np.full(n, np.nan) if entries[m][1] is None else entries[m][1]
-                                for m in names
-                            ],
-                            dtype=np.float64,
-                        )
-                    )
-                ),
-            )
+        spreads = np.array(
+            [np.full(n, np.nan) if entries[m][1] is None else entries[m][1] for m in names],
+            dtype=np.float64,
+        )
+        tops = values + np.nan_to_num(spreads)  # the whiskers and their labels stay inside
+        top = float(np.max(tops[np.isfinite(tops)], initial=0.0))
         ax.set_ylim(0.0, (top if top > 0 else 1.0) * (1.4 if upright else 1.3))
     ax.grid(axis="y", alpha=0.3, which="both" if log else "major")
     _figure_legend(fig, [ax])

@@ -111,20 +111,33 @@ def _end_effector_figure(
                 + _status_short(rollouts[name], infos[name])
             )
             ax.plot(p[:, i], p[:, j], color=color, linewidth=1.1, label=label)
-        for name in names:  # the start dots above every path, so that none hides them
-            p = actual[name]
+        starts = np.array([actual[name][0, [i, j]] for name in names])
+        single = np.allclose(starts, starts[0], atol=1e-6 * max(np.ptp(everything), 1e-9))
+        if single:
+            # every controller starts at q(0): one marker, above every path
             ax.plot(
-                p[0, i],
-                p[0, j],
+                *starts[0],
                 "o",
-                color=controller_colour(name, names),
-                markersize=7,
-                markeredgecolor="white",
+                color="black",
+                markerfacecolor="white",
+                markersize=8,
+                markeredgewidth=1.8,
                 zorder=7,
-                label="_start",
+                label="start (every controller)",
             )
+        else:
+            for name, start in zip(names, starts, strict=True):  # above every path
+                ax.plot(
+                    *start,
+                    "o",
+                    color=controller_colour(name, names),
+                    markersize=7,
+                    markeredgecolor="white",
+                    zorder=7,
+                    label="_start",
+                )
         ax.plot(0.0, 0.0, "ks", markersize=6, label="root frame origin")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box" if plane is not None else "datalim")
         ax.set_xlabel(f"{_COORDS[i]} [m]")
         ax.set_ylabel(f"{_COORDS[j]} [m]")
         title = f"{panel_label(k)} {_COORDS[i]}–{_COORDS[j]} "
@@ -136,7 +149,7 @@ def _end_effector_figure(
             )
         else:
             title += "projection"
-        ax.set_title(title + "; dots: start", fontsize="medium")
+        ax.set_title(title + ("" if single else "; dots: start"), fontsize="medium")
         ax.grid(alpha=0.3)
     for name in names:
         distance = np.linalg.norm(actual[name] - desired[name], axis=-1)
