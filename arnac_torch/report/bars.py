@@ -241,7 +241,12 @@ def _ablation_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
         ax.grid(axis="x", alpha=0.3, which="both")
     fig.suptitle(
         "Ablation of the adaptive law at ARNAC's gains: the terms added step by step "
-        "(hatched: network not adapted; whiskers: sample std over seeds)"
+        "(hatched: network not adapted"
+        + (
+            "; whiskers: sample std over seeds)"
+            if any(entries[m][1] is not None for m in names)
+            else ")"
+        )
     )
     _figure_legend(fig, [c[0] for c in cells])
     return fig
