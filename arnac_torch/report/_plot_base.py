@@ -167,7 +167,8 @@ def _robust_ylim(ax: Axes, times: np.ndarray, values: np.ndarray, unit: str) -> 
         notes.append(f"min {full_lo:.3g} {unit} at t = {t[np.argmin(data)]:.3g} s")
     if full_hi > top:
         notes.append(f"max {full_hi:.3g} {unit} at t = {t[np.argmax(data)]:.3g} s")
-    _note(ax, "axis clipped; off scale: " + ", ".join(notes), right=True)
+    # one extreme per line: a single line runs past the left edge of a narrow panel
+    _note(ax, "\n".join(["axis clipped; off scale:", *notes]), right=True)
     return True
 
 

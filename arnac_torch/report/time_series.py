@@ -5,6 +5,7 @@ overlaid)."""
 from __future__ import annotations
 
 import math
+import textwrap
 import warnings
 from collections.abc import Mapping
 
@@ -184,10 +185,11 @@ def _approximation_figure(
         ax.set_title(f"{panel_label(j)} {joint_label(j, joint_names)}", fontsize="medium")
         stacked = np.concatenate([approx[m][:, j] for m in names])
         clipped = _robust_ylim(ax, np.tile(times, len(names)), stacked, "N·m")
-        rms_text = ", ".join(f"{controller_title(m)} {rms[m][j]:.3g}" for m in names)
+        # no break inside an entry (a no-break space between name and value)
+        rms_text = ", ".join(f"{controller_title(m)}\u00a0{rms[m][j]:.3g}" for m in names)
         _note(  # top right, away from the transient at t = 0 (bottom right under a clip note)
             ax,
-            f"RMS [N·m]: {rms_text}",
+            "\n".join(textwrap.wrap(f"RMS [N·m]: {rms_text}", 48, break_on_hyphens=False)),
             y=0.03 if clipped else 0.97,
             va="bottom" if clipped else "top",
             right=True,
