@@ -479,7 +479,7 @@ def summary_figure(cells: list[CellResult], title: str = "sweep"):
         ax.set_ylabel("RMSE over the run (eq. 31) [rad]")
         ax.grid(True, axis="y", alpha=0.3, which="both")
     fig.suptitle(
-        f"{title}: RMSE per cell ({len(ok)} of {len(cells)} cells complete); boxes over each "
+        f"{title}: RMSE per cell ({len(ok)} of {len(cells)} cells complete)\nboxes over each "
         "controller's n distinct outcomes, points: cells"
     )
     return fig
