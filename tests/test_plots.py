@@ -462,3 +462,15 @@ def test_joint_names_that_repeat_the_number_are_not_repeated():
         {"pd": synthetic_rollout(2)}, joint_names=["joint1", "joint2"], keys=["pd_tracking"]
     )
     assert fig["pd_tracking"].axes[0].get_title() == "(a) joint 1: position"
+
+
+def test_approximation_legend_in_controller_order_smallest_error_on_top():
+    rollouts = {}
+    for k, (name, scale) in enumerate((("grad", 1.0), ("nnbc", 5.0), ("arnac", 0.2))):
+        r = synthetic_rollout(2, adaptive=True, seed=k)
+        y_hat = r.y_true - scale * (r.y_true - r.y_hat)  # the error y - ŷ scaled
+        rollouts[name] = dataclasses.replace(r, y_hat=y_hat)
+    fig = build_figures(rollouts, keys=["approximation_error"])["approximation_error"]
+    assert legend_texts(fig)[:3] == ["NNBC", "ARNAC", "grad-pretrained"]
+    lines = {line.get_label(): line.get_zorder() for line in fig.axes[0].lines}
+    assert lines["ARNAC"] > lines["grad-pretrained"] > lines["NNBC"]

@@ -169,14 +169,17 @@ def _approximation_figure(
     fig = _new_figure(*_grid_size(n, 1))
     cells = _joint_grid(fig, n, 1)
     for j, (ax,) in enumerate(cells):
+        # drawn in the controllers' order (the legend's), stacked by error: the largest
+        # lowest, so that the smallest stays visible
         order = sorted(names, key=lambda m: -np.nan_to_num(rms[m][j], nan=-1.0))
-        for name in order:
+        for name in names:
             ax.plot(
                 _np(rollouts[name].times),
                 approx[name][:, j],
                 color=controller_colour(name, names),
                 linewidth=0.8,
                 alpha=0.85,
+                zorder=2 + order.index(name) / len(order),
                 label=f"{controller_title(name)}{infos[name].shown_label()}",
             )
         ax.axhline(0.0, color="0.6", linewidth=0.6)
