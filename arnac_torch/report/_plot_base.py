@@ -185,8 +185,10 @@ def _masked(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def _seed_span(seeds: Sequence[int]) -> str:
-    """'seeds 1000–1002', 'seeds 0, 5, 9' or '12 seeds'."""
+    """'seeds 1000–1002', 'seeds 0, 5, 9', '12 seeds' or 'seed 7'."""
     seeds = list(seeds)
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
     if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"seeds {seeds[0]}–{seeds[-1]}"
     if len(seeds) <= 4:
