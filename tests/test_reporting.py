@@ -325,3 +325,14 @@ def test_atomic_writes_get_the_mode_of_an_ordinary_open(tmp_path, umask):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == expected, name
     assert (tmp_path / "a.md").read_text() == "text\n"
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temp left
+
+
+def test_pretraining_table_drops_the_std_for_one_seed():
+    from arnac_torch.report.tables import pretrain_markdown
+
+    metrics = _metrics(2)
+    assert "best J (mean ± std over seeds)" in "\n".join(pretrain_markdown(metrics))
+    metrics["pretrain"]["acroa"]["objective_per_seed"] = [1.5e-3]
+    text = "\n".join(pretrain_markdown(metrics))
+    assert "| method | best J | J per seed |" in text
+    assert "±" not in text and STD_NOTE not in text

@@ -14,7 +14,7 @@ from typing import Any
 
 from .. import ablation
 from .stats import mean_std
-from .style import controller_title, joint_label
+from .style import controller_title, joint_label, method_controller
 
 STD_NOTE = (
     "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
@@ -192,7 +192,7 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
     rows = []
     for method, p in pretrain.items():
         mean, std = mean_std(p.get("objective_per_seed", []))
-        controller = "arnac" if method == "acroa" else method
+        controller = method_controller(method)
         rmse = (metrics.get("controllers", {}).get(controller) or {}).get("rmse") or [None] * n
         at_t = [best_at(h, "seconds", t_equal) for h in histories[method]] if t_equal else []
         mean_t, std_t = mean_std(at_t)
@@ -210,9 +210,10 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
                 *(_number(r) for r in rmse),
             )
         )
+    several = any(len(p.get("objective_per_seed", [])) > 1 for p in pretrain.values())
     header = [
         "method",
-        "best J (mean ± std over seeds)",
+        "best J (mean ± std over seeds)" if several else "best J",
         "J per seed",
         "evaluations per seed",
         "wall s (all seeds)",
@@ -229,7 +230,7 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
         "backward pass of the gradient method over S starts counts S); the seeds of one method "
         "run in lockstep, so their wall time is shared. “J at equal wall time”: the best J each "
         "run had reached when the fastest method's runs ended. The deployed RMSE is over the "
-        "full scenario, mean over the seeds' networks. " + STD_NOTE,
+        "full scenario, mean over the seeds' networks." + (f" {STD_NOTE}" if several else ""),
     ]
 
 
