@@ -336,3 +336,12 @@ def test_pretraining_table_drops_the_std_for_one_seed():
     text = "\n".join(pretrain_markdown(metrics))
     assert "| method | best J | J per seed |" in text
     assert "±" not in text and STD_NOTE not in text
+
+
+def test_results_markdown_explains_the_std_only_when_a_cell_has_one():
+    metrics = _metrics(2)
+    assert STD_NOTE in results_markdown(metrics, "x").split("## Pretraining")[0]
+    metrics["controllers"]["nnbc"]["rmse_std"] = None
+    metrics["pretrain"]["acroa"]["objective_per_seed"] = [1.5e-3]
+    text = results_markdown(metrics, "x")
+    assert STD_NOTE not in text and "A diverged seed has no RMSE" in text

@@ -147,6 +147,7 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
     """The paper's Table 2 (which prints no numbers) for n joints, plus the pretraining table."""
     sim = metrics["sim"]
     robot = metrics.get("robot") or {}
+    rows = rmse_rows(metrics)
     lines = [f"# Results — {run_name}", ""]
     if robot.get("name"):
         lines += [f"Robot: {robot['name']} ({joint_count(metrics)} joints).", ""]
@@ -156,9 +157,10 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         "",
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",
-        *_markdown_table(["controller", *joint_headers(metrics), "note"], rmse_rows(metrics)),
+        *_markdown_table(["controller", *joint_headers(metrics), "note"], rows),
         "",
-        STD_NOTE + " A diverged seed has no RMSE (it is listed in the note); “—” means every "
+        (f"{STD_NOTE} " if any("±" in cell for row in rows for cell in row[1:-1]) else "")
+        + "A diverged seed has no RMSE (it is listed in the note); “—” means every "
         "seed of that controller diverged.",
     ]
     if metrics.get("pretrain"):
