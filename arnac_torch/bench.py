@@ -354,7 +354,7 @@ def main(argv=None) -> int:
     compile_s = compile_seconds()
     print(
         "compile of a new configuration (fresh process, two_link nnbc): "
-        f"cold {compile_s['cold']} s, warm (on-disk cache) {compile_s['warm']} s"
+        + ", ".join(f"{k} {'failed' if s is None else f'{s:.1f} s'}" for k, s in compile_s.items())
     )
 
     grad = grad_step()  # first: the rollouts below would mask its memory peak

@@ -1,0 +1,465 @@
+"""What a run writes in words: the RMSE table (results.md and the stdout summary), the
+pretraining and ablation tables, and the paper's claims answered from them.
+
+Any number of joints n, read from the ``rmse`` lists of ``metrics`` (the ``metrics.json``
+structure written by :mod:`arnac_torch.train`).
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from .. import ablation
+from .stats import mean_std
+from .style import controller_title, joint_label, method_controller
+
+STD_NOTE = (
+    "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
+    "rollout did not diverge; the value before it is their mean."
+)
+
+
+def _number(value: float | None) -> str:
+    if value is None:
+        return "—"
+    return f"{value:.5g}" if math.isfinite(value) else str(value)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _fmt(mean: float | None, std: float | None = None) -> str:
+    if mean is None or not _is_number(mean):
+        return "—"
+    if not math.isfinite(mean):
+        return "inf"
+    if std is not None and _is_number(std) and math.isfinite(std):
+        return f"{mean:.5f} ± {std:.5f}"
+    return f"{mean:.5f}"
+
+
+def joint_count(metrics: Mapping[str, Any]) -> int:
+    """n: the length of the ``rmse`` lists (``robot.dof`` when every ``rmse`` is null)."""
+    lengths = set()
+    for name, entry in metrics.get("controllers", {}).items():
+        for key in ("rmse", "rmse_std"):
+            if entry.get(key) is not None:
+                lengths.add(len(entry[key]))
+        for per_seed in entry.get("rmse_per_seed") or []:
+            if per_seed is not None:
+                lengths.add(len(per_seed))
+        if len(lengths) > 1:
+            raise ValueError(f"controller {name!r}: rmse lists of different lengths {lengths}")
+    if lengths:
+        return lengths.pop()
+    dof = metrics.get("robot", {}).get("dof")
+    return int(dof) if dof is not None else 0
+
+
+def joint_headers(metrics: Mapping[str, Any]) -> list[str]:
+    """Column titles of the n joints: ``joint i``, with the URDF joint name when known."""
+    n = joint_count(metrics)
+    names = metrics.get("robot", {}).get("joint_names")
+    names = names if names is not None and len(names) == n else None
+    return [joint_label(j, names) for j in range(n)]
+
+
+def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    """(controller, joint 1, ..., joint n, note) for every controller in ``metrics``.
+
+    A cell is ``mean ± sample std`` over the non-diverged seeds for a multi-seed controller,
+    ``—`` where the controller has no RMSE (``rmse`` null: every seed diverged).
+    """
+    n = joint_count(metrics)
+    rows = []
+    for name, entry in metrics["controllers"].items():
+        rmse, std = entry.get("rmse"), entry.get("rmse_std")
+        cells = [_fmt(rmse[j] if rmse else None, std[j] if std else None) for j in range(n)]
+        seeds = entry.get("seeds") or []
+        diverged = [t for t in entry.get("diverged_at") or [] if t is not None]
+        kept = len(seeds) - len(diverged)
+        notes = []
+        if len(seeds) > 1 and rmse is not None:
+            of = f" of {len(seeds)}" if kept < len(seeds) else ""
+            if kept > 1:
+                notes.append(f"mean ± sample std over {kept}{of} seeds")
+            else:
+                notes.append(f"the 1{of} seed that did not diverge")
+        elif len(seeds) == 1:
+            notes.append(f"seed {seeds[0]}")
+        if diverged:
+            total = len(entry.get("diverged_at") or [])
+            every = "all " if len(diverged) == total and total > 1 else ""
+            notes.append(f"{every}{len(diverged)} diverged (first at t = {min(diverged):.3f} s)")
+        rows.append((controller_title(name, long=True), *cells, "; ".join(notes)))
+    return rows
+
+
+def describe_scenario(scenario: Mapping[str, Any], horizon: float) -> str:
+    """One line on the perturbations that actually act within ``horizon``.
+
+    Reads the payload event (``payload_time``, ``payload_mass``, ``payload_link``: a point mass
+    added at a link, eq. 29 generalised) or the two-link form (``mass_change_time``,
+    ``m2_after``), and ``disturbance_time``.
+    """
+    parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
+
+    def active(t: float | None) -> bool:
+        return t is not None and t < horizon  # an event at T never starts a step
+
+    if "payload_time" in scenario:
+        t_mass = scenario.get("payload_time")
+        link = scenario.get("payload_link") or "the end link"
+        if active(t_mass):
+            parts.append(f"+{scenario.get('payload_mass')} kg at {link} from {t_mass} s")
+        else:
+            parts.append("no payload change")
+    else:
+        t_mass = scenario.get("mass_change_time")
+        if active(t_mass):
+            parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
+        else:
+            parts.append("no mass change")
+    t_dist = scenario.get("disturbance_time")
+    parts.append(f"disturbance from {t_dist} s" if active(t_dist) else "no disturbance")
+    return ", ".join(parts)
+
+
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(row) + " |" for row in rows),
+    ]
+
+
+def _objective(value: Any) -> str:
+    if value is None or not _is_number(value):
+        return "— (diverged)"
+    return f"{value:.4e}" if math.isfinite(value) else "inf (diverged)"
+
+
+def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
+    """The paper's Table 2 (which prints no numbers) for n joints, plus the pretraining table."""
+    sim = metrics["sim"]
+    robot = metrics.get("robot") or {}
+    rows = rmse_rows(metrics)
+    lines = [f"# Results — {run_name}", ""]
+    if robot.get("name"):
+        lines += [f"Robot: {robot['name']} ({joint_count(metrics)} joints).", ""]
+    lines += [
+        f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
+        f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",
+        "",
+        "## RMSE (eq. 31, rad) — the paper's Table 2",
+        "",
+        *_markdown_table(["controller", *joint_headers(metrics), "note"], rows),
+        "",
+        (f"{STD_NOTE} " if any("±" in cell for row in rows for cell in row[1:-1]) else "")
+        + "A diverged seed has no RMSE (it is listed in the note); “—” means every "
+        "seed of that controller diverged.",
+    ]
+    if metrics.get("pretrain"):
+        lines += ["", *pretrain_markdown(metrics)]
+    if ablation.is_ablation(metrics["controllers"]):
+        lines += ["", *ablation_markdown(metrics)]
+    lines += ["", *claims_markdown(metrics)]
+    return "\n".join(lines) + "\n"
+
+
+def best_at(history: Mapping[str, Sequence[float]], key: str, limit: float) -> float | None:
+    """Best-so-far J of one run once ``history[key]`` (evaluations or seconds) reached at most
+    ``limit``; None if the run had evaluated nothing by then."""
+    best = None
+    for x, j in zip(history.get(key, []), history.get("best", []), strict=False):
+        if x is None or x > limit * (1 + 1e-9):
+            break
+        best = j
+    return best
+
+
+def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The optimiser comparison: J over seeds at the budget and at equal wall time, with the
+    deployed RMSE of each method's networks."""
+    pretrain = metrics["pretrain"]
+    n = joint_count(metrics)
+    histories = {m: p.get("history_per_seed") or [] for m, p in pretrain.items()}
+    # equal wall time: what every method had reached when the fastest run of all had finished
+    ends = [h["seconds"][-1] for hs in histories.values() for h in hs if h.get("seconds")]
+    t_equal = min(ends) if ends else None
+    rows = []
+    for method, p in pretrain.items():
+        mean, std = mean_std(p.get("objective_per_seed", []))
+        controller = method_controller(method)
+        rmse = (metrics.get("controllers", {}).get(controller) or {}).get("rmse") or [None] * n
+        at_t = [best_at(h, "seconds", t_equal) for h in histories[method]] if t_equal else []
+        mean_t, std_t = mean_std(at_t)
+        evals = p.get("evaluations_per_seed") or []
+        seconds = p.get("seconds")
+        per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
+        rows.append(
+            (
+                method,
+                _objective_pm(mean, std),
+                per_seed or "—",
+                ", ".join(str(e) for e in evals) or "—",
+                f"{seconds:.1f}" if _is_number(seconds) else "—",
+                _objective_pm(mean_t, std_t) if at_t else "—",
+                *(_number(r) for r in rmse),
+            )
+        )
+    several = any(len(p.get("objective_per_seed", [])) > 1 for p in pretrain.values())
+    header = [
+        "method",
+        "best J (mean ± std over seeds)" if several else "best J",
+        "J per seed",
+        "evaluations per seed",
+        "wall s (all seeds)",
+        f"J at equal wall time ({t_equal:.1f} s)" if t_equal else "J at equal wall time",
+        *(f"deployed RMSE {h}" for h in joint_headers(metrics)),
+    ]
+    return [
+        "## Pretraining (design model)",
+        "",
+        *_markdown_table(header, rows),
+        "",
+        "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model (no payload change, no "
+        "disturbance). Each method had the budget in objective evaluations shown (a forward + "
+        "backward pass of the gradient method over S starts counts S); the seeds of one method "
+        "run in lockstep, so their wall time is shared. “J at equal wall time”: the best J each "
+        "run had reached when the fastest method's runs ended. The deployed RMSE is over the "
+        "full scenario, mean over the seeds' networks." + (f" {STD_NOTE}" if several else ""),
+    ]
+
+
+def _change(value: float | None, reference: float | None) -> str:
+    """The relative RMSE change from ``reference`` to ``value`` (−: ``value`` tracks better)."""
+    if not (_is_number(value) and _is_number(reference)) or not reference:
+        return "—"
+    return f"{100.0 * (value / reference - 1.0):+.1f} %"
+
+
+def _linear_part_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    n = joint_count(metrics)
+    rows = []
+    for name, entry in metrics["controllers"].items():
+        part = entry.get("linear_part")
+        if not part:
+            continue
+        rows.append(
+            (
+                controller_title(name, long=True),
+                *(f"{v:.4g}" for v in part["stiffness"][:n]),
+                *(f"{v:.4g}" for v in part["damping"][:n]),
+                part.get("form", ""),
+            )
+        )
+    return rows
+
+
+def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The ablation (:mod:`arnac_torch.ablation`): RMSE per step, what each step changes,
+    every controller's linear feedback side by side, and the PD comparison in those terms."""
+    controllers = metrics["controllers"]
+    headers = joint_headers(metrics)
+    n = len(headers)
+
+    def rmse(name: str) -> list[float | None]:
+        values = (controllers.get(name) or {}).get("rmse")
+        return list(values) if values else [None] * n
+
+    rows = []
+    steps = ablation.steps_present(controllers)
+    for i, step in enumerate(steps, 1):
+        entry = controllers[step.name]
+        std = entry.get("rmse_std")
+        cells = [_fmt(rmse(step.name)[j], std[j] if std else None) for j in range(n)]
+        rows.append((str(i), controller_title(step.name, long=True), *cells, step.adds))
+    for name in ("pd", "ctc"):
+        if name in controllers:
+            cells = [_fmt(v) for v in rmse(name)]
+            rows.append(
+                ("ref.", controller_title(name, long=True), *cells, "the config's own gains")
+            )
+    lines = [
+        "## Ablation — where the adaptive controller's tracking comes from",
+        "",
+        "Every step is eq. 20 (with the eq. 22 update) at the same gains as ARNAC, with terms "
+        "switched off (`arnac_torch.ablation`); the reference rows use their own gains.",
+        "",
+        *_markdown_table(["step", "controller", *headers, "what it adds"], rows),
+        "",
+        STD_NOTE,
+        "",
+        "What each step changes (relative RMSE change from the controller compared with; "
+        "negative: the step tracks better):",
+        "",
+    ]
+    for step in steps:
+        for other, measures in step.against:
+            if other not in controllers:
+                continue
+            changes = ", ".join(
+                f"{h} {_change(a, b)}"
+                for h, a, b in zip(headers, rmse(step.name), rmse(other), strict=True)
+            )
+            lines.append(f"- {step.name} vs {other} ({measures}): {changes}.")
+    parts = _linear_part_rows(metrics)
+    if parts:
+        lines += [
+            "",
+            "The linear feedback of every controller (torque per rad of error, per rad/s of "
+            "error rate; CTC's gains act through the nominal M̂(q), shown at q(0)):",
+            "",
+            *_markdown_table(
+                [
+                    "controller",
+                    *(f"stiffness {h}" for h in headers),
+                    *(f"damping {h}" for h in headers),
+                    "form",
+                ],
+                parts,
+            ),
+        ]
+    lines += _pd_comparison(metrics, headers, rmse)
+    return lines
+
+
+def _pd_comparison(metrics, headers, rmse) -> list[str]:
+    """The paper's PD comparison read through the matched-gain PD, joint by joint."""
+    controllers = metrics["controllers"]
+    if not all(name in controllers for name in ("pd", "pd_matched", "arnac")):
+        return []
+    pd_part = controllers["pd"].get("linear_part") or {}
+    arnac_part = controllers["arnac"].get("linear_part") or {}
+    lines = ["", "The PD comparison, joint by joint:", ""]
+    for j, header in enumerate(headers):
+        pd, matched, arnac = rmse("pd")[j], rmse("pd_matched")[j], rmse("arnac")[j]
+        if not all(_is_number(v) for v in (pd, matched, arnac)):
+            lines.append(f"- {header}: a controller diverged; no comparison.")
+            continue
+        ratio = ""
+        if pd_part.get("stiffness") and arnac_part.get("stiffness"):
+            k_pd, k_arnac = pd_part["stiffness"][j], arnac_part["stiffness"][j]
+            d_pd, d_arnac = pd_part["damping"][j], arnac_part["damping"][j]
+            ratio = (
+                f" PD's stiffness is {k_pd / k_arnac:.3g}× and its damping {d_pd / d_arnac:.3g}× "
+                "those of ARNAC's linear part."
+            )
+        if pd < arnac <= matched:
+            verdict = (
+                f"PD ({pd:.5f}) beats ARNAC ({arnac:.5f}) only with its own gains: with ARNAC's "
+                f"linear gains it has {matched:.5f}, {matched / arnac:.3g}× ARNAC's RMSE."
+            )
+        elif pd < arnac:
+            verdict = (
+                f"PD beats ARNAC ({arnac:.5f}) with its own gains ({pd:.5f}) and with ARNAC's "
+                f"linear gains ({matched:.5f})."
+            )
+        else:
+            verdict = (
+                f"ARNAC ({arnac:.5f}) beats PD with its own gains ({pd:.5f}) and with ARNAC's "
+                f"linear gains ({matched:.5f})."
+            )
+        lines.append(f"- {header}: {verdict}{ratio}")
+    return lines
+
+
+def _objective_pm(mean: float | None, std: float | None) -> str:
+    if mean is None:
+        return "—"
+    return f"{mean:.4e}" + (f" ± {std:.1e}" if std is not None else "")
+
+
+def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """The paper's claims, answered in words from the tables above (whatever the answer)."""
+    controllers = metrics.get("controllers", {})
+    arnac = (controllers.get("arnac") or {}).get("rmse")
+    lines = ["## What the tables say", ""]
+    if arnac:
+        for j, header in enumerate(joint_headers(metrics)):
+            beaten, not_beaten = [], []
+            for name, entry in controllers.items():
+                other = entry.get("rmse")
+                if name == "arnac":
+                    continue
+                if not other or other[j] is None:
+                    beaten.append(f"{name} (diverged)")
+                elif arnac[j] < other[j]:
+                    beaten.append(f"{name} ({other[j]:.5f})")
+                else:
+                    not_beaten.append(f"{name} ({other[j]:.5f})")
+            verdict = "beats every other controller" if not not_beaten else "does not beat all"
+            text = f"- {header}: ARNAC ({arnac[j]:.5f}) {verdict}"
+            if beaten:
+                text += f"; lower RMSE than {', '.join(beaten)}"
+            if not_beaten:
+                text += f"; higher than {', '.join(not_beaten)}"
+            lines.append(text + ".")
+    else:
+        lines.append("- No ARNAC row (ACROA not run, or every seed diverged).")
+    pretrain = metrics.get("pretrain", {})
+    if len(pretrain) > 1 and "acroa" in pretrain:
+        means = {m: mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
+        ranked = sorted((v, m) for m, v in means.items() if v is not None)
+        if ranked:
+            order = " < ".join(f"{m} ({v:.3e})" for v, m in ranked)
+            best = ranked[0][1]
+            answer = "yes" if best == "acroa" else f"no: {best} reaches a lower mean J"
+            lines.append(
+                f"- Does ACROA find the best initial network at these budgets? {answer} "
+                f"(mean best J: {order})."
+            )
+    return lines
+
+
+def _aligned(rows: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+
+
+def summary_table(metrics: Mapping[str, Any], width: int = 100) -> str:
+    """The RMSE table as aligned plain text (stdout) in at most ``width`` columns, whatever
+    the number of joints: one column per joint with the notes beside them when that fits,
+    else the joints in blocks of columns that fit and the notes listed below."""
+    headers = joint_headers(metrics)
+    rows = rmse_rows(metrics)
+    wide = _aligned([("controller", *(f"RMSE {h}" for h in headers), "note"), *rows])
+    if max(len(line) for line in wide) <= width:
+        lines = wide
+    else:
+        lines = ["RMSE (eq. 31) [rad]"]
+        first = max(len(r[0]) for r in [("controller",), *rows])
+        columns = [max(len(h), *(len(r[1 + j]) for r in rows)) for j, h in enumerate(headers)]
+        block: list[int] = []
+        blocks = []
+        for j in range(len(columns)):
+            if block and first + sum(columns[k] + 2 for k in [*block, j]) > width:
+                blocks.append(block)
+                block = []
+            block.append(j)
+        blocks.append(block)
+        for block in blocks:
+            lines += [
+                "",
+                *_aligned(
+                    [
+                        ("controller", *(headers[j] for j in block)),
+                        *((r[0], *(r[1 + j] for j in block)) for r in rows),
+                    ]
+                ),
+            ]
+        notes = [(r[0], r[-1]) for r in rows if r[-1]]
+        if notes:
+            lines += ["", "notes:"]
+            for name, note in notes:
+                lines += textwrap.wrap(
+                    f"{name}: {note}", width, initial_indent="  ", subsequent_indent="    "
+                )
+    if any("±" in cell for row in rows for cell in row[1:-1]):
+        lines += textwrap.wrap(STD_NOTE, width)
+    return "\n".join(lines)
