@@ -33,10 +33,12 @@ import numpy as np
 import torch
 
 from .controllers import AdaptiveRBF
+from .paper import GAINS
+from .paper import Q0 as PAPER_Q0
 from .rbfnn import RBFNN
 from .robots import TwoLinkArm, load_robot
 from .scenario import Scenario
-from .simulation import PAPER_Q0, RolloutSpec, simulate
+from .simulation import RolloutSpec, simulate
 from .trajectory import auto_trajectory, paper_trajectory
 
 DT = 1e-3
@@ -48,7 +50,9 @@ def numpy_rollout(centres, widths, weights, steps, *, arm=None, scenario=None, f
     friction, mass change and disturbance. Returns the final (q, q̇, Ŵ)."""
     arm = arm or TwoLinkArm()
     sc = scenario or Scenario()
-    lam, kgain, rate, robust = np.array([10.0, 5.0]), np.array([55.0, 40.0]), 20.0, 1.0
+    g = GAINS
+    lam, kgain = np.array(g.lam), np.array(g.k)
+    rate, robust = g.adaptation_rate, g.k_sigma + g.k_u
     visc, coul = np.array(arm.viscous_coefficients), np.array(arm.coulomb_coefficients)
     traj = paper_trajectory()
     amp, freq, phase = (np.array(v) for v in (traj.amplitude, traj.frequency, traj.phase))
@@ -121,7 +125,7 @@ def _rate(batch, T, compile, spec: RolloutSpec | None = None, warm: bool = True)
         inputs=5 * dof, outputs=dof, population=batch, generator=torch.Generator().manual_seed(0)
     )
     ctrl = AdaptiveRBF(
-        net, lam=5.0 if dof != 2 else (10.0, 5.0), k=20.0 if dof != 2 else (55.0, 40.0)
+        net, lam=5.0 if dof != 2 else GAINS.lam, k=20.0 if dof != 2 else GAINS.k
     )
     with torch.no_grad():
         if warm and compile:
