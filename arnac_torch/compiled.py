@@ -46,13 +46,12 @@ from __future__ import annotations
 import os
 import time
 import warnings
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
 import torch._functorch.config
-
-from .simulation import run_steps
 
 #: "auto" is a tiered JIT: a configuration runs eagerly until its eager work (this rollout's,
 #: projected from its first ``PROBE_STEPS`` steps, plus its earlier rollouts') reaches the cost
@@ -119,7 +118,9 @@ def chunk_for(dof: int) -> int:
     return max(1, min(MAX_CHUNK, 8 // dof))
 
 
-def _compiled():
+def _compiled(run_steps: Callable):
+    """The compiled :func:`~arnac_torch.simulation.run_steps` (handed in by ``simulate``: this
+    module imports nothing of the simulation, so that there is no import cycle)."""
     global _compiled_run_steps
     if _compiled_run_steps is None:
         # One code object serves every configuration: allow more than dynamo's default 8.
@@ -214,6 +215,7 @@ class Runner:
     done: int = 0
     seconds: float = 0.0  # eager seconds of this rollout's probe
     settling: bool = False
+    reference: Callable | None = None  # simulation.run_steps, the function compiled
     compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
 
     def __post_init__(self) -> None:
@@ -228,18 +230,18 @@ class Runner:
 
     def __call__(self, *args):
         if self.backend == "eager":
-            return run_steps(*args)
+            return self.reference(*args)
         if self.backend == "tiered":
             return self._probe(*args)
         if self.settling:
-            out = run_steps(*args)
+            out = self.reference(*args)
             self.done += args[_SERIES].time.shape[0]
             if _grad_signature(out[0]) == _grad_signature(args[_STATE]) or self.done >= 8:
                 self.settling, self.chunk = False, self.compiled_chunk
             return out
         if self.calls:  # compiled already (or found in dynamo's cache) for this batch
             self.calls += 1
-            return _compiled()(*args)
+            return _compiled(self.reference)(*args)
         with torch._functorch.config.patch(**GRAD_OPTIONS) if self.grad else nullcontext():
             return self._first_call(args)
 
@@ -259,15 +261,15 @@ class Runner:
                 # shape static. The first size keeps its static graph, which is faster per step.
                 mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
-                    out = _compiled()(*args)
+                    out = _compiled(self.reference)(*args)
                 _dynamic.add(self.key)
             else:
-                out = _compiled()(*args)
+                out = _compiled(self.reference)(*args)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
             _warn_once(self.key, reason)
             self.backend = "eager"
-            return run_steps(*args)
+            return self.reference(*args)
         if torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs:
             _compile_seconds.append(time.perf_counter() - start)
         self.calls = 1
@@ -275,7 +277,7 @@ class Runner:
 
     def _probe(self, *args):
         start = time.perf_counter()
-        out = run_steps(*args)
+        out = self.reference(*args)
         if self.done >= PROBE_SKIP:
             self.seconds += time.perf_counter() - start
         self.done += args[_SERIES].time.shape[0]
@@ -333,20 +335,20 @@ def _compiler_missing(device) -> str | None:
     return None if which(cxx) else f"no C++ compiler {cxx!r} found for inductor"
 
 
-def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
+def runner(compile, controller, spec, batch: int, record: bool, reference: Callable) -> Runner:
     """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``)."""
     if compile not in (True, False, "auto"):
         raise ValueError(f"compile must be True, False or 'auto', got {compile!r}")
     grad = _needs_grad(controller, spec)
     key = _key(controller, spec, batch, record, grad)
     if compile is False:
-        return Runner("eager", 1)
+        return Runner("eager", 1, reference=reference)
     if key in _failed:
-        return Runner("eager", 1)
+        return Runner("eager", 1, reference=reference)
     missing = _compiler_missing(spec.device)
     if missing:
         _warn_once(key, missing)
-        return Runner("eager", 1)
+        return Runner("eager", 1, reference=reference)
     fingerprint = code_fingerprint(controller, spec.robot)
     if _traced_code.setdefault(key, fingerprint) != fingerprint:
         torch._dynamo.reset()  # a method changed since the cached graphs were traced
@@ -367,4 +369,5 @@ def runner(compile, controller, spec, batch: int, record: bool) -> Runner:
         grad=grad,
         compiled_chunk=chunk,
         compile_scale=float(spec.substeps),
+        reference=reference,
     )

@@ -473,7 +473,7 @@ def simulate(
         diverged_at=torch.full((batch,), math.inf, dtype=spec.dtype, device=spec.device),
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
     )
-    runner = compiled.runner(compile, controller, spec, batch, record)
+    runner = compiled.runner(compile, controller, spec, batch, record, run_steps)
     traces: list[Trace] = []
     integrate = plant_step(spec.integrator, spec.substeps)
     reported = 0

@@ -29,7 +29,8 @@ from .controllers import Controller
 from .controllers.registry import controller_name
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .pretrain import pretrain
-from .reporting import TensorBoardLog, results_markdown, summary_table
+from .report.tables import results_markdown, summary_table
+from .report.tensorboard import TensorBoardLog
 from .robots.stiffness import closed_loop_rate
 from .rundir import new_run_dir
 from .simulation import Rollout, divergence_message
@@ -240,7 +241,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     }
     metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}
     if config.output.figures:
-        from .plots import make_figures
+        from .report.figures import make_figures  # imported lazily: matplotlib
 
         sc = config.scenario
         figures = make_figures(
@@ -305,7 +306,7 @@ def remove_outputs(run_dir: Path) -> None:
     for pattern in OUTPUT_PATTERNS:
         for path in run_dir.glob(pattern):
             path.unlink()
-    for folder in ("figures", "hparams"):
+    for folder in ("figures", "hparams", "tb"):
         if (run_dir / folder).is_dir():
             shutil.rmtree(run_dir / folder)
 

@@ -447,8 +447,8 @@ def test_a_plugin_controller_reaches_every_output(tmp_path, monkeypatch):
     assert (out / "figures" / "toy_tracking.png").is_file()
     metrics = (out / "metrics.json").read_text()
     assert '"toy"' in metrics and "K_p / 2, K_d / 2" in metrics
-    events = EventAccumulator(str(out)).Reload()
-    assert any("toy" in tag for tag in events.Tags()["scalars"])
+    events = EventAccumulator(str(out / "tb" / "toy")).Reload()  # one TensorBoard run each
+    assert "rmse/joint1" in events.Tags()["scalars"]
     pd, toy = load_controller(out / "ctrl_pd.pt"), load_controller(out / "ctrl_toy.pt")
     q, qd, ref = random_states(2, 2, 0)
     assert torch.equal(toy.step((), q, qd, ref, 1e-3)[0], 0.5 * pd.step((), q, qd, ref, 1e-3)[0])
