@@ -31,8 +31,9 @@ from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .pretrain import pretrain
 from .report.tables import results_markdown, summary_table
 from .report.tensorboard import TensorBoardLog
+from .robots.stiffness import closed_loop_rate
 from .rundir import new_run_dir
-from .simulation import Rollout
+from .simulation import Rollout, divergence_message
 
 INCOMPLETE_MARKER = "INCOMPLETE"
 EXIT_USAGE = 2
@@ -53,6 +54,18 @@ def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict
             r if f else None for r, f in zip(rollout.rmse.tolist(), finite.tolist(), strict=True)
         ]
     return entry
+
+
+def closed_loop_rates(exp: Experiment) -> dict[str, float]:
+    """Per linear feedback (PD's K_p, K_d; CTC's and the adaptive law's linear parts) the
+    fastest |eigenvalue| of the linearised closed loop at the middle of the ranges, 1/s: what
+    the controller, sampled every dt, has to keep up with (substeps do not help there)."""
+    rates = {}
+    for name in ("ctc", "pd", "linear"):
+        part = exp.linear_part(name)
+        gains = (torch.tensor(x, dtype=torch.float64) for x in (part.stiffness, part.damping))
+        rates[name] = closed_loop_rate(exp.robot, *gains)
+    return rates
 
 
 def json_safe(value: Any) -> Any:
@@ -100,7 +113,15 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "joint_names": list(exp.robot.joint_names),
         },
         "scenario": dataclasses.asdict(config.scenario),
+        "stiffness": {**exp.stiffness.as_dict(), "closed_loop_rate": closed_loop_rates(exp)},
     }
+    if exp.stiffness.substeps > 1:
+        st = exp.stiffness
+        print(
+            f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
+            f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
+            file=sys.stderr,
+        )
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
@@ -111,6 +132,9 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         metrics["controllers"][name] = controller_metrics(rollout, seeds)
         network = getattr(controller, "rbf", None)
         metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
+        warning = divergence_message(name, rollout.diverged_at.tolist())
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
         if tb:
             tb.rollout(name, rollout)
 
@@ -193,10 +217,19 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                 deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
         metadata = {"method": method, "seed": best.seed, "objective": best.objective}
         network = best.network(exp.problem)
-        save(name, exp.controller(name, network), "rbf", metadata)
-        for entry in entries:
-            if entry.network == "pretrained" and entry.method == method:
-                save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
+        finite = math.isfinite(best.objective)
+        metrics["pretrain"][method]["checkpoint"] = f"rbf_{name}.pt" if finite else None
+        if not finite:  # every candidate diverged: there is no network to keep
+            print(
+                f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
+                f"finite); rbf_{name}.pt not written",
+                file=sys.stderr,
+            )
+        else:
+            save(name, exp.controller(name, network), "rbf", metadata)
+            for entry in entries:
+                if entry.network == "pretrained" and entry.method == method:
+                    save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
         timings[method] = time.perf_counter() - t
 
     t = time.perf_counter()
