@@ -48,7 +48,7 @@ import time
 import warnings
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch._functorch.config
@@ -90,21 +90,40 @@ GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 #: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
 _CONTROLLER, _STATE, _SERIES = 0, 6, 7
 
-_compiled_run_steps = None
-_batch_sizes: dict[tuple, set[int]] = {}  # per configuration: the batch sizes compiled for
-_traced_code: dict[tuple, tuple] = {}  # per configuration: the code its cached graphs traced
-_failed: dict[tuple, str] = {}  # configurations that could not be compiled, with the reason
-_dynamic: set[tuple] = set()  # configurations with a graph for every batch size >= 2
-_eager_seconds: dict[tuple, float] = {}  # per configuration: eager seconds run by "auto"
-_eager_sizes: dict[tuple, set[int]] = {}  # per configuration: batch sizes "auto" ran eagerly
-_compile_seconds: list[float] = []  # the compiles this process has made
+@dataclass
+class JitCache:
+    """What the tiered JIT knows in this process, on one object (not as module globals), so
+    that a test or a long-lived process can start afresh with ``compiled.CACHE = JitCache()``.
+    Every dict is keyed by a configuration (:func:`_key`)."""
+
+    run_steps: Callable | None = None  # the compiled run_steps (one code object for all)
+    batch_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes compiled for
+    traced_code: dict[tuple, tuple] = field(default_factory=dict)  # code its graphs traced
+    failed: dict[tuple, str] = field(default_factory=dict)  # could not compile, and why
+    dynamic: set[tuple] = field(default_factory=set)  # a graph for every batch size >= 2
+    eager_seconds: dict[tuple, float] = field(default_factory=dict)  # eager s run by "auto"
+    eager_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes run eagerly
+    compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
+
+    def compile_cost(self) -> float:
+        """The expected seconds of a new compile: the mean of this process's compiles."""
+        if not self.compile_seconds:
+            return COMPILE_SECONDS
+        return sum(self.compile_seconds) / len(self.compile_seconds)
+
+    def forget_graphs(self) -> None:
+        """A traced method changed: the graphs (and what was learnt of them) are stale."""
+        torch._dynamo.reset()
+        for known in (self.traced_code, self.batch_sizes, self.dynamic, self.eager_sizes):
+            known.clear()
+
+
+CACHE = JitCache()
 
 
 def compile_cost() -> float:
-    """The expected seconds of a new compile: the mean of this process's compiles so far."""
-    if not _compile_seconds:
-        return COMPILE_SECONDS
-    return sum(_compile_seconds) / len(_compile_seconds)
+    """The expected seconds of a new compile (:meth:`JitCache.compile_cost`)."""
+    return CACHE.compile_cost()
 
 
 def _grad_signature(state) -> tuple:
@@ -121,16 +140,15 @@ def chunk_for(dof: int) -> int:
 def _compiled(run_steps: Callable):
     """The compiled :func:`~arnac_torch.simulation.run_steps` (handed in by ``simulate``: this
     module imports nothing of the simulation, so that there is no import cycle)."""
-    global _compiled_run_steps
-    if _compiled_run_steps is None:
+    if CACHE.run_steps is None:
         # One code object serves every configuration: allow more than dynamo's default 8.
         config = torch._dynamo.config
         config.cache_size_limit = max(config.cache_size_limit, 64)
         config.accumulated_cache_size_limit = max(config.accumulated_cache_size_limit, 512)
-        _compiled_run_steps = torch.compile(
+        CACHE.run_steps = torch.compile(
             run_steps, fullgraph=True, dynamic=None, options=INDUCTOR_OPTIONS
         )
-    return _compiled_run_steps
+    return CACHE.run_steps
 
 
 def _needs_grad(controller, spec) -> bool:
@@ -187,9 +205,9 @@ def code_fingerprint(controller, robot) -> tuple:
 
 
 def _warn_once(key, reason: str) -> None:
-    if key in _failed:
+    if key in CACHE.failed:
         return
-    _failed[key] = reason
+    CACHE.failed[key] = reason
     warnings.warn(
         f"arnac_torch: the compiled rollout is not available ({reason}); running the eager "
         "loop (same results, slower)",
@@ -246,13 +264,13 @@ class Runner:
             return self._first_call(args)
 
     def _first_call(self, args):
-        sizes = _batch_sizes.setdefault(self.key, set())
+        sizes = CACHE.batch_sizes.setdefault(self.key, set())
         sizes.add(self.batch)
         graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         start = time.perf_counter()
         try:
             small = self.batch < STATIC_MIN_BATCH and not self.grad
-            varied = len(sizes | _eager_sizes.get(self.key, set())) > 1
+            varied = len(sizes | CACHE.eager_sizes.get(self.key, set())) > 1
             if self.batch > 1 and (varied or small):
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration; "auto" may have seen them on the eager loop already):
@@ -262,7 +280,7 @@ class Runner:
                 mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled(self.reference)(*args)
-                _dynamic.add(self.key)
+                CACHE.dynamic.add(self.key)
             else:
                 out = _compiled(self.reference)(*args)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
@@ -271,7 +289,7 @@ class Runner:
             self.backend = "eager"
             return self.reference(*args)
         if torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs:
-            _compile_seconds.append(time.perf_counter() - start)
+            CACHE.compile_seconds.append(time.perf_counter() - start)
         self.calls = 1
         return out
 
@@ -287,15 +305,15 @@ class Runner:
         # as much again.
         timed = max(1, self.done - PROBE_SKIP)
         projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
-        spent = _eager_seconds.get(self.key, 0.0)
-        _eager_sizes.setdefault(self.key, set()).add(self.batch)
+        spent = CACHE.eager_seconds.get(self.key, 0.0)
+        CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
         if self.done < self.steps and spent + projected >= compile_cost() * self.compile_scale:
             self.backend, self.chunk = "compiled", self.compiled_chunk
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
             self.backend = "eager"
-            _eager_seconds[self.key] = spent + projected
+            CACHE.eager_seconds[self.key] = spent + projected
         return out
 
     @property
@@ -343,22 +361,18 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
     key = _key(controller, spec, batch, record, grad)
     if compile is False:
         return Runner("eager", 1, reference=reference)
-    if key in _failed:
+    if key in CACHE.failed:
         return Runner("eager", 1, reference=reference)
     missing = _compiler_missing(spec.device)
     if missing:
         _warn_once(key, missing)
         return Runner("eager", 1, reference=reference)
     fingerprint = code_fingerprint(controller, spec.robot)
-    if _traced_code.setdefault(key, fingerprint) != fingerprint:
-        torch._dynamo.reset()  # a method changed since the cached graphs were traced
-        _traced_code.clear()
-        _batch_sizes.clear()
-        _dynamic.clear()
-        _eager_sizes.clear()
-        _traced_code[key] = fingerprint
+    if CACHE.traced_code.setdefault(key, fingerprint) != fingerprint:
+        CACHE.forget_graphs()  # a method changed since the cached graphs were traced
+        CACHE.traced_code[key] = fingerprint
     chunk = chunk_for(spec.robot.dof)
-    ready = batch in _batch_sizes.get(key, ()) or (batch > 1 and key in _dynamic)
+    ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
     backend = "tiered" if compile == "auto" and not ready else "compiled"
     return Runner(
         backend,

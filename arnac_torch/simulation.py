@@ -28,13 +28,14 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from . import paper
 from .controllers import Controller, State, tracking_errors
 from .robots import RobotModel, TwoLinkArm
 from .robots.rigid_body import _solve_spd as solve_spd
 from .scenario import Scenario
 from .trajectory import Trajectory, paper_trajectory
 
-PAPER_Q0 = (0.6, 0.4)  # Table 1
+PAPER_Q0 = paper.Q0  # Table 1
 
 
 # -- integrators: one step of the plant with τ held --------------------------------------------
@@ -453,6 +454,15 @@ def simulate(
 
     Returns:
         a :class:`Rollout`; ``rollout.backend`` says which path ran.
+
+    >>> import torch
+    >>> from arnac_torch import PD, simulate
+    >>> with torch.no_grad():  # the paper's scenario for 0.5 s, 4 robots, PD at its gains
+    ...     run = simulate(PD(), T=0.5, batch=4, compile=False)
+    >>> run.rmse.shape, run.q.shape, bool(run.diverged.any())  # [B, n], [B, S, n]
+    (torch.Size([4, 2]), torch.Size([4, 501, 2]), False)
+    >>> [round(v, 4) for v in run.rmse[0].tolist()]
+    [0.0775, 0.0629]
     """
     from . import compiled
 

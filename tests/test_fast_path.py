@@ -249,8 +249,8 @@ def test_auto_is_a_tiered_jit(monkeypatch):
     mid-rollout once it is not; either way the numbers are the eager loop's."""
     from arnac_torch import compiled
 
-    monkeypatch.setattr(compiled, "_compile_seconds", [])
-    monkeypatch.setattr(compiled, "_eager_seconds", {})
+    monkeypatch.setattr(compiled.CACHE, "compile_seconds", [])
+    monkeypatch.setattr(compiled.CACHE, "eager_seconds", {})
     with torch.no_grad():
         eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
         monkeypatch.setattr(compiled, "COMPILE_SECONDS", 1e9)
