@@ -39,11 +39,9 @@ class Step:
     against: tuple[tuple[str, str], ...] = ()
 
 
-#: The registered controllers that are ablation steps, in registry order.
+#: The registered controllers that are ablation steps, in registration order.
 STEPS: tuple[Step, ...] = tuple(
-    Step(e.name, e.adds, e.against)
-    for e in (registry.lookup(n, ("acroa", "grad")) for n in registry.names(("acroa", "grad")))
-    if e.adds is not None
+    Step(e.name, e.adds, e.against) for e in registry.entries() if e.adds is not None
 )
 ORDER: tuple[str, ...] = tuple(step.name for step in STEPS)
 #: Controllers that only the ablation deploys; a run with any of them gets the ablation report.

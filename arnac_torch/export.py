@@ -63,7 +63,11 @@ class InitFunction(nn.Module):
         if not state:
             return q.new_zeros(q.shape[0], 0, q.shape[-1])
         (weights,) = state
-        return weights
+        # Ŵ(0) is a function of the model's constants alone, and AOTInductor then returns the
+        # constant's own storage: every call the same buffer, freed with the loaded model (seen
+        # as garbage weights once the loader object was gone). A term in q makes it a fresh
+        # output each call; w + 0·q is w exactly for any finite q.
+        return weights + 0.0 * q[:, :1, None]
 
 
 class StepFunction(nn.Module):

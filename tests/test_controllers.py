@@ -248,9 +248,34 @@ def test_ctc_has_no_default_model():
         ComputedTorque(model="two_link")
 
 
-def test_a_control_law_is_not_a_layer():
-    with pytest.raises(TypeError, match=r"call step\(state, q, qd, reference, dt\)"):
-        PD()(torch.zeros(1, 2))
+def test_calling_a_law_is_its_step_with_checked_inputs():
+    pd = PD(kp=(2.0, 3.0), kd=(1.0, 1.0))
+    q, qd, ref = random_states(3, 5)
+    tau, state, y_hat = pd(pd.reset(3), q.numpy(), qd.tolist(), ref, DT)  # NumPy, lists: converted
+    assert torch.equal(tau, pd.step((), q, qd, ref, DT)[0]) and state == () and y_hat is None
+    with pytest.raises(TypeError, match=r"q is torch.float32 but the controller is torch.float64"):
+        pd((), q.float(), qd, ref, DT)
+    with pytest.raises(ValueError, match=r"reference must be \[B or 1, 3, n\] = \[3 or 1, 3, 2\]"):
+        pd((), q, qd, ref.transpose(-1, -2), DT)
+    with pytest.raises(ValueError, match=r"q and qd must be \[B, n\] of the same shape"):
+        pd((), q, qd[:, :1], ref, DT)
+    with pytest.raises(ValueError, match=r"gain kp has 2 entries but the robot has 3 joints"):
+        pd(
+            (),
+            torch.zeros(3, 3, dtype=D64),
+            torch.zeros(3, 3, dtype=D64),
+            ref[..., :1].expand(3, 3, 3),
+            DT,
+        )
+    net = AdaptiveRBF(random_rbf(1))
+    with pytest.raises(ValueError, match=r"q has 3 joints but the controller has 2"):
+        net(
+            net.reset(1),
+            torch.zeros(1, 3, dtype=D64),
+            torch.zeros(1, 3, dtype=D64),
+            ref[:1, :, :1].expand(1, 3, 3),
+            DT,
+        )
 
 
 @pytest.mark.parametrize(

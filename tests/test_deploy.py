@@ -269,28 +269,20 @@ EXPORTS = [
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """Each exported once, by the export command, two at a time (a compile is one core's work):
-    ``{(robot, name, dtype): (experiment, package path, checkpoint)}``."""
-    import sys
+    """Each exported once, in turn (two AOTInductor builds at once can race on the shared
+    compile cache: a truncated .so was seen): ``{(robot, name, dtype): (experiment, package,
+    checkpoint)}``."""
+    from arnac_torch import export_controller
 
     folder = tmp_path_factory.mktemp("export")
-    made, commands = {}, []
+    made = {}
     for robot, name, dtype in EXPORTS:
         exp = experiment(TINY if robot == "two_link" else PANDA)
         checkpoint = folder / f"{robot}_{name}.pt"
         save_controller(checkpoint, deployed(exp, name), name=name, dt=exp.spec.dt, robot=exp.robot)
         package = folder / f"{robot}_{name}_{str(dtype)[6:]}.pt2"
+        export_controller(checkpoint, package, dtype=dtype)
         made[robot, name, dtype] = exp, package, checkpoint
-        commands.append(
-            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package),
-             "--dtype", str(dtype)[6:]]
-        )  # fmt: skip
-    running: list[subprocess.Popen] = []
-    for command in commands:
-        if len(running) == 2:
-            assert running.pop(0).wait() == 0
-        running.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
-    assert all(process.wait() == 0 for process in running)
     return made
 
 
@@ -304,11 +296,15 @@ def test_package_step_equals_the_eager_law_in_a_closed_loop(exported, robot, nam
     exp, package, checkpoint = exported[robot, name, dtype]
     T = 10.0 if robot == "two_link" else 0.2  # the Panda's eager plant is slow
     controller = load_controller(checkpoint, dtype=dtype)
-    init = load_package(str(package), "init")
     q0 = torch.tensor([exp.spec.q0], dtype=dtype)
-    weights = init(q0)
+    weights = load_package(str(package), "init")(q0)  # the loader object is gone at once ...
+    torch.randn(1000, 1000)  # ... and its memory reused: the state must be a copy of its own
+    again = load_package(str(package), "init")(q0)
     reference_state = controller.init_state(1, dtype, "cpu")
-    assert torch.equal(weights, reference_state[0] if reference_state else weights)
+    assert torch.equal(weights, reference_state[0] if reference_state else again)
+    assert torch.equal(weights, again) and (
+        weights.numel() == 0 or weights.data_ptr() != again.data_ptr()
+    )
     tau, states = closed_loop(exp, load_package(str(package), "step"), weights, T, dtype)
     tau_eager, states_eager = closed_loop(
         exp, eager_step(controller, exp.spec.dt), weights, T, dtype

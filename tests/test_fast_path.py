@@ -73,7 +73,7 @@ TWO_LINK = RolloutSpec(scenario=EVENTS, T=0.05)
 @pytest.mark.parametrize(
     "name, factory",
     [
-        ("ctc", lambda: ComputedTorque()),
+        ("ctc", lambda: ComputedTorque(model=TwoLinkArm())),
         ("pd", lambda: PD()),
         ("nnbc", lambda: AdaptiveRBF(_network(2, 3))),
     ],

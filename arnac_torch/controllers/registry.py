@@ -162,6 +162,11 @@ def names(methods: Sequence[str] = ()) -> list[str]:
     return static + [n for n in pretrained_names(methods) if n not in static]
 
 
+def entries() -> list[Entry]:
+    """The registered entries, in registration order (the ablation's order for its steps)."""
+    return list(_REGISTRY.values())
+
+
 def known(name: str) -> Entry | None:
     """The entry of a name seen in a finished run (any method), or None: for reports."""
     try:
@@ -347,6 +352,7 @@ __all__ = [
     "build",
     "colour",
     "controller_name",
+    "entries",
     "label",
     "lookup",
     "method_of",
