@@ -29,6 +29,7 @@ from .controllers import Controller
 from .controllers.registry import controller_name
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .pretrain import pretrain
+from .report.stats import sample_std
 from .report.tables import results_markdown, summary_table
 from .report.tensorboard import TensorBoardLog
 from .robots.stiffness import closed_loop_rate
@@ -49,7 +50,8 @@ def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict
     entry["rmse"] = ok.mean(0).tolist() if len(ok) else None
     if seeds is not None:
         entry["seeds"] = seeds
-        entry["rmse_std"] = ok.std(0).tolist() if len(ok) > 1 else None
+        std = sample_std(ok.double().cpu().numpy())
+        entry["rmse_std"] = None if std is None else std.tolist()
         entry["rmse_per_seed"] = [
             r if f else None for r, f in zip(rollout.rmse.tolist(), finite.tolist(), strict=True)
         ]
