@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .controllers import AdaptiveRBF
+from .controllers import PD, AdaptiveRBF
 from .paper import GAINS
 from .paper import Q0 as PAPER_Q0
 from .rbfnn import RBFNN
@@ -124,9 +124,7 @@ def _rate(batch, T, compile, spec: RolloutSpec | None = None, warm: bool = True)
     net = RBFNN.random(
         inputs=5 * dof, outputs=dof, population=batch, generator=torch.Generator().manual_seed(0)
     )
-    ctrl = AdaptiveRBF(
-        net, lam=5.0 if dof != 2 else GAINS.lam, k=20.0 if dof != 2 else GAINS.k
-    )
+    ctrl = AdaptiveRBF(net, lam=5.0 if dof != 2 else GAINS.lam, k=20.0 if dof != 2 else GAINS.k)
     with torch.no_grad():
         if warm and compile:
             simulate(ctrl, spec, T=0.02, batch=batch, record=False, compile=compile)
@@ -292,6 +290,42 @@ def _cpp_latency(package: Path, inputs, folder: Path) -> dict[str, float] | None
     return {"median": float(found.group(1)), "p99": float(found.group(2))} if found else None
 
 
+def substep_cost(T: float = 0.05) -> list[dict]:
+    """ms per control step of a stiff arm (the xArm7 of example-robot-data: M⁻¹D up to 1.5e4
+    1/s) with RK4 and the substeps ``auto`` picks, and implicit Euler at one step; eager,
+    B = 1, PD, one thread. RK4 at one step is run for its time of divergence only (a diverged
+    rollout is not timed). Empty when example-robot-data is missing."""
+    from .robots.urdf import RobotError, _example_robot_data_dir
+    from .simulation import plant_stiffness
+
+    try:
+        robot = load_robot(
+            _example_robot_data_dir() / "xarm_description" / "urdf" / "xarm7.urdf", "link_eef"
+        )
+    except (RobotError, ValueError):
+        return []
+    trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
+    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0]
+    base = RolloutSpec(robot=robot, trajectory=trajectory, q0=q0, T=T,
+                       scenario=Scenario(disturbance_amplitude=1.0))  # fmt: skip
+    auto = plant_stiffness(robot, DT, "rk4", "auto", True).substeps
+    rows = []
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    for integrator, substeps in (("rk4", 1), ("rk4", auto), ("implicit_euler", 1)):
+        spec = base.replace(integrator=integrator, substeps=substeps)
+        with torch.no_grad():
+            start = time.perf_counter()
+            run = simulate(PD(10.0, 1.0), spec, record=False, compile=False)
+            ms = (time.perf_counter() - start) / spec.steps * 1e3
+        diverged = bool(run.diverged.any())
+        rows.append({"integrator": integrator, "substeps": substeps,
+                     "ms_per_step": None if diverged else ms,
+                     "diverged_at": float(run.diverged_at[0]) if diverged else None})  # fmt: skip
+    torch.set_num_threads(threads)
+    return rows
+
+
 def grad_step(starts: int = 24, repeats: int = 2):
     """Seconds per step of the gradient baseline: J of ``starts`` molecules on the 3-s design
     horizon (3000 control periods) forward, and its backward pass (the paper config's
@@ -406,6 +440,14 @@ def main(argv=None) -> int:
             )
             print(f"{name:>28} {batch:>5} {rate:>17.3e}  {graph}")
 
+    substeps = substep_cost()
+    if substeps:
+        print(f"\n{'stiff plant (xArm7, eager, B=1, 1 thread)':>40} {'ms/step':>10}")
+        for row in substeps:
+            label = f"{row['integrator']} x{row['substeps']}"
+            ms = row["ms_per_step"]
+            shown = f"{ms:>10.2f}" if ms else f"diverged at t = {row['diverged_at']:g} s"
+            print(f"{label:>40} {shown}")
     latency = controller_latency()
     print(f"\n{'controller step (nnbc, B=1, 1 thread)':>40} {'median us':>10} {'p99 us':>8}")
     for path, label in (("eager", "eager Python"), ("pt2_python", ".pt2 from Python"),
@@ -436,6 +478,7 @@ def main(argv=None) -> int:
             "rollout": rows,
             "rollout_robot": robot_rows,
             "controller_step_us": latency,
+            "substeps_xarm7": substeps,
             "grad_step": {k: grad[k] for k in ("seconds", "peak_memory_mb")},
             "paper_config_seconds": paper,
         }
