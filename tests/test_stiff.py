@@ -3,19 +3,17 @@ refusal of a plant unstable on its own, the divergence messages and the gains ru
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
-import signal
 from pathlib import Path
 
 import pytest
 import scipy.linalg
 import torch
 import yaml
+from test_cli import run_main  # train.main in this process, SIGTERM handler restored
 
-from arnac_torch import PD, RolloutSpec, Scenario, TwoLinkArm, simulate, train
+from arnac_torch import PD, RolloutSpec, Scenario, TwoLinkArm, simulate
 from arnac_torch.config import ConfigError, from_dict
 from arnac_torch.experiment import Experiment
 from arnac_torch.experiment import load as load_config
@@ -217,17 +215,6 @@ def _config(tmp_path, damper, **sections) -> Path:
     path = tmp_path / "damper.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def run_main(argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    previous = signal.getsignal(signal.SIGTERM)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            code = train.main([str(a) for a in argv])
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    return code, out.getvalue(), err.getvalue()
 
 
 def test_an_unstable_plant_is_refused_before_the_run(tmp_path, damper):
