@@ -93,6 +93,11 @@ class RolloutSpec:
     divergence_limit: float = 1e3
     dtype: torch.dtype = torch.float64
     device: torch.device | str = "cpu"
+    #: |τ| bound per joint (n numbers, inf: none) applied to the commanded τ; None: no limit
+    torque_limit: Sequence[float] | None = None
+    #: an external plant in place of the integrator (:class:`arnac_torch.plants.mujoco.
+    #: MujocoEngine`): ``engine.integrator(spec, batch)``; runs eagerly. None: this package's
+    engine: object | None = None
 
     @property
     def steps(self) -> int:
@@ -111,6 +116,9 @@ class RolloutSpec:
         integrator(self.integrator)
         if not self.divergence_limit > 0:
             raise ValueError(f"divergence_limit must be > 0, got {self.divergence_limit}")
+        limit = self.torque_limit
+        if limit is not None and (len(limit) != self.robot.dof or not min(limit) >= 0):
+            raise ValueError(f"torque_limit must be {self.robot.dof} numbers >= 0, got {limit}")
 
 
 class LoopState(NamedTuple):
@@ -131,6 +139,7 @@ class StepInput(NamedTuple):
     payload: Tensor  # [S] extra mass at the payload link during step k
     disturbance: Tensor  # [S, 3, n] u at t_k, t_k + dt/2, t_k + dt
     time: Tensor  # [S] t_k
+    torque_limit: Tensor  # [S, n] |τ| bound during step k (inf: none)
 
     def at(self, k) -> StepInput:
         return StepInput(*(x[k] for x in self))
@@ -205,9 +214,13 @@ def closed_loop_step(
 ) -> tuple[LoopState, Tensor, Tensor | None]:
     """One control period for the whole batch: τ = law(state), ZOH + integrator, divergence.
 
-    Returns the state at t_k + dt, the torque τ_k ``[B, n]`` and the estimate ŷ_k (or None).
+    Returns the state at t_k + dt, the applied torque τ_k ``[B, n]`` and the estimate ŷ_k (or
+    None). τ is the commanded torque clipped to ±``now.torque_limit`` (the actuators'
+    saturation), the one place the loop applies τ; the controller's own update (eq. 22 depends
+    on the tracking errors only) sees the clipping through the state it causes.
     """
     tau, ctrl, y_hat = controller.step(state.controller, state.q, state.qd, now.reference, dt)
+    tau = torch.clamp(tau, -now.torque_limit, now.torque_limit)
     e = now.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     q, qd = integrate(robot, state.q, state.qd, tau, now.payload, now.disturbance, dt, friction)
@@ -254,11 +267,14 @@ def time_series(spec: RolloutSpec) -> tuple[Tensor, StepInput]:
     times = torch.arange(spec.steps + 1, dtype=dtype, device=device) * dt
     starts = times[:, None]
     stage_times = starts + torch.tensor([0.0, 0.5, 1.0], dtype=dtype, device=device) * dt
+    limit = math.inf if spec.torque_limit is None else spec.torque_limit
+    limit = torch.as_tensor(limit, dtype=dtype, device=device)
     inputs = StepInput(
         reference=spec.trajectory(times)[:, None],
         payload=spec.scenario.payload(times),
         disturbance=spec.scenario.disturbance(stage_times, spec.robot.dof, starts),
         time=times,
+        torque_limit=limit.expand(times.shape[0], spec.robot.dof),
     )
     return times, inputs
 
@@ -338,9 +354,11 @@ def simulate(
         diverged_at=torch.full((batch,), math.inf, dtype=spec.dtype, device=spec.device),
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
     )
+    integrate = integrator(spec.integrator)
+    if spec.engine is not None:  # an external plant steps in its own code: eagerly
+        compile, integrate = False, spec.engine.integrator(spec, batch)
     runner = compiled.runner(compile, controller, spec, batch, record)
     traces: list[Trace] = []
-    integrate = integrator(spec.integrator)
     reported = 0
 
     def report(samples_done: int) -> None:
@@ -371,6 +389,7 @@ def simulate(
     # The last sample, at t = T: measure (and record τ), do not integrate.
     last = inputs.at(steps)
     tau, _, y_hat = controller.step(state.controller, state.q, state.qd, last.reference, spec.dt)
+    tau = torch.clamp(tau, -last.torque_limit, last.torque_limit)
     e = last.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     report(steps + 1)

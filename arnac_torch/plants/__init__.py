@@ -1,0 +1,90 @@
+"""Plants a rollout can run on besides the package's own batched model, and the robot's limits.
+
+* :mod:`arnac_torch.plants.mujoco`: the same URDF imported by MuJoCo, stepped by MuJoCo's own
+  integrator (``mujoco`` is an extra: ``pip install "arnac-torch[mujoco]"``).
+* :func:`urdf_efforts`, :func:`torque_limits`: the torque limit per joint a ``plant`` section
+  asks for (``none``, ``urdf``, or numbers).
+* :func:`saturation`, :func:`joint_limit_exits`, :func:`peak_torque`: what a recorded rollout
+  says about the limits (metrics.json).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import torch
+from torch import Tensor
+
+from ..robots import RobotModel
+from ..robots.urdf import _check_xml, resolve_source
+
+INSTALL_HINT = 'pip install "arnac-torch[mujoco]"'
+ENGINES = ("torch", "mujoco")
+FRICTION_MODELS = ("sgn", "native")
+
+
+def mujoco_missing() -> str | None:
+    """None if ``mujoco`` imports; else the one line that names the install command."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return f"plant.engine: mujoco needs the mujoco package (not installed): {INSTALL_HINT}"
+    return None
+
+
+def urdf_efforts(robot: RobotModel) -> tuple[float, ...]:
+    """The URDF ``<limit effort>`` of each moving joint, in q order (inf where none is given).
+
+    Read from the same file :func:`~arnac_torch.robots.load_robot` read (checked by the same
+    hardened XML pass first)."""
+    if robot.urdf is None:
+        return (math.inf,) * robot.dof
+    where, data, _ = resolve_source(robot.urdf)
+    _check_xml(data, where)
+    efforts = {}
+    for joint in ET.fromstring(data).findall("joint"):  # noqa: S314 - checked by _check_xml
+        limit = joint.find("limit")
+        effort = None if limit is None else limit.get("effort")
+        if effort is not None and float(effort) > 0:
+            efforts[joint.get("name")] = float(effort)
+    return tuple(efforts.get(name, math.inf) for name in robot.joint_names)
+
+
+def torque_limits(robot: RobotModel, setting) -> tuple[float, ...] | None:
+    """``plant.torque_limits`` resolved to n numbers (inf: unlimited), or None for ``none``.
+
+    ``urdf``: the URDF's efforts; a number: every joint; a list: one per joint (checked by
+    the config)."""
+    if setting is None or setting == "none":
+        return None
+    if setting == "urdf":
+        return urdf_efforts(robot)
+    if isinstance(setting, (int, float)):
+        return (float(setting),) * robot.dof
+    return tuple(float(v) for v in setting)
+
+
+def saturation(tau: Tensor, limit, tol: float = 1e-12) -> list[float]:
+    """Fraction of the samples ``tau [..., S, n]`` at the limit (|τ| >= limit·(1 − tol)), per
+    joint; zero for unlimited joints."""
+    lim = torch.as_tensor(limit, dtype=tau.dtype, device=tau.device)
+    at = tau.abs() >= lim * (1 - tol)
+    return at.reshape(-1, tau.shape[-1]).to(torch.float64).mean(0).tolist()
+
+
+def peak_torque(tau: Tensor) -> list[float]:
+    """max |τ| over every sample and robot, per joint."""
+    return tau.abs().reshape(-1, tau.shape[-1]).amax(0).tolist()
+
+
+def joint_limit_exits(q: Tensor, times: Tensor, limits: Tensor) -> list[float | None]:
+    """Time of the first sample of ``q [B, S, n]`` outside ``limits [n, 2]``, per joint (the
+    earliest over the batch); None where every sample stays inside."""
+    lim = limits.to(dtype=q.dtype, device=q.device)
+    outside = ((q < lim[:, 0]) | (q > lim[:, 1])).reshape(-1, q.shape[-2], q.shape[-1]).any(0)
+    out: list[float | None] = []
+    for j in range(q.shape[-1]):
+        hits = torch.nonzero(outside[:, j])
+        out.append(None if hits.numel() == 0 else round(float(times[hits[0, 0]]), 6))
+    return out
