@@ -134,6 +134,19 @@ class OutputConfig:
 
 
 @dataclass
+class PlantConfig:
+    """What every deployed controller runs on (pretraining always uses the package's model)."""
+
+    engine: str = "torch"  # torch: the package's batched model; mujoco: MuJoCo (an extra)
+    friction: str = "sgn"  # sgn: viscous + Coulomb sgn as a torque; native: MuJoCo's own
+    # none | urdf (<limit effort>) | a number | one per joint; null: none for two_link, urdf
+    # for a URDF robot that declares efforts
+    torque_limits: str | PerJoint | None = None
+    joint_limits: bool = False  # mujoco: enforced; torch: first exit time per joint reported
+    compare: list[str] = field(default_factory=list)  # e.g. [torch, mujoco]: both RMSE tables
+
+
+@dataclass
 class Config:
     name: str = "paper"
     seed: int = 0
@@ -151,6 +164,7 @@ class Config:
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(dataclasses.asdict(self))
@@ -227,6 +241,9 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if value is None and type(None) in options:
             return None
         inner = [t for t in options if t is not type(None)]
+        if isinstance(value, str) and str in inner:
+            return value
+        inner = [t for t in inner if t is not str]
         if len(inner) == 1:
             return _coerce(value, inner[0], key)
         # PerJoint: a number, or a list of numbers
@@ -517,7 +534,43 @@ def validate(c: Config) -> None:
     )
     for name, budget in p.budgets.items():
         _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
+    validate_plant(c.plant)
     _check(
         c.output.log_every >= 1,
         f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",
     )
+
+
+PLANT_ENGINES = ("torch", "mujoco")
+
+
+def validate_plant(p: PlantConfig) -> None:
+    """The ``plant`` section on its own (its lengths against the robot: :func:`check_plant`)."""
+    check_choice("plant.engine", p.engine, PLANT_ENGINES)
+    check_choice("plant.friction", p.friction, ["sgn", "native"])
+    for i, name in enumerate(p.compare):
+        check_choice(f"plant.compare[{i}]", name, PLANT_ENGINES)
+    _check(len(set(p.compare)) == len(p.compare), "config key 'plant.compare' repeats an engine")
+    _check(
+        p.friction != "native" or "mujoco" in (p.engine, *p.compare),
+        f"config key 'plant.friction': native (MuJoCo's damping + frictionloss) needs the "
+        f"mujoco engine; plant.engine is {p.engine!r}, whose friction is sgn only",
+    )
+    limits = p.torque_limits
+    if isinstance(limits, str):
+        check_choice("plant.torque_limits", limits, ["none", "urdf"])
+    elif limits is not None:
+        _check(
+            min(_numbers(limits)) >= 0,
+            f"config key 'plant.torque_limits' must be >= 0, got {_shown(limits)}",
+        )
+
+
+def check_plant(p: PlantConfig, dof: int, robot_name: str) -> None:
+    """A torque-limit list has one entry per joint of the robot."""
+    limits = p.torque_limits
+    if isinstance(limits, tuple) and len(limits) != dof:
+        raise ConfigError(
+            f"config key 'plant.torque_limits' has {len(limits)} entries but robot "
+            f"{robot_name!r} has {dof} joints: give a number or a list of {dof}"
+        )

@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from . import optim
-from .config import Config, ConfigError, check_choice, check_dof, load_config
+from .config import Config, ConfigError, check_choice, check_dof, check_plant, load_config
 from .controllers import Controller, LinearPart, registry
 from .optim.options import check_options
 from .pretrain import PretrainProblem
@@ -72,10 +72,19 @@ class Experiment:
             weight_range=n.weight_range,
         )
 
-    def deploy(self, controller: Controller, batch: int, progress=None) -> Rollout:
-        """Run a controller on the full scenario, recording everything."""
+    def deploy_spec(self, engine: str | None = None) -> RolloutSpec:
+        """The full scenario on the config's ``plant`` (``engine``: another of plant.compare):
+        the engine and the torque limits. Pretraining keeps the package's unlimited model."""
+        from .plants import plant_spec
+
+        return plant_spec(self.spec, self.config.plant, engine)
+
+    def deploy(
+        self, controller: Controller, batch: int, progress=None, engine: str | None = None
+    ) -> Rollout:
+        """Run a controller on the full scenario and the config's plant, recording everything."""
         with torch.no_grad():
-            return simulate(controller, self.spec, batch=batch, progress=progress)
+            return simulate(controller, self.deploy_spec(engine), batch=batch, progress=progress)
 
     def random_networks(self, seeds: list[int]) -> RBFNN:
         """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
@@ -242,3 +251,23 @@ def check(config: Config) -> None:
         Scenario(disturbance_amplitude=config.scenario.disturbance_amplitude).amplitudes(robot.dof)
     except ValueError as exc:
         raise ConfigError(f"config key 'scenario.disturbance_amplitude': {exc}") from None
+    check_plant_section(config, robot)
+
+
+def check_plant_section(config: Config, robot: RobotModel) -> None:
+    """The ``plant`` section against the robot and the installed packages."""
+    from .plants import mujoco_missing, torque_limits
+
+    p = config.plant
+    check_plant(p, robot.dof, robot.name)
+    if "mujoco" in (p.engine, *p.compare):
+        missing = mujoco_missing()
+        if missing:
+            raise ConfigError(missing)
+        check_choice(
+            "sim.integrator (plant.engine: mujoco)", config.sim.integrator, ["rk4", "euler"]
+        )
+    try:
+        torque_limits(robot, p.torque_limits)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"config key 'plant.torque_limits': {exc}") from None

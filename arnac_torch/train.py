@@ -28,6 +28,7 @@ from .config import Config, ConfigError
 from .controllers import Controller
 from .controllers.registry import controller_name
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
+from .plants import describe, limit_metrics
 from .pretrain import pretrain
 from .report.tables import results_markdown, summary_table
 from .report.tensorboard import TensorBoardLog
@@ -101,6 +102,10 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         },
         "scenario": dataclasses.asdict(config.scenario),
     }
+    plant = config.plant
+    others = [e for e in plant.compare if e != plant.engine]  # plant.compare's other engines
+    if others:
+        metrics["compare"] = {e: {} for e in others}
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
@@ -109,6 +114,16 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
         rollouts[name] = rollout
         metrics["controllers"][name] = controller_metrics(rollout, seeds)
+        spec = exp.deploy_spec()
+        metrics["controllers"][name]["plant"] = describe(spec, plant)
+        metrics["controllers"][name].update(limit_metrics(rollout, spec, plant.joint_limits))
+        for other in others:
+            again = exp.deploy(controller, batch, engine=other)
+            spec = exp.deploy_spec(other)
+            entry = controller_metrics(again, seeds)
+            entry["plant"] = describe(spec, plant, other)
+            entry.update(limit_metrics(again, spec, plant.joint_limits))
+            metrics["compare"][other][name] = entry
         network = getattr(controller, "rbf", None)
         metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
         if tb:

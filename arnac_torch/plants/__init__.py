@@ -88,3 +88,71 @@ def joint_limit_exits(q: Tensor, times: Tensor, limits: Tensor) -> list[float | 
         hits = torch.nonzero(outside[:, j])
         out.append(None if hits.numel() == 0 else round(float(times[hits[0, 0]]), 6))
     return out
+
+
+def default_torque_limits(robot: RobotModel) -> str:
+    """``plant.torque_limits: null``: none for the paper's two-link arm (its numbers stay the
+    paper's), urdf for a URDF robot that declares efforts."""
+    if robot.urdf in (None, "two_link"):
+        return "none"
+    return "urdf" if any(math.isfinite(e) for e in urdf_efforts(robot)) else "none"
+
+
+def engine(name: str, friction: str = "sgn", joint_limits: bool = False):
+    """The ``RolloutSpec.engine`` of ``plant.engine``: None for torch, a MujocoEngine for
+    mujoco (the torch engine has sgn friction only; its joint limits are only reported)."""
+    if name == "torch":
+        return None
+    if name == "mujoco":
+        from .mujoco import MujocoEngine
+
+        return MujocoEngine(friction, joint_limits)
+    raise ValueError(f"unknown plant engine {name!r}; valid: {', '.join(ENGINES)}")
+
+
+def plant_spec(spec, plant, engine_name: str | None = None):
+    """``spec`` on the plant of a config's ``plant`` section (``engine_name`` overrides
+    ``plant.engine``, as ``plant.compare`` does): the engine and the torque limits."""
+    name = engine_name or plant.engine
+    setting = plant.torque_limits
+    if setting is None:
+        setting = default_torque_limits(spec.robot)
+    limits = torque_limits(spec.robot, setting)
+    return spec.replace(
+        torque_limit=limits, engine=engine(name, plant.friction, plant.joint_limits)
+    )
+
+
+def describe(spec, plant, engine_name: str | None = None) -> dict:
+    """What metrics.json records as a controller's ``plant``."""
+    name = engine_name or plant.engine
+    limits = spec.torque_limit
+    return {
+        "engine": name,
+        "friction": plant.friction if name == "mujoco" else "sgn",
+        "integrator": spec.integrator,
+        "torque_limits": None if limits is None else [None if math.isinf(v) else v for v in limits],
+        "joint_limits": "enforced"
+        if plant.joint_limits and name == "mujoco"
+        else ("reported" if plant.joint_limits else "off"),
+    }
+
+
+def limit_metrics(rollout, spec, joint_limits: bool) -> dict:
+    """metrics.json's limit fields of one recorded rollout: ``saturation`` (fraction of the
+    samples at the torque limit, per joint; None without limits), ``peak_torque`` (max |τ|
+    applied, per joint) and, with ``plant.joint_limits``, ``joint_limit_exit`` (time of the
+    first sample outside the URDF range per joint, None if never: on the torch engine the range
+    is not simulated, only flagged; on MuJoCo it is a soft constraint, so small excursions
+    show here too)."""
+    out: dict = {
+        "saturation": None
+        if spec.torque_limit is None
+        else saturation(rollout.tau, spec.torque_limit),
+        "peak_torque": peak_torque(rollout.tau),
+    }
+    if joint_limits:
+        out["joint_limit_exit"] = joint_limit_exits(
+            rollout.q, rollout.times, spec.robot.joint_limits
+        )
+    return out

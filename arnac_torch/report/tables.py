@@ -155,6 +155,7 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
         f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",
         "",
+        *plant_lines(metrics),
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",
         *_markdown_table(["controller", *joint_headers(metrics), "note"], rows),
@@ -163,6 +164,7 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         + "A diverged seed has no RMSE (it is listed in the note); “—” means every "
         "seed of that controller diverged.",
     ]
+    lines += limits_markdown(metrics) + compare_markdown(metrics)
     if metrics.get("pretrain"):
         lines += ["", *pretrain_markdown(metrics)]
     if ablation.is_ablation(metrics["controllers"]):
@@ -463,3 +465,97 @@ def summary_table(metrics: Mapping[str, Any], width: int = 100) -> str:
     if any("±" in cell for row in rows for cell in row[1:-1]):
         lines += textwrap.wrap(STD_NOTE, width)
     return "\n".join(lines)
+
+
+# -- the plant (plant section of the config) ---------------------------------------------------
+def describe_plant(plant: Mapping[str, Any]) -> str:
+    """One phrase on a plant entry of metrics.json (engine, friction, limits)."""
+    engine = {"torch": "this package's model", "mujoco": "MuJoCo"}.get(plant["engine"], "?")
+    limits = plant.get("torque_limits")
+    torque = (
+        "no torque limits"
+        if limits is None
+        else "|τ| ≤ " + ", ".join("∞" if v is None else f"{v:g}" for v in limits) + " N·m"
+    )
+    return (
+        f"{engine} ({plant['engine']}, {plant.get('integrator', '?')}), "
+        f"{plant['friction']} friction, {torque}, joint limits {plant.get('joint_limits')}"
+    )
+
+
+def plant_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """``Plant: ...`` (the first controller's; every controller of a run has the same)."""
+    plants = [e["plant"] for e in metrics.get("controllers", {}).values() if e.get("plant")]
+    return [f"Plant: {describe_plant(plants[0])}.", ""] if plants else []
+
+
+def limits_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """Peak |τ| and saturation per controller and joint (when the plant has torque limits),
+    and the first joint-range exits (when plant.joint_limits is on)."""
+    entries = {k: v for k, v in metrics.get("controllers", {}).items() if v.get("peak_torque")}
+    if not entries:
+        return []
+    headers = joint_headers(metrics)
+    limited = any(v.get("saturation") is not None for v in entries.values())
+    lines = ["", "## Torques" + (" and saturation" if limited else ""), ""]
+    rows = []
+    for name, v in entries.items():
+        sat = v.get("saturation")
+        cells = [
+            f"{peak:.4g}" + (f" ({100 * sat[j]:.1f} %)" if sat is not None else "")
+            for j, peak in enumerate(v["peak_torque"])
+        ]
+        rows.append((controller_title(name, long=True), *cells))
+    lines += _markdown_table(["controller", *headers], rows)
+    lines += [
+        "",
+        "Peak |τ| applied (N·m) over every sample and seed"
+        + (", with the fraction of samples at the torque limit." if limited else "."),
+    ]
+    exits = {k: v["joint_limit_exit"] for k, v in entries.items() if "joint_limit_exit" in v}
+    if exits:
+        rows = [
+            (controller_title(k, long=True), *("—" if t is None else f"{t:g} s" for t in ts))
+            for k, ts in exits.items()
+        ]
+        lines += ["", "First sample outside the joint range (— : never):", ""]
+        lines += _markdown_table(["controller", *headers], rows)
+    return lines
+
+
+def compare_markdown(metrics: Mapping[str, Any]) -> list[str]:
+    """plant.compare: each controller's RMSE per joint on the run's engine and on every other
+    engine, side by side, with the relative difference (other − this) / this."""
+    compare = metrics.get("compare") or {}
+    if not compare:
+        return []
+    main = next(
+        (e["plant"]["engine"] for e in metrics["controllers"].values() if e.get("plant")), "?"
+    )
+    headers = joint_headers(metrics)
+    lines = []
+    for engine, entries in compare.items():
+        rows = []
+        for name, entry in metrics["controllers"].items():
+            other = entries.get(name, {})
+            a, b = entry.get("rmse"), other.get("rmse")
+            for j, header in enumerate(headers):
+                x = a[j] if a else None
+                y = b[j] if b else None
+                rel = "—" if x is None or y is None or x == 0 else f"{(y - x) / x:+.2e}"
+                rows.append((controller_title(name, long=True), header, _fmt(x), _fmt(y), rel))
+        lines += [
+            "",
+            f"## RMSE on two plants: {main} and {engine}",
+            "",
+            *_markdown_table(["controller", "joint", main, engine, "relative difference"], rows),
+            "",
+            f"{main}: {describe_plant(_first_plant(metrics['controllers']))}; "
+            f"{engine}: {describe_plant(_first_plant(entries))}. The relative difference is "
+            f"({engine} − {main}) / {main} of the (seed-mean) RMSE.",
+        ]
+    return lines
+
+
+def _first_plant(entries: Mapping[str, Any]) -> Mapping[str, Any]:
+    return next(e["plant"] for e in entries.values() if e.get("plant"))
