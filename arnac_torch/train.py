@@ -56,6 +56,26 @@ def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict
     return entry
 
 
+def other_engines(config: Config) -> list[str]:
+    """The engines of ``plant.compare`` besides ``plant.engine``."""
+    return [e for e in config.plant.compare if e != config.plant.engine]
+
+
+def deploy_entry(
+    exp: Experiment, controller, batch: int, seeds=None, bar=None, engine: str | None = None
+) -> tuple[Rollout, dict[str, Any]]:
+    """Deploy ``controller`` on the config's plant (or ``engine``) and its metrics.json entry:
+    RMSE (:func:`controller_metrics`), ``plant``, ``saturation``, ``peak_torque`` (and
+    ``joint_limit_exit`` with ``plant.joint_limits``)."""
+    plant = exp.config.plant
+    rollout = exp.deploy(controller, batch, progress=bar.update if bar else None, engine=engine)
+    spec = exp.deploy_spec(engine)
+    entry = controller_metrics(rollout, seeds)
+    entry["plant"] = describe(spec, plant, engine)
+    entry.update(limit_metrics(rollout, spec, plant.joint_limits))
+    return rollout, entry
+
+
 def json_safe(value: Any) -> Any:
     """Non-finite floats (a diverged J or RMSE) as null: JSON has no inf, and readers of
     metrics.json find the divergence in ``diverged_at``."""
@@ -102,28 +122,20 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         },
         "scenario": dataclasses.asdict(config.scenario),
     }
-    plant = config.plant
-    others = [e for e in plant.compare if e != plant.engine]  # plant.compare's other engines
-    if others:
-        metrics["compare"] = {e: {} for e in others}
+    if other_engines(config):
+        metrics["compare"] = {e: {} for e in other_engines(config)}
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
     def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
         with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
+            rollout, entry = deploy_entry(exp, controller, batch, seeds, bar)
         rollouts[name] = rollout
-        metrics["controllers"][name] = controller_metrics(rollout, seeds)
-        spec = exp.deploy_spec()
-        metrics["controllers"][name]["plant"] = describe(spec, plant)
-        metrics["controllers"][name].update(limit_metrics(rollout, spec, plant.joint_limits))
-        for other in others:
-            again = exp.deploy(controller, batch, engine=other)
-            spec = exp.deploy_spec(other)
-            entry = controller_metrics(again, seeds)
-            entry["plant"] = describe(spec, plant, other)
-            entry.update(limit_metrics(again, spec, plant.joint_limits))
-            metrics["compare"][other][name] = entry
+        metrics["controllers"][name] = entry
+        for other in other_engines(config):
+            metrics["compare"][other][name] = deploy_entry(
+                exp, controller, batch, seeds, None, other
+            )[1]
         network = getattr(controller, "rbf", None)
         metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
         if tb:
@@ -214,6 +226,25 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                 save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
         timings[method] = time.perf_counter() - t
 
+    write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb)
+    timings["total"] = time.perf_counter() - t0
+    atomic_write_text(
+        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
+    )
+    return metrics
+
+
+def write_outputs(
+    config: Config,
+    exp: Experiment,
+    run_dir: Path,
+    metrics: dict[str, Any],
+    rollouts: dict[str, Rollout],
+    histories: dict[str, list[float]],
+    tb: TensorBoardLog | None,
+) -> None:
+    """sim/versions into ``metrics``, the figures, results.md and the TensorBoard summary
+    (what ``train`` and ``evaluate`` write after their rollouts; metrics.json is the caller's)."""
     t = time.perf_counter()
     metrics["sim"] = {
         "T": config.sim.T,
@@ -261,12 +292,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         }
         tb.hparams(hparams, final)
         tb.close()
-    timings["outputs"] = time.perf_counter() - t
-    timings["total"] = time.perf_counter() - t0
-    atomic_write_text(
-        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
-    )
-    return metrics
+    metrics["timings"]["outputs"] = time.perf_counter() - t
 
 
 OUTPUT_PATTERNS = (
@@ -348,13 +374,18 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
     return config, run_dir
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
+def execute(args: argparse.Namespace, job, check=None) -> tuple[int, Path | None, dict | None]:
+    """The command-line frame of ``train`` and ``evaluate``: the config and run directory from
+    ``args`` (and ``check(config)``, which may raise ConfigError) before anything is written,
+    then ``job(config, run_dir, quiet=...)`` inside the INCOMPLETE marker. Returns (exit code,
+    run directory, metrics)."""
     try:
         config, run_dir = resolve(args)
+        if check is not None:
+            check(config)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_USAGE, None, None
     if args.overwrite:
         remove_outputs(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -364,21 +395,29 @@ def main(argv: list[str] | None = None) -> int:
         marker.write_text("run in progress\n")
         config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
         atomic_write_text(run_dir / "config.yaml", config_text)
-        metrics = run(config, run_dir, quiet=args.quiet)
+        metrics = job(config, run_dir, quiet=args.quiet)
     except KeyboardInterrupt:
         marker.write_text("interrupted: this run directory is incomplete\n")
         print(f"\ninterrupted; {run_dir} is marked incomplete", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_INTERRUPTED, run_dir, None
     except ValueError as exc:  # bad settings only the running experiment can detect
         marker.write_text(f"failed: {exc}\n")
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_USAGE, run_dir, None
     except BaseException as exc:  # a bug: keep the traceback, but never leave the dir unmarked
         marker.write_text(f"failed: {type(exc).__name__}: {exc}\n")
         raise
     finally:
         signal.signal(signal.SIGTERM, previous_sigterm)
     marker.unlink()
+    return 0, run_dir, metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    code, run_dir, metrics = execute(args, run)
+    if code:
+        return code
     print(summary_table(metrics))
     for method, p in metrics["pretrain"].items():
         print(

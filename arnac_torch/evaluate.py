@@ -1,0 +1,177 @@
+"""Evaluate saved controllers without retraining: ``python -m arnac_torch.evaluate``.
+
+    python -m arnac_torch.evaluate --config configs/panda_limits.yaml \\
+        --checkpoint runs/panda-<stamp>/rbf_arnac.pt runs/panda-<stamp>/ctrl_ctc.pt \\
+        --set plant.engine=mujoco
+
+Every checkpoint (a run's ``rbf_*.pt`` / ``ctrl_*.pt``, or any ``save_controller`` file) is
+rebuilt by :func:`~arnac_torch.checkpoint.load_controller` and deployed on the config's full
+scenario and plant (``plant`` section: engine, friction, limits, compare), into a run directory
+with the same config.yaml, metrics.json, results.md, figures and TensorBoard logs as ``train``
+(the same functions write them). A population checkpoint (``rbf_nnbc.pt``: one network per
+seed) runs all its networks. Nothing is trained: the adaptive law adapts online as deployed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ._files import atomic_write_text
+from .checkpoint import CheckpointError, checkpoint_info, load_controller
+from .config import Config, ConfigError
+from .experiment import Experiment
+from .report.tables import summary_table
+from .report.tensorboard import TensorBoardLog
+from .train import (
+    Progress,
+    deploy_entry,
+    execute,
+    json_safe,
+    other_engines,
+    write_outputs,
+)
+
+
+def _name(info: dict[str, Any], taken: dict) -> str:
+    name = info["controller"]["name"]
+    i = 2
+    unique = name
+    while unique in taken:
+        unique, i = f"{name}_{i}", i + 1
+    return unique
+
+
+def run(
+    config: Config, run_dir: Path, checkpoints: list[Path], *, quiet: bool = False
+) -> dict[str, Any]:
+    """Deploy each checkpoint's controller on ``config``'s scenario and plant into ``run_dir``."""
+    exp = Experiment(config)
+    progress = Progress(quiet)
+    steps = round(config.sim.T / config.sim.dt) + 1
+    tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
+    metrics: dict[str, Any] = {
+        "controllers": {},
+        "pretrain": {},
+        "timings": {},
+        "robot": {
+            "name": exp.robot.name,
+            "urdf": config.robot.urdf,
+            "end_link": exp.robot.end_link,
+            "dof": exp.robot.dof,
+            "joint_names": list(exp.robot.joint_names),
+        },
+        "scenario": {f: getattr(config.scenario, f) for f in config.scenario.__dataclass_fields__},
+        "checkpoints": {},
+    }
+    if other_engines(config):
+        metrics["compare"] = {e: {} for e in other_engines(config)}
+    rollouts = {}
+    t0 = time.perf_counter()
+    for path in checkpoints:
+        info = checkpoint_info(path)
+        name = _name(info, metrics["controllers"])
+        controller = load_controller(path, dtype=exp.dtype, device=exp.device)
+        population = getattr(getattr(controller, "rbf", None), "population", None)
+        meta = info.get("metadata") or {}
+        seeds = meta.get("seeds") if population else None
+        if seeds is None and "seed" in meta:
+            seeds = [meta["seed"]]
+        batch = population or 1
+        if seeds is not None and len(seeds) != batch:
+            seeds = None
+        with progress.bar(steps, f"simulate {name}", "step") as bar:
+            rollout, entry = deploy_entry(exp, controller, batch, seeds, bar)
+        rollouts[name] = rollout
+        metrics["controllers"][name] = entry
+        for other in other_engines(config):
+            metrics["compare"][other][name] = deploy_entry(
+                exp, controller, batch, seeds, None, other
+            )[1]
+        metrics["checkpoints"][name] = {"path": str(path), "dt": info.get("dt")}
+        if tb:
+            tb.rollout(name, rollout)
+    metrics["timings"]["deploy"] = time.perf_counter() - t0
+    write_outputs(config, exp, run_dir, metrics, rollouts, {}, tb)
+    metrics["timings"]["total"] = time.perf_counter() - t0
+    atomic_write_text(
+        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
+    )
+    return metrics
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m arnac_torch.evaluate",
+        description="Deploy saved controllers (rbf_*.pt, ctrl_*.pt) on a config's scenario and "
+        "plant (torch or MuJoCo, with torque and joint limits) without retraining.",
+        epilog="example: python -m arnac_torch.evaluate --config configs/sim2sim.yaml "
+        "--checkpoint runs/paper-<stamp>/rbf_arnac.pt --set plant.engine=mujoco",
+    )
+    parser.add_argument("--config", required=True, help="YAML config (see configs/)")
+    parser.add_argument(
+        "--checkpoint",
+        dest="checkpoints",
+        required=True,
+        action="extend",
+        nargs="+",
+        metavar="PATH",
+        help="controller checkpoint(s) to evaluate (repeatable)",
+    )
+    parser.add_argument("--out", help="run directory (default runs/<config-name>-<timestamp>)")
+    parser.add_argument("--seed", type=int, help="base seed (overrides the config's seed)")
+    parser.add_argument("--device", help="cpu, cuda or cuda:N (overrides the config)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override config values, e.g. --set plant.engine=mujoco sim.T=5",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="allow writing into an existing --out directory"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    return parser.parse_args(argv)
+
+
+def check_checkpoints(paths: list[Path], config: Config) -> None:
+    """Every checkpoint loads and fits the config's robot, before anything is written."""
+    exp = None
+    for path in paths:
+        try:
+            controller = load_controller(path)
+        except (CheckpointError, OSError) as exc:
+            raise ConfigError(f"--checkpoint {path}: {exc}") from None
+        exp = exp or Experiment(config)
+        try:
+            controller.check_dof(exp.robot.dof)
+        except ValueError as exc:
+            raise ConfigError(
+                f"--checkpoint {path}: does not fit robot {exp.robot.name!r}: {exc}"
+            ) from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    paths = [Path(p) for p in args.checkpoints]
+    code, run_dir, metrics = execute(
+        args,
+        lambda config, run_dir, quiet: run(config, run_dir, paths, quiet=quiet),
+        lambda config: check_checkpoints(paths, config),
+    )
+    if code:
+        return code
+    print(summary_table(metrics))
+    print(f"total {metrics['timings']['total']:.1f} s; results in {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
