@@ -98,9 +98,11 @@ def _both(config, T, *overrides, names=("ctc", "pd", "nnbc")):
         )
 
 
-def test_closed_loop_on_mujoco_equals_the_torch_engine_two_link():
+@pytest.mark.parametrize("integrator", ["rk4", "euler"])
+def test_closed_loop_on_mujoco_equals_the_torch_engine_two_link(integrator):
+    """MuJoCo's Euler is semi-implicit like the package's (q̇ first, then q with the new q̇)."""
     events = ("scenario.payload_time=0.1", "scenario.disturbance_time=0.15")
-    for name, torch_run, mujoco_run in _both(PAPER, 0.25, *events):
+    for name, torch_run, mujoco_run in _both(PAPER, 0.25, *events, f"sim.integrator={integrator}"):
         assert _relative(mujoco_run.rmse, torch_run.rmse) <= 1e-8, name
         assert torch.isfinite(torch_run.rmse).all()
 
