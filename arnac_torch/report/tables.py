@@ -502,7 +502,7 @@ def limits_markdown(metrics: Mapping[str, Any]) -> list[str]:
     for name, v in entries.items():
         sat = v.get("saturation")
         cells = [
-            f"{peak:.4g}" + (f" ({100 * sat[j]:.1f} %)" if sat is not None else "")
+            f"{peak:.4g}" + (f" ({100 * sat[j]:.3g} %)" if sat is not None else "")
             for j, peak in enumerate(v["peak_torque"])
         ]
         rows.append((controller_title(name, long=True), *cells))
