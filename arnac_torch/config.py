@@ -241,9 +241,10 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if value is None and type(None) in options:
             return None
         inner = [t for t in options if t is not type(None)]
-        if isinstance(value, str) and str in inner:
-            return value
-        inner = [t for t in inner if t is not str]
+        if str in inner and len(inner) > 1:  # a name or a number (plant.torque_limits)
+            if isinstance(value, str):
+                return value
+            inner = [t for t in inner if t is not str]
         if len(inner) == 1:
             return _coerce(value, inner[0], key)
         # PerJoint: a number, or a list of numbers

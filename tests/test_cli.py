@@ -121,7 +121,7 @@ BAD_INPUT = [
         [],
         ["unknown config key 'robot.urdff'", "did you mean 'robot.urdf'?"],
     ),
-    ("old-plant-section", "plant:\n  m2: 1.5\n", [], ["unknown config key 'plant'"]),
+    ("old-plant-section", "plant:\n  m2: 1.5\n", [], ["unknown config key 'plant.m2'"]),
     (
         "old-mass-change-key",
         "scenario:\n  mass_change_time: 3.0\n",

@@ -344,7 +344,7 @@ def test_out_of_range_values_name_the_key(item, match):
         ),
         ("robot.mass=1", r"unknown config key 'robot.mass' \(valid keys in 'robot': urdf,"),
         # keys of the old layout: the plant section, the two-link mass change, acroa/grad
-        ("plant.m2=1.5", r"unknown config key 'plant'"),
+        ("plant.m2=1.5", r"unknown config key 'plant.m2'"),
         ("scenario.mass_change_time=3", r"unknown config key 'scenario.mass_change_time'"),
         ("scenario.m2_after=1.5", r"unknown config key 'scenario.m2_after'"),
         ("scenario.trajectory=paper", r"unknown config key 'scenario.trajectory'"),
