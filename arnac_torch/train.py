@@ -28,6 +28,7 @@ from .config import Config, ConfigError
 from .controllers import Controller
 from .controllers.registry import controller_name
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
+from .plants import describe, limit_metrics
 from .pretrain import pretrain
 from .report.stats import sample_std
 from .report.tables import results_markdown, summary_table
@@ -68,6 +69,24 @@ def closed_loop_rates(exp: Experiment) -> dict[str, float]:
         gains = (torch.tensor(x, dtype=torch.float64) for x in (part.stiffness, part.damping))
         rates[name] = closed_loop_rate(exp.robot, *gains)
     return rates
+def other_engines(config: Config) -> list[str]:
+    """The engines of ``plant.compare`` besides ``plant.engine``."""
+    return [e for e in config.plant.compare if e != config.plant.engine]
+
+
+def deploy_entry(
+    exp: Experiment, controller, batch: int, seeds=None, bar=None, engine: str | None = None
+) -> tuple[Rollout, dict[str, Any]]:
+    """Deploy ``controller`` on the config's plant (or ``engine``) and its metrics.json entry:
+    RMSE (:func:`controller_metrics`), ``plant``, ``saturation``, ``peak_torque`` (and
+    ``joint_limit_exit`` with ``plant.joint_limits``)."""
+    plant = exp.config.plant
+    rollout = exp.deploy(controller, batch, progress=bar.update if bar else None, engine=engine)
+    spec = exp.deploy_spec(engine)
+    entry = controller_metrics(rollout, seeds)
+    entry["plant"] = describe(spec, plant, engine)
+    entry.update(limit_metrics(rollout, spec, plant.joint_limits))
+    return rollout, entry
 
 
 def json_safe(value: Any) -> Any:
@@ -124,14 +143,20 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
             file=sys.stderr,
         )
+    if other_engines(config):
+        metrics["compare"] = {e: {} for e in other_engines(config)}
     timings = metrics["timings"]
     histories: dict[str, list[float]] = {}
 
     def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
         with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
+            rollout, entry = deploy_entry(exp, controller, batch, seeds, bar)
         rollouts[name] = rollout
-        metrics["controllers"][name] = controller_metrics(rollout, seeds)
+        metrics["controllers"][name] = entry
+        for other in other_engines(config):
+            metrics["compare"][other][name] = deploy_entry(
+                exp, controller, batch, seeds, None, other
+            )[1]
         network = getattr(controller, "rbf", None)
         metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
         warning = divergence_message(name, rollout.diverged_at.tolist())
@@ -234,6 +259,25 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                     save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
         timings[method] = time.perf_counter() - t
 
+    write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb)
+    timings["total"] = time.perf_counter() - t0
+    atomic_write_text(
+        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
+    )
+    return metrics
+
+
+def write_outputs(
+    config: Config,
+    exp: Experiment,
+    run_dir: Path,
+    metrics: dict[str, Any],
+    rollouts: dict[str, Rollout],
+    histories: dict[str, list[float]],
+    tb: TensorBoardLog | None,
+) -> None:
+    """sim/versions into ``metrics``, the figures, results.md and the TensorBoard summary
+    (what ``train`` and ``evaluate`` write after their rollouts; metrics.json is the caller's)."""
     t = time.perf_counter()
     metrics["sim"] = {
         "T": config.sim.T,
@@ -281,12 +325,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         }
         tb.hparams(hparams, final)
         tb.close()
-    timings["outputs"] = time.perf_counter() - t
-    timings["total"] = time.perf_counter() - t0
-    atomic_write_text(
-        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
-    )
-    return metrics
+    metrics["timings"]["outputs"] = time.perf_counter() - t
 
 
 OUTPUT_PATTERNS = (
@@ -368,13 +407,18 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
     return config, run_dir
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
+def execute(args: argparse.Namespace, job, check=None) -> tuple[int, Path | None, dict | None]:
+    """The command-line frame of ``train`` and ``evaluate``: the config and run directory from
+    ``args`` (and ``check(config)``, which may raise ConfigError) before anything is written,
+    then ``job(config, run_dir, quiet=...)`` inside the INCOMPLETE marker. Returns (exit code,
+    run directory, metrics)."""
     try:
         config, run_dir = resolve(args)
+        if check is not None:
+            check(config)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_USAGE, None, None
     if args.overwrite:
         remove_outputs(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -384,21 +428,29 @@ def main(argv: list[str] | None = None) -> int:
         marker.write_text("run in progress\n")
         config_text = yaml.safe_dump(config.to_dict(), sort_keys=False)
         atomic_write_text(run_dir / "config.yaml", config_text)
-        metrics = run(config, run_dir, quiet=args.quiet)
+        metrics = job(config, run_dir, quiet=args.quiet)
     except KeyboardInterrupt:
         marker.write_text("interrupted: this run directory is incomplete\n")
         print(f"\ninterrupted; {run_dir} is marked incomplete", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_INTERRUPTED, run_dir, None
     except ValueError as exc:  # bad settings only the running experiment can detect
         marker.write_text(f"failed: {exc}\n")
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_USAGE, run_dir, None
     except BaseException as exc:  # a bug: keep the traceback, but never leave the dir unmarked
         marker.write_text(f"failed: {type(exc).__name__}: {exc}\n")
         raise
     finally:
         signal.signal(signal.SIGTERM, previous_sigterm)
     marker.unlink()
+    return 0, run_dir, metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    code, run_dir, metrics = execute(args, run)
+    if code:
+        return code
     print(summary_table(metrics))
     for method, p in metrics["pretrain"].items():
         print(

@@ -264,6 +264,7 @@ def test_a_diverging_controller_and_a_non_finite_pretraining_say_so(tmp_path, da
         tmp_path,
         damper,
         gains={"rule": None, "kp": 1e9, "kd": 1.0, "kc": 1.0, "kt": 1.0, "k": 1.0, "lam": 1.0},
+        plant={"torque_limits": "none"},  # the URDF's 10 N·m effort would tame PD's 1e9
         baselines={"controllers": ["pd"]},
         pretrain={
             "methods": ["acroa"],
