@@ -290,6 +290,34 @@ def _cpp_latency(package: Path, inputs, folder: Path) -> dict[str, float] | None
     return {"median": float(found.group(1)), "p99": float(found.group(2))} if found else None
 
 
+def mujoco_ratio(batch: int = 50, T: float = 0.2) -> dict | None:
+    """The Panda (configs/panda.yaml's gains: no robot diverges) under nnbc at ``batch``:
+    molecule-steps/s of the MuJoCo plant (a plain loop over robots, eager controller) against
+    the torch engine (compiled), in this process; None without mujoco or the configs folder."""
+    from .experiment import Experiment, load
+    from .plants import mujoco_missing
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "panda.yaml"
+    if mujoco_missing() or not config.is_file():
+        return None
+    exp = Experiment(load(config, ["plant.torque_limits=none"]))
+    controller = exp.controller("nnbc", exp.random_networks(list(range(batch))))
+    row: dict = {"batch": batch}
+    for engine in ("torch", "mujoco"):
+        spec = exp.deploy_spec(engine).replace(T=T)
+        compile = engine == "torch"
+        with torch.no_grad():
+            if compile:  # pay the compile of this configuration first
+                simulate(controller, spec, T=0.02, batch=batch, record=False, compile=True)
+            start = time.perf_counter()
+            run = simulate(controller, spec, batch=batch, record=False, compile=compile)
+            elapsed = time.perf_counter() - start
+        row[f"{engine}_molecule_steps_per_s"] = batch * spec.steps / elapsed
+        row[f"{engine}_diverged"] = int(run.diverged.sum())
+    row["ratio"] = row["mujoco_molecule_steps_per_s"] / row["torch_molecule_steps_per_s"]
+    return row
+
+
 def substep_cost(T: float = 0.05) -> list[dict]:
     """ms per control step of a stiff arm (the xArm7 of example-robot-data: M⁻¹D up to 1.5e4
     1/s) with RK4 and the substeps ``auto`` picks, and implicit Euler at one step; eager,
@@ -440,6 +468,14 @@ def main(argv=None) -> int:
             )
             print(f"{name:>28} {batch:>5} {rate:>17.3e}  {graph}")
 
+    engines = mujoco_ratio()
+    if engines:
+        print(
+            f"\nPanda nnbc B = {engines['batch']}: MuJoCo plant "
+            f"{engines['mujoco_molecule_steps_per_s']:.3e} molecule-steps/s, torch engine "
+            f"(compiled) {engines['torch_molecule_steps_per_s']:.3e}: {engines['ratio']:.2f}x "
+            f"(diverged: {engines['mujoco_diverged']} / {engines['torch_diverged']})"
+        )
     substeps = substep_cost()
     if substeps:
         print(f"\n{'stiff plant (xArm7, eager, B=1, 1 thread)':>40} {'ms/step':>10}")
@@ -479,6 +515,7 @@ def main(argv=None) -> int:
             "rollout_robot": robot_rows,
             "controller_step_us": latency,
             "substeps_xarm7": substeps,
+            "mujoco_vs_torch_panda": engines,
             "grad_step": {k: grad[k] for k in ("seconds", "peak_memory_mb")},
             "paper_config_seconds": paper,
         }

@@ -275,6 +275,22 @@ def test_torque_axis_is_not_stretched_by_the_initial_spike():
     assert not any("off scale" in t for t in texts_of(fig))
 
 
+def test_the_torque_figure_draws_the_plants_limits():
+    """±limit lines on each limited joint (plant.torque_limits, from metrics.json's ``plant``);
+    a limit far above the joint's torques is said in the panel instead of squashing the axis."""
+    rollout = synthetic_rollout(2)
+    rollout.tau[:, 0] = rollout.tau[:, 1]  # no spike: |τ| ≈ 20 N·m on both joints
+    table = {"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [25.0, None]}}}
+    fig = build_figures({"pd": rollout}, rmse_table=table, keys=["pd_torque_rmse"])
+    first, second = [a for a in fig["pd_torque_rmse"].axes if "control torque" in a.get_title()]
+    levels = sorted(line.get_ydata()[0] for line in first.lines if line.get_label() != "_child0")
+    assert 25.0 in levels and -25.0 in levels
+    assert not any(abs(line.get_ydata()[0]) == 25.0 for line in second.lines[1:])
+    far = {"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [1e4, 1e4]}}}
+    fig = build_figures({"pd": rollout}, rmse_table=far, keys=["pd_torque_rmse"])
+    assert any("limit ±10000 N·m (off the axis)" in t for t in texts_of(fig["pd_torque_rmse"]))
+
+
 def test_seed_band_is_drawn_when_visible_and_explained_when_not():
     wide = build_figures({"nnbc": synthetic_rollout(2, 3, spread=0.5)}, seeds={"nnbc": [0, 1, 2]})
     fig = wide["nnbc_tracking"]

@@ -85,7 +85,13 @@ def _figures(
     for name in names:
         args = (name, rollouts[name], events, infos[name], joint_names)
         plan.append((f"{name}_tracking", lambda args=args: _tracking_figure(*args)))
-        plan.append((f"{name}_torque_rmse", lambda args=args: _torque_rmse_figure(*args)))
+        limits = ((rmse_table or {}).get(name) or {}).get("plant", {}).get("torque_limits")
+        plan.append(
+            (
+                f"{name}_torque_rmse",
+                lambda args=args, limits=limits: _torque_rmse_figure(*args, limits),
+            )
+        )
     adaptive = [
         m for m in names if rollouts[m].y_hat is not None and rollouts[m].y_true is not None
     ]

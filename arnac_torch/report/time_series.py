@@ -92,9 +92,10 @@ def _tracking_figure(
 
 
 def _torque_rmse_figure(
-    name: str, rollout: Rollout, events: Events, info: _Seeds, joint_names
+    name: str, rollout: Rollout, events: Events, info: _Seeds, joint_names, limits=None
 ) -> Figure:
-    """Figs. 7, 10, 12, 14: per joint, the control torque and the running RMSE of eq. 31."""
+    """Figs. 7, 10, 12, 14: per joint, the control torque and the running RMSE of eq. 31;
+    ``limits``: the plant's torque limit per joint (None entries: none), drawn as ±limit."""
     times = _np(rollout.times)
     diverged_at = _np(rollout.diverged_at).reshape(-1)
     valid = np.stack([_valid_mask(times, d) for d in diverged_at])
@@ -135,6 +136,7 @@ def _torque_rmse_figure(
             _finish_time_axes(ax, events, times)
         ax_rmse.set_ylim(bottom=0.0)
         _robust_ylim(ax_tau, times, tau[:, j], "N·m")
+        _draw_limit(ax_tau, limits[j] if limits else None)
     note = info.shown_note()
     fig.suptitle(
         f"{controller_title(name)}: control torques and running RMSE (eq. 31)"
@@ -143,6 +145,22 @@ def _torque_rmse_figure(
     )
     _figure_legend(fig, cells, events)
     return fig
+
+
+def _draw_limit(ax, limit: float | None) -> None:
+    """The plant's torque limit as ±limit lines (the applied τ is clipped there), or, when it
+    lies far outside the torques drawn, a note (a line there would squash the axis)."""
+    if limit is None:
+        return
+    low, high = ax.get_ylim()
+    if limit > 2.0 * max(abs(low), abs(high)):  # more than twice the torques' range
+        ax.text(0.99, 0.97, f"limit ±{limit:g} N·m (off the axis)", ha="right", va="top",
+                transform=ax.transAxes, fontsize="small", color="0.3")  # fmt: skip
+        return
+    for sign in (1.0, -1.0):
+        label = "torque limit" if sign > 0 else None
+        ax.axhline(sign * limit, color="0.3", linestyle=":", linewidth=1.0, label=label)
+    ax.set_ylim(min(low, -1.05 * limit), max(high, 1.05 * limit))
 
 
 def _approximation_figure(
