@@ -294,8 +294,10 @@ def test_package_step_equals_the_eager_law_in_a_closed_loop(exported, robot, nam
     from arnac_torch.export import read_metadata
 
     exp, package, checkpoint = exported[robot, name, dtype]
-    # the Panda's eager plant is slow; float32 is checked over 2 s (its bound is 1e-3 N·m)
-    T = 0.2 if robot == "panda" else 10.0 if dtype == torch.float64 else 2.0
+    # 10 s for the laws with a state or a model (nnbc, ctc); 2 s for the other graphs and for
+    # float32 (its bound is 1e-3 N·m); the Panda's eager plant is slow
+    long = dtype == torch.float64 and name in ("nnbc", "ctc")
+    T = 0.2 if robot == "panda" else 10.0 if long else 2.0
     controller = load_controller(checkpoint, dtype=dtype)
     q0 = torch.tensor([exp.spec.q0], dtype=dtype)
     weights = load_package(str(package), "init")(q0)  # the loader object is gone at once ...
