@@ -29,6 +29,7 @@ from .report.tables import summary_table
 from .report.tensorboard import TensorBoardLog
 from .train import (
     Progress,
+    add_run_arguments,
     deploy_entry,
     execute,
     json_safe,
@@ -122,22 +123,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="PATH",
         help="controller checkpoint(s) to evaluate (repeatable)",
     )
-    parser.add_argument("--out", help="run directory (default runs/<config-name>-<timestamp>)")
-    parser.add_argument("--seed", type=int, help="base seed (overrides the config's seed)")
-    parser.add_argument("--device", help="cpu, cuda or cuda:N (overrides the config)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override config values, e.g. --set plant.engine=mujoco sim.T=5",
-    )
-    parser.add_argument(
-        "--overwrite", action="store_true", help="allow writing into an existing --out directory"
-    )
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_run_arguments(parser, "--set plant.engine=mujoco sim.T=5")
     return parser.parse_args(argv)
 
 

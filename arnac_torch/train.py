@@ -363,6 +363,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--set pretrain.seeds=1 sim.T=5 --out runs/try",
     )
     parser.add_argument("--config", required=True, help="YAML config (see configs/)")
+    add_run_arguments(parser, "--set sim.T=2 pretrain.seeds=1")
+    return parser.parse_args(argv)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, set_example: str) -> None:
+    """The options every command that writes a run directory takes (train, evaluate):
+    --out, --seed, --device, --set, --overwrite, --quiet."""
     parser.add_argument("--out", help="run directory (default runs/<config-name>-<timestamp>)")
     parser.add_argument("--seed", type=int, help="base seed (overrides the config's seed)")
     parser.add_argument("--device", help="cpu, cuda or cuda:N (overrides the config)")
@@ -373,7 +380,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="override config values, e.g. --set sim.T=2 pretrain.seeds=1 (repeatable)",
+        help=f"override config values, e.g. {set_example} (repeatable)",
     )
     parser.add_argument(
         "--overwrite",
@@ -381,7 +388,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="allow writing into an existing --out directory (replacing its files)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    return parser.parse_args(argv)
 
 
 def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
