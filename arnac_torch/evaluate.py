@@ -34,6 +34,7 @@ from .train import (
     execute,
     json_safe,
     other_engines,
+    run_metrics,
     write_outputs,
 )
 
@@ -55,20 +56,7 @@ def run(
     progress = Progress(quiet)
     steps = round(config.sim.T / config.sim.dt) + 1
     tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
-    metrics: dict[str, Any] = {
-        "controllers": {},
-        "pretrain": {},
-        "timings": {},
-        "robot": {
-            "name": exp.robot.name,
-            "urdf": config.robot.urdf,
-            "end_link": exp.robot.end_link,
-            "dof": exp.robot.dof,
-            "joint_names": list(exp.robot.joint_names),
-        },
-        "scenario": {f: getattr(config.scenario, f) for f in config.scenario.__dataclass_fields__},
-        "checkpoints": {},
-    }
+    metrics = {**run_metrics(config, exp), "checkpoints": {}}
     if other_engines(config):
         metrics["compare"] = {e: {} for e in other_engines(config)}
     rollouts = {}

@@ -69,6 +69,8 @@ def closed_loop_rates(exp: Experiment) -> dict[str, float]:
         gains = (torch.tensor(x, dtype=torch.float64) for x in (part.stiffness, part.damping))
         rates[name] = closed_loop_rate(exp.robot, *gains)
     return rates
+
+
 def other_engines(config: Config) -> list[str]:
     """The engines of ``plant.compare`` besides ``plant.engine``."""
     return [e for e in config.plant.compare if e != config.plant.engine]
@@ -115,14 +117,10 @@ class Progress:
         return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
 
 
-def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]:
-    """Run the experiment into an existing, empty ``run_dir`` and return ``metrics``."""
-    exp = Experiment(config)
-    progress = Progress(quiet)
-    steps = round(config.sim.T / config.sim.dt) + 1
-    tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
-    rollouts: dict[str, Rollout] = {}
-    metrics: dict[str, Any] = {
+def run_metrics(config: Config, exp: Experiment) -> dict[str, Any]:
+    """The head of a run's metrics.json (train and evaluate): empty controllers, pretrain and
+    timings, the robot and the scenario."""
+    return {
         "controllers": {},
         "pretrain": {},
         "timings": {},
@@ -134,8 +132,18 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             "joint_names": list(exp.robot.joint_names),
         },
         "scenario": dataclasses.asdict(config.scenario),
-        "stiffness": {**exp.stiffness.as_dict(), "closed_loop_rate": closed_loop_rates(exp)},
     }
+
+
+def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]:
+    """Run the experiment into an existing, empty ``run_dir`` and return ``metrics``."""
+    exp = Experiment(config)
+    progress = Progress(quiet)
+    steps = round(config.sim.T / config.sim.dt) + 1
+    tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
+    rollouts: dict[str, Rollout] = {}
+    metrics = run_metrics(config, exp)
+    metrics["stiffness"] = {**exp.stiffness.as_dict(), "closed_loop_rate": closed_loop_rates(exp)}
     if exp.stiffness.substeps > 1:
         st = exp.stiffness
         print(

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_ablation import random_states  # q, qd, reference [B, 3, n]
 
 from arnac_torch import (
     GAINS,
@@ -62,14 +63,6 @@ def deployed(exp: Experiment, name: str):
     if network is not None:
         network = exp.problem.network(network.to_vector()[0])  # one network, no population
     return exp.controller(name, network)
-
-
-def random_states(batch: int, n: int, seed: int):
-    g = torch.Generator().manual_seed(seed)
-    q = torch.rand(batch, n, generator=g, dtype=D64) * 2 - 1
-    qd = torch.rand(batch, n, generator=g, dtype=D64) * 4 - 2
-    reference = torch.rand(batch, 3, n, generator=g, dtype=D64) * 2 - 1
-    return q, qd, reference
 
 
 # -- the registry ---------------------------------------------------------------------------------
