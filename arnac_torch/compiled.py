@@ -90,6 +90,7 @@ GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 #: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
 _CONTROLLER, _STATE, _SERIES = 0, 6, 7
 
+
 @dataclass
 class JitCache:
     """What the tiered JIT knows in this process, on one object (not as module globals), so

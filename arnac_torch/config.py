@@ -140,6 +140,29 @@ class PretrainConfig:
     )
 
 
+#: tune.box's default: each gain searched log-uniformly in [0.1, 10] x its config value.
+TUNE_BOX = (0.1, 10.0)
+
+
+@dataclass
+class TuneConfig:
+    """Gain tuning (``tune``): every listed controller's gains found by one optimiser at one
+    budget, on the design model under the plant's torque limits (see arnac_torch.tune)."""
+
+    controllers: list[str] = field(default_factory=list)  # empty: no tuning
+    method: str = "cmaes"  # any optimiser of arnac_torch.optim
+    evaluations: int = 200  # objective rows per seed and controller, the default included ...
+    budgets: dict[str, int] = field(default_factory=dict)  # ... unless set here per controller
+    seeds: int = 3  # independent runs per controller (seeds seed + 2000 + i)
+    # gain -> [low, high] factors of its config value, searched log-uniformly (default TUNE_BOX)
+    box: dict[str, Pair] = field(default_factory=dict)
+    # controller -> the gains to tune (default: every gain its law reads)
+    gains: dict[str, list[str]] = field(default_factory=dict)
+    torque_rms_weight: float = 0.0  # J + w * RMS torque [N m] (0: limits alone)
+    joint: bool = False  # adaptive laws: gains and the initial network in one vector
+    options: dict[str, dict] = field(default_factory=dict)  # per optimiser, as pretrain.options
+
+
 @dataclass
 class OutputConfig:
     tensorboard: bool = True
@@ -177,6 +200,7 @@ class Config:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    tune: TuneConfig = field(default_factory=TuneConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
 
@@ -560,9 +584,32 @@ def validate(c: Config) -> None:
     for name, budget in p.budgets.items():
         _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
     validate_plant(c.plant)
+    validate_tune(c.tune)
     _check(
         c.output.log_every >= 1,
         f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",
+    )
+
+
+def validate_tune(t: TuneConfig) -> None:
+    """The ``tune`` section on its own (names against the registries: experiment.check)."""
+    _check(
+        len(set(t.controllers)) == len(t.controllers),
+        "config key 'tune.controllers' repeats a name",
+    )
+    _check(t.evaluations >= 1, f"config key 'tune.evaluations' must be >= 1, got {t.evaluations}")
+    for name, budget in t.budgets.items():
+        _check(budget >= 1, f"config key 'tune.budgets.{name}' must be >= 1, got {budget}")
+    _check(t.seeds >= 1, f"config key 'tune.seeds' must be >= 1, got {t.seeds}")
+    for name, (lo, hi) in t.box.items():
+        _check(
+            0 < lo < hi,
+            f"config key 'tune.box.{name}': factors [{lo}, {hi}] must satisfy 0 < low < high "
+            "(an empty or inverted box)",
+        )
+    _check(
+        t.torque_rms_weight >= 0,
+        f"config key 'tune.torque_rms_weight' must be >= 0, got {t.torque_rms_weight}",
     )
 
 

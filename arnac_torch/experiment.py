@@ -14,6 +14,7 @@ import importlib
 from pathlib import Path
 
 import torch
+from torch import Tensor
 
 from . import optim
 from .config import Config, ConfigError, check_choice, check_dof, check_plant, load_config
@@ -25,6 +26,7 @@ from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
 from .simulation import INTEGRATORS, Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
 from .trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
+from .tune import GainSpace, TuneProblem
 
 #: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
 #: candidate is, by construction, one of the nnbc networks it is compared with. Every method
@@ -89,6 +91,29 @@ class Experiment:
         with torch.no_grad():
             return simulate(controller, self.deploy_spec(engine), batch=batch, progress=progress)
 
+    def tune_problem(
+        self, name: str, networks: RBFNN | None = None, default_network: Tensor | None = None
+    ) -> TuneProblem:
+        """The gain tuning of controller ``name`` (:mod:`arnac_torch.tune`): the pretraining
+        rollout (design model, pretraining horizon) under the plant's torque limits, the
+        gains ``tune.gains`` names (default: all the law reads) in ``tune.box``; ``networks``:
+        the fixed initial networks of an adaptive law; with ``tune.joint``, ``default_network``
+        (a molecule [D]) starts the network part instead."""
+        t = self.config.tune
+        entry = self.entry(name)
+        space = GainSpace.of(t.gains.get(name, entry.gains), self.gains, self.robot.dof, t.box)
+        limits = self.deploy_spec("torch").torque_limit
+        joint = t.joint and entry.network is not None
+        return TuneProblem(
+            entry=entry,
+            space=space,
+            rollout=self.problem.rollout.replace(torque_limit=limits),
+            networks=None if joint else networks,
+            network=self.problem if joint else None,
+            default_network=default_network if joint else None,
+            torque_rms_weight=t.torque_rms_weight,
+        )
+
     def random_networks(self, seeds: list[int]) -> RBFNN:
         """One uniformly drawn network per seed (the nnbc initialisation), as a population."""
         draws = [self.problem.sample(1, torch.Generator().manual_seed(s)) for s in seeds]
@@ -103,12 +128,16 @@ class Experiment:
         config's gains on this robot (``network`` for the adaptive ones)."""
         return registry.build(name, self.gains, self.robot, network, self.config.pretrain.methods)
 
-    def linear_part(self, name: str, network: RBFNN | None = None) -> LinearPart:
+    def linear_part(
+        self, name: str, network: RBFNN | None = None, controller: Controller | None = None
+    ) -> LinearPart:
         """The stiffness and damping of a controller's linear feedback, per joint (the number
-        that explains most of a PD comparison); CTC's gains act through M̂(q(0))."""
-        if self.entry(name).network is not None and network is None:
-            network = self.problem.network(self.problem.sample(1, torch.Generator()))
-        controller = self.controller(name, network)
+        that explains most of a PD comparison); CTC's gains act through M̂(q(0)). ``controller``:
+        the one deployed (a tuned one has its own gains); default: ``name`` at the config's."""
+        if controller is None:
+            if self.entry(name).network is not None and network is None:
+                network = self.problem.network(self.problem.sample(1, torch.Generator()))
+            controller = self.controller(name, network)
         q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
         nominal_mass = self.robot.without_friction().mass_matrix(q0)
         return controller.linear_part(self.robot.dof, nominal_mass)
@@ -274,6 +303,68 @@ def check_names(config: Config) -> None:
                 f"is not in pretrain.methods {p.methods}"
             )
         check_choice("baselines.controllers", name, choices)
+    check_tune(config)
+
+
+def check_tune(config: Config) -> None:
+    """The ``tune`` section's names: the method and its options, the controllers (registered,
+    deployed by this run, with gains), the gains each tunes and the box's keys."""
+    t = config.tune
+    if not t.controllers:
+        return
+    check_choice("tune.method", t.method, optim.methods())
+    for group, names in (("budgets", t.budgets), ("gains", t.gains)):
+        for name in names:
+            check_choice(f"tune.{group}", name, t.controllers)
+    for name, options in t.options.items():
+        check_choice("tune.options", name, optim.methods())
+        try:
+            check_options(name, options)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"config key 'tune.options.{name}': {exc}") from None
+    methods = config.pretrain.methods
+    deployed = [*config.baselines.controllers, *(registry.controller_name(m) for m in methods)]
+    tuned: set[str] = set()
+    for name in t.controllers:
+        key = "config key 'tune.controllers'"
+        try:
+            entry = registry.lookup(name, methods, optimisers=optim.methods())
+        except ValueError as exc:
+            raise ConfigError(f"{key}: {exc}") from None
+        if name not in deployed:
+            raise ConfigError(
+                f"{key}: {name!r} is not deployed by this run, so its default has no row to "
+                f"compare with: add it to baselines.controllers (deployed: {', '.join(deployed)})"
+            )
+        if not entry.gains:
+            raise ConfigError(
+                f"{key}: controller {name!r} declares no gains to tune (its registry Entry "
+                "has gains=())"
+            )
+        chosen = t.gains.get(name, list(entry.gains))
+        for gain_name in chosen:
+            if gain_name not in entry.gains:
+                raise ConfigError(
+                    f"config key 'tune.gains.{name}': controller {name!r} has no gain "
+                    f"{gain_name!r} (its gains: {', '.join(entry.gains)})"
+                )
+        if not chosen:
+            raise ConfigError(f"config key 'tune.gains.{name}' is empty")
+        tuned.update(chosen)
+    for gain_name in t.box:
+        if gain_name not in tuned:
+            raise ConfigError(
+                f"config key 'tune.box.{gain_name}': no controller of tune.controllers tunes "
+                f"{gain_name!r} (tuned gains: {', '.join(sorted(tuned))})"
+            )
+    for gain_name in sorted(tuned):
+        value = getattr(config.gains, gain_name)
+        if min(value if isinstance(value, tuple) else (value,)) <= 0:
+            raise ConfigError(
+                f"config key 'gains.{gain_name}' is {value}: tuning searches factors of the "
+                f"config's value, which cannot move 0 (set it > 0 or leave {gain_name} out of "
+                "tune.gains)"
+            )
 
 
 def check(config: Config) -> None:

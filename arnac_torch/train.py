@@ -26,7 +26,7 @@ from ._version import __version__
 from .checkpoint import save_controller
 from .config import Config, ConfigError
 from .controllers import Controller
-from .controllers.registry import controller_name
+from .controllers.registry import controller_name, tuned_name
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .plants import describe, limit_metrics
 from .pretrain import pretrain
@@ -36,6 +36,7 @@ from .report.tensorboard import TensorBoardLog
 from .robots.stiffness import closed_loop_rate
 from .rundir import new_run_dir
 from .simulation import Rollout, divergence_message
+from .tune import TUNE_SEED_OFFSET, tune
 
 INCOMPLETE_MARKER = "INCOMPLETE"
 EXIT_USAGE = 2
@@ -117,6 +118,21 @@ class Progress:
         return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
 
 
+def optimiser_callbacks(bar, logs: list) -> list:
+    """One callback per seed of a lockstep optimiser run: its TensorBoard log (or None) and the
+    shared progress bar, advanced by the rows each seed evaluated."""
+    done = [0] * len(logs)
+
+    def report(run_index: int, status: dict) -> None:
+        if logs[run_index]:
+            logs[run_index](status)
+        if bar is not None:
+            bar.update(status["evaluations"] - done[run_index])
+        done[run_index] = status["evaluations"]
+
+    return [lambda status, i=i: report(i, status) for i in range(len(logs))]
+
+
 def run_metrics(config: Config, exp: Experiment) -> dict[str, Any]:
     """The head of a run's metrics.json (train and evaluate): empty controllers, pretrain and
     timings, the robot and the scenario."""
@@ -165,8 +181,8 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             metrics["compare"][other][name] = deploy_entry(
                 exp, controller, batch, seeds, None, other
             )[1]
-        network = getattr(controller, "rbf", None)
-        metrics["controllers"][name]["linear_part"] = exp.linear_part(name, network)._asdict()
+        part = exp.linear_part(name, controller=controller)
+        metrics["controllers"][name]["linear_part"] = part._asdict()
         warning = divergence_message(name, rollout.diverged_at.tolist())
         if warning:
             print(f"warning: {warning}", file=sys.stderr)
@@ -194,11 +210,12 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             deploy(entry.name, controller, 1)
             save(entry.name, exp.controller(entry.name), "ctrl", {})
     seeds = [config.seed + i for i in range(base.nnbc_seeds)]
-    random_networks = None  # drawn once: nnbc_frozen is the very networks of nnbc, X = 0
+    # drawn once: nnbc_frozen is the very networks of nnbc, X = 0 (and tuning keeps them)
+    random_networks = exp.random_networks(seeds)
+    #: per network source: (the deployed population, the network a checkpoint keeps, seeds)
+    networks = {"random": (random_networks, random_networks, seeds)}
     for entry in entries:
         if entry.network == "random":
-            if random_networks is None:
-                random_networks = exp.random_networks(seeds)
             deploy(entry.name, exp.controller(entry.name, random_networks), len(seeds), seeds)
             # the population of networks, one per seed: load_controller gives all of them
             save(entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds})
@@ -211,22 +228,12 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         budget = pc.budgets.get(method, pc.evaluations)
         logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
         with progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
-            done = [0] * len(seeds)
-
-            def report(run_index: int, status: dict, done=done, logs=logs, bar=bar) -> None:
-                if logs[run_index]:
-                    logs[run_index](status)
-                if bar is not None:
-                    bar.update(status["evaluations"] - done[run_index])
-                done[run_index] = status["evaluations"]
-
-            callbacks = [lambda status, i=i: report(i, status) for i in range(len(seeds))]
             results = pretrain(
                 exp.problem,
                 method,
                 seeds=seeds,
                 evaluations=budget,
-                callbacks=callbacks,
+                callbacks=optimiser_callbacks(bar, logs),
                 **pc.options.get(method, {}),
             )
         # The checkpoint is chosen by pretraining J (what a designer knows), not by deployed RMSE.
@@ -252,6 +259,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                 deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
         metadata = {"method": method, "seed": best.seed, "objective": best.objective}
         network = best.network(exp.problem)
+        networks[method] = (population, network, seeds)
         finite = math.isfinite(best.objective)
         metrics["pretrain"][method]["checkpoint"] = f"rbf_{name}.pt" if finite else None
         if not finite:  # every candidate diverged: there is no network to keep
@@ -267,12 +275,96 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                     save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
         timings[method] = time.perf_counter() - t
 
+    if config.tune.controllers:
+        t = time.perf_counter()
+        metrics["tune"] = tune_controllers(exp, networks, deploy, save, progress, tb)
+        timings["tune"] = time.perf_counter() - t
+
     write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb)
     timings["total"] = time.perf_counter() - t0
     atomic_write_text(
         run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
     )
     return metrics
+
+
+def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb) -> dict:
+    """The ``tune`` stage: each controller of ``tune.controllers`` tuned by ``tune.method`` at
+    its budget (:mod:`arnac_torch.tune`), deployed as ``<name>_tuned`` on the same networks
+    and seeds as its default, and saved; returns metrics.json's ``tune`` section."""
+    config = exp.config
+    tc = config.tune
+    seeds = [config.seed + TUNE_SEED_OFFSET + i for i in range(tc.seeds)]
+    out: dict[str, Any] = {}
+    for name in tc.controllers:
+        start = time.perf_counter()
+        entry = exp.entry(name)
+        source = entry.method if entry.network == "pretrained" else entry.network
+        deployed, kept, net_seeds = networks.get(source, (None, None, None))
+        problem = exp.tune_problem(
+            name, deployed, kept.to_vector().detach() if kept is not None else None
+        )
+        budget = tc.budgets.get(name, tc.evaluations)
+        logs = [tb.pretrain_callback(name, i, stage="tune") if tb else None for i in seeds]
+        with progress.bar(budget * len(seeds), f"tune {name}", "eval") as bar:
+            results = tune(
+                problem,
+                tc.method,
+                seeds=seeds,
+                evaluations=budget,
+                callbacks=optimiser_callbacks(bar, logs),
+                **tc.options.get(tc.method, {}),
+            )
+        best = min(results, key=lambda r: r.objective)
+        space = problem.space
+        gains = space.point(best.x)
+        out[name] = {
+            "method": tc.method,
+            "budget_per_seed": budget,
+            "seeds": seeds,
+            "evaluations_per_seed": [r.evaluations for r in results],
+            "objective_per_seed": [r.objective for r in results],
+            "default_objective": best.default_objective,
+            "kept_default_per_seed": [r.kept_default for r in results],
+            "best_seed": best.seed,
+            "best_objective": best.objective,
+            "gains": space.plain(best.x),
+            "default_gains": space.plain(torch.zeros(space.dimension, dtype=torch.float64)),
+            "box": {n: list(f) for n, f in zip(space.names, space.factors, strict=True)},
+            "on_edge": space.on_edge(best.x[: space.dimension]),
+            "torque_limits": problem.rollout.torque_limit,
+            "torque_rms_weight": tc.torque_rms_weight,
+            "horizon": problem.rollout.T,
+            "joint": problem.network is not None,
+            "history_per_seed": [r.history for r in results],
+        }
+        tuned = tuned_name(name)
+        if not math.isfinite(best.objective):
+            print(
+                f"error: tune {name}: every candidate diverged (best J = inf); {tuned} is not "
+                "deployed",
+                file=sys.stderr,
+            )
+            out[name]["seconds"] = time.perf_counter() - start
+            continue
+        batch, run_seeds = 1, None
+        if problem.network is not None:  # joint: the tuned molecule is the network
+            kept = deployed = exp.problem.network(best.x[space.dimension :])
+        elif deployed is not None:
+            batch, run_seeds = deployed.population or 1, net_seeds
+        deploy(tuned, entry.build(gains, exp.robot, deployed), batch, run_seeds)
+        metadata = {
+            "tuned_from": name,
+            "method": tc.method,
+            "seed": best.seed,
+            "objective": best.objective,
+            "gains": out[name]["gains"],
+        }
+        prefix = "ctrl" if entry.network is None else "rbf"
+        save(tuned, entry.build(gains, exp.robot, kept), prefix, metadata)
+        out[name]["checkpoint"] = f"{prefix}_{tuned}.pt"
+        out[name]["seconds"] = time.perf_counter() - start
+    return out
 
 
 def write_outputs(

@@ -293,7 +293,7 @@ def test_calling_a_law_is_its_step_with_checked_inputs():
         (lambda: ComputedTorque(kc=(math.nan, 1.0), model=TwoLinkArm()), "kc"),
         (lambda: PD(kp=0.0), "kp"),
         (lambda: PD(kd=-1.0), "kd"),
-        (lambda: PD(kp=[[1.0, 2.0]]), "kp"),
+        (lambda: PD(kp=[[[1.0, 2.0]]]), "kp"),
         (lambda: PD(kp=[]), "kp"),
         (lambda: AdaptiveRBF(random_rbf(0), lam=math.inf), "lam"),
     ],
@@ -340,6 +340,9 @@ def test_gain_is_a_number_or_a_list():
     assert gain("x", 0.0, positive=False).item() == 0.0
 
 
+POPULATION_HINT = "gain kp must be a number, a list of numbers or a population (one list per robot)"
+
+
 @pytest.mark.parametrize(
     ("value", "options", "message"),
     [
@@ -347,8 +350,8 @@ def test_gain_is_a_number_or_a_list():
         (0.0, {}, "gain kp must be positive (the law needs it), got 0.0"),
         (-1, {"positive": False}, "gain kp must be >= 0, got -1.0"),
         ([math.nan, 1.0], {}, "gain kp must be finite, got [nan, 1.0]"),
-        ([[1.0, 2.0]], {}, "gain kp must be a number or a list of numbers, got [[1.0, 2.0]]"),
-        ([], {}, "gain kp must be a number or a list of numbers, got []"),
+        ([[[1.0, 2.0]]], {}, f"{POPULATION_HINT}, got [[[1.0, 2.0]]]"),
+        ([], {}, f"{POPULATION_HINT}, got []"),
     ],
 )
 def test_gain_errors_are_readable(value, options, message):

@@ -7,7 +7,7 @@ from torch import Tensor
 
 from ..paper import GAINS
 from ..rbfnn import RBFNN, rbf_features
-from .base import Controller, Gain, LinearPart, gain, tracking_errors
+from .base import Controller, Gain, LinearPart, gain, scalar_gain, tracking_errors
 
 
 def network_input(e: Tensor, ed: Tensor, reference: Tensor) -> Tensor:
@@ -67,18 +67,26 @@ class AdaptiveRBF(Controller):
                 "the adaptive law needs an RBFNN with 5n inputs (ϑ of eq. 13) and n outputs, "
                 f"got inputs={rbf.inputs}, outputs={rbf.outputs}"
             )
-        if adaptation_rate < 0:
-            raise ValueError(f"adaptation_rate X must be >= 0, got {adaptation_rate}")
-        if k_sigma < 0 or k_u < 0:
-            raise ValueError(f"k_sigma and k_u must be >= 0, got {k_sigma}, {k_u}")
+        adaptation_rate = scalar_gain("adaptation_rate X", adaptation_rate)
+        k_sigma, k_u = scalar_gain("k_sigma", k_sigma), scalar_gain("k_u", k_u)
         self.rbf = rbf
         self.dof = int(dof) if rbf is None else rbf.outputs
         self.register_buffer("lam", gain("lam", lam))
         self.register_buffer("k", gain("k", k))
         self.check_dof(self.dof)
-        self.adaptation_rate = float(adaptation_rate)
-        self.k_sigma, self.k_u = float(k_sigma), float(k_u)
-        self.robust_gain = float(k_sigma + k_u)
+        # X, k_σ, k_u: Python floats, or [B, 1] buffers for a population of gains (tuning)
+        for name, value in (
+            ("adaptation_rate", adaptation_rate),
+            ("k_sigma", k_sigma),
+            ("k_u", k_u),
+            ("robust_gain", k_sigma + k_u),
+        ):
+            if isinstance(value, Tensor):
+                self.register_buffer(name, value)
+            else:
+                setattr(self, name, value)
+        #: X = 0 (the *_frozen ablation): Ŵ stays Ŵ(0) exactly, no update is computed
+        self.frozen = isinstance(adaptation_rate, float) and adaptation_rate == 0
         self.differentiable = differentiable
 
     @classmethod
@@ -108,12 +116,15 @@ class AdaptiveRBF(Controller):
         )
 
     def settings(self):
+        def plain(value):
+            return value.tolist() if isinstance(value, Tensor) else value
+
         return {
             "lam": self.lam.tolist(),
             "k": self.k.tolist(),
-            "adaptation_rate": self.adaptation_rate,
-            "k_sigma": self.k_sigma,
-            "k_u": self.k_u,
+            "adaptation_rate": plain(self.adaptation_rate),
+            "k_sigma": plain(self.k_sigma),
+            "k_u": plain(self.k_u),
             "dof": self.dof,
         }
 
@@ -138,6 +149,13 @@ class AdaptiveRBF(Controller):
             weights = weights.detach()
         return (weights.to(dtype=dtype, device=device).clone(),)
 
+    def _add_robust(self, tau: Tensor, delta: Tensor) -> Tensor:
+        """τ + (k_σ + k_u) sgn δ, in place (eq. 20's robust term; one gain per robot for a
+        population of gains)."""
+        if isinstance(self.robust_gain, Tensor):
+            return tau.addcmul_(torch.sign(delta), self.robust_gain)
+        return tau.add_(torch.sign(delta), alpha=self.robust_gain)
+
     def filtered_error(self, e: Tensor, ed: Tensor) -> Tensor:
         """δ = ε̇ + Λε, eq. 10."""
         return ed + self.lam * e
@@ -152,7 +170,7 @@ class AdaptiveRBF(Controller):
         e, ed = tracking_errors(q, qd, reference)
         delta = self.filtered_error(e, ed)
         if self.rbf is None:  # the ablation's linear / robust law: eq. 20 without Ŵᵀφ
-            tau = (self.k * delta).add_(torch.sign(delta), alpha=self.robust_gain)
+            tau = self._add_robust(self.k * delta, delta)
             return tau, state, None
         (weights,) = state
         rbf = self.rbf
@@ -162,8 +180,8 @@ class AdaptiveRBF(Controller):
         phi = rbf_features(network_input(e, ed, reference), centres, widths, rbf.width_floor)
         y_hat = (phi.unsqueeze(-1) * weights).sum(-2)  # Ŵᵀφ, eq. 19
         # eq. 20; fused forms (addcmul, add with alpha): fewer tiny kernels per control step.
-        tau = torch.addcmul(y_hat, self.k, delta).add_(torch.sign(delta), alpha=self.robust_gain)
-        if self.adaptation_rate == 0:  # frozen: Ŵ stays Ŵ(0) exactly
+        tau = self._add_robust(torch.addcmul(y_hat, self.k, delta), delta)
+        if self.frozen:  # X = 0: Ŵ stays Ŵ(0) exactly
             return tau, state, y_hat
         # Eq. 22 by explicit Euler; outside pretraining no graph is recorded (weights are
         # detached by init_state, and the update never records one unless differentiable).

@@ -16,6 +16,7 @@ compiled like the built-in ones; one that cannot be traced runs eagerly, with on
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -36,10 +37,15 @@ class LinearPart(NamedTuple):
 
 
 def gain(name: str, value: Gain, *, positive: bool = True) -> Tensor:
-    """A gain as a float64 tensor: a scalar (every joint) or a list of n diagonal entries."""
+    """A gain as a float64 tensor: a scalar (every joint), a list of n diagonal entries, or a
+    population ``[B, n]`` / ``[B, 1]`` (one row per robot of a batch: how gain tuning scores B
+    candidate gains in one rollout)."""
     tensor = torch.as_tensor(value, dtype=torch.float64)
-    if tensor.dim() > 1 or tensor.numel() == 0:
-        raise ValueError(f"gain {name} must be a number or a list of numbers, got {value!r}")
+    if tensor.dim() > 2 or tensor.numel() == 0:
+        raise ValueError(
+            f"gain {name} must be a number, a list of numbers or a population (one list per "
+            f"robot), got {value!r}"
+        )
     shown = tensor.tolist()
     if not bool(torch.isfinite(tensor).all()):
         raise ValueError(f"gain {name} must be finite, got {shown!r}")
@@ -51,12 +57,26 @@ def gain(name: str, value: Gain, *, positive: bool = True) -> Tensor:
 
 
 def check_gain_length(name: str, tensor: Tensor, dof: int) -> None:
-    """A gain list must have one entry per joint (a scalar fits any robot)."""
-    if tensor.dim() == 1 and tensor.numel() != dof:
+    """A gain list must have one entry per joint (a scalar fits any robot; a population's
+    rows have n entries or one)."""
+    if tensor.dim() >= 1 and tensor.shape[-1] not in ((dof, 1) if tensor.dim() == 2 else (dof,)):
         raise ValueError(
-            f"gain {name} has {tensor.numel()} entries but the robot has {dof} joints "
+            f"gain {name} has {tensor.shape[-1]} entries but the robot has {dof} joints "
             f"(give a number or a list of {dof})"
         )
+
+
+def scalar_gain(name: str, value) -> float | Tensor:
+    """A gain that acts as one number (X, k_σ, k_u of the adaptive law), >= 0: a float, or for a
+    population of B robots a float64 tensor ``[B, 1]`` (one value per robot)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"gain {name} must be a finite number >= 0, got {value!r}")
+        return float(value)
+    tensor = gain(name, value, positive=False)
+    if tensor.dim() == 0:
+        return float(tensor)
+    return tensor.reshape(-1, 1)
 
 
 def _checked(name: str, value, dtype: torch.dtype) -> Tensor:

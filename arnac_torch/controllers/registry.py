@@ -24,6 +24,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import torch
+
 from ..paper import Gains
 from .adaptive_rbf import AdaptiveRBF
 from .base import Controller, gain
@@ -55,6 +57,10 @@ class Entry:
     #: measures) in order of preference; ``adds=None``: not an ablation step.
     adds: str | None = None
     against: tuple[tuple[str, str], ...] = ()
+    #: the fields of the run's gains the builder reads: what ``tune`` may change (a user's
+    #: controller without them cannot be tuned)
+    gains: tuple[str, ...] = ()
+    tuned: bool = False  # a ``<name>_tuned`` row: the twin's law with tuned gains
 
     def __post_init__(self) -> None:
         if self.network not in NETWORK_SOURCES:
@@ -94,7 +100,7 @@ def controller_name(method: str) -> str:
 def method_of(controller: str) -> str:
     """The pretraining method behind a deployed controller (inverse of :func:`controller_name`;
     ``arnac_frozen`` -> ``acroa``)."""
-    base = controller.removesuffix("_frozen")
+    base = controller.removesuffix(TUNED_SUFFIX).removesuffix("_frozen")
     return "acroa" if base == "arnac" else base
 
 
@@ -102,6 +108,30 @@ def pretrained_names(methods: Iterable[str]) -> list[str]:
     """Every controller name the pretraining ``methods`` make valid (the controller and its
     ``_frozen`` twin per method)."""
     return [n for m in methods for n in (controller_name(m), f"{controller_name(m)}_frozen")]
+
+
+#: The row of a controller whose gains ``tune`` chose: ``pd`` -> ``pd_tuned``.
+TUNED_SUFFIX = "_tuned"
+
+
+def tuned_name(name: str) -> str:
+    return name + TUNED_SUFFIX
+
+
+def _tuned_entry(twin: Entry) -> Entry:
+    """``<name>_tuned``: the twin's builder, network and colour (drawn beside it, dotted)."""
+    return Entry(
+        tuned_name(twin.name),
+        twin.build,
+        label=f"{twin.label} tuned",
+        title=f"{twin.title}, tuned gains",
+        colour=twin.colour,
+        network=twin.network,
+        method=twin.method,
+        frozen=twin.frozen,
+        gains=twin.gains,
+        tuned=True,
+    )
 
 
 def _pretrained_entry(name: str) -> Entry:
@@ -117,6 +147,7 @@ def _pretrained_entry(name: str) -> Entry:
             network="pretrained",
             method=method,
             frozen=True,
+            gains=FROZEN_GAINS,
             adds=f"+ the {method}-pretrained network, never adapted (X = 0)",
             against=(
                 ("robust", "the pretrained network"),
@@ -129,6 +160,7 @@ def _pretrained_entry(name: str) -> Entry:
         title=f"{name} ({method} init)",
         network="pretrained",
         method=method,
+        gains=ADAPTIVE_GAINS,
         adds=f"{method}-pretrained network + online adaptation",
         against=((f"{name}_frozen", "adaptation"), ("nnbc", f"{method} pretraining")),
     )
@@ -139,6 +171,8 @@ def lookup(name: str, methods: Sequence[str] = (), *, optimisers: Sequence[str] 
     pretraining ``methods`` of the run. An unknown name raises ValueError with the valid ones
     (or, for a pretrained name of one of the ``optimisers`` that is not among ``methods``, says
     that its method did not run)."""
+    if name.endswith(TUNED_SUFFIX) and name.removesuffix(TUNED_SUFFIX):
+        return _tuned_entry(lookup(name.removesuffix(TUNED_SUFFIX), methods, optimisers=optimisers))
     valid_pretrained = pretrained_names(methods)
     entry = _REGISTRY.get(name)
     if entry is not None and (entry.network != "pretrained" or name in valid_pretrained):
@@ -176,10 +210,16 @@ def known(name: str) -> Entry | None:
 
 
 def order(names_: Iterable[str]) -> list[str]:
-    """``names_`` in registry order (the ablation's for its steps), unknown names last."""
+    """``names_`` in registry order (the ablation's for its steps), unknown names last, each
+    ``<name>_tuned`` right after its ``<name>``."""
     names_ = list(names_)
     rank = {n: i for i, n in enumerate(_REGISTRY)}
-    return sorted(names_, key=lambda n: (rank.get(n, len(rank)), names_.index(n)))
+
+    def key(n: str) -> tuple:  # a tuned row right after its twin
+        base = n.removesuffix(TUNED_SUFFIX) if n.endswith(TUNED_SUFFIX) else n
+        return (rank.get(base, len(rank)), n != base, names_.index(n))
+
+    return sorted(names_, key=key)
 
 
 def label(name: str) -> str:
@@ -213,6 +253,12 @@ def build(name: str, gains: Gains, robot: Any, network: Any = None, methods=()) 
 
 
 # -- the built-in controllers ------------------------------------------------------------------
+#: The gains each built-in law reads (Entry.gains): the adaptive law with and without
+#: adaptation; X does nothing in a frozen one.
+ADAPTIVE_GAINS = ("lam", "k", "adaptation_rate", "k_sigma", "k_u")
+FROZEN_GAINS = ("lam", "k", "k_sigma", "k_u")
+
+
 def _adaptive(*, frozen: bool = False, network: bool = True, robust: bool = True) -> Builder:
     """The RBF adaptive law (eqs. 20, 22) with the run's Λ, K, X, k_σ, k_u; ``frozen``: X = 0;
     ``network=False``: no Ŵᵀφ term; ``robust=False``: k_σ = k_u = 0."""
@@ -227,8 +273,9 @@ def _adaptive(*, frozen: bool = False, network: bool = True, robust: bool = True
 
 def _pd_matched(g: Gains, robot, net) -> PD:
     """PD with K_p = KΛ, K_d = K: the adaptive law's linear feedback written as PD."""
-    lam, k = gain("lam", g.lam).expand(robot.dof), gain("k", g.k).expand(robot.dof)
-    return PD((k * lam).tolist(), k.tolist())
+    lam, k = gain("lam", g.lam), gain("k", g.k)
+    shape = (*torch.broadcast_shapes(lam.shape, k.shape)[:-1], robot.dof)  # [n] or [B, n]
+    return PD((k * lam).expand(shape), k.expand(shape))
 
 
 for _entry in (
@@ -239,6 +286,7 @@ for _entry in (
         label="CTC",
         title="CTC (eq. 32)",
         colour="tab:red",
+        gains=("kc", "kt"),
     ),
     Entry(
         "pd",
@@ -246,6 +294,7 @@ for _entry in (
         label="PD",
         title="PD (eq. 34)",
         colour="tab:orange",
+        gains=("kp", "kd"),
     ),
     # the ablation (issue 14), in its order: the same law and gains with terms switched off
     Entry(
@@ -253,6 +302,7 @@ for _entry in (
         _adaptive(network=False, robust=False),
         label="linear Kδ",
         colour="0.55",
+        gains=("lam", "k"),
         adds="Kδ = K(ε̇ + Λε) alone: the linear feedback every RBF controller shares",
     ),
     Entry(
@@ -261,6 +311,7 @@ for _entry in (
         label="Kδ + sgn δ",
         title="Kδ + sgn term",
         colour="0.35",
+        gains=FROZEN_GAINS,
         adds="+ the robust term (k_σ + k_u) sgn δ",
         against=(("linear", "the sgn term"),),
     ),
@@ -269,6 +320,7 @@ for _entry in (
         _pd_matched,
         label="PD, K_p = KΛ, K_d = K",
         colour="peru",
+        gains=("lam", "k"),
         adds="PD with K_p = KΛ, K_d = K: the linear law written as PD (a check: equals linear)",
         against=(("linear", "nothing: the same law"),),
     ),
@@ -280,6 +332,7 @@ for _entry in (
         colour="tab:blue",
         network="random",
         frozen=True,
+        gains=FROZEN_GAINS,
         adds="+ a random network Ŵᵀφ, never adapted (X = 0)",
         against=(("robust", "a random network"),),
     ),
@@ -292,6 +345,7 @@ for _entry in (
         network="pretrained",
         method="acroa",
         frozen=True,
+        gains=FROZEN_GAINS,
         adds="+ the ACROA-pretrained network, never adapted (X = 0)",
         against=(
             ("robust", "the pretrained network"),
@@ -305,6 +359,7 @@ for _entry in (
         title="NNBC (random init)",
         colour="tab:blue",
         network="random",
+        gains=ADAPTIVE_GAINS,
         adds="random network + online adaptation (eq. 22): the paper's NNBC",
         against=(("nnbc_frozen", "adaptation"), ("robust", "network + adaptation")),
     ),
@@ -316,6 +371,7 @@ for _entry in (
         colour="tab:green",
         network="pretrained",
         method="acroa",
+        gains=ADAPTIVE_GAINS,
         adds="ACROA network + online adaptation: the full method",
         against=(("arnac_frozen", "adaptation"), ("nnbc", "ACROA pretraining")),
     ),
@@ -328,6 +384,7 @@ for _entry in (
         network="pretrained",
         method="grad",
         frozen=True,
+        gains=FROZEN_GAINS,
         adds="+ the gradient-pretrained network, never adapted (X = 0)",
         against=(("robust", "the pretrained network"), ("arnac_frozen", "gradient over ACROA")),
     ),
@@ -339,6 +396,7 @@ for _entry in (
         colour="tab:purple",
         network="pretrained",
         method="grad",
+        gains=ADAPTIVE_GAINS,
         adds="gradient-pretrained network + online adaptation",
         against=(("grad_frozen", "adaptation"), ("arnac", "gradient over ACROA pretraining")),
     ),
@@ -361,5 +419,6 @@ __all__ = [
     "pretrained_names",
     "register",
     "title",
+    "tuned_name",
     "unregister",
 ]

@@ -13,23 +13,15 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .. import ablation
+from .markdown import _is_number, _markdown_table, _number, joint_count, joint_headers
 from .stats import mean_std
-from .style import controller_title, joint_label, method_controller
+from .style import controller_title, method_controller
+from .tuning import tuning_markdown
 
 STD_NOTE = (
     "± is the sample standard deviation (n − 1 in the denominator) over the seeds whose "
     "rollout did not diverge; the value before it is their mean."
 )
-
-
-def _number(value: float | None) -> str:
-    if value is None:
-        return "—"
-    return f"{value:.5g}" if math.isfinite(value) else str(value)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _fmt(mean: float | None, std: float | None = None) -> str:
@@ -40,32 +32,6 @@ def _fmt(mean: float | None, std: float | None = None) -> str:
     if std is not None and _is_number(std) and math.isfinite(std):
         return f"{mean:.5f} ± {std:.5f}"
     return f"{mean:.5f}"
-
-
-def joint_count(metrics: Mapping[str, Any]) -> int:
-    """n: the length of the ``rmse`` lists (``robot.dof`` when every ``rmse`` is null)."""
-    lengths = set()
-    for name, entry in metrics.get("controllers", {}).items():
-        for key in ("rmse", "rmse_std"):
-            if entry.get(key) is not None:
-                lengths.add(len(entry[key]))
-        for per_seed in entry.get("rmse_per_seed") or []:
-            if per_seed is not None:
-                lengths.add(len(per_seed))
-        if len(lengths) > 1:
-            raise ValueError(f"controller {name!r}: rmse lists of different lengths {lengths}")
-    if lengths:
-        return lengths.pop()
-    dof = metrics.get("robot", {}).get("dof")
-    return int(dof) if dof is not None else 0
-
-
-def joint_headers(metrics: Mapping[str, Any]) -> list[str]:
-    """Column titles of the n joints: ``joint i``, with the URDF joint name when known."""
-    n = joint_count(metrics)
-    names = metrics.get("robot", {}).get("joint_names")
-    names = names if names is not None and len(names) == n else None
-    return [joint_label(j, names) for j in range(n)]
 
 
 def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
@@ -129,14 +95,6 @@ def describe_scenario(scenario: Mapping[str, Any], horizon: float) -> str:
     return ", ".join(parts)
 
 
-def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    return [
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
-        *("| " + " | ".join(row) + " |" for row in rows),
-    ]
-
-
 def _objective(value: Any) -> str:
     if value is None or not _is_number(value):
         return "— (diverged)"
@@ -195,6 +153,8 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         lines += ["", *pretrain_markdown(metrics)]
     if ablation.is_ablation(metrics["controllers"]):
         lines += ["", *ablation_markdown(metrics)]
+    if metrics.get("tune"):
+        lines += ["", *tuning_markdown(metrics)]
     lines += ["", *claims_markdown(metrics)]
     return "\n".join(lines) + "\n"
 
@@ -405,32 +365,15 @@ def _objective_pm(mean: float | None, std: float | None) -> str:
 
 def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
     """The paper's claims, answered in words from the tables above (whatever the answer)."""
-    controllers = metrics.get("controllers", {})
-    arnac = (controllers.get("arnac") or {}).get("rmse")
+    everything = metrics.get("controllers", {})
     lines = ["## What the tables say", ""]
-    if arnac:
-        for j, header in enumerate(joint_headers(metrics)):
-            beaten, not_beaten = [], []
-            for name, entry in controllers.items():
-                other = entry.get("rmse")
-                if name == "arnac":
-                    continue
-                if not other or other[j] is None:
-                    beaten.append(f"{name} (diverged)")
-                elif arnac[j] < other[j]:
-                    beaten.append(f"{name} ({other[j]:.5f})")
-                else:
-                    not_beaten.append(f"{name} ({other[j]:.5f})")
-            verdict = "beats every other controller" if not not_beaten else "does not beat all"
-            text = f"- {header}: ARNAC ({arnac[j]:.5f}) {verdict}"
-            if beaten:
-                text += f"; lower RMSE than {', '.join(beaten)}"
-            if not_beaten:
-                text += f"; higher than {', '.join(not_beaten)}"
-            lines.append(text + ".")
-    else:
-        lines.append("- No ARNAC row (ACROA not run, or every seed diverged).")
+    lines += _beats(everything, "arnac", "ARNAC", tuned=False, headers=joint_headers(metrics))
+    if "arnac_tuned" in everything:
+        lines += _beats(
+            everything, "arnac_tuned", "ARNAC tuned", tuned=True, headers=joint_headers(metrics)
+        )
     pretrain = metrics.get("pretrain", {})
+
     if len(pretrain) > 1 and "acroa" in pretrain:
         means = {m: mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
         ranked = sorted((v, m) for m, v in means.items() if v is not None)
@@ -442,6 +385,39 @@ def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
                 f"- Does ACROA find the best initial network at these budgets? {answer} "
                 f"(mean best J: {order})."
             )
+    return lines
+
+
+def _beats(
+    everything: Mapping[str, Any], name: str, shown: str, *, tuned: bool, headers: list[str]
+) -> list[str]:
+    """Per joint, which controllers ``name`` tracks better than: the defaults (``tuned``
+    False) or the other tuned rows (every controller's gains tuned at the same budget)."""
+    controllers = {k: v for k, v in everything.items() if k.endswith("_tuned") == tuned}
+    rmse = (controllers.get(name) or {}).get("rmse")
+    if not rmse:
+        return [f"- No {shown} row (not run, or every seed diverged)."]
+    lines = []
+    against = " (every controller's gains tuned at one budget)" if tuned else ""
+    for j, header in enumerate(headers):
+        beaten, not_beaten = [], []
+        for other_name, entry in controllers.items():
+            other = entry.get("rmse")
+            if other_name == name:
+                continue
+            if not other or other[j] is None:
+                beaten.append(f"{other_name} (diverged)")
+            elif rmse[j] < other[j]:
+                beaten.append(f"{other_name} ({other[j]:.5f})")
+            else:
+                not_beaten.append(f"{other_name} ({other[j]:.5f})")
+        verdict = "beats every other controller" if not not_beaten else "does not beat all"
+        text = f"- {header}: {shown} ({rmse[j]:.5f}) {verdict}{against}"
+        if beaten:
+            text += f"; lower RMSE than {', '.join(beaten)}"
+        if not_beaten:
+            text += f"; higher than {', '.join(not_beaten)}"
+        lines.append(text + ".")
     return lines
 
 

@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from ..simulation import Rollout
+from .markdown import _number
 from .style import joint_label
-from .tables import _number
 
 TB_DIR = "tb"
 SUMMARY_RUN = "summary"
@@ -111,6 +111,7 @@ class TensorBoardLog:
         self.joints: int | None = None
         self._writers: dict[str, Any] = {}
         self._final: dict[str, tuple[int, list[float | None]]] = {}  # run: (last step, RMSE)
+        self.stages: set[str] = set()  # optimiser stages logged: "pretrain", "tune"
 
     def writer(self, run: str):
         """The ``SummaryWriter`` of run ``run`` (``tb/<run>``), created on first use."""
@@ -172,25 +173,28 @@ class TensorBoardLog:
         final = [float(v) if alive[-1] and math.isfinite(v) else None for v in mean_running[-1]]
         self._final[name] = (last, final)
 
-    def pretrain_callback(self, method: str, seed_index: int):
+    def pretrain_callback(self, method: str, seed_index: int, *, stage: str = "pretrain"):
         """An optimiser callback logging ``pretrain/best_objective`` (and ``median_objective``)
         in run ``pretrain_<method>`` (seed index 0) or ``pretrain_<method>_run<k>`` (k > 0).
+        ``stage="tune"``: the gain tuning of controller ``method``, as ``tune/...`` in runs
+        ``tune_<controller>[_run<k>]``.
 
         The step is ``status["evaluations"]`` (objective evaluations consumed so far by this
         seed) when the status has it, else ``status["iteration"]``.
         """
         _check_tag_part("method name", method)
-        run = f"pretrain_{method}" if seed_index == 0 else f"pretrain_{method}_run{seed_index}"
+        self.stages.add(stage)
+        run = f"{stage}_{method}" if seed_index == 0 else f"{stage}_{method}_run{seed_index}"
 
         def log(status: Mapping[str, Any]) -> None:
             writer = self.writer(run)
             step = int(status["evaluations"] if "evaluations" in status else status["iteration"])
             best = float(status["best_objective"])
             if math.isfinite(best):  # +inf (every candidate diverged) has no point on a chart
-                writer.add_scalar("pretrain/best_objective", best, step)
+                writer.add_scalar(f"{stage}/best_objective", best, step)
             median = status.get("median_objective")
             if median is not None and math.isfinite(median):
-                writer.add_scalar("pretrain/median_objective", float(median), step)
+                writer.add_scalar(f"{stage}/median_objective", float(median), step)
 
         return log
 
@@ -233,6 +237,11 @@ class TensorBoardLog:
             "best J so far [rad²]": [r"^pretrain/best_objective$"],
             "median J of each evaluated population [rad²]": [r"^pretrain/median_objective$"],
         }
+        if "tune" in self.stages:
+            layout[f"gain tuning, all controllers and seeds; {X_EVALUATIONS}"] = {
+                "best J so far [rad²]": [r"^tune/best_objective$"],
+                "median J of each evaluated population [rad²]": [r"^tune/median_objective$"],
+            }
         return layout
 
     # ------------------------------------------------------------------ images, text, hparams
