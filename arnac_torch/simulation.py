@@ -562,11 +562,12 @@ def simulate(
         result.error = result.reference[:, 0] - result.q
         if y_hat is not None:
             result.y_hat = torch.cat([t.y_hat for t in traces], 1)
+            lam = controller.lam  # [n], or [B, n] for a population of gains: over [B, S, n]
             with torch.no_grad():
                 result.y_true = true_nonlinearity(
                     robot,
                     spec.scenario,
-                    controller.lam,
+                    lam[:, None] if lam.dim() == 2 else lam,
                     result.q,
                     result.qd,
                     result.reference,

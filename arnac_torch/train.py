@@ -305,7 +305,9 @@ def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb
             name, deployed, kept.to_vector().detach() if kept is not None else None
         )
         budget = tc.budgets.get(name, tc.evaluations)
-        logs = [tb.pretrain_callback(name, i, stage="tune") if tb else None for i in seeds]
+        logs = [
+            tb.pretrain_callback(name, i, stage="tune") if tb else None for i in range(len(seeds))
+        ]
         with progress.bar(budget * len(seeds), f"tune {name}", "eval") as bar:
             results = tune(
                 problem,
