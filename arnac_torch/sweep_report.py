@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from ._files import atomic_write_text, atomic_write_with
+from .controllers.registry import TUNED_SUFFIX, tuned_name
 from .report.stats import distinct, stats
 from .report.style import controller_colour, controller_order, controller_title
 from .train import INCOMPLETE_MARKER
@@ -53,6 +54,7 @@ SUMMARY_MD = "summary.md"
 SUMMARY_PNG = "summary.png"
 OK, FAILED, PENDING = "ok", "failed", "pending"
 REFERENCE = "arnac"
+TUNED_REFERENCE = tuned_name(REFERENCE)  # with a tune section: judged among the tuned rows
 LIST_AT_MOST = 50  # cells listed where the claim does not hold
 TRAILING_COLUMNS = ("controller", "joint", "rmse", "diverged", "status", "runs", "diverged_runs")
 
@@ -261,8 +263,19 @@ class Claim:
     all_joints: list[str]  # ids where it holds on every joint
 
 
+def rivals(names, reference: str = REFERENCE) -> list[str]:
+    """The controllers ``reference`` is judged against: the defaults for a default, the other
+    tuned rows for a ``*_tuned`` one (every controller's gains tuned at one budget)."""
+    tuned = reference.endswith(TUNED_SUFFIX)
+    return [n for n in names if n != reference and n.endswith(TUNED_SUFFIX) == tuned]
+
+
 def claim(cells: list[CellResult], reference: str = REFERENCE) -> Claim | None:
-    judged = [c for c in _ok_cells(cells) if reference in c.controllers and len(c.controllers) > 1]
+    judged = [
+        c
+        for c in _ok_cells(cells)
+        if reference in c.controllers and rivals(c.controllers, reference)
+    ]
     joints = _joints(judged)
     if not judged or not joints:
         return None
@@ -272,7 +285,7 @@ def claim(cells: list[CellResult], reference: str = REFERENCE) -> Claim | None:
             [
                 c.id
                 for c in judged
-                if all(beats(c, reference, o, j) for o in c.controllers if o != reference)
+                if all(beats(c, reference, o, j) for o in rivals(c.controllers, reference))
             ]
         )
     holds_all = [c.id for c in judged if all(c.id in ids for ids in per_joint)]
@@ -305,8 +318,13 @@ def claim_sentence(cells: list[CellResult], reference: str = REFERENCE) -> str:
         if everywhere == n
         else ("it holds in no cell" if everywhere == 0 else "it does not hold in every cell")
     )
+    claim_text = (
+        '"ARNAC beats every other controller"'
+        if reference == REFERENCE
+        else f'"{reference} beats every other tuned controller"'
+    )
     return (
-        f'"ARNAC beats every other controller": {"; ".join(parts)}; on every joint at once in '
+        f"{claim_text}: {'; '.join(parts)}; on every joint at once in "
         f"{_count(everywhere, n)}: {verdict}."
     )
 
@@ -364,25 +382,14 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
                 )
         lines.append("")
         lines += _wins_section(ok, names, joints)
-    lines += ["## The paper's claim", "", claim_sentence(cells), ""]
-    result = claim(cells)
-    if result is not None and len(result.all_joints) < len(result.cells):
-        lines += ["Cells where it does not hold (who beats or ties arnac):", ""]
-        by_id = {c.id: c for c in ok}
-        losing = [i for i in result.cells if i not in result.all_joints]
-        for cell_id in losing[:LIST_AT_MOST]:
-            cell = by_id[cell_id]
-            rivals = []
-            for j in range(cell.joints):
-                rivals += [
-                    f"{o} on joint {j + 1}"
-                    for o in cell.controllers
-                    if o != REFERENCE and not beats(cell, REFERENCE, o, j)
-                ]
-            lines.append(f"- `{cell_id}` ({describe(cell.overrides)}): {', '.join(rivals)}")
-        if len(losing) > LIST_AT_MOST:
-            lines.append(f"- … and {len(losing) - LIST_AT_MOST} more (see results.csv)")
-        lines.append("")
+        if TUNED_REFERENCE in names:
+            lines += _wins_section(ok, names, joints, TUNED_REFERENCE)
+    lines += ["## The paper's claim", ""]
+    for reference in (REFERENCE, TUNED_REFERENCE):
+        if reference == TUNED_REFERENCE and reference not in names:
+            continue
+        lines += [claim_sentence(cells, reference), ""]
+        lines += _losing_cells(ok, claim(cells, reference), reference)
     if failed:
         lines += ["## Failed cells", "", "| cell | overrides | error |", "|---|---|---|"]
         for c in failed:
@@ -398,25 +405,50 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _wins_section(ok: list[CellResult], names: list[str], joints: int) -> list[str]:
-    others = [n for n in names if n != REFERENCE]
-    if REFERENCE not in names or not others:
+def _losing_cells(ok: list[CellResult], result: Claim | None, reference: str) -> list[str]:
+    """The cells where ``reference`` does not beat all its rivals, and who beats or ties it."""
+    if result is None or len(result.all_joints) == len(result.cells):
+        return []
+    lines = [f"Cells where it does not hold (who beats or ties {reference}):", ""]
+    by_id = {c.id: c for c in ok}
+    losing = [i for i in result.cells if i not in result.all_joints]
+    for cell_id in losing[:LIST_AT_MOST]:
+        cell = by_id[cell_id]
+        rivals_ = []
+        for j in range(cell.joints):
+            rivals_ += [
+                f"{o} on joint {j + 1}"
+                for o in rivals(cell.controllers, reference)
+                if not beats(cell, reference, o, j)
+            ]
+        lines.append(f"- `{cell_id}` ({describe(cell.overrides)}): {', '.join(rivals_)}")
+    if len(losing) > LIST_AT_MOST:
+        lines.append(f"- … and {len(losing) - LIST_AT_MOST} more (see results.csv)")
+    return [*lines, ""]
+
+
+def _wins_section(
+    ok: list[CellResult], names: list[str], joints: int, reference: str = REFERENCE
+) -> list[str]:
+    others = rivals(names, reference)
+    if reference not in names or not others:
         return []
     lines = [
-        f"## Win rate of {REFERENCE}",
+        f"## Win rate of {reference}",
         "",
-        f"Share of the complete cells with both controllers in which {REFERENCE} has the lower "
+        f"Share of the complete cells with both controllers in which {reference} has the lower "
         "RMSE on the joint (a controller whose every run diverged loses; two diverged ones are "
-        f"no win for {REFERENCE}).",
+        f"no win for {reference})"
+        + (": against the other tuned rows." if reference != REFERENCE else "."),
         "",
         "| against | " + " | ".join(f"joint {j + 1}" for j in range(joints)) + " |",
         "|---|" + "---|" * joints,
     ]
     for other in others:
-        both = [c for c in ok if REFERENCE in c.controllers and other in c.controllers]
+        both = [c for c in ok if reference in c.controllers and other in c.controllers]
         row = []
         for j in range(joints):
-            wins = sum(beats(c, REFERENCE, other, j) for c in both)
+            wins = sum(beats(c, reference, other, j) for c in both)
             row.append(f"{wins}/{len(both)} ({100 * wins / len(both):.0f} %)" if both else "–")
         lines.append(f"| {controller_title(other)} | " + " | ".join(row) + " |")
     return [*lines, ""]
