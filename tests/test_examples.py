@@ -89,7 +89,9 @@ def test_every_shipped_train_config_loads(path):
 
 
 @pytest.mark.parametrize(
-    "path", sorted((ROOT / "configs").glob("sweep*.yaml")) + [ROOT / "configs" / "robustness.yaml"]
+    "path",
+    sorted((ROOT / "configs").glob("sweep*.yaml"))
+    + [ROOT / "configs" / "robustness.yaml", ROOT / "configs" / "robustness_tuned.yaml"],
 )
 def test_every_shipped_sweep_file_resolves(path):
     pytest.importorskip("ray")
