@@ -157,8 +157,8 @@ def _needs_grad(controller, spec) -> bool:
         return False
     if getattr(controller, "differentiable", False):
         return True
-    if any(p.requires_grad for p in controller.parameters()):
-        return True
+    if any(p.requires_grad for p in (*controller.parameters(), *controller.buffers())):
+        return True  # buffers too: gains tuned by gradient are tensors of the autograd graph
     return any(isinstance(v, torch.Tensor) and v.requires_grad for v in (spec.q0, spec.qd0))
 
 

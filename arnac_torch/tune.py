@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from . import optim
-from .controllers import Controller, registry
+from .controllers import AdaptiveRBF, Controller, registry
 from .optim.base import check_budget
 from .pretrain import PretrainProblem
 from .rbfnn import RBFNN
@@ -152,7 +152,8 @@ class TuneProblem:
         return x
 
     def controller(self, X: Tensor) -> tuple[Controller, int]:
-        """The controller of a population of candidates ``X [B, D]`` and its batch size."""
+        """The controller of a population of candidates ``X [B, D]`` and its batch size (its
+        gains in the autograd graph of ``X`` when ``X`` requires grad)."""
         spec = self.rollout
         gains_x = X[:, : self.space.dimension].to(dtype=spec.dtype, device=spec.device)
         if self.network is not None:
@@ -171,21 +172,33 @@ class TuneProblem:
             gains_x = gains_x.repeat_interleave(repeats, 0)
         else:
             network, repeats = None, 1
+        if network is not None:  # b, Z, Ŵ(0) are fixed here: no gradient towards them
+            network.requires_grad_(False)
         gains = self.space.gains(gains_x)
         built = self.entry.build(gains, spec.robot, network)
+        if X.requires_grad:  # the eq. 22 update in the graph too: the gradient sees Λ act on Ŵ
+            for module in built.modules():
+                if isinstance(module, AdaptiveRBF):
+                    module.differentiable = True
         return built.to(dtype=spec.dtype, device=spec.device), X.shape[0] * repeats
 
     def __call__(self, X: Tensor) -> Tensor:
+        """J ``[B]``; differentiable (back-propagation through the rollout) when ``X``
+        requires grad (the ``grad`` method), otherwise evaluated without a graph."""
         if X.dim() != 2 or X.shape[1] != self.dimension:
             raise ValueError(f"candidates must be [B, {self.dimension}], got {tuple(X.shape)}")
-        controller, batch = self.controller(X.detach())
+        gradient = X.requires_grad and torch.is_grad_enabled()
+        if gradient and self.network is not None:
+            raise ValueError("tune.joint with the grad method is not supported")
+        controller, batch = self.controller(X if gradient else X.detach())
         record = self.torque_rms_weight > 0
-        with torch.no_grad():
+        with torch.enable_grad() if gradient else torch.no_grad():
             run = simulate(controller, self.rollout, batch=batch, record=record)
-        J = run.objective
-        if record:
-            J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
-        return J.reshape(X.shape[0], -1).mean(1).double().cpu()
+            J = run.objective
+            if record:
+                J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
+            J = J.reshape(X.shape[0], -1).mean(1)
+        return J.double() if gradient else J.double().cpu()
 
 
 @dataclass

@@ -113,9 +113,42 @@ def test_lockstep_seeds_equal_separate_runs(pd_problem):
         assert alone.evaluations == r.evaluations
 
 
-@pytest.mark.parametrize("method", ["cmaes", "random", "acroa"])
+@pytest.mark.parametrize("name", ["pd", "nnbc"])
+def test_the_gradient_through_the_rollout_matches_finite_differences(name):
+    """tune.method: grad back-propagates J through the closed loop to the log-factors (the
+    eq. 22 update included for the adaptive law)."""
+    exp = experiment()
+    problem = exp.tune_problem(name, exp.random_networks([0, 1]) if name == "nnbc" else None)
+    generator = torch.Generator().manual_seed(0)
+    x = 0.1 * torch.randn(2, problem.dimension, dtype=torch.float64, generator=generator)
+    (grad,) = torch.autograd.grad(problem(x.requires_grad_(True)).sum(), x)
+    h = 1e-6
+    for i in range(problem.dimension):
+        step = torch.zeros_like(x)
+        step[:, i] = h
+        central = (problem(x.detach() + step) - problem(x.detach() - step)) / (2 * h)
+        assert torch.allclose(grad[:, i], central, rtol=1e-5, atol=1e-10)
+
+
+def test_joint_tuning_extends_the_molecule():
+    """tune.joint: the vector is (log-factors, b, Z, Ŵ(0)); its default point is the config's
+    gains with the deployed network, scored as pretraining scores that network."""
+    exp = experiment("tune.joint=true", "tune.controllers=[arnac]")
+    molecule = exp.problem.sample(1, torch.Generator().manual_seed(3))[0]
+    problem = exp.tune_problem("arnac", None, molecule)
+    assert problem.dimension == problem.space.dimension + exp.problem.dimension
+    default = problem.default_point()
+    assert torch.equal(default[problem.space.dimension :], molecule)
+    assert float(problem(default[None])[0]) == float(exp.problem(molecule[None])[0])
+    lower, upper = problem.bounds()
+    for r in tune(problem, "cmaes", seeds=[0], evaluations=20):
+        assert bool(((r.x >= lower) & (r.x <= upper)).all()) and r.objective <= r.default_objective
+
+
+@pytest.mark.parametrize("method", ["cmaes", "random", "acroa", "de", "grad"])
 def test_tuning_never_ends_worse_than_the_default(pd_problem, method):
-    results = tune(pd_problem, method, seeds=[0, 1, 2], evaluations=3)
+    options = {"starts": 2} if method == "grad" else {}
+    results = tune(pd_problem, method, seeds=[0, 1, 2], evaluations=3, **options)
     default = float(pd_problem(torch.zeros(1, pd_problem.dimension, dtype=torch.float64))[0])
     for r in results:
         assert r.default_objective == default
