@@ -22,6 +22,7 @@ from ._plot_base import (
 from .stats import sample_std
 from .style import (
     controller_colour,
+    controller_hatch,
     controller_order,
     controller_title,
     joint_label,
@@ -207,7 +208,7 @@ def _ablation_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
             np.where(finite, values, 0.0),
             xerr=np.where(np.isfinite(stds) & finite, stds, 0.0),
             color=[controller_colour(m, names) for m in names],
-            hatch=["//" if m.endswith("_frozen") else "" for m in names],
+            hatch=[controller_hatch(m) for m in names],
             edgecolor="white",
             alpha=0.85,
             error_kw={"elinewidth": 1.0, "capsize": 2},

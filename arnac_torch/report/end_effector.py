@@ -25,6 +25,7 @@ from ._plot_base import (
 )
 from .style import (
     controller_colour,
+    controller_linestyle,
     controller_title,
 )
 
@@ -110,7 +111,8 @@ def _end_effector_figure(
                 + infos[name].shown_label()
                 + _status_short(rollouts[name], infos[name])
             )
-            ax.plot(p[:, i], p[:, j], color=color, linewidth=1.1, label=label)
+            style = controller_linestyle(name)
+            ax.plot(p[:, i], p[:, j], color=color, linestyle=style, linewidth=1.1, label=label)
         starts = np.array([actual[name][0, [i, j]] for name in names])
         single = np.allclose(starts, starts[0], atol=1e-6 * max(np.ptp(everything), 1e-9))
         if single:
@@ -157,6 +159,7 @@ def _end_effector_figure(
             _np(rollouts[name].times),
             distance,
             color=controller_colour(name, names),
+            linestyle=controller_linestyle(name),
             linewidth=1.0,
             label=f"_{name}",
         )

@@ -36,6 +36,18 @@ def controller_colour(name: str, names: Sequence[str] = ()) -> str:
     return registry.colour(name, controller_order(names))
 
 
+def controller_linestyle(name: str) -> str:
+    """A tuned row (``<name>_tuned``, in its twin's colour) is dashed; every other line solid."""
+    return "--" if name.endswith(registry.TUNED_SUFFIX) else "-"
+
+
+def controller_hatch(name: str) -> str:
+    """Bars: a frozen network hatched ``//``, tuned gains dotted ``..``, the rest plain."""
+    if name.endswith(registry.TUNED_SUFFIX):
+        return ".."
+    return "//" if name.endswith("_frozen") else ""
+
+
 def method_controller(method: str) -> str:
     """The controller a pretraining method's networks are deployed as (acroa → arnac)."""
     return registry.controller_name(method)

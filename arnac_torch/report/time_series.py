@@ -35,6 +35,7 @@ from ._plot_base import (
 )
 from .style import (
     controller_colour,
+    controller_linestyle,
     controller_title,
     joint_label,
 )
@@ -195,6 +196,7 @@ def _approximation_figure(
                 _np(rollouts[name].times),
                 approx[name][:, j],
                 color=controller_colour(name, names),
+                linestyle=controller_linestyle(name),
                 linewidth=0.8,
                 alpha=0.85,
                 zorder=2 + order.index(name) / len(order),
