@@ -259,3 +259,25 @@ def test_bad_tuning_input_is_one_line_exit_2_and_writes_nothing(
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_a_sweep_judges_the_tuned_arnac_among_the_tuned_rows():
+    """summary.md: arnac against the defaults, arnac_tuned against the other tuned rows."""
+    from arnac_torch.sweep_report import OK, CellResult, ControllerResult, summary_markdown
+
+    def cell(i: int, rmse: dict[str, list[float]]) -> CellResult:
+        rows = {k: ControllerResult(v, 1, 0) for k, v in rmse.items()}
+        return CellResult(f"c{i}", {"seed": i}, OK, rows)
+
+    cells = [
+        cell(0, {"pd": [2, 2], "arnac": [1, 3], "pd_tuned": [0.5, 0.5], "arnac_tuned": [0.4, 0.6]}),
+        cell(1, {"pd": [2, 2], "arnac": [1, 1], "pd_tuned": [0.5, 0.5], "arnac_tuned": [0.4, 0.4]}),
+    ]
+    text = summary_markdown(cells, "t")
+    assert '"ARNAC beats every other controller": on joint 1 in 2 of 2 cells' in text
+    assert "on joint 2 in 1 of 2 cells" in text
+    assert '"arnac_tuned beats every other tuned controller": on joint 1 in 2 of 2 cells' in text
+    assert "## Win rate of arnac_tuned" in text
+    # the defaults' claim does not count the tuned rows (pd_tuned beats arnac everywhere)
+    assert "- `c0` (seed=0): pd on joint 2\n" in text
+    assert "- `c0` (seed=0): pd_tuned on joint 2\n" in text
