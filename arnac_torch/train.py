@@ -280,6 +280,8 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         metrics["tune"] = tune_controllers(exp, networks, deploy, save, progress, tb)
         timings["tune"] = time.perf_counter() - t
 
+    # the numbers first: a failure in the figures must not lose them
+    atomic_write_text(run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2) + "\n")
     write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb)
     timings["total"] = time.perf_counter() - t0
     atomic_write_text(
