@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .style import joint_label
+from .style import controller_title, joint_label
 
 
 def _number(value: float | None) -> str:
@@ -51,3 +51,27 @@ def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> lis
         "|" + "---|" * len(header),
         *("| " + " | ".join(row) + " |" for row in rows),
     ]
+
+
+def _linear_part_rows(
+    metrics: Mapping[str, Any], names: Sequence[str] | None = None
+) -> list[tuple[str, ...]]:
+    """Per controller (``names``: these only), its linear feedback's stiffness and damping
+    per joint and the form they were read from."""
+    n = joint_count(metrics)
+    rows = []
+    for name, entry in metrics["controllers"].items():
+        if names is not None and name not in names:
+            continue
+        part = entry.get("linear_part")
+        if not part:
+            continue
+        rows.append(
+            (
+                controller_title(name, long=True),
+                *(f"{v:.4g}" for v in part["stiffness"][:n]),
+                *(f"{v:.4g}" for v in part["damping"][:n]),
+                part.get("form", ""),
+            )
+        )
+    return rows

@@ -13,7 +13,14 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .. import ablation
-from .markdown import _is_number, _markdown_table, _number, joint_count, joint_headers
+from .markdown import (
+    _is_number,
+    _linear_part_rows,
+    _markdown_table,
+    _number,
+    joint_count,
+    joint_headers,
+)
 from .stats import mean_std
 from .style import controller_title, method_controller
 from .tuning import tuning_markdown
@@ -229,24 +236,6 @@ def _change(value: float | None, reference: float | None) -> str:
     if not (_is_number(value) and _is_number(reference)) or not reference:
         return "—"
     return f"{100.0 * (value / reference - 1.0):+.1f} %"
-
-
-def _linear_part_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
-    n = joint_count(metrics)
-    rows = []
-    for name, entry in metrics["controllers"].items():
-        part = entry.get("linear_part")
-        if not part:
-            continue
-        rows.append(
-            (
-                controller_title(name, long=True),
-                *(f"{v:.4g}" for v in part["stiffness"][:n]),
-                *(f"{v:.4g}" for v in part["damping"][:n]),
-                part.get("form", ""),
-            )
-        )
-    return rows
 
 
 def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:

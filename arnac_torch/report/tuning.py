@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..controllers.registry import tuned_name
-from .markdown import _markdown_table, _number, joint_headers
+from .markdown import _linear_part_rows, _markdown_table, _number, joint_headers
 from .style import controller_title
 
 
@@ -120,6 +120,23 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
         if best:
             winner, value = min(best, key=lambda p: p[1])
             lines.append(f"- best tuned on {header}: {controller_title(winner)} ({value:.4g} rad)")
+    names = [n for t in tune for n in (t, tuned_name(t))]
+    parts = _linear_part_rows(metrics, names)
+    if parts:
+        lines += [
+            "",
+            "Linear feedback of each default and tuned law (stiffness, damping per joint):",
+            "",
+        ]
+        lines += _markdown_table(
+            [
+                "controller",
+                *(f"stiffness {h}" for h in headers),
+                *(f"damping {h}" for h in headers),
+                "from",
+            ],
+            parts,
+        )
     lines += [
         "",
         "Gains chosen (the best seed; × = factor of the config value; ⟂ = on the box edge):",
