@@ -1,23 +1,51 @@
-"""Benchmark of the closed loop: ``python -m arnac_torch.bench [--quick] [--json PATH]``.
+"""Benchmark of the closed loop: ``python -m arnac_torch.bench [--quick] [--cold] [--rows NAME ...]
+[--json PATH] [--compare OLD.json]``.
 
-Paper scenario (``Scenario()``, ``paper_trajectory``, dt = 1 ms), float64, the ``nnbc``
-controller (``AdaptiveRBF`` with a population RBFNN, r = 10, p = 10). Measures:
+Paper scenario (dt = 1 ms), float64. Measures, each as a *row*:
 
-* molecule-steps/s of the batched rollout (``simulate(record=False)``, fast path) at
-  B = 1, 50, 500, 5000, the eager loop at B = 50, and a plain per-molecule NumPy loop of the same
-  closed loop (written below, checked against the torch path);
-* the median latency of one ``AdaptiveRBF.step`` on B = 1 (no_grad);
-* seconds and peak memory (max-RSS delta, ``resource.getrusage``) of one gradient-pretraining
-  step (24 starts, 3-s design-model horizon, forward + backward);
-* the same nnbc closed loop on other robots (``rollout_robot``): the two-link arm through its
-  URDF rigid-body model vs the closed form, and the Franka Panda (7 joints);
-* the seconds to compile a new configuration, cold (empty inductor cache) and warm;
-* the stage timings of ``configs/paper.yaml`` (skipped with ``--quick``).
+* molecule-steps/s of the ``nnbc`` closed loop (``simulate(record=False)``): the two-link arm in
+  closed form at B = 1, 50, 500, 5000 (compiled; B = 50 eager too), through its URDF rigid-body
+  model, the Franka Panda (7 joints) on the torch engine and on MuJoCo; against a plain
+  per-molecule NumPy loop of the same closed loop (written below, checked against the torch
+  path: the one independent reference);
+* ms per control step of a stiff arm (xArm7, PD) with RK4 and the substeps ``auto`` picks, and
+  implicit Euler;
+* the seconds to compile a new configuration (a fresh process; cold: empty inductor cache);
+* the latency of one controller step at B = 1 (eager, ``.pt2`` from Python and from C++);
+* one gradient-pretraining step (seconds, peak-RSS growth);
+* ``configs/quick.yaml`` end to end, cold and warm (``--cold``), and ``configs/paper.yaml``
+  (skipped with ``--quick``).
+
+Honest rollouts. Every rollout row is built from a config, as a run builds it
+(:class:`~arnac_torch.experiment.Experiment`): ``"paper"`` is the package's defaults (the
+paper's two-link experiment, ``paper.GAINS``), a file name is one of configs/ (configs/panda.yaml:
+the gains of its ``gains.rule`` on the loaded robot). So each robot is timed with gains that
+track it; each variant records ``diverged``, the robots that left the envelope (their state is
+zeroed from then on, so a diverged rollout times zeros), and the benchmark exits 1, naming the
+rows on stderr, when a timed robot diverged. ``tests/test_bench.py`` runs every row briefly.
+
+Rows. The JSON (``--json``) holds ``rows``, each ``{"row": name, "unit", "better", "T", "batch",
+"variants": {variant: {"value", "diverged", ...}}}``: the variants of a row are the
+alternatives the package exposes for one configuration, measured one after the other in the same
+run. Adding one is one line in :data:`ROLLOUT_ROWS`, a :class:`Variant` of config overrides,
+RolloutSpec fields, ``simulate`` options or a plant engine, e.g. a forward dynamics chosen by a
+config key, or a JIT setting::
+
+    variants={"crba": Variant(), "aba": Variant(overrides=("robot.dynamics=aba",))},
+    variants={"compiled": Variant(), "eager": Variant(options={"compile": False})},
+
+(``Variant(prepare=f)``: ``f(case) -> case`` for an alternative that is none of these.)
+``--compare OLD.json`` prints each row's old value, new value and the speed-up, matched by row and
+variant (a JSON of the benchmark from before rows existed is read too). ``--quick`` uses shorter
+horizons (each row records its T and batch) and skips the cold compile and paper.yaml.
+Progress: one line per row on stderr as it starts and ends, with the seconds since the start.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import json
 import math
 import os
@@ -27,21 +55,33 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from .controllers import PD, AdaptiveRBF
+from .controllers import AdaptiveRBF
 from .paper import GAINS
 from .paper import Q0 as PAPER_Q0
 from .rbfnn import RBFNN
-from .robots import TwoLinkArm, load_robot
+from .robots import TwoLinkArm
 from .scenario import Scenario
 from .simulation import RolloutSpec, simulate
-from .trajectory import auto_trajectory, paper_trajectory
+from .trajectory import paper_trajectory
 
 DT = 1e-3
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+#: seconds of the untimed rollout before a compiled one (pays the compile of its batch size)
+WARMUP_T = 0.02
+_START = time.perf_counter()
+
+
+def progress(message: str) -> None:
+    """One line on stderr, with the seconds since the benchmark started."""
+    print(f"[bench {time.perf_counter() - _START:6.1f} s] {message}", file=sys.stderr, flush=True)
 
 
 # -- the plain NumPy reference loop, one molecule at a time ------------------------------------
@@ -116,56 +156,287 @@ def _population(batch, seed=0):
     return RBFNN.random(population=batch, generator=torch.Generator().manual_seed(seed))
 
 
-def _rate(batch, T, compile, spec: RolloutSpec | None = None, warm: bool = True):
-    """molecule-steps/s of the nnbc closed loop (``spec``: default the paper's), after a short
-    warm-up rollout that pays the compile of this batch size."""
-    spec = spec or RolloutSpec()
-    dof = spec.robot.dof
-    net = RBFNN.random(
-        inputs=5 * dof, outputs=dof, population=batch, generator=torch.Generator().manual_seed(0)
-    )
-    ctrl = AdaptiveRBF(net, lam=5.0 if dof != 2 else GAINS.lam, k=20.0 if dof != 2 else GAINS.k)
+# -- the rollout rows ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Variant:
+    """One alternative of a row's configuration; the default is the row's configuration itself
+    (compiled). ``timed=False``: run for its divergence only (e.g. a plant step known to be
+    unstable): its time is not reported and its divergence does not fail the benchmark."""
+
+    overrides: tuple[str, ...] = ()  # config key=value on top of the row's
+    spec: Mapping[str, Any] = field(default_factory=dict)  # RolloutSpec fields to replace
+    options: Mapping[str, Any] = field(default_factory=dict)  # simulate() keywords
+    engine: str | None = None  # a plant (plants.plant_spec); None: the package's, no limits
+    threads: int | None = None  # torch threads while it runs (None: as they are)
+    timed: bool = True
+    prepare: Callable[[Case], Case] | None = None  # anything else: the case -> another case
+
+
+@dataclass(frozen=True)
+class RolloutRow:
+    """A timed closed loop: ``controller`` (a registry name) on the experiment ``config``
+    (``"paper"``: the package's defaults; else a file of configs/) plus ``overrides``, at
+    ``batch`` robots for ``T`` seconds (``quick_T`` under ``--quick``). ``{example_robot_data}``
+    in an override is the example-robot-data folder."""
+
+    row: str
+    what: str
+    config: str = "paper"
+    overrides: tuple[str, ...] = ()
+    controller: str = "nnbc"
+    batch: int = 50
+    T: float = 0.5
+    quick_T: float | None = None
+    variants: Mapping[str, Variant] = field(default_factory=lambda: {"compiled": Variant()})
+    unit: str = "molecule-steps/s"  # or "ms/step"
+    needs: str | None = None  # "mujoco": skipped (with a line) where it is not installed
+
+    def horizon(self, quick: bool) -> float:
+        return self.quick_T if quick and self.quick_T is not None else self.T
+
+
+_TWO_LINK = "two-link arm, closed form (paper scenario, paper.GAINS)"
+_URDF = ("robot.dynamics=rigid_body",)
+_XARM7 = (
+    "robot.urdf={example_robot_data}/xarm_description/urdf/xarm7.urdf",
+    "robot.end_link=link_eef",
+)
+_ONE_THREAD_EAGER = {"options": {"compile": False}, "threads": 1}
+
+#: Every timed closed loop, in the order it runs (a configuration's first batch size >= 32
+#: gets a static graph, later ones the dynamic-batch graph: compiled.py).
+ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
+    RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0, quick_T=0.5),
+    RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0, quick_T=0.5,
+               variants={"compiled": Variant(), "eager": Variant(options={"compile": False})}),
+    RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0, quick_T=0.5),
+    RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5, quick_T=0.2),
+    RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
+               batch=50, T=0.5, quick_T=0.3),
+    RolloutRow("two_link_urdf_nnbc_b500", "two-link arm, URDF rigid-body model", overrides=_URDF,
+               batch=500, T=0.5, quick_T=0.3),
+    RolloutRow("panda_nnbc_b50", "Franka Panda, configs/panda.yaml (its gains rule)",
+               config="panda.yaml", batch=50, T=0.3, quick_T=0.2, variants={"crba": Variant()}),
+    RolloutRow("panda_nnbc_b500", "Franka Panda, configs/panda.yaml (its gains rule)",
+               config="panda.yaml", batch=500, T=0.3, quick_T=0.2, variants={"crba": Variant()}),
+    RolloutRow("panda_mujoco_b50", "Franka Panda, panda.yaml: torch engine (compiled) vs MuJoCo "
+               "plant (a loop over robots, eager)", config="panda.yaml",
+               overrides=("plant.torque_limits=none",), batch=50, T=0.2, quick_T=0.1,
+               variants={"torch": Variant(engine="torch"),
+                         "mujoco": Variant(engine="mujoco", options={"compile": False})},
+               needs="mujoco"),
+    RolloutRow("xarm7_pd_b1", "stiff plant: xArm7 on panda.yaml's rules, PD, eager, B = 1, "
+               "1 thread; RK4 at one step only for its time of divergence", config="panda.yaml",
+               overrides=_XARM7, controller="pd", batch=1, T=0.05, quick_T=0.03, unit="ms/step",
+               variants={"rk4_x1": Variant(spec={"substeps": 1}, timed=False, **_ONE_THREAD_EAGER),
+                         "rk4_auto": Variant(**_ONE_THREAD_EAGER),
+                         "implicit_euler_x1": Variant(spec={"integrator": "implicit_euler",
+                                                            "substeps": 1}, **_ONE_THREAD_EAGER)}),
+)  # fmt: skip
+
+
+class Unavailable(Exception):
+    """A row that cannot run here (a package or a file missing): one line, the row skipped."""
+
+
+@functools.cache
+def experiment(config: str, overrides: tuple[str, ...] = ()):
+    """The :class:`~arnac_torch.experiment.Experiment` of ``config`` (``"paper"``: the package's
+    defaults; else a file of configs/) with ``overrides``, built once per process."""
+    from .config import ConfigError, apply_override, from_dict
+    from .experiment import Experiment, check, load
+
+    if any("{example_robot_data}" in item for item in overrides):
+        from .robots.urdf import _example_robot_data_dir
+
+        try:
+            folder = _example_robot_data_dir()
+        except ValueError as exc:
+            raise Unavailable(str(exc)) from None
+        overrides = tuple(item.format(example_robot_data=folder) for item in overrides)
+    try:
+        if config == "paper":
+            data: dict = {}
+            for item in overrides:
+                apply_override(data, item)
+            built = from_dict(data)
+            check(built)
+        else:
+            path = CONFIGS / config
+            if not path.is_file():
+                raise Unavailable(f"no {path}")
+            built = load(path, list(overrides))
+    except ConfigError as exc:
+        raise Unavailable(str(exc)) from None
+    return Experiment(built)
+
+
+@dataclass(frozen=True)
+class Case:
+    """What one variant of a row runs: the controller (its networks drawn as nnbc's, one seed
+    per robot: every variant of a row gets the same ones), the spec and the simulate options."""
+
+    experiment: Any
+    controller: Any
+    spec: RolloutSpec
+    batch: int
+    options: Mapping[str, Any]
+
+    def replace(self, **changes) -> Case:
+        return dataclasses.replace(self, **changes)
+
+
+def case(row: RolloutRow, variant: str, batch: int | None = None, T: float | None = None) -> Case:
+    """The closed loop of ``row``'s ``variant`` (Unavailable if it cannot run here)."""
+    v = row.variants[variant]
+    if row.needs == "mujoco":
+        from .plants import mujoco_missing
+
+        if mujoco_missing():
+            raise Unavailable(mujoco_missing())
+    batch = row.batch if batch is None else batch
+    exp = experiment(row.config, (*row.overrides, *v.overrides))
+    network = None
+    if exp.entry(row.controller).network is not None:
+        network = exp.random_networks(list(range(batch)))
+    spec = exp.spec if v.engine is None else exp.deploy_spec(v.engine)
+    spec = spec.replace(T=row.T if T is None else T, **v.spec)
+    out = Case(exp, exp.controller(row.controller, network), spec, batch,
+               {"compile": True, **v.options})  # fmt: skip
+    return v.prepare(out) if v.prepare else out
+
+
+def run_variant(row: RolloutRow, variant: str, *, T: float | None = None, batch: int | None = None,
+                options: Mapping[str, Any] | None = None) -> dict:  # fmt: skip
+    """Run one variant (after an untimed warm-up that pays a compile): its value in
+    ``row.unit`` (None if untimed), ``diverged`` (robots out of the envelope), the time of the
+    first divergence, the seconds, the backend that ran."""
+    v = row.variants[variant]
+    c = case(row, variant, batch, T)
+    opts = {**c.options, **(options or {})}
+    threads = torch.get_num_threads()
+    if v.threads:
+        torch.set_num_threads(v.threads)
+    try:
+        with torch.no_grad():
+            if v.timed and opts.get("compile") is not False and c.spec.T > WARMUP_T:
+                simulate(c.controller, c.spec.replace(T=WARMUP_T), batch=c.batch, record=False,
+                         **opts)  # fmt: skip
+            start = time.perf_counter()
+            run = simulate(c.controller, c.spec, batch=c.batch, record=False, **opts)
+            seconds = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(threads)
+    diverged = int(run.diverged.sum())
+    value = None
+    if v.timed:
+        steps = c.spec.steps
+        value = (
+            c.batch * steps / seconds if row.unit == "molecule-steps/s" else seconds / steps * 1e3
+        )
+    return {
+        "value": value,
+        "diverged": diverged,
+        "diverged_at": float(run.diverged_at.min()) if diverged else None,
+        "timed": v.timed,
+        "seconds": seconds,
+        "backend": run.backend,
+        "integrator": c.spec.integrator,
+        "substeps": c.spec.substeps,
+    }
+
+
+def _better(unit: str) -> str:
+    return "higher" if unit.endswith("/s") else "lower"
+
+
+def _row(name: str, unit: str, what: str, T=None, batch=None, **extra) -> dict:
+    return {"row": name, "what": what, "unit": unit, "better": _better(unit), "T": T,
+            "batch": batch, **extra, "variants": {}}  # fmt: skip
+
+
+def measure_rollout(row: RolloutRow, quick: bool, graphs: dict[tuple, set[int]]) -> dict:
+    """Every variant of ``row``, one after the other, with a progress line at each start and
+    end. ``graphs``: the batch sizes each configuration has been compiled for in this run."""
+    T = row.horizon(quick)
+    out = _row(row.row, row.unit, row.what, T=T, batch=row.batch)
+    for name, v in row.variants.items():
+        progress(f"{row.row} [{name}] B = {row.batch}, T = {T:g} s: start")
+        try:
+            result = run_variant(row, name, T=T)
+        except Unavailable as exc:
+            progress(f"{row.row} [{name}]: not available ({exc})")
+            out["variants"][name] = {"value": None, "diverged": 0, "unavailable": str(exc)}
+            continue
+        if v.options.get("compile", True) is not False:
+            key = (row.config, row.overrides, v.overrides, v.engine, tuple(v.spec.items()))
+            sizes = graphs.setdefault(key, set())
+            # compiled.py: B = 1 and a first size >= 32 get a static graph, the rest share one
+            static = row.batch == 1 or (row.batch >= 32 and not sizes)
+            sizes.add(row.batch)
+            result["graph"] = "static" if static else "dynamic batch"
+        out["variants"][name] = result
+        shown = "untimed" if result["value"] is None else f"{result['value']:.3e} {row.unit}"
+        progress(f"{row.row} [{name}]: {shown}, diverged {result['diverged']} of {row.batch}")
+    return out
+
+
+def numpy_rate(n=2, steps=1500) -> dict:
+    """molecule-steps/s of :func:`numpy_rollout` over ``n`` molecules, and how many of them
+    left the envelope (|q| or |q̇| beyond the rollouts' 1e3, or not finite)."""
+    net = _population(n, seed=2)
+    limit = RolloutSpec().divergence_limit
+    diverged = 0
+    start = time.perf_counter()
+    for i in range(n):
+        q, qd, _ = numpy_rollout(
+            net.centres[i].detach().numpy(),
+            net.widths[i].detach().numpy(),
+            net.weights[i].detach().numpy(),
+            steps,
+        )
+        state = np.concatenate((q, qd))
+        diverged += int(not (np.isfinite(state).all() and np.abs(state).max() <= limit))
+    return {"value": n * steps / (time.perf_counter() - start), "diverged": diverged}
+
+
+def _compile_probe() -> int:
+    """The run :func:`compile_seconds` times in a fresh process: the two-link nnbc row at B = 2,
+    4 ms, compiled, no warm-up. Returns the robots that diverged."""
+    row = ROLLOUT_ROWS[0]
+    c = case(row, "compiled", batch=2, T=0.004)
     with torch.no_grad():
-        if warm and compile:
-            simulate(ctrl, spec, T=0.02, batch=batch, record=False, compile=compile)
-        start = time.perf_counter()
-        simulate(ctrl, spec, T=T, batch=batch, record=False, compile=compile)
-        elapsed = time.perf_counter() - start
-    return batch * round(T / DT) / elapsed
+        run = simulate(c.controller, c.spec, batch=2, record=False, compile=True)
+    return int(run.diverged.sum())
 
 
-def panda_spec() -> RolloutSpec:
-    """Panda (example-robot-data, chain to panda_link8) on its auto trajectory."""
-    robot = load_robot("panda", "panda_link8")
-    trajectory = auto_trajectory(robot.joint_limits, amplitude=0.25, frequencies=(0.5, 1.0))
-    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0] + 0.1
-    return RolloutSpec(
-        robot=robot,
-        trajectory=trajectory,
-        q0=q0,
-        scenario=Scenario(disturbance_amplitude=2.0),
-    )
-
-
-def compile_seconds() -> dict[str, float]:
-    """Seconds of the first compiled two_link nnbc rollout (B = 2) in a fresh process: "cold"
-    with an empty inductor cache, "warm" with the cache the cold run left on disk."""
+def compile_seconds(kinds=("cold", "warm")) -> dict[str, dict]:
+    """Seconds of the first compiled two_link nnbc rollout (B = 2) in a fresh process, imports
+    included: "cold" with an empty inductor cache, "warm" with the cache the cold run left on
+    disk (alone: the cache of this user, which the rows have filled)."""
     code = (
-        "import time, torch; t = time.perf_counter(); "
-        "from arnac_torch.bench import _rate; _rate(2, 0.004, True, warm=False); "
-        "print(time.perf_counter() - t)"
+        "import json, time; t = time.perf_counter(); "
+        "from arnac_torch.bench import _compile_probe; d = _compile_probe(); "
+        "print(json.dumps({'value': time.perf_counter() - t, 'diverged': d}))"
     )
     out = {}
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache}
-        for name in ("cold", "warm"):
+        env = dict(os.environ)
+        if "cold" in kinds:
+            env["TORCHINDUCTOR_CACHE_DIR"] = cache
+        for name in kinds:
             proc = subprocess.run(
                 [sys.executable, "-c", code], capture_output=True, text=True, env=env
             )
-            out[name] = (
-                float(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None
-            )
+            if proc.returncode == 0:
+                out[name] = json.loads(proc.stdout.strip().splitlines()[-1])
+            else:
+                out[name] = {"value": None, "diverged": 0, "failed": _tail(proc)}
     return out
+
+
+def _tail(proc: subprocess.CompletedProcess) -> str:
+    return ((proc.stderr or proc.stdout or "").strip().splitlines() or [""])[-1][:200]
 
 
 def check_numpy(n=3, T=0.5, paths=("fast", "eager")):
@@ -189,19 +460,6 @@ def check_numpy(n=3, T=0.5, paths=("fast", "eager")):
             # the rollout's q at sample `steps` is the state after `steps` integrations
             devs[name] = max(devs[name], float(np.abs(r.q[i, steps].numpy() - q).max()))
     return devs
-
-
-def numpy_rate(n=2, steps=1500):
-    net = _population(n, seed=2)
-    start = time.perf_counter()
-    for i in range(n):
-        numpy_rollout(
-            net.centres[i].detach().numpy(),
-            net.widths[i].detach().numpy(),
-            net.weights[i].detach().numpy(),
-            steps,
-        )
-    return n * steps / (time.perf_counter() - start)
 
 
 def _percentiles(times_ns) -> dict[str, float]:
@@ -290,84 +548,24 @@ def _cpp_latency(package: Path, inputs, folder: Path) -> dict[str, float] | None
     return {"median": float(found.group(1)), "p99": float(found.group(2))} if found else None
 
 
-def mujoco_ratio(batch: int = 50, T: float = 0.2) -> dict | None:
-    """The Panda (configs/panda.yaml's gains: no robot diverges) under nnbc at ``batch``:
-    molecule-steps/s of the MuJoCo plant (a plain loop over robots, eager controller) against
-    the torch engine (compiled), in this process; None without mujoco or the configs folder."""
-    from .experiment import Experiment, load
-    from .plants import mujoco_missing
-
-    config = Path(__file__).resolve().parents[1] / "configs" / "panda.yaml"
-    if mujoco_missing() or not config.is_file():
-        return None
-    exp = Experiment(load(config, ["plant.torque_limits=none"]))
-    controller = exp.controller("nnbc", exp.random_networks(list(range(batch))))
-    row: dict = {"batch": batch}
-    for engine in ("torch", "mujoco"):
-        spec = exp.deploy_spec(engine).replace(T=T)
-        compile = engine == "torch"
-        with torch.no_grad():
-            if compile:  # pay the compile of this configuration first
-                simulate(controller, spec, T=0.02, batch=batch, record=False, compile=True)
-            start = time.perf_counter()
-            run = simulate(controller, spec, batch=batch, record=False, compile=compile)
-            elapsed = time.perf_counter() - start
-        row[f"{engine}_molecule_steps_per_s"] = batch * spec.steps / elapsed
-        row[f"{engine}_diverged"] = int(run.diverged.sum())
-    row["ratio"] = row["mujoco_molecule_steps_per_s"] / row["torch_molecule_steps_per_s"]
-    return row
-
-
-def substep_cost(T: float = 0.05) -> list[dict]:
-    """ms per control step of a stiff arm (the xArm7 of example-robot-data: M⁻¹D up to 1.5e4
-    1/s) with RK4 and the substeps ``auto`` picks, and implicit Euler at one step; eager,
-    B = 1, PD, one thread. RK4 at one step is run for its time of divergence only (a diverged
-    rollout is not timed). Empty when example-robot-data is missing."""
-    from .robots.urdf import RobotError, _example_robot_data_dir
-    from .simulation import plant_stiffness
-
-    try:
-        robot = load_robot(
-            _example_robot_data_dir() / "xarm_description" / "urdf" / "xarm7.urdf", "link_eef"
-        )
-    except (RobotError, ValueError):
-        return []
-    trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
-    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0]
-    base = RolloutSpec(robot=robot, trajectory=trajectory, q0=q0, T=T,
-                       scenario=Scenario(disturbance_amplitude=1.0))  # fmt: skip
-    auto = plant_stiffness(robot, DT, "rk4", "auto", True).substeps
-    rows = []
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    for integrator, substeps in (("rk4", 1), ("rk4", auto), ("implicit_euler", 1)):
-        spec = base.replace(integrator=integrator, substeps=substeps)
-        with torch.no_grad():
-            start = time.perf_counter()
-            run = simulate(PD(10.0, 1.0), spec, record=False, compile=False)
-            ms = (time.perf_counter() - start) / spec.steps * 1e3
-        diverged = bool(run.diverged.any())
-        rows.append({"integrator": integrator, "substeps": substeps,
-                     "ms_per_step": None if diverged else ms,
-                     "diverged_at": float(run.diverged_at[0]) if diverged else None})  # fmt: skip
-    torch.set_num_threads(threads)
-    return rows
-
-
 def grad_step(starts: int = 24, repeats: int = 2):
     """Seconds per step of the gradient baseline: J of ``starts`` molecules on the 3-s design
     horizon (3000 control periods) forward, and its backward pass (the paper config's
     3 seeds x 8 starts), after one warm-up step that pays the compile; and the peak-RSS growth
-    (MB, compile included, so an upper bound)."""
+    (MB, compile included, so an upper bound); ``diverged``: starts whose J is not finite."""
     from .pretrain import PretrainProblem
 
     problem = PretrainProblem()
     X = problem.sample(starts, torch.Generator().manual_seed(0))
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
+    diverged = []
+
     def step():
         x = X.clone().requires_grad_(True)
-        problem(x).sum().backward()
+        J = problem(x)
+        diverged.append(int((~torch.isfinite(J)).sum()))
+        J.sum().backward()
 
     start = time.perf_counter()
     step()
@@ -378,150 +576,341 @@ def grad_step(starts: int = 24, repeats: int = 2):
     seconds = (time.perf_counter() - start) / repeats
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
-        "seconds": seconds,
+        "value": seconds,
+        "diverged": max(diverged),
         "peak_memory_mb": (rss - rss0) / 1024,
         "warmup_seconds": warmup,
         "how": f"{starts} starts x 3000 steps, forward + backward, after a warm-up step",
     }
 
 
-def paper_config():
-    nulls = dict.fromkeys(("total", "baselines", "acroa", "grad", "outputs"))
-    config = Path(__file__).resolve().parent.parent / "configs" / "paper.yaml"
-    try:
-        import arnac_torch.train  # noqa: F401
-    except ImportError:
-        return nulls, "not available (no arnac_torch.train)"
-    if not config.exists():
-        return nulls, f"not available (no {config})"
+def _count_diverged(metrics) -> int:
+    """Robots (controllers x seeds) with a ``diverged_at`` time anywhere in a metrics.json."""
+    if isinstance(metrics, dict):
+        found = metrics.get("diverged_at")
+        own = sum(t is not None for t in found) if isinstance(found, list) else 0
+        return own + sum(_count_diverged(v) for k, v in metrics.items() if k != "diverged_at")
+    if isinstance(metrics, list):
+        return sum(_count_diverged(v) for v in metrics)
+    return 0
+
+
+def train_seconds(config: str, cache: str | None = None) -> dict:
+    """Wall seconds of ``python -m arnac_torch.train --config configs/<config> --quiet`` in a
+    fresh process (``cache``: its TORCHINDUCTOR_CACHE_DIR), the stage timings of its
+    metrics.json and the robots that diverged in it."""
+    path = CONFIGS / config
+    if not path.is_file():
+        return {"value": None, "diverged": 0, "unavailable": f"no {path}"}
+    env = dict(os.environ)
+    if cache is not None:
+        env["TORCHINDUCTOR_CACHE_DIR"] = cache
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        cmd = [sys.executable, "-m", "arnac_torch.train", "--config", str(config)]
-        proc = subprocess.run([*cmd, "--out", str(out), "--quiet"], capture_output=True, text=True)
+        cmd = [sys.executable, "-m", "arnac_torch.train", "--config", str(path), "--quiet",
+               "--out", str(out)]  # fmt: skip
+        start = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        seconds = time.perf_counter() - start
         metrics = out / "metrics.json"
         if proc.returncode != 0 or not metrics.exists():
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or [""]
-            return nulls, f"not available (train failed: {tail[0][:200]})"
-        timings = json.loads(metrics.read_text()).get("timings", {})
-    return {k: timings.get(k) for k in nulls}, "ok"
+            return {"value": None, "diverged": 0, "failed": _tail(proc)}
+        data = json.loads(metrics.read_text())
+    stages = data.get("timings", {})
+    return {"value": seconds, "diverged": _count_diverged(data), "timings": stages}
+
+
+def train_rows(cold: bool, paper: bool) -> list[dict]:
+    """``--cold``: configs/quick.yaml end to end with an empty inductor cache, then warm (the
+    same cache, a second process). Without ``--quick``: configs/paper.yaml, warm (this user's
+    cache)."""
+    rows = []
+    if cold:
+        row = _row("train_quick_yaml", "s", "python -m arnac_torch.train --config "
+                   "configs/quick.yaml --quiet, a fresh process")  # fmt: skip
+        with tempfile.TemporaryDirectory() as cache:
+            for name in ("cold", "warm"):
+                progress(f"train_quick_yaml [{name}]: start")
+                row["variants"][name] = train_seconds("quick.yaml", cache)
+                progress(f"train_quick_yaml [{name}]: {_shown(row['variants'][name], 's')}")
+        rows.append(row)
+    if paper:
+        row = _row("train_paper_yaml", "s", "python -m arnac_torch.train --config "
+                   "configs/paper.yaml --quiet, a fresh process")  # fmt: skip
+        progress("train_paper_yaml [warm]: start")
+        row["variants"]["warm"] = train_seconds("paper.yaml")
+        progress(f"train_paper_yaml [warm]: {_shown(row['variants']['warm'], 's')}")
+        rows.append(row)
+    return rows
+
+
+def _shown(result: dict, unit: str) -> str:
+    value = result.get("value")
+    if value is None:
+        return result.get("unavailable") or result.get("failed") or "untimed"
+    return f"{value:.3g} {unit}, diverged {result.get('diverged', 0)}"
+
+
+# -- the table, the comparison, the verdict ------------------------------------------------------
+def table(rows: list[dict]) -> list[str]:
+    """The rows as text, one line per variant."""
+    lines = [f"{'row':<24} {'variant':<17} {'T s':>5} {'B':>5} {'value':>10} {'unit':<16} "
+             f"{'diverged':>8}  note"]  # fmt: skip
+    for r in rows:
+        for name, v in r["variants"].items():
+            value = v.get("value")
+            notes = [v.get("graph"), v.get("unavailable"), v.get("failed")]
+            if "vs_numpy" in v:
+                notes.append(f"{v['vs_numpy']:.1f}x the NumPy loop")
+            if "p99" in v:
+                notes.append(f"p99 {v['p99']:.1f} us")
+            if "substeps" in v and r["unit"] == "ms/step":
+                notes.append(f"{v['integrator']} x{v['substeps']}")
+            if not v.get("timed", True):
+                at = v.get("diverged_at")
+                notes.append("untimed" + ("" if at is None else f": diverged at t = {at:g} s"))
+            T = "" if r.get("T") is None else f"{r['T']:g}"
+            B = "" if r.get("batch") is None else str(r["batch"])
+            shown = f"{value:>10.3e}" if value is not None else f"{'-':>10}"
+            note = ", ".join(n for n in notes if n)
+            head = f"{r['row']:<24} {name:<17} {T:>5} {B:>5} {shown} {r['unit']:<16}"
+            lines.append(f"{head} {v.get('diverged', 0):>8}  {note}")
+    return lines
+
+
+def divergence_lines(rows: list[dict]) -> list[str]:
+    """One line per timed variant in which a robot diverged (the benchmark then exits 1)."""
+    lines = []
+    for r in rows:
+        for name, v in r["variants"].items():
+            if v.get("timed", True) and v.get("diverged"):
+                of = f" of {r['batch']}" if r.get("batch") else ""
+                at = v.get("diverged_at")
+                when = "" if at is None else f", the first at t = {at:g} s"
+                lines.append(
+                    f"bench: row {r['row']} [{name}]: {v['diverged']}{of} robots diverged{when}"
+                    ": its time is not that of a tracking closed loop"
+                )
+    return lines
+
+
+def _legacy_values(old: dict) -> dict[tuple[str, str], float | None]:
+    """(row, variant) -> value of a JSON written before rows existed. Matched by name: the old
+    Panda rows had λ = 5, K = 20 (every robot diverged) and the old xArm7 row PD(10, 1)."""
+    out: dict[tuple[str, str], float | None] = {}
+    for r in old.get("rollout") or []:
+        out[(f"two_link_nnbc_b{r['batch']}", "compiled")] = r.get("molecule_steps_per_s")
+    if "eager_b50_molecule_steps_per_s" in old:
+        out[("two_link_nnbc_b50", "eager")] = old["eager_b50_molecule_steps_per_s"]
+    robots = {"two_link (URDF, rigid body)": ("two_link_urdf_nnbc", "compiled"),
+              "panda": ("panda_nnbc", "crba")}  # fmt: skip
+    for r in old.get("rollout_robot") or []:
+        if r.get("robot") in robots:
+            prefix, variant = robots[r["robot"]]
+            out[(f"{prefix}_b{r['batch']}", variant)] = r.get("molecule_steps_per_s")
+    engines = old.get("mujoco_vs_torch_panda") or {}
+    for engine in ("torch", "mujoco"):
+        if f"{engine}_molecule_steps_per_s" in engines:
+            key = (f"panda_mujoco_b{engines['batch']}", engine)
+            out[key] = engines[f"{engine}_molecule_steps_per_s"]
+    for kind, seconds in (old.get("compile_seconds") or {}).items():
+        out[("compile_two_link_b2", kind)] = seconds
+    latency = old.get("controller_step_us") or {}
+    for path in ("eager", "pt2_python", "pt2_cpp"):
+        if latency.get(path):
+            out[("controller_step_b1", path)] = latency[path]["median"]
+    if latency.get("export_seconds_cold") is not None:
+        out[("export_nnbc", "cold")] = latency["export_seconds_cold"]
+    for r in old.get("substeps_xarm7") or []:
+        name = "implicit_euler_x1" if r["integrator"] != "rk4" else "rk4_x1"
+        if r["integrator"] == "rk4" and r["substeps"] != 1:
+            name = "rk4_auto"
+        out[("xarm7_pd_b1", name)] = r.get("ms_per_step")
+    if (old.get("grad_step") or {}).get("seconds") is not None:
+        out[("grad_step_24x3000", "compiled")] = old["grad_step"]["seconds"]
+    if (old.get("paper_config_seconds") or {}).get("total") is not None:
+        out[("train_paper_yaml", "warm")] = old["paper_config_seconds"]["total"]
+    return out
+
+
+def values(result: dict) -> dict[tuple[str, str], float | None]:
+    """(row, variant) -> value of a benchmark JSON (this one's rows, or the older layout)."""
+    if "rows" not in result:
+        return _legacy_values(result)
+    return {(r["row"], n): v.get("value") for r in result["rows"] for n, v in r["variants"].items()}
+
+
+def compare(old: dict, new: dict) -> list[str]:
+    """Old value, new value and speed-up (> 1: the new one is better, whichever way the unit
+    counts) of every (row, variant) of ``new``, then the old ones ``new`` lacks."""
+    before = values(old)
+    lines = [f"{'row':<24} {'variant':<17} {'old':>10} {'new':>10} {'speed-up':>9}  unit"]
+    seen = set()
+
+    def cell(x):
+        return f"{x:>10.3e}" if x is not None else f"{'-':>10}"
+
+    for r in new["rows"]:
+        for name, v in r["variants"].items():
+            seen.add((r["row"], name))
+            o, n = before.get((r["row"], name)), v.get("value")
+            ratio = "-"
+            if o and n:
+                ratio = f"{(n / o if r['better'] == 'higher' else o / n):.2f}x"
+            lines.append(f"{r['row']:<24} {name:<17} {cell(o)} {cell(n)} {ratio:>9}  {r['unit']}")
+    for (row, name), o in before.items():
+        if (row, name) not in seen:
+            lines.append(f"{row:<24} {name:<17} {cell(o)} {cell(None)} {'-':>9}  (not run)")
+    return lines
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m arnac_torch.bench",
-        description="Benchmark of the batched closed loop against a per-robot NumPy loop.",
+        description="Benchmark of the batched closed loop against a per-robot NumPy loop; "
+        "exits 1 when a timed robot diverged.",
     )
-    parser.add_argument("--quick", action="store_true", help="skip the paper-config timing")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="shorter horizons; no cold compile, no configs/paper.yaml",
+    )
+    parser.add_argument(
+        "--cold",
+        action="store_true",
+        help="also time configs/quick.yaml end to end with an empty inductor cache, then warm",
+    )
+    parser.add_argument(
+        "--rows",
+        nargs="+",
+        metavar="NAME",
+        help="run only the rows whose name starts with one of these",
+    )
     parser.add_argument("--json", help="also write the results to this JSON file")
-    args = parser.parse_args(argv)
+    parser.add_argument(
+        "--compare", metavar="OLD.json", help="print each row's value in OLD.json beside this run's"
+    )
+    args = parser.parse_args(argv)  # fmt: skip
+    old = None
+    if args.compare:
+        try:
+            old = json.loads(Path(args.compare).read_text())
+        except (OSError, ValueError) as exc:
+            print(f"bench: --compare {args.compare}: cannot read it ({exc})", file=sys.stderr)
+            return 2
+    names = [r.row for r in ROLLOUT_ROWS] + [
+        "two_link_numpy_loop", "grad_step_24x3000", "compile_two_link_b2",
+        "controller_step_b1", "export_nnbc", "train_quick_yaml", "train_paper_yaml"]  # fmt: skip
+    if args.rows:
+        unknown = [p for p in args.rows if not any(n.startswith(p) for n in names)]
+        if unknown:
+            print(f"bench: --rows {' '.join(unknown)}: no such row (rows: {', '.join(names)})",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+
+    def wanted(name: str) -> bool:
+        return not args.rows or any(name.startswith(p) for p in args.rows)
+
     torch.set_default_dtype(torch.float64)
-    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, float64, dt = 1 ms")
-
-    compile_s = compile_seconds()
-    print(
-        "compile of a new configuration (fresh process, two_link nnbc): "
-        + ", ".join(f"{k} {'failed' if s is None else f'{s:.1f} s'}" for k, s in compile_s.items())
-    )
-
-    grad = grad_step()  # first: the rollouts below would mask its memory peak
-    devs = check_numpy()
-    print(
-        f"numpy vs torch, max |q| deviation after 0.5 s (3 molecules): fast {devs['fast']:.2e},"
-        f" eager {devs['eager']:.2e}"
-    )
-    np_rate = numpy_rate()
-    eager50 = _rate(50, 0.2, False)
-    horizons = {1: 2.0, 50: 2.0, 500: 2.0, 5000: 0.5}
-    rows = []
-    print(f"\n{'B':>6} {'path':>7} {'molecule-steps/s':>17} {'numpy loop':>11} {'ratio':>8}")
-    print(f"{50:>6} {'eager':>7} {eager50:>17.3e} {np_rate:>11.3e} {eager50 / np_rate:>8.1f}")
-    for batch, T in horizons.items():
-        rate = _rate(batch, T, True)
-        rows.append(
-            {
-                "batch": batch,
-                "molecule_steps_per_s": rate,
-                "numpy_loop_molecule_steps_per_s": np_rate,
-                "ratio": rate / np_rate,
-            }
+    load = os.getloadavg()
+    wall = time.perf_counter()
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, float64, dt = 1 ms, "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
+          f"{', --quick' if args.quick else ''}")  # fmt: skip
+    rows: list[dict] = []
+    if wanted("grad_step"):  # first: the rollouts below would mask its memory peak
+        progress("grad_step_24x3000: start")
+        grad = grad_step()
+        rows.append(_row("grad_step_24x3000", "s", grad.pop("how"), batch=24, T=3.0))
+        rows[-1]["variants"]["compiled"] = grad
+        progress(f"grad_step_24x3000: {_shown(grad, 's')}")
+    devs = None
+    closed_form = [r.row for r in ROLLOUT_ROWS if r.config == "paper" and not r.overrides]
+    if wanted("two_link_numpy_loop") or any(wanted(name) for name in closed_form):
+        paths = ("eager",) if args.quick else ("fast", "eager")
+        progress(f"numpy check ({', '.join(paths)}): start")
+        devs = check_numpy(paths=paths)
+        progress(
+            "numpy check: max |q| deviation " + ", ".join(f"{k} {d:.1e}" for k, d in devs.items())
         )
-        print(f"{batch:>6} {'fast':>7} {rate:>17.3e} {np_rate:>11.3e} {rate / np_rate:>8.1f}")
-
-    robot_rows = []
-    specs = {"two_link (closed form)": RolloutSpec()}
-    specs["two_link (URDF, rigid body)"] = RolloutSpec(robot=load_robot("two_link"))
-    try:
-        specs["panda"] = panda_spec()
-    except ValueError as exc:  # example-robot-data missing
-        print(f"panda: not available ({exc})")
-    print(f"\n{'robot':>28} {'B':>5} {'molecule-steps/s':>17}  graph")
-    # A configuration's first batch size gets a static graph, later ones the dynamic-batch graph
-    # (compiled.py); the rollout table above has compiled the closed form at four sizes already.
-    seen = {"two_link (closed form)"}
-    for name, spec in specs.items():
-        for batch in (50, 500):
-            graph = "dynamic batch" if name in seen else "static"
-            seen.add(name)
-            rate = _rate(batch, 0.3 if "panda" in name else 0.5, True, spec)
-            robot_rows.append(
-                {"robot": name, "batch": batch, "molecule_steps_per_s": rate, "graph": graph}
-            )
-            print(f"{name:>28} {batch:>5} {rate:>17.3e}  {graph}")
-
-    engines = mujoco_ratio()
-    if engines:
-        print(
-            f"\nPanda nnbc B = {engines['batch']}: MuJoCo plant "
-            f"{engines['mujoco_molecule_steps_per_s']:.3e} molecule-steps/s, torch engine "
-            f"(compiled) {engines['torch_molecule_steps_per_s']:.3e}: {engines['ratio']:.2f}x "
-            f"(diverged: {engines['mujoco_diverged']} / {engines['torch_diverged']})"
+        reference = numpy_rate()
+        rows.append(_row("two_link_numpy_loop", "molecule-steps/s", "the closed loop as a "
+                         "plain NumPy loop, one molecule at a time", T=1.5, batch=2))  # fmt: skip
+        rows[-1]["variants"]["numpy"] = reference
+    graphs: dict[tuple, set[int]] = {}
+    for row in ROLLOUT_ROWS:
+        if wanted(row.row):
+            rows.append(measure_rollout(row, args.quick, graphs))
+            if row.row in closed_form and devs is not None:
+                for v in rows[-1]["variants"].values():
+                    if v.get("value"):
+                        v["vs_numpy"] = v["value"] / reference["value"]
+    if wanted("compile_two_link_b2"):
+        kinds = ("warm",) if args.quick else ("cold", "warm")
+        progress(f"compile_two_link_b2 ({', '.join(kinds)}, fresh processes): start")
+        row = _row(
+            "compile_two_link_b2",
+            "s",
+            "first compiled two-link nnbc rollout of a fresh "
+            "process, imports included"
+            + (
+                "; warm: this user's cache"
+                if args.quick
+                else "; cold: empty inductor cache, warm: the cache it left"
+            ),
+            T=0.004,
+            batch=2,
         )
-    substeps = substep_cost()
-    if substeps:
-        print(f"\n{'stiff plant (xArm7, eager, B=1, 1 thread)':>40} {'ms/step':>10}")
-        for row in substeps:
-            label = f"{row['integrator']} x{row['substeps']}"
-            ms = row["ms_per_step"]
-            shown = f"{ms:>10.2f}" if ms else f"diverged at t = {row['diverged_at']:g} s"
-            print(f"{label:>40} {shown}")
-    latency = controller_latency()
-    print(f"\n{'controller step (nnbc, B=1, 1 thread)':>40} {'median us':>10} {'p99 us':>8}")
-    for path, label in (("eager", "eager Python"), ("pt2_python", ".pt2 from Python"),
-                        ("pt2_cpp", ".pt2 from C++ (examples/cpp)")):  # fmt: skip
-        row = latency[path]
-        shown = f"{row['median']:>10.1f} {row['p99']:>8.1f}" if row else f"{'not built':>19}"
-        print(f"{label:>40} {shown}")
-    print(f"export of the controller (empty compile cache): {latency['export_seconds_cold']:.1f} s")
-    print(
-        f"gradient step: {grad['seconds']:.2f} s, peak RSS growth {grad['peak_memory_mb']:.0f} MB"
-        f" ({grad['how']}; max-RSS delta via resource.getrusage)"
-    )
-    if args.quick:
-        paper, status = dict.fromkeys(("total", "baselines", "acroa", "grad", "outputs")), "skipped"
-    else:
-        paper, status = paper_config()
-    print(f"configs/paper.yaml: {status}")
-    if status == "ok":
-        print("  " + ", ".join(f"{k} {v:.1f} s" for k, v in paper.items() if v is not None))
+        row["variants"] = compile_seconds(kinds)  # fmt: skip
+        rows.append(row)
+        progress("compile_two_link_b2: " + ", ".join(
+            f"{k} {_shown(v, 's')}" for k, v in row["variants"].items()))  # fmt: skip
+    if wanted("controller_step") or wanted("export_nnbc"):
+        progress("controller_step_b1 (eager, .pt2 from Python and C++; export): start")
+        latency = controller_latency(repeats=1000 if args.quick else 3000)
+        row = _row("controller_step_b1", "us", "median µs per nnbc controller step, B = 1, "
+                   "1 thread, no rollout", batch=1)  # fmt: skip
+        for path in ("eager", "pt2_python", "pt2_cpp"):
+            found = latency[path]
+            row["variants"][path] = ({"value": found["median"], "p99": found["p99"]} if found
+                                     else {"value": None, "unavailable": "not built"})  # fmt: skip
+        rows.append(row)
+        rows.append(_row("export_nnbc", "s", "python -m arnac_torch.export of the nnbc "
+                         "controller, empty compile cache"))  # fmt: skip
+        rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
+        progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us, export "
+                 f"{latency['export_seconds_cold']:.1f} s")  # fmt: skip
+    rows.extend(train_rows(args.cold and wanted("train_quick_yaml"),
+                           not args.quick and wanted("train_paper_yaml")))  # fmt: skip
 
+    print()
+    for line in table(rows):
+        print(line)
+    if devs is not None:
+        print("NumPy loop vs torch, max |q| deviation after 0.5 s (3 molecules): "
+              + ", ".join(f"{k} {d:.2e}" for k, d in devs.items()))  # fmt: skip
+    result = {
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "quick": args.quick,
+        "load_average": {"start": load, "end": os.getloadavg()},
+        "wall_seconds": time.perf_counter() - wall,
+        "numpy_check_max_dev": devs,
+        "rows": rows,
+    }
+    print(f"wall {result['wall_seconds']:.0f} s, load average at the end "
+          + " ".join(f"{x:.2f}" for x in result["load_average"]["end"]))  # fmt: skip
+    if old is not None:
+        print(f"\ncompared with {args.compare}:")
+        for line in compare(old, result):
+            print(line)
     if args.json:
-        result = {
-            "torch": torch.__version__,
-            "threads": torch.get_num_threads(),
-            "compile_seconds": compile_s,
-            "numpy_check_max_dev": devs,
-            "eager_b50_molecule_steps_per_s": eager50,
-            "rollout": rows,
-            "rollout_robot": robot_rows,
-            "controller_step_us": latency,
-            "substeps_xarm7": substeps,
-            "mujoco_vs_torch_panda": engines,
-            "grad_step": {k: grad[k] for k in ("seconds", "peak_memory_mb")},
-            "paper_config_seconds": paper,
-        }
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=2))
-    return 0
+    problems = divergence_lines(rows)
+    for line in problems:
+        print(line, file=sys.stderr)
+    return 1 if problems else 0
 
 
 if __name__ == "__main__":

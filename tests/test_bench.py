@@ -1,10 +1,87 @@
-"""The benchmark's independent per-molecule NumPy loop agrees with the batched torch loop."""
+"""The benchmark: its independent per-molecule NumPy loop agrees with the batched torch loop,
+and every closed loop it times tracks (no robot leaves the envelope), a check that fails on the
+gains the Panda row once had."""
 
-from arnac_torch.bench import check_numpy
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from arnac_torch import bench
+from arnac_torch.paper import GAINS
+
+#: each row's configuration, briefly: 20 ms (the Panda on λ = 5, K = 20 left the envelope at
+#: 9-11 ms), 3 robots, eager (no compile)
+BRIEF = {"T": 0.02, "batch": 3, "options": {"compile": False}}
 
 
 def test_numpy_reference_loop_matches_the_batched_eager_loop():
     # Two molecules, 0.2 s (200 steps of eq. 20/22 with RK4): the two loops share no code.
-    devs = check_numpy(n=2, T=0.2, paths=("eager",))
+    devs = bench.check_numpy(n=2, T=0.2, paths=("eager",))
     assert set(devs) == {"eager"}
     assert devs["eager"] < 1e-9
+
+
+@pytest.mark.parametrize("row", bench.ROLLOUT_ROWS, ids=lambda r: r.row)
+def test_every_timed_row_tracks(row):
+    for variant, v in row.variants.items():
+        try:
+            result = bench.run_variant(row, variant, **BRIEF)
+        except bench.Unavailable as exc:
+            pytest.skip(f"{row.row} [{variant}]: {exc}")
+        if v.timed:
+            assert result["diverged"] == 0, (row.row, variant, result)
+            assert result["value"] > 0
+        else:  # run for its time of divergence only: it must still diverge to be worth it
+            assert result["diverged"] == BRIEF["batch"] and result["value"] is None
+
+
+def test_the_two_link_rows_have_the_paper_gains():
+    exp = bench.experiment("paper", ())
+    assert dataclasses.astuple(exp.gains)[:-1] == dataclasses.astuple(GAINS)
+    c = bench.case(bench.ROLLOUT_ROWS[0], "compiled", batch=2, T=0.01)
+    assert torch.equal(c.controller.lam.double(), torch.tensor(GAINS.lam, dtype=torch.float64))
+
+
+def test_the_check_catches_the_old_panda_gains():
+    # λ = 5, K = 20 on every joint (the Panda row before configs/panda.yaml's gains rule): the
+    # same brief run reports every robot diverged, and the benchmark's verdict names the row.
+    old = ("gains.rule=null", "gains.lam=5", "gains.k=20", "gains.kp=100", "gains.kd=20",
+           "gains.kc=100", "gains.kt=20")  # fmt: skip
+    row = next(r for r in bench.ROLLOUT_ROWS if r.row == "panda_nnbc_b50")
+    row = dataclasses.replace(row, variants={"crba": bench.Variant(overrides=old)})
+    try:
+        result = bench.run_variant(row, "crba", **BRIEF)
+    except bench.Unavailable as exc:
+        pytest.skip(str(exc))
+    assert result["diverged"] == BRIEF["batch"] and result["diverged_at"] <= 0.02
+    rows = [{"row": row.row, "batch": 3, "variants": {"crba": result}}]
+    (line,) = bench.divergence_lines(rows)
+    assert line.startswith("bench: row panda_nnbc_b50 [crba]: 3 of 3 robots diverged")
+
+
+def test_compare_matches_rows_and_reads_the_old_layout(tmp_path, capsys):
+    old = {"rollout": [{"batch": 50, "molecule_steps_per_s": 1e6}],
+           "compile_seconds": {"cold": 30.0, "warm": 5.0}}  # fmt: skip
+    new = {"rows": [
+        {"row": "two_link_nnbc_b50", "unit": "molecule-steps/s", "better": "higher", "variants": {
+            "compiled": {"value": 2e6}, "eager": {"value": 6e4}}},
+        {"row": "compile_two_link_b2", "unit": "s", "better": "lower", "variants": {
+            "cold": {"value": 15.0}, "warm": {"value": 5.0}}},
+    ]}  # fmt: skip
+    lines = bench.compare(old, new)
+    assert "2.00x" in lines[1] and lines[1].startswith("two_link_nnbc_b50")
+    assert lines[2].split()[1:3] == ["eager", "-"]  # no old value: no ratio
+    assert "2.00x" in lines[3] and "1.00x" in lines[4]
+    assert bench.values(new) == {("two_link_nnbc_b50", "compiled"): 2e6,
+                                 ("two_link_nnbc_b50", "eager"): 6e4,
+                                 ("compile_two_link_b2", "cold"): 15.0,
+                                 ("compile_two_link_b2", "warm"): 5.0}  # fmt: skip
+    path = tmp_path / "old.json"
+    path.write_text("{not json")
+    assert bench.main(["--compare", str(path)]) == 2
+    assert capsys.readouterr().err.startswith(f"bench: --compare {path}: cannot read it")
+    assert bench.main(["--rows", "no_such_row"]) == 2
+    assert "no such row" in capsys.readouterr().err
+    json.dumps(new)  # the row format is plain JSON
