@@ -176,8 +176,9 @@ class Variant:
 class RolloutRow:
     """A timed closed loop: ``controller`` (a registry name) on the experiment ``config``
     (``"paper"``: the package's defaults; else a file of configs/) plus ``overrides``, at
-    ``batch`` robots for ``T`` seconds (``quick_T`` under ``--quick``). ``{example_robot_data}``
-    in an override is the example-robot-data folder."""
+    ``batch`` robots for ``T`` seconds (``quick_T`` under ``--quick``; ``quick_eager``: there
+    every variant runs eagerly, its compile alone taking minutes). ``{example_robot_data}`` in
+    an override is the example-robot-data folder."""
 
     row: str
     what: str
@@ -187,6 +188,7 @@ class RolloutRow:
     batch: int = 50
     T: float = 0.5
     quick_T: float | None = None
+    quick_eager: bool = False
     variants: Mapping[str, Variant] = field(default_factory=lambda: {"compiled": Variant()})
     unit: str = "molecule-steps/s"  # or "ms/step"
     needs: str | None = None  # "mujoco": skipped (with a line) where it is not installed
@@ -212,16 +214,19 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
     RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0, quick_T=0.5),
     RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5, quick_T=0.2),
     RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
-               batch=50, T=0.5, quick_T=0.3),
+               batch=50, T=0.5, quick_T=0.1, quick_eager=True),
     RolloutRow("two_link_urdf_nnbc_b500", "two-link arm, URDF rigid-body model", overrides=_URDF,
-               batch=500, T=0.5, quick_T=0.3),
+               batch=500, T=0.5, quick_T=0.1, quick_eager=True),
     RolloutRow("panda_nnbc_b50", "Franka Panda, configs/panda.yaml (its gains rule)",
-               config="panda.yaml", batch=50, T=0.3, quick_T=0.2, variants={"crba": Variant()}),
+               config="panda.yaml", batch=50, T=0.3, quick_T=0.1, quick_eager=True,
+               variants={"crba": Variant()}),
     RolloutRow("panda_nnbc_b500", "Franka Panda, configs/panda.yaml (its gains rule)",
-               config="panda.yaml", batch=500, T=0.3, quick_T=0.2, variants={"crba": Variant()}),
+               config="panda.yaml", batch=500, T=0.3, quick_T=0.05, quick_eager=True,
+               variants={"crba": Variant()}),
     RolloutRow("panda_mujoco_b50", "Franka Panda, panda.yaml: torch engine (compiled) vs MuJoCo "
                "plant (a loop over robots, eager)", config="panda.yaml",
                overrides=("plant.torque_limits=none",), batch=50, T=0.2, quick_T=0.1,
+               quick_eager=True,
                variants={"torch": Variant(engine="torch"),
                          "mujoco": Variant(engine="mujoco", options={"compile": False})},
                needs="mujoco"),
@@ -359,16 +364,19 @@ def measure_rollout(row: RolloutRow, quick: bool, graphs: dict[tuple, set[int]])
     """Every variant of ``row``, one after the other, with a progress line at each start and
     end. ``graphs``: the batch sizes each configuration has been compiled for in this run."""
     T = row.horizon(quick)
+    eager = quick and row.quick_eager
     out = _row(row.row, row.unit, row.what, T=T, batch=row.batch)
+    if eager:
+        out["quick_eager"] = True
     for name, v in row.variants.items():
         progress(f"{row.row} [{name}] B = {row.batch}, T = {T:g} s: start")
         try:
-            result = run_variant(row, name, T=T)
+            result = run_variant(row, name, T=T, options={"compile": False} if eager else None)
         except Unavailable as exc:
             progress(f"{row.row} [{name}]: not available ({exc})")
             out["variants"][name] = {"value": None, "diverged": 0, "unavailable": str(exc)}
             continue
-        if v.options.get("compile", True) is not False:
+        if result["backend"] == "compiled":
             key = (row.config, row.overrides, v.overrides, v.engine, tuple(v.spec.items()))
             sizes = graphs.setdefault(key, set())
             # compiled.py: B = 1 and a first size >= 32 get a static graph, the rest share one
@@ -470,11 +478,11 @@ def _percentiles(times_ns) -> dict[str, float]:
     }
 
 
-def controller_latency(repeats=3000) -> dict:
+def controller_latency(repeats=3000, export=True) -> dict:
     """µs per controller step at B = 1, one thread, float64, for the paper's nnbc law: the
     eager ``AdaptiveRBF.step``, the exported ``.pt2`` step from Python, and from the C++ example
     (built here when cmake and a compiler exist); plus the seconds of the export itself, in a
-    fresh process with an empty compile cache."""
+    fresh process with an empty compile cache (``export=False``: the eager step only)."""
     from .checkpoint import save_controller
     from .export import StepFunction
 
@@ -498,6 +506,9 @@ def controller_latency(repeats=3000) -> dict:
         return _percentiles(times)
 
     result["eager"] = timed(eager)
+    if not export:
+        torch.set_num_threads(threads)
+        return result
     with tempfile.TemporaryDirectory() as folder:
         checkpoint, package = Path(folder) / "rbf_nnbc.pt", Path(folder) / "nnbc.pt2"
         save_controller(checkpoint, ctrl, name="nnbc", dt=DT, robot=TwoLinkArm())
@@ -659,7 +670,7 @@ def table(rows: list[dict]) -> list[str]:
     for r in rows:
         for name, v in r["variants"].items():
             value = v.get("value")
-            notes = [v.get("graph"), v.get("unavailable"), v.get("failed")]
+            notes = [v.get("backend"), v.get("graph"), v.get("unavailable"), v.get("failed")]
             if "vs_numpy" in v:
                 notes.append(f"{v['vs_numpy']:.1f}x the NumPy loop")
             if "p99" in v:
@@ -744,8 +755,22 @@ def compare(old: dict, new: dict) -> list[str]:
     """Old value, new value and speed-up (> 1: the new one is better, whichever way the unit
     counts) of every (row, variant) of ``new``, then the old ones ``new`` lacks."""
     before = values(old)
+    old_rows = {r["row"]: r for r in old.get("rows", [])}
     lines = [f"{'row':<24} {'variant':<17} {'old':>10} {'new':>10} {'speed-up':>9}  unit"]
     seen = set()
+
+    def differences(r: dict, name: str) -> str:
+        """What differs from the old row besides the code: T, batch, backend, divergence."""
+        o = old_rows.get(r["row"])
+        if o is None:
+            return ""
+        notes = [f"{k} {o.get(k)} -> {r.get(k)}" for k in ("T", "batch") if o.get(k) != r.get(k)]
+        ov, nv = o["variants"].get(name, {}), r["variants"][name]
+        if ov.get("backend") and nv.get("backend") and ov["backend"] != nv["backend"]:
+            notes.append(f"{ov['backend']} -> {nv['backend']}")
+        if ov.get("diverged") and ov.get("timed", True):
+            notes.append(f"old: {ov['diverged']} diverged")
+        return f" ({'; '.join(notes)})" if notes else ""
 
     def cell(x):
         return f"{x:>10.3e}" if x is not None else f"{'-':>10}"
@@ -757,7 +782,10 @@ def compare(old: dict, new: dict) -> list[str]:
             ratio = "-"
             if o and n:
                 ratio = f"{(n / o if r['better'] == 'higher' else o / n):.2f}x"
-            lines.append(f"{r['row']:<24} {name:<17} {cell(o)} {cell(n)} {ratio:>9}  {r['unit']}")
+            lines.append(
+                f"{r['row']:<24} {name:<17} {cell(o)} {cell(n)} {ratio:>9}  {r['unit']}"
+                + differences(r, name)
+            )
     for (row, name), o in before.items():
         if (row, name) not in seen:
             lines.append(f"{row:<24} {name:<17} {cell(o)} {cell(None)} {'-':>9}  (not run)")
@@ -820,7 +848,7 @@ def main(argv=None) -> int:
     rows: list[dict] = []
     if wanted("grad_step"):  # first: the rollouts below would mask its memory peak
         progress("grad_step_24x3000: start")
-        grad = grad_step()
+        grad = grad_step(repeats=1 if args.quick else 2)
         rows.append(_row("grad_step_24x3000", "s", grad.pop("how"), batch=24, T=3.0))
         rows[-1]["variants"]["compiled"] = grad
         progress(f"grad_step_24x3000: {_shown(grad, 's')}")
@@ -866,20 +894,23 @@ def main(argv=None) -> int:
         progress("compile_two_link_b2: " + ", ".join(
             f"{k} {_shown(v, 's')}" for k, v in row["variants"].items()))  # fmt: skip
     if wanted("controller_step") or wanted("export_nnbc"):
-        progress("controller_step_b1 (eager, .pt2 from Python and C++; export): start")
-        latency = controller_latency(repeats=1000 if args.quick else 3000)
+        paths = "eager" if args.quick else "eager, .pt2 from Python and C++; export"
+        progress(f"controller_step_b1 ({paths}): start")
+        latency = controller_latency(repeats=3000, export=not args.quick)
         row = _row("controller_step_b1", "us", "median µs per nnbc controller step, B = 1, "
                    "1 thread, no rollout", batch=1)  # fmt: skip
         for path in ("eager", "pt2_python", "pt2_cpp"):
+            if path not in latency:
+                continue  # --quick: no export
             found = latency[path]
             row["variants"][path] = ({"value": found["median"], "p99": found["p99"]} if found
                                      else {"value": None, "unavailable": "not built"})  # fmt: skip
         rows.append(row)
-        rows.append(_row("export_nnbc", "s", "python -m arnac_torch.export of the nnbc "
-                         "controller, empty compile cache"))  # fmt: skip
-        rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
-        progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us, export "
-                 f"{latency['export_seconds_cold']:.1f} s")  # fmt: skip
+        if "export_seconds_cold" in latency:
+            rows.append(_row("export_nnbc", "s", "python -m arnac_torch.export of the nnbc "
+                             "controller, empty compile cache"))  # fmt: skip
+            rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
+        progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us")
     rows.extend(train_rows(args.cold and wanted("train_quick_yaml"),
                            not args.quick and wanted("train_paper_yaml")))  # fmt: skip
 

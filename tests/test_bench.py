@@ -78,6 +78,11 @@ def test_compare_matches_rows_and_reads_the_old_layout(tmp_path, capsys):
                                  ("two_link_nnbc_b50", "eager"): 6e4,
                                  ("compile_two_link_b2", "cold"): 15.0,
                                  ("compile_two_link_b2", "warm"): 5.0}  # fmt: skip
+    # an old run in the row format: what else changed is said beside the ratio
+    again = {"rows": [dict(new["rows"][0], T=0.5, variants={
+        "compiled": {"value": 1e6, "backend": "eager", "diverged": 3}})]}  # fmt: skip
+    line = bench.compare(again, dict(new, rows=[dict(new["rows"][0], T=2.0)]))[1]
+    assert line.endswith("(T 0.5 -> 2.0; old: 3 diverged)") and "2.00x" in line
     path = tmp_path / "old.json"
     path.write_text("{not json")
     assert bench.main(["--compare", str(path)]) == 2
