@@ -221,7 +221,7 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
                config="panda.yaml", batch=50, T=0.3, quick_T=0.1, quick_eager=True,
                variants={"crba": Variant()}),
     RolloutRow("panda_nnbc_b500", "Franka Panda, configs/panda.yaml (its gains rule)",
-               config="panda.yaml", batch=500, T=0.3, quick_T=0.05, quick_eager=True,
+               config="panda.yaml", batch=500, T=0.3, quick_T=0.02, quick_eager=True,
                variants={"crba": Variant()}),
     RolloutRow("panda_mujoco_b50", "Franka Panda, panda.yaml: torch engine (compiled) vs MuJoCo "
                "plant (a loop over robots, eager)", config="panda.yaml",
@@ -812,7 +812,7 @@ def main(argv=None) -> int:
         "--rows",
         nargs="+",
         metavar="NAME",
-        help="run only the rows whose name starts with one of these",
+        help="run only these rows (a full row name, or the start of row names)",
     )
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument(
@@ -836,8 +836,10 @@ def main(argv=None) -> int:
                   file=sys.stderr)  # fmt: skip
             return 2
 
-    def wanted(name: str) -> bool:
-        return not args.rows or any(name.startswith(p) for p in args.rows)
+    def wanted(name: str) -> bool:  # a row's full name is that row only, else a prefix
+        return not args.rows or any(
+            name == p or (p not in names and name.startswith(p)) for p in args.rows
+        )
 
     torch.set_default_dtype(torch.float64)
     load = os.getloadavg()
