@@ -232,12 +232,30 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
                needs="mujoco"),
     RolloutRow("xarm7_pd_b1", "stiff plant: xArm7 on panda.yaml's rules, PD, eager, B = 1, "
                "1 thread; RK4 at one step only for its time of divergence", config="panda.yaml",
-               overrides=_XARM7, controller="pd", batch=1, T=0.05, quick_T=0.03, unit="ms/step",
+               overrides=_XARM7, controller="pd", batch=1, T=0.05, unit="ms/step",
                variants={"rk4_x1": Variant(spec={"substeps": 1}, timed=False, **_ONE_THREAD_EAGER),
                          "rk4_auto": Variant(**_ONE_THREAD_EAGER),
                          "implicit_euler_x1": Variant(spec={"integrator": "implicit_euler",
                                                             "substeps": 1}, **_ONE_THREAD_EAGER)}),
 )  # fmt: skip
+
+
+def rollout_row(name: str) -> RolloutRow:
+    """The row of :data:`ROLLOUT_ROWS` called ``name``."""
+    for row in ROLLOUT_ROWS:
+        if row.row == name:
+            return row
+    raise ValueError(f"no rollout row {name!r}; rows: {', '.join(r.row for r in ROLLOUT_ROWS)}")
+
+
+def mujoco_ratio(T: float = 0.2) -> dict:
+    """The ``panda_mujoco_b50`` row alone: the MuJoCo plant against the compiled torch engine."""
+    return measure_rollout(dataclasses.replace(rollout_row("panda_mujoco_b50"), T=T), False, {})
+
+
+def substep_cost(T: float = 0.05) -> dict:
+    """The ``xarm7_pd_b1`` row alone: ms per control step of the stiff xArm7, per integrator."""
+    return measure_rollout(dataclasses.replace(rollout_row("xarm7_pd_b1"), T=T), False, {})
 
 
 class Unavailable(Exception):

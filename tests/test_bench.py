@@ -49,7 +49,7 @@ def test_the_check_catches_the_old_panda_gains():
     # same brief run reports every robot diverged, and the benchmark's verdict names the row.
     old = ("gains.rule=null", "gains.lam=5", "gains.k=20", "gains.kp=100", "gains.kd=20",
            "gains.kc=100", "gains.kt=20")  # fmt: skip
-    row = next(r for r in bench.ROLLOUT_ROWS if r.row == "panda_nnbc_b50")
+    row = bench.rollout_row("panda_nnbc_b50")
     row = dataclasses.replace(row, variants={"crba": bench.Variant(overrides=old)})
     try:
         result = bench.run_variant(row, "crba", **BRIEF)
