@@ -208,11 +208,11 @@ _ONE_THREAD_EAGER = {"options": {"compile": False}, "threads": 1}
 #: Every timed closed loop, in the order it runs (a configuration's first batch size >= 32
 #: gets a static graph, later ones the dynamic-batch graph: compiled.py).
 ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
-    RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0, quick_T=0.5),
-    RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0, quick_T=0.5,
+    RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0),
+    RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0,
                variants={"compiled": Variant(), "eager": Variant(options={"compile": False})}),
-    RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0, quick_T=0.5),
-    RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5, quick_T=0.2),
+    RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0),
+    RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5),
     RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
                batch=50, T=0.5, quick_T=0.1, quick_eager=True),
     RolloutRow("two_link_urdf_nnbc_b500", "two-link arm, URDF rigid-body model", overrides=_URDF,
@@ -723,57 +723,81 @@ def divergence_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
-def _legacy_values(old: dict) -> dict[tuple[str, str], float | None]:
-    """(row, variant) -> value of a JSON written before rows existed. Matched by name: the old
-    Panda rows had λ = 5, K = 20 (every robot diverged) and the old xArm7 row PD(10, 1)."""
-    out: dict[tuple[str, str], float | None] = {}
+def legacy_rows(old: dict) -> list[dict]:
+    """The rows of a JSON written before rows existed (its horizons, batches and backends as
+    that benchmark ran them), matched by name. Its Panda rows had λ = 5, K = 20 on every joint
+    (every robot diverged; that JSON does not say so) and its xArm7 row PD(10, 1)."""
+    rows: dict[str, dict] = {}
+
+    def put(name, unit, variant, value, T=None, batch=None, **extra):
+        row = rows.setdefault(name, _row(name, unit, "(older benchmark)", T=T, batch=batch))
+        row["T"] = row["T"] if row["T"] is not None else T
+        row["batch"] = row["batch"] if row["batch"] is not None else batch
+        row["variants"][variant] = {"value": value, **extra}
+
+    rate = "molecule-steps/s"
+    horizons = {1: 2.0, 50: 2.0, 500: 2.0, 5000: 0.5}
     for r in old.get("rollout") or []:
-        out[(f"two_link_nnbc_b{r['batch']}", "compiled")] = r.get("molecule_steps_per_s")
+        b = r["batch"]
+        put(f"two_link_nnbc_b{b}", rate, "compiled", r.get("molecule_steps_per_s"),
+            horizons.get(b), b, backend="compiled")  # fmt: skip
     if "eager_b50_molecule_steps_per_s" in old:
-        out[("two_link_nnbc_b50", "eager")] = old["eager_b50_molecule_steps_per_s"]
-    robots = {"two_link (URDF, rigid body)": ("two_link_urdf_nnbc", "compiled"),
-              "panda": ("panda_nnbc", "crba")}  # fmt: skip
+        value = old["eager_b50_molecule_steps_per_s"]
+        put("two_link_nnbc_b50", rate, "eager", value, 2.0, 50, backend="eager")
+        rows["two_link_nnbc_b50"]["variants"]["eager"]["T"] = 0.2  # the old eager row's own T
+    robots = {"two_link (URDF, rigid body)": ("two_link_urdf_nnbc", "compiled", 0.5),
+              "panda": ("panda_nnbc", "crba", 0.3)}  # fmt: skip
     for r in old.get("rollout_robot") or []:
         if r.get("robot") in robots:
-            prefix, variant = robots[r["robot"]]
-            out[(f"{prefix}_b{r['batch']}", variant)] = r.get("molecule_steps_per_s")
+            prefix, variant, T = robots[r["robot"]]
+            extra = {"note": "old: λ = 5, K = 20 on every joint"} if prefix == "panda_nnbc" else {}
+            put(f"{prefix}_b{r['batch']}", rate, variant, r.get("molecule_steps_per_s"), T,
+                r["batch"], backend="compiled", graph=r.get("graph"), **extra)  # fmt: skip
     engines = old.get("mujoco_vs_torch_panda") or {}
     for engine in ("torch", "mujoco"):
         if f"{engine}_molecule_steps_per_s" in engines:
-            key = (f"panda_mujoco_b{engines['batch']}", engine)
-            out[key] = engines[f"{engine}_molecule_steps_per_s"]
+            put(f"panda_mujoco_b{engines['batch']}", rate, engine,
+                engines[f"{engine}_molecule_steps_per_s"], 0.2, engines["batch"],
+                backend="compiled" if engine == "torch" else "eager",
+                diverged=engines.get(f"{engine}_diverged"))  # fmt: skip
     for kind, seconds in (old.get("compile_seconds") or {}).items():
-        out[("compile_two_link_b2", kind)] = seconds
+        put("compile_two_link_b2", "s", kind, seconds, 0.004, 2)
     latency = old.get("controller_step_us") or {}
     for path in ("eager", "pt2_python", "pt2_cpp"):
         if latency.get(path):
-            out[("controller_step_b1", path)] = latency[path]["median"]
+            put("controller_step_b1", "us", path, latency[path]["median"], batch=1)
     if latency.get("export_seconds_cold") is not None:
-        out[("export_nnbc", "cold")] = latency["export_seconds_cold"]
+        put("export_nnbc", "s", "cold", latency["export_seconds_cold"])
     for r in old.get("substeps_xarm7") or []:
         name = "implicit_euler_x1" if r["integrator"] != "rk4" else "rk4_x1"
         if r["integrator"] == "rk4" and r["substeps"] != 1:
             name = "rk4_auto"
-        out[("xarm7_pd_b1", name)] = r.get("ms_per_step")
+        put("xarm7_pd_b1", "ms/step", name, r.get("ms_per_step"), 0.05, 1, backend="eager",
+            note="old: PD(10, 1), its own trajectory")  # fmt: skip
     if (old.get("grad_step") or {}).get("seconds") is not None:
-        out[("grad_step_24x3000", "compiled")] = old["grad_step"]["seconds"]
+        put("grad_step_24x3000", "s", "compiled", old["grad_step"]["seconds"], 3.0, 24)
     if (old.get("paper_config_seconds") or {}).get("total") is not None:
-        out[("train_paper_yaml", "warm")] = old["paper_config_seconds"]["total"]
-    return out
+        put("train_paper_yaml", "s", "warm", old["paper_config_seconds"]["total"])
+    return list(rows.values())
+
+
+def rows_of(result: dict) -> list[dict]:
+    """The rows of a benchmark JSON (this one's, or those of the older layout)."""
+    return result["rows"] if "rows" in result else legacy_rows(result)
 
 
 def values(result: dict) -> dict[tuple[str, str], float | None]:
-    """(row, variant) -> value of a benchmark JSON (this one's rows, or the older layout)."""
-    if "rows" not in result:
-        return _legacy_values(result)
-    return {(r["row"], n): v.get("value") for r in result["rows"] for n, v in r["variants"].items()}
+    """(row, variant) -> value of a benchmark JSON."""
+    return {
+        (r["row"], n): v.get("value") for r in rows_of(result) for n, v in r["variants"].items()
+    }
 
 
 def compare(old: dict, new: dict) -> list[str]:
     """Old value, new value and speed-up (> 1: the new one is better, whichever way the unit
     counts) of every (row, variant) of ``new``, then the old ones ``new`` lacks."""
     before = values(old)
-    old_rows = {r["row"]: r for r in old.get("rows", [])}
+    old_rows = {r["row"]: r for r in rows_of(old)}
     lines = [f"{'row':<24} {'variant':<17} {'old':>10} {'new':>10} {'speed-up':>9}  unit"]
     seen = set()
 
@@ -782,12 +806,15 @@ def compare(old: dict, new: dict) -> list[str]:
         o = old_rows.get(r["row"])
         if o is None:
             return ""
-        notes = [f"{k} {o.get(k)} -> {r.get(k)}" for k in ("T", "batch") if o.get(k) != r.get(k)]
         ov, nv = o["variants"].get(name, {}), r["variants"][name]
+        notes = [f"{k} {ov.get(k, o.get(k))} -> {r.get(k)}" for k in ("T", "batch")
+                 if ov.get(k, o.get(k)) != r.get(k)]  # fmt: skip
         if ov.get("backend") and nv.get("backend") and ov["backend"] != nv["backend"]:
             notes.append(f"{ov['backend']} -> {nv['backend']}")
         if ov.get("diverged") and ov.get("timed", True):
             notes.append(f"old: {ov['diverged']} diverged")
+        if ov.get("note"):
+            notes.append(ov["note"])
         return f" ({'; '.join(notes)})" if notes else ""
 
     def cell(x):
