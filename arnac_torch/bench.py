@@ -36,8 +36,10 @@ config key, or a JIT setting::
 
 (``Variant(prepare=f)``: ``f(case) -> case`` for an alternative that is none of these.)
 ``--compare OLD.json`` prints each row's old value, new value and the speed-up, matched by row and
-variant (a JSON of the benchmark from before rows existed is read too). ``--quick`` uses shorter
-horizons (each row records its T and batch) and skips the cold compile and paper.yaml.
+variant (a JSON of the benchmark from before rows existed is read too). ``--quick`` fits in a
+few minutes: the URDF rows run eagerly on short horizons (``quick_eager``, ``quick_T``; each row
+records its T, batch and backend), one gradient repeat, no cold compile, no export, no
+paper.yaml. ``--rows`` runs some rows only (a full name, or the start of names).
 Progress: one line per row on stderr as it starts and ends, with the seconds since the start.
 """
 

@@ -90,3 +90,17 @@ def test_compare_matches_rows_and_reads_the_old_layout(tmp_path, capsys):
     assert bench.main(["--rows", "no_such_row"]) == 2
     assert "no such row" in capsys.readouterr().err
     json.dumps(new)  # the row format is plain JSON
+
+
+def test_a_variant_is_one_line_and_runs_beside_the_others():
+    # e.g. another forward dynamics later: here a second CRBA variant whose case is rebuilt by
+    # `prepare` with eager options; both run on the same networks and give the same robots.
+    row = bench.rollout_row("panda_nnbc_b50")
+    row = dataclasses.replace(row, variants={**row.variants, "crba_prepared": bench.Variant(
+        prepare=lambda c: c.replace(options={**c.options, "compile": False}))})  # fmt: skip
+    try:
+        runs = [bench.run_variant(row, name, **BRIEF) for name in row.variants]
+    except bench.Unavailable as exc:
+        pytest.skip(str(exc))
+    assert [r["diverged"] for r in runs] == [0, 0]
+    assert [r["backend"] for r in runs] == ["eager", "eager"]
