@@ -216,9 +216,9 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
     RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0),
     RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5),
     RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
-               batch=50, T=0.5, quick_T=0.1, quick_eager=True),
+               batch=50, T=0.5, quick_T=0.1, quick_eager=True, variants={"crba": Variant()}),
     RolloutRow("two_link_urdf_nnbc_b500", "two-link arm, URDF rigid-body model", overrides=_URDF,
-               batch=500, T=0.5, quick_T=0.1, quick_eager=True),
+               batch=500, T=0.5, quick_T=0.04, quick_eager=True, variants={"crba": Variant()}),
     RolloutRow("panda_nnbc_b50", "Franka Panda, configs/panda.yaml (its gains rule)",
                config="panda.yaml", batch=50, T=0.3, quick_T=0.1, quick_eager=True,
                variants={"crba": Variant()}),
@@ -747,7 +747,7 @@ def legacy_rows(old: dict) -> list[dict]:
         value = old["eager_b50_molecule_steps_per_s"]
         put("two_link_nnbc_b50", rate, "eager", value, 2.0, 50, backend="eager")
         rows["two_link_nnbc_b50"]["variants"]["eager"]["T"] = 0.2  # the old eager row's own T
-    robots = {"two_link (URDF, rigid body)": ("two_link_urdf_nnbc", "compiled", 0.5),
+    robots = {"two_link (URDF, rigid body)": ("two_link_urdf_nnbc", "crba", 0.5),
               "panda": ("panda_nnbc", "crba", 0.3)}  # fmt: skip
     for r in old.get("rollout_robot") or []:
         if r.get("robot") in robots:
