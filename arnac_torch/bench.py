@@ -38,8 +38,9 @@ config key, or a JIT setting::
 ``--compare OLD.json`` prints each row's old value, new value and the speed-up, matched by row and
 variant (a JSON of the benchmark from before rows existed is read too). ``--quick`` fits in a
 few minutes: the URDF rows run eagerly on short horizons (``quick_eager``, ``quick_T``; each row
-records its T, batch and backend), one gradient repeat, no cold compile, no export, no
-paper.yaml. ``--rows`` runs some rows only (a full name, or the start of names).
+records its T, batch and backend), one gradient repeat, no compile timing (``--cold`` times
+one), no export, no paper.yaml. ``--rows`` runs some rows only (a full name, or the start of
+names).
 Progress: one line per row on stderr as it starts and ends, with the seconds since the start.
 """
 
@@ -212,7 +213,8 @@ _ONE_THREAD_EAGER = {"options": {"compile": False}, "threads": 1}
 ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
     RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0),
     RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0,
-               variants={"compiled": Variant(), "eager": Variant(options={"compile": False})}),
+               variants={"compiled": Variant(),  # the eager loop on 0.5 s (its own T)
+                         "eager": Variant(spec={"T": 0.5}, options={"compile": False})}),
     RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0),
     RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5),
     RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
@@ -363,6 +365,7 @@ def run_variant(row: RolloutRow, variant: str, *, T: float | None = None, batch:
         "value": value,
         "diverged": diverged,
         "diverged_at": float(run.diverged_at.min()) if diverged else None,
+        "T": c.spec.T,
         "timed": v.timed,
         "seconds": seconds,
         "backend": run.backend,
@@ -809,8 +812,8 @@ def compare(old: dict, new: dict) -> list[str]:
         if o is None:
             return ""
         ov, nv = o["variants"].get(name, {}), r["variants"][name]
-        notes = [f"{k} {ov.get(k, o.get(k))} -> {r.get(k)}" for k in ("T", "batch")
-                 if ov.get(k, o.get(k)) != r.get(k)]  # fmt: skip
+        notes = [f"{k} {ov.get(k, o.get(k))} -> {nv.get(k, r.get(k))}" for k in ("T", "batch")
+                 if ov.get(k, o.get(k)) != nv.get(k, r.get(k))]  # fmt: skip
         if ov.get("backend") and nv.get("backend") and ov["backend"] != nv["backend"]:
             notes.append(f"{ov['backend']} -> {nv['backend']}")
         if ov.get("diverged") and ov.get("timed", True):
@@ -922,23 +925,12 @@ def main(argv=None) -> int:
                 for v in rows[-1]["variants"].values():
                     if v.get("value"):
                         v["vs_numpy"] = v["value"] / reference["value"]
-    if wanted("compile_two_link_b2"):
-        kinds = ("warm",) if args.quick else ("cold", "warm")
-        progress(f"compile_two_link_b2 ({', '.join(kinds)}, fresh processes): start")
-        row = _row(
-            "compile_two_link_b2",
-            "s",
-            "first compiled two-link nnbc rollout of a fresh "
-            "process, imports included"
-            + (
-                "; warm: this user's cache"
-                if args.quick
-                else "; cold: empty inductor cache, warm: the cache it left"
-            ),
-            T=0.004,
-            batch=2,
-        )
-        row["variants"] = compile_seconds(kinds)  # fmt: skip
+    if wanted("compile_two_link_b2") and not args.quick:  # --quick: see --cold
+        progress("compile_two_link_b2 (cold, warm: fresh processes): start")
+        row = _row("compile_two_link_b2", "s", "first compiled two-link nnbc rollout of a fresh "
+                   "process, imports included; cold: empty inductor cache, warm: the cache it "
+                   "left", T=0.004, batch=2)  # fmt: skip
+        row["variants"] = compile_seconds()
         rows.append(row)
         progress("compile_two_link_b2: " + ", ".join(
             f"{k} {_shown(v, 's')}" for k, v in row["variants"].items()))  # fmt: skip
