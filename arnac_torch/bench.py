@@ -171,6 +171,7 @@ class Variant:
     options: Mapping[str, Any] = field(default_factory=dict)  # simulate() keywords
     engine: str | None = None  # a plant (plants.plant_spec); None: the package's, no limits
     threads: int | None = None  # torch threads while it runs (None: as they are)
+    T: float | None = None  # its own horizon in the benchmark, in place of the row's
     timed: bool = True
     prepare: Callable[[Case], Case] | None = None  # anything else: the case -> another case
 
@@ -214,7 +215,7 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
     RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0),
     RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0,
                variants={"compiled": Variant(),  # the eager loop on 0.5 s (its own T)
-                         "eager": Variant(spec={"T": 0.5}, options={"compile": False})}),
+                         "eager": Variant(T=0.5, options={"compile": False})}),
     RolloutRow("two_link_nnbc_b500", _TWO_LINK, batch=500, T=2.0),
     RolloutRow("two_link_nnbc_b5000", _TWO_LINK, batch=5000, T=0.5),
     RolloutRow("two_link_urdf_nnbc_b50", "two-link arm, URDF rigid-body model", overrides=_URDF,
@@ -392,9 +393,10 @@ def measure_rollout(row: RolloutRow, quick: bool, graphs: dict[tuple, set[int]])
     if eager:
         out["quick_eager"] = True
     for name, v in row.variants.items():
-        progress(f"{row.row} [{name}] B = {row.batch}, T = {T:g} s: start")
+        T_v = v.T or T
+        progress(f"{row.row} [{name}] B = {row.batch}, T = {T_v:g} s: start")
         try:
-            result = run_variant(row, name, T=T, options={"compile": False} if eager else None)
+            result = run_variant(row, name, T=T_v, options={"compile": False} if eager else None)
         except Unavailable as exc:
             progress(f"{row.row} [{name}]: not available ({exc})")
             out["variants"][name] = {"value": None, "diverged": 0, "unavailable": str(exc)}
