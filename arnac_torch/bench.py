@@ -705,7 +705,8 @@ def table(rows: list[dict]) -> list[str]:
             if not v.get("timed", True):
                 at = v.get("diverged_at")
                 notes.append("untimed" + ("" if at is None else f": diverged at t = {at:g} s"))
-            T = "" if r.get("T") is None else f"{r['T']:g}"
+            T = v.get("T", r.get("T"))
+            T = "" if T is None else f"{T:g}"
             B = "" if r.get("batch") is None else str(r["batch"])
             shown = f"{value:>10.3e}" if value is not None else f"{'-':>10}"
             note = ", ".join(n for n in notes if n)
