@@ -104,3 +104,22 @@ def test_a_variant_is_one_line_and_runs_beside_the_others():
         pytest.skip(str(exc))
     assert [r["diverged"] for r in runs] == [0, 0]
     assert [r["backend"] for r in runs] == ["eager", "eager"]
+
+
+def test_main_writes_rows_and_an_untimed_divergence_does_not_fail_it(tmp_path, capsys):
+    # The xArm7 row, eager: RK4 at one step diverges (run for that only), the other two track.
+    out = tmp_path / "bench.json"
+    code = bench.main(["--quick", "--rows", "xarm7_pd_b1", "--json", str(out)])
+    result = json.loads(out.read_text())
+    if not result["rows"][0]["variants"] or any(
+        "unavailable" in v for v in result["rows"][0]["variants"].values()
+    ):
+        pytest.skip("example-robot-data missing")
+    assert code == 0
+    (row,) = result["rows"]
+    assert (row["row"], row["T"], row["batch"], row["unit"]) == ("xarm7_pd_b1", 0.05, 1, "ms/step")
+    assert [v["diverged"] for v in row["variants"].values()] == [1, 0, 0]
+    assert [v["value"] is None for v in row["variants"].values()] == [True, False, False]
+    err = capsys.readouterr().err.splitlines()
+    assert any(line.endswith("xarm7_pd_b1 [rk4_auto] B = 1, T = 0.05 s: start") for line in err)
+    assert any(line.endswith("ms/step, diverged 0 of 1") for line in err)
