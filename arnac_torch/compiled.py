@@ -43,7 +43,9 @@ edit recompile instead of reusing a stale graph.
 
 from __future__ import annotations
 
+import atexit
 import os
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -90,6 +92,36 @@ GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 #: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
 _CONTROLLER, _STATE, _SERIES = 0, 6, 7
 
+
+@dataclass(frozen=True)
+class CompileRecord:
+    """One compile of this process (:data:`JitCache.log`): what configuration, which graph
+    (``kind`` "static" for one batch size, "dynamic" for every size >= 2), why it was compiled
+    (``reason``) and what it cost (``seconds``; a graph inductor finds in its on-disk cache
+    is cheaper: tracing and loading only)."""
+
+    name: str  # controller/robot/integrator, e.g. "AdaptiveRBF/two_link/rk4"
+    kind: str  # "static" or "dynamic"
+    batch: int
+    grad: bool
+    record: bool
+    chunk: int
+    dtype: str
+    reason: str  # "compile=True", or "auto: ..." with the cost model's numbers
+    seconds: float
+
+    def line(self) -> str:
+        flags = f"grad={int(self.grad)} record={int(self.record)} chunk={self.chunk}"
+        return (
+            f"{self.seconds:7.2f} s  {self.kind:7s} B={self.batch:<5d} {flags}  {self.name} "
+            f"{self.dtype}  ({self.reason})"
+        )
+
+
+#: Print every compile to stderr as it happens, and the table at exit (``ARNAC_JIT_LOG=1``).
+LOG_ENV = "ARNAC_JIT_LOG"
+
+
 @dataclass
 class JitCache:
     """What the tiered JIT knows in this process, on one object (not as module globals), so
@@ -104,6 +136,7 @@ class JitCache:
     eager_seconds: dict[tuple, float] = field(default_factory=dict)  # eager s run by "auto"
     eager_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes run eagerly
     compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
+    log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
 
     def compile_cost(self) -> float:
         """The expected seconds of a new compile: the mean of this process's compiles."""
@@ -119,6 +152,23 @@ class JitCache:
 
 
 CACHE = JitCache()
+
+
+def _report_at_exit() -> None:
+    if CACHE.log:
+        print(f"arnac_torch compiles of this process:\n{compile_report()}", file=sys.stderr)
+
+
+if os.environ.get(LOG_ENV):
+    atexit.register(_report_at_exit)
+
+
+def compile_report(log: list[CompileRecord] | None = None) -> str:
+    """This process's compiles, one line each, and their total (``CACHE.log``)."""
+    log = CACHE.log if log is None else log
+    lines = [r.line() for r in log]
+    lines.append(f"{sum(r.seconds for r in log):7.2f} s  total, {len(log)} compiles")
+    return "\n".join(lines)
 
 
 def compile_cost() -> float:
@@ -235,6 +285,7 @@ class Runner:
     settling: bool = False
     reference: Callable | None = None  # simulation.run_steps, the function compiled
     compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
+    reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -281,17 +332,42 @@ class Runner:
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled(self.reference)(*args)
                 CACHE.dynamic.add(self.key)
+                kind = "dynamic"
             else:
                 out = _compiled(self.reference)(*args)
+                kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
             _warn_once(self.key, reason)
             self.backend = "eager"
             return self.reference(*args)
-        if torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs:
-            CACHE.compile_seconds.append(time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        new_graph = torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs
+        if new_graph:
+            CACHE.compile_seconds.append(seconds)
+            self._log(kind, seconds)
         self.calls = 1
         return out
+
+    def _log(self, kind: str, seconds: float) -> None:
+        key = self.key
+        name = f"{key[0].__name__}/{key[2] or key[1].__name__}/{key[4]}" + (
+            f"x{key[5]}" if key[5] > 1 else ""
+        )
+        record = CompileRecord(
+            name,
+            kind,
+            self.batch,
+            self.grad,
+            key[7],
+            self.chunk,
+            str(key[9]).split(".")[-1],
+            self.reason,
+            seconds,
+        )
+        CACHE.log.append(record)
+        if os.environ.get(LOG_ENV):
+            print(f"arnac_torch compile: {record.line()}", file=sys.stderr, flush=True)
 
     def _probe(self, *args):
         start = time.perf_counter()
@@ -307,8 +383,12 @@ class Runner:
         projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
-        if self.done < self.steps and spent + projected >= compile_cost() * self.compile_scale:
+        cost = compile_cost() * self.compile_scale
+        if self.done < self.steps and spent + projected >= cost:
             self.backend, self.chunk = "compiled", self.compiled_chunk
+            self.reason = (
+                f"auto: eager {spent:.2f} s before + {projected:.2f} s projected >= {cost:.2f} s"
+            )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
@@ -379,6 +459,7 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
         1 if backend == "tiered" else chunk,
         key,
         batch,
+        reason="compile=True" if compile is True else "auto: compiled before",
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
