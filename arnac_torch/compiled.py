@@ -44,23 +44,44 @@ edit recompile instead of reusing a stale graph.
 from __future__ import annotations
 
 import atexit
+import hashlib
+import json
 import os
 import sys
 import time
 import warnings
 from collections.abc import Callable
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 import torch._functorch.config
 
-#: "auto" is a tiered JIT: a configuration runs eagerly until its eager work (this rollout's,
-#: projected from its first ``PROBE_STEPS`` steps, plus its earlier rollouts') reaches the cost
-#: of a compile, then it is compiled (a rent-or-buy rule: never more than about twice the
-#: better of the two). The cost of a compile is the mean of the compiles this process has made,
-#: ``COMPILE_SECONDS`` before the first (a warm on-disk cache; a cold compile takes ~30 s).
+#: "auto" is a tiered JIT: a configuration runs eagerly until a compile pays back (rent or
+#: buy, :func:`pays_back`): the eager work a compile would save — what is left of this rollout,
+#: projected from its first ``PROBE_STEPS`` steps, plus as much again as this configuration's
+#: earlier rollouts took (the expected future) — must reach the compile's expected cost
+#: (:func:`expected_compile_seconds`). A compile the rest of the run cannot pay back (a late
+#: step of a short stage) is not started.
+#:
+#: A compile's expected cost: what this configuration's last compile from the same on-disk
+#: cache took (a warm cache: tracing and loading, ~3-5 s), measured and kept in
+#: :data:`COST_FILE` next to inductor's cache; ``COMPILE_SECONDS`` if that cache has compiled
+#: it but no warm time is known yet; for a configuration the cache has never seen, a cold
+#: compile: the mean of the cold compiles measured with this cache (per unit of
+#: :attr:`Runner.compile_scale`), ``COLD_COMPILE_SECONDS`` before the first.
 COMPILE_SECONDS = 5.0
+COLD_COMPILE_SECONDS = 25.0
+#: A graph with autograd is a forward and a backward graph (and the recomputing partition):
+#: its compile weighs this many forward compiles.
+GRAD_COMPILE_FACTOR = 2.0
+#: A compiled control period's cost relative to an eager one (two-link, B = 1 to 50: ~0.1): a
+#: compile saves ``1 - COMPILED_FRACTION`` of the eager work it replaces.
+COMPILED_FRACTION = 0.1
+#: The measured compile seconds per configuration, in inductor's cache directory (a fresh
+#: ``TORCHINDUCTOR_CACHE_DIR`` starts with none: every compile is expected cold).
+COST_FILE = "arnac_torch_jit.json"
 PROBE_STEPS = 16
 #: The probe's first steps are not timed (the first eager calls pay one-off costs).
 PROBE_SKIP = 4
@@ -136,13 +157,35 @@ class JitCache:
     eager_seconds: dict[tuple, float] = field(default_factory=dict)  # eager s run by "auto"
     eager_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes run eagerly
     compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
+    cost_path: Path | None = None  # the COST_FILE read into cost_table
+    digests: dict[tuple, str] = field(default_factory=dict)  # code_fingerprint -> code_digest
+    cost_table: dict[str, dict] = field(default_factory=dict)
     log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
 
     def compile_cost(self) -> float:
-        """The expected seconds of a new compile: the mean of this process's compiles."""
-        if not self.compile_seconds:
-            return COMPILE_SECONDS
-        return sum(self.compile_seconds) / len(self.compile_seconds)
+        """The expected seconds of a cold compile per unit of scale: the mean of those measured
+        with this on-disk cache (this process's and earlier ones'), else
+        :data:`COLD_COMPILE_SECONDS`."""
+        colds = [v["cold"] / v.get("scale", 1.0) for v in self.costs().values() if "cold" in v]
+        return sum(colds) / len(colds) if colds else COLD_COMPILE_SECONDS
+
+    def costs(self) -> dict[str, dict]:
+        """The measured compiles of :data:`COST_FILE` (read once per cache directory)."""
+        path = _cost_path()
+        if self.cost_path != path:
+            self.cost_path, self.cost_table = path, _read_costs(path)
+        return self.cost_table
+
+    def remember(self, name: str, seconds: float, scale: float) -> None:
+        """Keep a measured compile: the first of ``name`` with this cache is its cold cost,
+        later ones its warm cost."""
+        table = self.costs()
+        entry = table.setdefault(name, {})
+        if "cold" in entry:
+            entry["warm"] = seconds
+        else:
+            entry.update(cold=seconds, scale=scale)
+        _write_costs(self.cost_path, table)
 
     def forget_graphs(self) -> None:
         """A traced method changed: the graphs (and what was learnt of them) are stale."""
@@ -172,8 +215,56 @@ def compile_report(log: list[CompileRecord] | None = None) -> str:
 
 
 def compile_cost() -> float:
-    """The expected seconds of a new compile (:meth:`JitCache.compile_cost`)."""
+    """The expected seconds of a cold compile per unit of scale (:meth:`JitCache.compile_cost`)."""
     return CACHE.compile_cost()
+
+
+def _cost_path() -> Path:
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    return Path(cache_dir()) / COST_FILE
+
+
+def _read_costs(path: Path) -> dict[str, dict]:
+    try:
+        table = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return table if isinstance(table, dict) else {}
+
+
+def _write_costs(path: Path, table: dict) -> None:
+    """Atomically (another process may read it meanwhile); a read-only cache keeps none."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(table, indent=0, sort_keys=True))
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def expected_compile_seconds(name: str, scale: float = 1.0) -> float:
+    """What compiling configuration ``name`` (:meth:`Runner.cost_name`) is expected to cost:
+    its last warm compile with this on-disk cache, :data:`COMPILE_SECONDS` if the cache has
+    compiled it once, else a cold compile (:func:`compile_cost`) times ``scale``."""
+    if not torch._inductor.config.fx_graph_cache:  # no on-disk cache: every compile is cold
+        return compile_cost() * scale
+    known = CACHE.costs().get(name)
+    if known is None:
+        return compile_cost() * scale
+    return float(known.get("warm", COMPILE_SECONDS))
+
+
+def pays_back(
+    remaining: float, earlier: float, cost: float, fraction: float = COMPILED_FRACTION
+) -> bool:
+    """Rent or buy: compile when the eager seconds a compile would save reach its ``cost``.
+    ``remaining``: this rollout's eager seconds still to run; ``earlier``: the eager seconds
+    this configuration's earlier rollouts took, the estimate of what is still to come (as many
+    again: the run is taken to be halfway through); a compiled step costs ``fraction`` of an
+    eager one. Never more than about twice the better of the two choices."""
+    return (remaining + earlier) * (1.0 - fraction) >= cost
 
 
 def _grad_signature(state) -> tuple:
@@ -237,21 +328,38 @@ def code_fingerprint(controller, robot) -> tuple:
     torch's own base classes (``nn.Module``, ``object``) are left out: dynamo patches
     ``nn.Module.__init__`` and ``__setstate__`` on its first compile, which would change the
     fingerprint after every process's first compile and drop the graphs just built."""
+    return tuple(
+        (klass.__qualname__, name, id(func), id(func.__code__))
+        for klass, name, func in _traced_methods(controller, robot)
+    )
+
+
+def _traced_methods(controller, robot):
     classes = {type(robot)}
     for module in controller.modules():
         classes.add(type(module))
         classes.update(type(v) for v in vars(module).values() if hasattr(v, "forward_dynamics"))
-    entries = []
     for cls in sorted(classes, key=lambda c: (c.__module__, c.__qualname__)):
         for klass in cls.__mro__:
             if klass is object or klass.__module__.split(".")[0] == "torch":
                 continue
             for name, value in vars(klass).items():
                 func = getattr(value, "__func__", value)
-                code = getattr(func, "__code__", None)
-                if code is not None:
-                    entries.append((klass.__qualname__, name, id(func), id(code)))
-    return tuple(entries)
+                if getattr(func, "__code__", None) is not None:
+                    yield klass, name, func
+
+
+def code_digest(controller, robot) -> str:
+    """A digest of the code :func:`code_fingerprint` names, the same in every process (the
+    bytecode and constants, not object ids): an edited law is a configuration of its own in
+    :data:`COST_FILE`, expected to compile cold."""
+    digest = hashlib.sha1(torch.__version__.encode())
+    for klass, name, func in _traced_methods(controller, robot):
+        code = func.__code__
+        digest.update(f"{klass.__module__}.{klass.__qualname__}.{name}".encode())
+        digest.update(code.co_code)
+        digest.update(repr(code.co_consts).encode())
+    return digest.hexdigest()[:16]
 
 
 def _warn_once(key, reason: str) -> None:
@@ -264,6 +372,30 @@ def _warn_once(key, reason: str) -> None:
         RuntimeWarning,
         stacklevel=4,
     )
+
+
+#: Called with ``True`` before a configuration's first compiled call (a compile may run: from
+#: a second to a minute) and with ``False`` after it; :func:`on_compile` adds one for a while.
+LISTENERS: list[Callable[[bool], None]] = []
+
+
+@contextmanager
+def on_compile(callback: Callable[[bool], None]):
+    """``callback(True)`` when a compile starts and ``callback(False)`` when it ends, within
+    the ``with`` block (train's progress bars say "compiling" so)."""
+    LISTENERS.append(callback)
+    try:
+        yield callback
+    finally:
+        LISTENERS.remove(callback)
+
+
+def _notify(compiling: bool) -> None:
+    for callback in list(LISTENERS):
+        try:
+            callback(compiling)
+        except Exception as exc:  # noqa: BLE001 - a display must not stop a rollout
+            warnings.warn(f"arnac_torch: compile listener failed: {exc}", stacklevel=3)
 
 
 @dataclass
@@ -286,6 +418,7 @@ class Runner:
     reference: Callable | None = None  # simulation.run_steps, the function compiled
     compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
+    digest: str = ""  # code_digest of the controller and the robot
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -316,13 +449,21 @@ class Runner:
 
     def _first_call(self, args):
         sizes = CACHE.batch_sizes.setdefault(self.key, set())
+        ready = self.batch in sizes or (self.batch > 1 and self.key in CACHE.dynamic)
         sizes.add(self.batch)
+        if ready:
+            return self._compile(args)
+        _notify(True)
+        try:
+            return self._compile(args)
+        finally:
+            _notify(False)
+
+    def _compile(self, args):
         graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         start = time.perf_counter()
         try:
-            small = self.batch < STATIC_MIN_BATCH and not self.grad
-            varied = len(sizes | CACHE.eager_sizes.get(self.key, set())) > 1
-            if self.batch > 1 and (varied or small):
+            if self.graph_kind() == "dynamic":
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration; "auto" may have seen them on the eager loop already):
                 # compile one graph for every size >= 2. A population network's parameters
@@ -345,9 +486,29 @@ class Runner:
         new_graph = torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs
         if new_graph:
             CACHE.compile_seconds.append(seconds)
+            CACHE.remember(self.cost_name(kind), seconds, self.compile_scale)
             self._log(kind, seconds)
         self.calls = 1
         return out
+
+    def graph_kind(self) -> str:
+        """ "dynamic" (one graph for every batch size >= 2) for a configuration seen at several
+        sizes (compiled or eager) and for small batches without autograd, else "static"."""
+        sizes = CACHE.batch_sizes.get(self.key, set()) | CACHE.eager_sizes.get(self.key, set())
+        small = self.batch < STATIC_MIN_BATCH and not self.grad
+        varied = len(sizes | {self.batch}) > 1
+        return "dynamic" if self.batch > 1 and (varied or small) else "static"
+
+    def cost_name(self, kind: str | None = None) -> str:
+        """The configuration's name in :data:`COST_FILE`: key, graph kind, batch (static),
+        chunk and a digest of the traced code."""
+        kind = kind or self.graph_kind()
+        key = self.key
+        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:]), kind]
+        if kind == "static":
+            parts.append(f"B{self.batch}")
+        parts += [f"chunk{self.compiled_chunk}", self.digest]
+        return "|".join(parts)
 
     def _log(self, kind: str, seconds: float) -> None:
         key = self.key
@@ -380,14 +541,15 @@ class Runner:
         # The rollout's eager cost, projected; a backward pass through eager steps costs about
         # as much again.
         timed = max(1, self.done - PROBE_SKIP)
-        projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
+        per_step = self.seconds / timed * (2.0 if self.grad else 1.0)
+        projected, remaining = per_step * self.steps, per_step * (self.steps - self.done)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
-        cost = compile_cost() * self.compile_scale
-        if self.done < self.steps and spent + projected >= cost:
+        cost = expected_compile_seconds(self.cost_name(), self.compile_scale)
+        if self.done < self.steps and pays_back(remaining, spent, cost):
             self.backend, self.chunk = "compiled", self.compiled_chunk
             self.reason = (
-                f"auto: eager {spent:.2f} s before + {projected:.2f} s projected >= {cost:.2f} s"
+                f"auto: {remaining:.2f} s left + {spent:.2f} s before >= {cost:.2f} s compile"
             )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
@@ -463,6 +625,7 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
-        compile_scale=float(spec.substeps),
+        compile_scale=float(spec.substeps) * (GRAD_COMPILE_FACTOR if grad else 1.0),
+        digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
     )

@@ -104,7 +104,8 @@ def json_safe(value: Any) -> Any:
 
 
 class Progress:
-    """tqdm bars, or nothing under ``--quiet``."""
+    """tqdm bars, or nothing under ``--quiet``. While the fast path compiles (seconds to a
+    minute in which the bar does not move) the bar's postfix says "compiling…"."""
 
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
@@ -112,9 +113,23 @@ class Progress:
     def bar(self, total: int, desc: str, unit: str):
         if self.quiet:
             return nullcontext(None)
+        from contextlib import contextmanager
+
         from tqdm.auto import tqdm
 
-        return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
+        from .compiled import on_compile
+
+        @contextmanager
+        def opened():
+            with tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True) as bar:
+
+                def compiling(started: bool) -> None:
+                    bar.set_postfix_str("compiling…" if started else "", refresh=True)
+
+                with on_compile(compiling):
+                    yield bar
+
+        return opened()
 
 
 def run_metrics(config: Config, exp: Experiment) -> dict[str, Any]:

@@ -249,13 +249,12 @@ def test_auto_is_a_tiered_jit(monkeypatch):
     mid-rollout once it is not; either way the numbers are the eager loop's."""
     from arnac_torch import compiled
 
-    monkeypatch.setattr(compiled.CACHE, "compile_seconds", [])
     monkeypatch.setattr(compiled.CACHE, "eager_seconds", {})
     with torch.no_grad():
         eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
-        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 1e9)
+        monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 1e9)
         rented = simulate(TieredPD(), TWO_LINK, batch=3)
-        monkeypatch.setattr(compiled, "COMPILE_SECONDS", 0.0)
+        monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 0.0)
         bought = simulate(TieredPD(), TWO_LINK, batch=3)  # switches after PROBE_STEPS steps
         again = simulate(TieredPD(), TWO_LINK, batch=3)  # compiled now: no probe
     assert (rented.backend, bought.backend, again.backend) == ("eager", "compiled", "compiled")
@@ -275,3 +274,101 @@ def test_the_runner_reads_run_steps_arguments_by_their_positions():
     assert names[compiled._CONTROLLER] == "controller"
     assert names[compiled._STATE] == "state"
     assert names[compiled._SERIES] == "series"
+
+
+def test_a_compile_must_pay_back():
+    """Rent or buy with the numbers injected: what is left of this rollout plus as much again
+    as the earlier rollouts took, less the compiled steps' own cost, against the compile."""
+    from arnac_torch.compiled import pays_back
+
+    assert not pays_back(remaining=10.0, earlier=0.0, cost=25.0)  # one deploy, cold cache
+    assert pays_back(remaining=10.0, earlier=0.0, cost=4.0)  # the same, warm cache
+    assert pays_back(remaining=10.0, earlier=20.0, cost=25.0)  # the third of several
+    assert not pays_back(remaining=10.0, earlier=0.0, cost=9.5)  # 10 % is left to pay
+    assert pays_back(remaining=10.0, earlier=0.0, cost=9.5, fraction=0.0)
+
+
+class ProbedPD(PD):
+    """A configuration of the probe's tests only."""
+
+
+class _Clock:
+    """A fake ``time.perf_counter`` for the probe: each eager step takes ``step`` seconds."""
+
+    def __init__(self, step: float) -> None:
+        self.now, self.step = 0.0, step
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _probed(monkeypatch, steps: int, cost: float, earlier: float = 0.0):
+    """A tiered Runner probed over a rollout of ``steps`` eager steps of 10 ms (fake clock),
+    with a compile expected to cost ``cost`` s; returns the backend it chose."""
+    from arnac_torch import compiled
+
+    clock = _Clock(0.01)
+    monkeypatch.setattr(compiled.time, "perf_counter", clock)
+    monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: cost)
+    key = (ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu")
+    monkeypatch.setitem(compiled.CACHE.eager_seconds, key, earlier)
+
+    def reference(*args):
+        clock.now += clock.step * args[compiled._SERIES].time.shape[0]
+        return (args[compiled._STATE],)
+
+    series = type("Series", (), {"time": torch.zeros(1)})()
+    args = [None] * 9
+    args[compiled._SERIES] = series
+    runner = compiled.Runner(
+        "tiered", 1, key, 3, steps=steps, compiled_chunk=4, reference=reference
+    )
+    for _ in range(min(steps, compiled.PROBE_STEPS)):
+        runner(*args)
+    return runner.backend
+
+
+def test_no_compile_late_in_a_rollout_that_cannot_pay_it_back(monkeypatch):
+    """The probe ends 16 steps in: a 17-step rollout has 10 ms left, which cannot pay back
+    a 0.1-s compile, though the whole rollout's eager cost (0.17 s) would (the old rule
+    compiled there); a long rollout, or earlier eager rollouts of the configuration, do."""
+    assert _probed(monkeypatch, steps=17, cost=0.1) == "eager"
+    assert _probed(monkeypatch, steps=1000, cost=0.1) == "compiled"
+    assert _probed(monkeypatch, steps=17, cost=0.1, earlier=0.2) == "compiled"
+    assert _probed(monkeypatch, steps=1000, cost=25.0) == "eager"  # 9.84 s left: cold, no
+
+
+def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
+    """The first compile of a configuration with an on-disk cache is its cold cost; later
+    ones are expected warm: COMPILE_SECONDS until measured, then the measured seconds. A
+    configuration never compiled with this cache is expected to cost the mean cold compile."""
+    from arnac_torch import compiled
+
+    path = tmp_path / compiled.COST_FILE
+    monkeypatch.setattr(compiled, "_cost_path", lambda: path)
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    assert compiled.expected_compile_seconds("a") == compiled.COLD_COMPILE_SECONDS
+    compiled.CACHE.remember("a", 30.0, 1.0)
+    compiled.CACHE.remember("b", 20.0, 2.0)  # e.g. with autograd: weighs two
+    assert compiled.expected_compile_seconds("a") == compiled.COMPILE_SECONDS
+    assert compiled.expected_compile_seconds("c", 2.0) == 2.0 * (30.0 + 10.0) / 2
+    compiled.CACHE.remember("a", 3.5, 1.0)
+    assert compiled.expected_compile_seconds("a") == 3.5
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # another process
+    assert compiled.expected_compile_seconds("a") == 3.5
+
+
+class ListenedPD(PD):
+    """PD under a class of its own: its first compiled rollout compiles."""
+
+
+def test_listeners_hear_when_a_compile_runs():
+    """train's progress bars say "compiling…" between the two calls."""
+    from arnac_torch.compiled import on_compile
+
+    heard: list[bool] = []
+    with torch.no_grad(), on_compile(heard.append):
+        simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)
+        assert heard == [True, False]
+        simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)  # compiled already: silent
+    assert heard == [True, False]
