@@ -28,15 +28,23 @@ edit recompile instead of reusing a stale graph.
   backward pass recomputes the chunk (:data:`GRAD_OPTIONS`): cheaper than keeping ~170 tiny
   activations per chunk. The first steps of such a rollout run eagerly until the state's
   requires_grad pattern is steady, so that one graph is compiled, not two.
-* ``compile="auto"`` is a tiered JIT (:data:`COMPILE_SECONDS`): a configuration runs eagerly
-  until its eager work reaches the expected cost of a compile, then compiles — mid-rollout if
-  this rollout alone is worth it. Short rollouts stay eager; ACROA's populations and the
-  gradient passes compile (a configuration seen at several batch sizes compiles its dynamic
-  graph at once).
+* ``compile="auto"`` is a tiered JIT (:func:`pays_back`): a configuration runs eagerly until
+  a compile pays back — the eager work still to come (what is left of this rollout, plus as
+  much again as its earlier rollouts took, in this process and in earlier runs with the same
+  on-disk cache) against what its compile is expected to cost (:func:`expected_compile_seconds`:
+  measured per configuration and kept next to inductor's cache, so a warm cache is expected
+  warm, ~3-5 s, and a new configuration cold, ~15-30 s). Short rollouts stay eager, a compile
+  late in a short stage is not started, ACROA's populations and the gradient passes compile (a
+  configuration seen at several batch sizes compiles its dynamic graph at once), and a
+  configuration that never pays in one run is compiled by a later run.
+* Every compile is logged (:data:`JitCache.log`, :func:`compile_report`; ``ARNAC_JIT_LOG=1``
+  prints each and the table at exit), and :func:`on_compile` listeners hear when one runs
+  (train's progress bars say "compiling…").
 * Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
   :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
   the number of substeps is part of a configuration's key. The graph grows with it, and so
-  does its compile: "auto" weighs a compile as :func:`compile_cost` times the substeps.
+  does its compile: "auto" weighs a new compile as :func:`compile_cost` times the substeps
+  (and :data:`GRAD_COMPILE_FACTOR` with autograd).
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -159,6 +167,7 @@ class JitCache:
     compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
     cost_path: Path | None = None  # the COST_FILE read into cost_table
     digests: dict[tuple, str] = field(default_factory=dict)  # code_fingerprint -> code_digest
+    eager_before: dict[str, float] = field(default_factory=dict)  # other processes' eager s
     cost_table: dict[str, dict] = field(default_factory=dict)
     log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
 
@@ -174,7 +183,24 @@ class JitCache:
         path = _cost_path()
         if self.cost_path != path:
             self.cost_path, self.cost_table = path, _read_costs(path)
+            self.eager_before = {}
         return self.cost_table
+
+    def eager_elsewhere(self, base: str) -> float:
+        """The eager seconds earlier processes with this on-disk cache ran configuration
+        ``base`` (:meth:`Runner.base_name`) for, as :data:`COST_FILE` had them when read."""
+        table = self.costs()
+        if base not in self.eager_before:
+            self.eager_before[base] = float(table.get(base, {}).get("eager", 0.0))
+        return self.eager_before[base]
+
+    def add_eager(self, base: str, here: float) -> None:
+        """Keep ``base``'s eager seconds, earlier processes' and this one's (``here``): rent or
+        buy across runs, so that a configuration too short to pay a cold compile in one run
+        is compiled by a later one, and the runs after that find it in the cache."""
+        before = self.eager_elsewhere(base)
+        self.cost_table.setdefault(base, {})["eager"] = before + here
+        _write_costs(self.cost_path, self.cost_table)
 
     def remember(self, name: str, seconds: float, scale: float) -> None:
         """Keep a measured compile: the first of ``name`` with this cache is its cold cost,
@@ -499,16 +525,18 @@ class Runner:
         varied = len(sizes | {self.batch}) > 1
         return "dynamic" if self.batch > 1 and (varied or small) else "static"
 
-    def cost_name(self, kind: str | None = None) -> str:
-        """The configuration's name in :data:`COST_FILE`: key, graph kind, batch (static),
-        chunk and a digest of the traced code."""
-        kind = kind or self.graph_kind()
+    def base_name(self) -> str:
+        """The configuration's name in :data:`COST_FILE`: its key, chunk and a digest of the
+        traced code (the same in every process)."""
         key = self.key
-        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:]), kind]
-        if kind == "static":
-            parts.append(f"B{self.batch}")
-        parts += [f"chunk{self.compiled_chunk}", self.digest]
-        return "|".join(parts)
+        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
+        return "|".join([*parts, f"chunk{self.compiled_chunk}", self.digest])
+
+    def cost_name(self, kind: str | None = None) -> str:
+        """The name of one graph of the configuration: :meth:`base_name`, the graph kind
+        (:meth:`graph_kind`) and, for a static graph, the batch size."""
+        kind = kind or self.graph_kind()
+        return f"{self.base_name()}|{kind}" + (f"|B{self.batch}" if kind == "static" else "")
 
     def _log(self, kind: str, seconds: float) -> None:
         key = self.key
@@ -544,18 +572,21 @@ class Runner:
         per_step = self.seconds / timed * (2.0 if self.grad else 1.0)
         projected, remaining = per_step * self.steps, per_step * (self.steps - self.done)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
+        elsewhere = CACHE.eager_elsewhere(self.base_name())
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
         cost = expected_compile_seconds(self.cost_name(), self.compile_scale)
-        if self.done < self.steps and pays_back(remaining, spent, cost):
+        if self.done < self.steps and pays_back(remaining, spent + elsewhere, cost):
             self.backend, self.chunk = "compiled", self.compiled_chunk
             self.reason = (
-                f"auto: {remaining:.2f} s left + {spent:.2f} s before >= {cost:.2f} s compile"
+                f"auto: {remaining:.2f} s left + {spent:.2f} s before + {elsewhere:.2f} s in "
+                f"earlier runs >= {cost:.2f} s compile"
             )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
             self.backend = "eager"
             CACHE.eager_seconds[self.key] = spent + projected
+            CACHE.add_eager(self.base_name(), spent + projected)
         return out
 
     @property

@@ -302,12 +302,13 @@ class _Clock:
         return self.now
 
 
-def _probed(monkeypatch, steps: int, cost: float, earlier: float = 0.0):
+def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0):
     """A tiered Runner probed over a rollout of ``steps`` eager steps of 10 ms (fake clock),
     with a compile expected to cost ``cost`` s; returns the backend it chose."""
     from arnac_torch import compiled
 
     clock = _Clock(0.01)
+    monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
     monkeypatch.setattr(compiled.time, "perf_counter", clock)
     monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: cost)
     key = (ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu")
@@ -328,14 +329,26 @@ def _probed(monkeypatch, steps: int, cost: float, earlier: float = 0.0):
     return runner.backend
 
 
-def test_no_compile_late_in_a_rollout_that_cannot_pay_it_back(monkeypatch):
+def test_no_compile_late_in_a_rollout_that_cannot_pay_it_back(monkeypatch, tmp_path):
     """The probe ends 16 steps in: a 17-step rollout has 10 ms left, which cannot pay back
     a 0.1-s compile, though the whole rollout's eager cost (0.17 s) would (the old rule
     compiled there); a long rollout, or earlier eager rollouts of the configuration, do."""
-    assert _probed(monkeypatch, steps=17, cost=0.1) == "eager"
-    assert _probed(monkeypatch, steps=1000, cost=0.1) == "compiled"
-    assert _probed(monkeypatch, steps=17, cost=0.1, earlier=0.2) == "compiled"
-    assert _probed(monkeypatch, steps=1000, cost=25.0) == "eager"  # 9.84 s left: cold, no
+    assert _probed(monkeypatch, tmp_path / "a", steps=17, cost=0.1) == "eager"
+    assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=0.1) == "compiled"
+    assert _probed(monkeypatch, tmp_path / "c", steps=17, cost=0.1, earlier=0.2) == "compiled"
+    assert _probed(monkeypatch, tmp_path / "d", steps=1000, cost=25.0) == "eager"  # 9.84 s
+
+
+def test_eager_work_of_earlier_runs_counts(monkeypatch, tmp_path):
+    """Rent or buy across processes with one on-disk cache: a rollout too short to pay a
+    cold compile alone stays eager, its eager seconds are kept, and the next process (a fresh
+    JitCache) compiles it once the runs together pay."""
+    from arnac_torch import compiled
+
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    assert _probed(monkeypatch, tmp_path, steps=1000, cost=15.0) == "eager"  # 8.9 < 15
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    assert _probed(monkeypatch, tmp_path, steps=1000, cost=15.0) == "compiled"  # + 10 s
 
 
 def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
