@@ -10,11 +10,13 @@ edit recompile instead of reusing a stale graph.
 
 * A compiled call runs ``chunk`` control periods (unrolled in the graph), so the per-call
   overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots with
-  many joints, whose single step is already a big graph.
+  many joints, whose single step is already a big graph, and is 1 for a recorded rollout (a
+  deployment runs once: a longer unroll's compile costs more than it saves, :data:`RECORD_CHUNK`).
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask),
   ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call),
-  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets) and ``cpp.threads=1``: a
+  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets), ``memory_planning`` (one
+  allocation per call for the intermediates) and ``cpp.threads=1``: a
   control step is dozens of tiny loops, and an OpenMP barrier after each cost more than the
   second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
@@ -44,7 +46,7 @@ edit recompile instead of reusing a stale graph.
   :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
   the number of substeps is part of a configuration's key. The graph grows with it, and so
   does its compile: "auto" weighs a new compile as :func:`compile_cost` times the substeps
-  (and :data:`GRAD_COMPILE_FACTOR` with autograd).
+  and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -80,7 +82,9 @@ import torch._functorch.config
 #: compile: the mean of the cold compiles measured with this cache (per unit of
 #: :attr:`Runner.compile_scale`), ``COLD_COMPILE_SECONDS`` before the first.
 COMPILE_SECONDS = 5.0
-COLD_COMPILE_SECONDS = 25.0
+#: A cold compile of one control period (the unit of :attr:`Runner.compile_scale`: periods per
+#: call times plant substeps); measured 5-9 s for the two-link arm, 30-45 s for 4 periods.
+COLD_COMPILE_SECONDS = 8.0
 #: A graph with autograd is a forward and a backward graph (and the recomputing partition):
 #: its compile weighs this many forward compiles.
 GRAD_COMPILE_FACTOR = 2.0
@@ -101,14 +105,24 @@ PROBE_SKIP = 4
 STATIC_MIN_BATCH = 32
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
+#: ... and for a recorded rollout (a deployment: one long rollout per configuration, where the
+#: compile is most of the cost): the two-link nnbc arm at B = 1 compiled in ~31 s cold / 2.2 s
+#: warm with 4 periods per call, ~11-17 s / 1.0 s with 2 and ~5-9 s / ~1 s with 1, and ran
+#: 26, 36 and 60 µs per step: over a 10-s rollout (10 000 steps) one period per call costs
+#: 0.35 s more and its compile ~20 s (cold) less.
+RECORD_CHUNK = 1
 #: ``cpp.vec_isa_ok``: trust /proc/cpuinfo for the vector instruction sets instead of
 #: test-building and loading each one in a fresh Python process (~10 processes, ~1 s of every
 #: process's first compile, warm cache included). With ``simdlen=1`` none is used anyway.
+#: ``memory_planning``: the intermediate buffers of a call in one pooled allocation instead of
+#: one each (two-link nnbc, B = 50: 7 allocations per call instead of ~120; 176 against 190 µs
+#: per call of 4 periods, measured side by side in one process).
 INDUCTOR_OPTIONS = {
     "cpp.simdlen": 1,
     "cpp_wrapper": True,
     "cpp.threads": 1,
     "cpp.vec_isa_ok": True,
+    "memory_planning": True,
 }
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
@@ -279,7 +293,7 @@ def expected_compile_seconds(name: str, scale: float = 1.0) -> float:
     known = CACHE.costs().get(name)
     if known is None:
         return compile_cost() * scale
-    return float(known.get("warm", COMPILE_SECONDS))
+    return float(known.get("warm", min(COMPILE_SECONDS, known.get("cold", COMPILE_SECONDS))))
 
 
 def pays_back(
@@ -298,10 +312,11 @@ def _grad_signature(state) -> tuple:
     return tuple(t.requires_grad for t in tensors)
 
 
-def chunk_for(dof: int) -> int:
+def chunk_for(dof: int, record: bool = False) -> int:
     """Steps per compiled call: 4 for the two-link arm, 1 for a 7-joint arm (the graph of one
-    RK4 step of a 7-joint arm is large enough on its own; unrolling only costs compile time)."""
-    return max(1, min(MAX_CHUNK, 8 // dof))
+    RK4 step of a 7-joint arm is large enough on its own; unrolling only costs compile time),
+    and :data:`RECORD_CHUNK` for a recorded rollout (a deployment, which runs once)."""
+    return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
 def _compiled(run_steps: Callable):
@@ -442,7 +457,7 @@ class Runner:
     seconds: float = 0.0  # eager seconds of this rollout's probe
     settling: bool = False
     reference: Callable | None = None  # simulation.run_steps, the function compiled
-    compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
+    compile_scale: float = 1.0  # a new compile's cost in compile_cost() units (graph size)
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
     digest: str = ""  # code_digest of the controller and the robot
 
@@ -644,7 +659,7 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
     if CACHE.traced_code.setdefault(key, fingerprint) != fingerprint:
         CACHE.forget_graphs()  # a method changed since the cached graphs were traced
         CACHE.traced_code[key] = fingerprint
-    chunk = chunk_for(spec.robot.dof)
+    chunk = chunk_for(spec.robot.dof, record)
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
     backend = "tiered" if compile == "auto" and not ready else "compiled"
     return Runner(
@@ -656,7 +671,7 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
-        compile_scale=float(spec.substeps) * (GRAD_COMPILE_FACTOR if grad else 1.0),
+        compile_scale=float(spec.substeps * chunk) * (GRAD_COMPILE_FACTOR if grad else 1.0),
         digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
     )
