@@ -385,3 +385,19 @@ def test_listeners_hear_when_a_compile_runs():
         assert heard == [True, False]
         simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)  # compiled already: silent
     assert heard == [True, False]
+
+
+def test_a_population_compiled_dynamic_before_starts_dynamic(monkeypatch, tmp_path):
+    """ACROA's populations change size: once a run with this on-disk cache has compiled the
+    dynamic graph, the next run compiles it for the first population already (not a static
+    graph for the first size and the dynamic one a call later)."""
+    from arnac_torch import compiled
+
+    monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    key = (ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu")
+    runner = compiled.Runner("tiered", 1, key, 50, steps=3000, compiled_chunk=4)
+    assert runner.graph_kind() == "static"
+    compiled.CACHE.remember(runner.cost_name("dynamic"), 30.0, 4.0)
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # the next run
+    assert runner.graph_kind() == "dynamic"
