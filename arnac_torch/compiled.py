@@ -395,11 +395,18 @@ def code_digest(controller, robot) -> str:
     bytecode and constants, not object ids): an edited law is a configuration of its own in
     :data:`COST_FILE`, expected to compile cold."""
     digest = hashlib.sha1(torch.__version__.encode())
-    for klass, name, func in _traced_methods(controller, robot):
-        code = func.__code__
-        digest.update(f"{klass.__module__}.{klass.__qualname__}.{name}".encode())
+
+    def add(code) -> None:  # nested code objects by their own bytecode, not their address
         digest.update(code.co_code)
-        digest.update(repr(code.co_consts).encode())
+        for const in code.co_consts:
+            if hasattr(const, "co_code"):
+                add(const)
+            else:
+                digest.update(repr(const).encode())
+
+    for klass, name, func in _traced_methods(controller, robot):
+        digest.update(f"{klass.__module__}.{klass.__qualname__}.{name}".encode())
+        add(func.__code__)
     return digest.hexdigest()[:16]
 
 

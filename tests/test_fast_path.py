@@ -401,3 +401,22 @@ def test_a_population_compiled_dynamic_before_starts_dynamic(monkeypatch, tmp_pa
     compiled.CACHE.remember(runner.cost_name("dynamic"), 30.0, 4.0)
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # the next run
     assert runner.graph_kind() == "dynamic"
+
+
+def test_the_code_digest_is_the_same_in_another_process():
+    """COST_FILE names configurations by a digest of their code: the same in every process
+    (no object addresses), and another for an edited law."""
+    script = (
+        "from arnac_torch import AdaptiveRBF, RBFNN, TwoLinkArm; "
+        "from arnac_torch.compiled import code_digest; "
+        "print(code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()))"
+    )
+    runs = [
+        subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+        for _ in range(2)
+    ]
+    assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout.strip()) == 16
+    from arnac_torch.compiled import code_digest
+
+    assert code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()) == runs[0].stdout.strip()
+    assert code_digest(SaturatedPD(), TwoLinkArm()) != runs[0].stdout.strip()
