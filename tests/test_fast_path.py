@@ -420,3 +420,18 @@ def test_the_code_digest_is_the_same_in_another_process():
 
     assert code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()) == runs[0].stdout.strip()
     assert code_digest(SaturatedPD(), TwoLinkArm()) != runs[0].stdout.strip()
+
+
+def test_the_progress_bar_says_compiling():
+    """train's tqdm bar: "compiling…" in its postfix while a compile runs, cleared after."""
+    from arnac_torch import compiled
+    from arnac_torch.train import Progress
+
+    with Progress(quiet=False).bar(10, "simulate pd", "step") as bar:
+        compiled._notify(True)
+        assert bar.postfix == "compiling…"
+        compiled._notify(False)
+        assert not bar.postfix
+    assert not compiled.LISTENERS
+    with Progress(quiet=True).bar(10, "simulate pd", "step") as bar:
+        assert bar is None and not compiled.LISTENERS
