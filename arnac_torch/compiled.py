@@ -10,11 +10,13 @@ edit recompile instead of reusing a stale graph.
 
 * A compiled call runs ``chunk`` control periods (unrolled in the graph), so the per-call
   overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots with
-  many joints, whose single step is already a big graph.
+  many joints, whose single step is already a big graph, and is 1 for a recorded rollout (a
+  deployment runs once: a longer unroll's compile costs more than it saves, :data:`RECORD_CHUNK`).
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask),
   ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call),
-  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets) and ``cpp.threads=1``: a
+  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets), ``memory_planning`` (one
+  allocation per call for the intermediates) and ``cpp.threads=1``: a
   control step is dozens of tiny loops, and an OpenMP barrier after each cost more than the
   second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
@@ -28,37 +30,70 @@ edit recompile instead of reusing a stale graph.
   backward pass recomputes the chunk (:data:`GRAD_OPTIONS`): cheaper than keeping ~170 tiny
   activations per chunk. The first steps of such a rollout run eagerly until the state's
   requires_grad pattern is steady, so that one graph is compiled, not two.
-* ``compile="auto"`` is a tiered JIT (:data:`COMPILE_SECONDS`): a configuration runs eagerly
-  until its eager work reaches the expected cost of a compile, then compiles — mid-rollout if
-  this rollout alone is worth it. Short rollouts stay eager; ACROA's populations and the
-  gradient passes compile (a configuration seen at several batch sizes compiles its dynamic
-  graph at once).
+* ``compile="auto"`` is a tiered JIT (:func:`pays_back`): a configuration runs eagerly until
+  a compile pays back — the eager work still to come (what is left of this rollout, plus as
+  much again as its earlier rollouts took, in this process and in earlier runs with the same
+  on-disk cache) against what its compile is expected to cost (:func:`expected_compile_seconds`:
+  measured per configuration and kept next to inductor's cache, so a warm cache is expected
+  warm, ~3-5 s, and a new configuration cold, ~15-30 s). Short rollouts stay eager, a compile
+  late in a short stage is not started, ACROA's populations and the gradient passes compile (a
+  configuration seen at several batch sizes compiles its dynamic graph at once), and a
+  configuration that never pays in one run is compiled by a later run.
+* Every compile is logged (:data:`JitCache.log`, :func:`compile_report`; ``ARNAC_JIT_LOG=1``
+  prints each and the table at exit), and :func:`on_compile` listeners hear when one runs
+  (train's progress bars say "compiling…").
 * Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
   :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
   the number of substeps is part of a configuration's key. The graph grows with it, and so
-  does its compile: "auto" weighs a compile as :func:`compile_cost` times the substeps.
+  does its compile: "auto" weighs a new compile as :func:`compile_cost` times the substeps
+  and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
 
 from __future__ import annotations
 
+import atexit
+import hashlib
+import json
 import os
+import sys
 import time
 import warnings
 from collections.abc import Callable
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 import torch._functorch.config
 
-#: "auto" is a tiered JIT: a configuration runs eagerly until its eager work (this rollout's,
-#: projected from its first ``PROBE_STEPS`` steps, plus its earlier rollouts') reaches the cost
-#: of a compile, then it is compiled (a rent-or-buy rule: never more than about twice the
-#: better of the two). The cost of a compile is the mean of the compiles this process has made,
-#: ``COMPILE_SECONDS`` before the first (a warm on-disk cache; a cold compile takes ~30 s).
+#: "auto" is a tiered JIT: a configuration runs eagerly until a compile pays back (rent or
+#: buy, :func:`pays_back`): the eager work a compile would save — what is left of this rollout,
+#: projected from its first ``PROBE_STEPS`` steps, plus as much again as this configuration's
+#: earlier rollouts took (the expected future) — must reach the compile's expected cost
+#: (:func:`expected_compile_seconds`). A compile the rest of the run cannot pay back (a late
+#: step of a short stage) is not started.
+#:
+#: A compile's expected cost: what this configuration's last compile from the same on-disk
+#: cache took (a warm cache: tracing and loading, ~3-5 s), measured and kept in
+#: :data:`COST_FILE` next to inductor's cache; ``COMPILE_SECONDS`` if that cache has compiled
+#: it but no warm time is known yet; for a configuration the cache has never seen, a cold
+#: compile: the mean of the cold compiles measured with this cache (per unit of
+#: :attr:`Runner.compile_scale`), ``COLD_COMPILE_SECONDS`` before the first.
 COMPILE_SECONDS = 5.0
+#: A cold compile of one control period (the unit of :attr:`Runner.compile_scale`: periods per
+#: call times plant substeps); measured 5-9 s for the two-link arm, 30-45 s for 4 periods.
+COLD_COMPILE_SECONDS = 8.0
+#: A graph with autograd is a forward and a backward graph (and the recomputing partition):
+#: its compile weighs this many forward compiles.
+GRAD_COMPILE_FACTOR = 2.0
+#: A compiled control period's cost relative to an eager one (two-link, B = 1 to 50: ~0.1): a
+#: compile saves ``1 - COMPILED_FRACTION`` of the eager work it replaces.
+COMPILED_FRACTION = 0.1
+#: The measured compile seconds per configuration, in inductor's cache directory (a fresh
+#: ``TORCHINDUCTOR_CACHE_DIR`` starts with none: every compile is expected cold).
+COST_FILE = "arnac_torch_jit.json"
 PROBE_STEPS = 16
 #: The probe's first steps are not timed (the first eager calls pay one-off costs).
 PROBE_SKIP = 4
@@ -70,14 +105,24 @@ PROBE_SKIP = 4
 STATIC_MIN_BATCH = 32
 #: Unrolled control periods per compiled call, by number of joints (see :func:`chunk_for`).
 MAX_CHUNK = 4
+#: ... and for a recorded rollout (a deployment: one long rollout per configuration, where the
+#: compile is most of the cost): the two-link nnbc arm at B = 1 compiled in ~31 s cold / 2.2 s
+#: warm with 4 periods per call, ~11-17 s / 1.0 s with 2 and ~5-9 s / ~1 s with 1, and ran
+#: 26, 36 and 60 µs per step: over a 10-s rollout (10 000 steps) one period per call costs
+#: 0.35 s more and its compile ~20 s (cold) less.
+RECORD_CHUNK = 1
 #: ``cpp.vec_isa_ok``: trust /proc/cpuinfo for the vector instruction sets instead of
 #: test-building and loading each one in a fresh Python process (~10 processes, ~1 s of every
 #: process's first compile, warm cache included). With ``simdlen=1`` none is used anyway.
+#: ``memory_planning``: the intermediate buffers of a call in one pooled allocation instead of
+#: one each (two-link nnbc, B = 50: 7 allocations per call instead of ~120; 176 against 190 µs
+#: per call of 4 periods, measured side by side in one process).
 INDUCTOR_OPTIONS = {
     "cpp.simdlen": 1,
     "cpp_wrapper": True,
     "cpp.threads": 1,
     "cpp.vec_isa_ok": True,
+    "memory_planning": True,
 }
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
@@ -89,6 +134,35 @@ GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 #: Positions of the controller, the carried state and the step inputs in the arguments of
 #: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
 _CONTROLLER, _STATE, _SERIES = 0, 6, 7
+
+
+@dataclass(frozen=True)
+class CompileRecord:
+    """One compile of this process (:data:`JitCache.log`): what configuration, which graph
+    (``kind`` "static" for one batch size, "dynamic" for every size >= 2), why it was compiled
+    (``reason``) and what it cost (``seconds``; a graph inductor finds in its on-disk cache
+    is cheaper: tracing and loading only)."""
+
+    name: str  # controller/robot/integrator, e.g. "AdaptiveRBF/two_link/rk4"
+    kind: str  # "static" or "dynamic"
+    batch: int
+    grad: bool
+    record: bool
+    chunk: int
+    dtype: str
+    reason: str  # "compile=True", or "auto: ..." with the cost model's numbers
+    seconds: float
+
+    def line(self) -> str:
+        flags = f"grad={int(self.grad)} record={int(self.record)} chunk={self.chunk}"
+        return (
+            f"{self.seconds:7.2f} s  {self.kind:7s} B={self.batch:<5d} {flags}  {self.name} "
+            f"{self.dtype}  ({self.reason})"
+        )
+
+
+#: Print every compile to stderr as it happens, and the table at exit (``ARNAC_JIT_LOG=1``).
+LOG_ENV = "ARNAC_JIT_LOG"
 
 
 @dataclass
@@ -105,12 +179,53 @@ class JitCache:
     eager_seconds: dict[tuple, float] = field(default_factory=dict)  # eager s run by "auto"
     eager_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes run eagerly
     compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
+    cost_path: Path | None = None  # the COST_FILE read into cost_table
+    digests: dict[tuple, str] = field(default_factory=dict)  # code_fingerprint -> code_digest
+    eager_before: dict[str, float] = field(default_factory=dict)  # other processes' eager s
+    cost_table: dict[str, dict] = field(default_factory=dict)
+    log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
 
     def compile_cost(self) -> float:
-        """The expected seconds of a new compile: the mean of this process's compiles."""
-        if not self.compile_seconds:
-            return COMPILE_SECONDS
-        return sum(self.compile_seconds) / len(self.compile_seconds)
+        """The expected seconds of a cold compile per unit of scale: the mean of those measured
+        with this on-disk cache (this process's and earlier ones'), else
+        :data:`COLD_COMPILE_SECONDS`."""
+        colds = [v["cold"] / v.get("scale", 1.0) for v in self.costs().values() if "cold" in v]
+        return sum(colds) / len(colds) if colds else COLD_COMPILE_SECONDS
+
+    def costs(self) -> dict[str, dict]:
+        """The measured compiles of :data:`COST_FILE` (read once per cache directory)."""
+        path = _cost_path()
+        if self.cost_path != path:
+            self.cost_path, self.cost_table = path, _read_costs(path)
+            self.eager_before = {}
+        return self.cost_table
+
+    def eager_elsewhere(self, base: str) -> float:
+        """The eager seconds earlier processes with this on-disk cache ran configuration
+        ``base`` (:meth:`Runner.base_name`) for, as :data:`COST_FILE` had them when read."""
+        table = self.costs()
+        if base not in self.eager_before:
+            self.eager_before[base] = float(table.get(base, {}).get("eager", 0.0))
+        return self.eager_before[base]
+
+    def add_eager(self, base: str, here: float) -> None:
+        """Keep ``base``'s eager seconds, earlier processes' and this one's (``here``): rent or
+        buy across runs, so that a configuration too short to pay a cold compile in one run
+        is compiled by a later one, and the runs after that find it in the cache."""
+        before = self.eager_elsewhere(base)
+        self.cost_table.setdefault(base, {})["eager"] = before + here
+        _write_costs(self.cost_path, self.cost_table)
+
+    def remember(self, name: str, seconds: float, scale: float) -> None:
+        """Keep a measured compile: the first of ``name`` with this cache is its cold cost,
+        later ones its warm cost."""
+        table = self.costs()
+        entry = table.setdefault(name, {})
+        if "cold" in entry:
+            entry["warm"] = seconds
+        else:
+            entry.update(cold=seconds, scale=scale)
+        _write_costs(self.cost_path, table)
 
     def forget_graphs(self) -> None:
         """A traced method changed: the graphs (and what was learnt of them) are stale."""
@@ -122,9 +237,74 @@ class JitCache:
 CACHE = JitCache()
 
 
+def _report_at_exit() -> None:
+    if CACHE.log:
+        print(f"arnac_torch compiles of this process:\n{compile_report()}", file=sys.stderr)
+
+
+if os.environ.get(LOG_ENV):
+    atexit.register(_report_at_exit)
+
+
+def compile_report(log: list[CompileRecord] | None = None) -> str:
+    """This process's compiles, one line each, and their total (``CACHE.log``)."""
+    log = CACHE.log if log is None else log
+    lines = [r.line() for r in log]
+    lines.append(f"{sum(r.seconds for r in log):7.2f} s  total, {len(log)} compiles")
+    return "\n".join(lines)
+
+
 def compile_cost() -> float:
-    """The expected seconds of a new compile (:meth:`JitCache.compile_cost`)."""
+    """The expected seconds of a cold compile per unit of scale (:meth:`JitCache.compile_cost`)."""
     return CACHE.compile_cost()
+
+
+def _cost_path() -> Path:
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    return Path(cache_dir()) / COST_FILE
+
+
+def _read_costs(path: Path) -> dict[str, dict]:
+    try:
+        table = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return table if isinstance(table, dict) else {}
+
+
+def _write_costs(path: Path, table: dict) -> None:
+    """Atomically (another process may read it meanwhile); a read-only cache keeps none."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(table, indent=0, sort_keys=True))
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def expected_compile_seconds(name: str, scale: float = 1.0) -> float:
+    """What compiling configuration ``name`` (:meth:`Runner.cost_name`) is expected to cost:
+    its last warm compile with this on-disk cache, :data:`COMPILE_SECONDS` if the cache has
+    compiled it once, else a cold compile (:func:`compile_cost`) times ``scale``."""
+    if not torch._inductor.config.fx_graph_cache:  # no on-disk cache: every compile is cold
+        return compile_cost() * scale
+    known = CACHE.costs().get(name)
+    if known is None:
+        return compile_cost() * scale
+    return float(known.get("warm", min(COMPILE_SECONDS, known.get("cold", COMPILE_SECONDS))))
+
+
+def pays_back(
+    remaining: float, earlier: float, cost: float, fraction: float = COMPILED_FRACTION
+) -> bool:
+    """Rent or buy: compile when the eager seconds a compile would save reach its ``cost``.
+    ``remaining``: this rollout's eager seconds still to run; ``earlier``: the eager seconds
+    this configuration's earlier rollouts took, the estimate of what is still to come (as many
+    again: the run is taken to be halfway through); a compiled step costs ``fraction`` of an
+    eager one. Never more than about twice the better of the two choices."""
+    return (remaining + earlier) * (1.0 - fraction) >= cost
 
 
 def _grad_signature(state) -> tuple:
@@ -132,10 +312,11 @@ def _grad_signature(state) -> tuple:
     return tuple(t.requires_grad for t in tensors)
 
 
-def chunk_for(dof: int) -> int:
+def chunk_for(dof: int, record: bool = False) -> int:
     """Steps per compiled call: 4 for the two-link arm, 1 for a 7-joint arm (the graph of one
-    RK4 step of a 7-joint arm is large enough on its own; unrolling only costs compile time)."""
-    return max(1, min(MAX_CHUNK, 8 // dof))
+    RK4 step of a 7-joint arm is large enough on its own; unrolling only costs compile time),
+    and :data:`RECORD_CHUNK` for a recorded rollout (a deployment, which runs once)."""
+    return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
 def _compiled(run_steps: Callable):
@@ -188,21 +369,45 @@ def code_fingerprint(controller, robot) -> tuple:
     torch's own base classes (``nn.Module``, ``object``) are left out: dynamo patches
     ``nn.Module.__init__`` and ``__setstate__`` on its first compile, which would change the
     fingerprint after every process's first compile and drop the graphs just built."""
+    return tuple(
+        (klass.__qualname__, name, id(func), id(func.__code__))
+        for klass, name, func in _traced_methods(controller, robot)
+    )
+
+
+def _traced_methods(controller, robot):
     classes = {type(robot)}
     for module in controller.modules():
         classes.add(type(module))
         classes.update(type(v) for v in vars(module).values() if hasattr(v, "forward_dynamics"))
-    entries = []
     for cls in sorted(classes, key=lambda c: (c.__module__, c.__qualname__)):
         for klass in cls.__mro__:
             if klass is object or klass.__module__.split(".")[0] == "torch":
                 continue
             for name, value in vars(klass).items():
                 func = getattr(value, "__func__", value)
-                code = getattr(func, "__code__", None)
-                if code is not None:
-                    entries.append((klass.__qualname__, name, id(func), id(code)))
-    return tuple(entries)
+                if getattr(func, "__code__", None) is not None:
+                    yield klass, name, func
+
+
+def code_digest(controller, robot) -> str:
+    """A digest of the code :func:`code_fingerprint` names, the same in every process (the
+    bytecode and constants, not object ids): an edited law is a configuration of its own in
+    :data:`COST_FILE`, expected to compile cold."""
+    digest = hashlib.sha1(torch.__version__.encode())
+
+    def add(code) -> None:  # nested code objects by their own bytecode, not their address
+        digest.update(code.co_code)
+        for const in code.co_consts:
+            if hasattr(const, "co_code"):
+                add(const)
+            else:
+                digest.update(repr(const).encode())
+
+    for klass, name, func in _traced_methods(controller, robot):
+        digest.update(f"{klass.__module__}.{klass.__qualname__}.{name}".encode())
+        add(func.__code__)
+    return digest.hexdigest()[:16]
 
 
 def _warn_once(key, reason: str) -> None:
@@ -215,6 +420,30 @@ def _warn_once(key, reason: str) -> None:
         RuntimeWarning,
         stacklevel=4,
     )
+
+
+#: Called with ``True`` before a configuration's first compiled call (a compile may run: from
+#: a second to a minute) and with ``False`` after it; :func:`on_compile` adds one for a while.
+LISTENERS: list[Callable[[bool], None]] = []
+
+
+@contextmanager
+def on_compile(callback: Callable[[bool], None]):
+    """``callback(True)`` when a compile starts and ``callback(False)`` when it ends, within
+    the ``with`` block (train's progress bars say "compiling" so)."""
+    LISTENERS.append(callback)
+    try:
+        yield callback
+    finally:
+        LISTENERS.remove(callback)
+
+
+def _notify(compiling: bool) -> None:
+    for callback in list(LISTENERS):
+        try:
+            callback(compiling)
+        except Exception as exc:  # noqa: BLE001 - a display must not stop a rollout
+            warnings.warn(f"arnac_torch: compile listener failed: {exc}", stacklevel=3)
 
 
 @dataclass
@@ -235,7 +464,9 @@ class Runner:
     seconds: float = 0.0  # eager seconds of this rollout's probe
     settling: bool = False
     reference: Callable | None = None  # simulation.run_steps, the function compiled
-    compile_scale: float = 1.0  # a compile's expected cost relative to compile_cost()
+    compile_scale: float = 1.0  # a new compile's cost in compile_cost() units (graph size)
+    reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
+    digest: str = ""  # code_digest of the controller and the robot
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -266,13 +497,21 @@ class Runner:
 
     def _first_call(self, args):
         sizes = CACHE.batch_sizes.setdefault(self.key, set())
+        ready = self.batch in sizes or (self.batch > 1 and self.key in CACHE.dynamic)
         sizes.add(self.batch)
+        if ready:
+            return self._compile(args)
+        _notify(True)
+        try:
+            return self._compile(args)
+        finally:
+            _notify(False)
+
+    def _compile(self, args):
         graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         start = time.perf_counter()
         try:
-            small = self.batch < STATIC_MIN_BATCH and not self.grad
-            varied = len(sizes | CACHE.eager_sizes.get(self.key, set())) > 1
-            if self.batch > 1 and (varied or small):
+            if self.graph_kind() == "dynamic":
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration; "auto" may have seen them on the eager loop already):
                 # compile one graph for every size >= 2. A population network's parameters
@@ -282,17 +521,67 @@ class Runner:
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled(self.reference)(*args)
                 CACHE.dynamic.add(self.key)
+                kind = "dynamic"
             else:
                 out = _compiled(self.reference)(*args)
+                kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
             _warn_once(self.key, reason)
             self.backend = "eager"
             return self.reference(*args)
-        if torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs:
-            CACHE.compile_seconds.append(time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        new_graph = torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs
+        if new_graph:
+            CACHE.compile_seconds.append(seconds)
+            CACHE.remember(self.cost_name(kind), seconds, self.compile_scale)
+            self._log(kind, seconds)
         self.calls = 1
         return out
+
+    def graph_kind(self) -> str:
+        """ "dynamic" (one graph for every batch size >= 2) for a configuration seen at several
+        sizes (compiled or eager) and for small batches without autograd, else "static"."""
+        sizes = CACHE.batch_sizes.get(self.key, set()) | CACHE.eager_sizes.get(self.key, set())
+        small = self.batch < STATIC_MIN_BATCH and not self.grad
+        varied = len(sizes | {self.batch}) > 1
+        # An earlier run with this cache compiled the dynamic graph: its sizes varied (ACROA's
+        # populations), and a static graph for the first size would be one compile more.
+        before = f"{self.base_name()}|dynamic" in CACHE.costs()
+        return "dynamic" if self.batch > 1 and (varied or small or before) else "static"
+
+    def base_name(self) -> str:
+        """The configuration's name in :data:`COST_FILE`: its key, chunk and a digest of the
+        traced code (the same in every process)."""
+        key = self.key
+        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
+        return "|".join([*parts, f"chunk{self.compiled_chunk}", self.digest])
+
+    def cost_name(self, kind: str | None = None) -> str:
+        """The name of one graph of the configuration: :meth:`base_name`, the graph kind
+        (:meth:`graph_kind`) and, for a static graph, the batch size."""
+        kind = kind or self.graph_kind()
+        return f"{self.base_name()}|{kind}" + (f"|B{self.batch}" if kind == "static" else "")
+
+    def _log(self, kind: str, seconds: float) -> None:
+        key = self.key
+        name = f"{key[0].__name__}/{key[2] or key[1].__name__}/{key[4]}" + (
+            f"x{key[5]}" if key[5] > 1 else ""
+        )
+        record = CompileRecord(
+            name,
+            kind,
+            self.batch,
+            self.grad,
+            key[7],
+            self.chunk,
+            str(key[9]).split(".")[-1],
+            self.reason,
+            seconds,
+        )
+        CACHE.log.append(record)
+        if os.environ.get(LOG_ENV):
+            print(f"arnac_torch compile: {record.line()}", file=sys.stderr, flush=True)
 
     def _probe(self, *args):
         start = time.perf_counter()
@@ -305,16 +594,24 @@ class Runner:
         # The rollout's eager cost, projected; a backward pass through eager steps costs about
         # as much again.
         timed = max(1, self.done - PROBE_SKIP)
-        projected = self.seconds / timed * self.steps * (2.0 if self.grad else 1.0)
+        per_step = self.seconds / timed * (2.0 if self.grad else 1.0)
+        projected, remaining = per_step * self.steps, per_step * (self.steps - self.done)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
+        elsewhere = CACHE.eager_elsewhere(self.base_name())
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
-        if self.done < self.steps and spent + projected >= compile_cost() * self.compile_scale:
+        cost = expected_compile_seconds(self.cost_name(), self.compile_scale)
+        if self.done < self.steps and pays_back(remaining, spent + elsewhere, cost):
             self.backend, self.chunk = "compiled", self.compiled_chunk
+            self.reason = (
+                f"auto: {remaining:.2f} s left + {spent:.2f} s before + {elsewhere:.2f} s in "
+                f"earlier runs >= {cost:.2f} s compile"
+            )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
             self.backend = "eager"
             CACHE.eager_seconds[self.key] = spent + projected
+            CACHE.add_eager(self.base_name(), spent + projected)
         return out
 
     @property
@@ -372,7 +669,7 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
     if CACHE.traced_code.setdefault(key, fingerprint) != fingerprint:
         CACHE.forget_graphs()  # a method changed since the cached graphs were traced
         CACHE.traced_code[key] = fingerprint
-    chunk = chunk_for(spec.robot.dof)
+    chunk = chunk_for(spec.robot.dof, record)
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
     backend = "tiered" if compile == "auto" and not ready else "compiled"
     return Runner(
@@ -380,9 +677,11 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
         1 if backend == "tiered" else chunk,
         key,
         batch,
+        reason="compile=True" if compile is True else "auto: compiled before",
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
-        compile_scale=float(spec.substeps),
+        compile_scale=float(spec.substeps * chunk) * (GRAD_COMPILE_FACTOR if grad else 1.0),
+        digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
     )
