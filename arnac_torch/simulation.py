@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -480,6 +481,37 @@ def simulate(
     >>> [round(v, 4) for v in run.rmse[0].tolist()]
     [0.0775, 0.0629]
     """
+    with rollout_threads():
+        return _simulate(
+            controller, spec, batch, record, compile, progress, progress_every, changes
+        )
+
+
+#: Intra-op threads while a rollout runs (None: leave torch's setting). A closed loop is
+#: thousands of operations on tiny tensors ([B, n], [B, r]); with two threads ATen's OpenMP
+#: regions cost more than they give: the two-link nnbc eager loop ran 250 control periods/s at
+#: B = 50 with 2 threads and 1 200 with 1 (B = 1: 720 against 1 350), side by side in one
+#: process on the 2-core machine, shared with other work. The compiled kernels are
+#: single-threaded already (compiled.INDUCTOR_OPTIONS); run rollouts in parallel (processes, Ray
+#: cells) to use more cores.
+ROLLOUT_THREADS: int | None = 1
+
+
+@contextmanager
+def rollout_threads():
+    """Run the block with :data:`ROLLOUT_THREADS` intra-op threads, then restore torch's."""
+    previous = torch.get_num_threads()
+    if ROLLOUT_THREADS is None or previous == ROLLOUT_THREADS:
+        yield
+        return
+    torch.set_num_threads(ROLLOUT_THREADS)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _simulate(controller, spec, batch, record, compile, progress, progress_every, changes):
     from . import compiled
 
     spec = (spec or RolloutSpec()).replace(**changes) if changes else (spec or RolloutSpec())
