@@ -612,3 +612,31 @@ def test_n_joint_robot_with_scalar_gains_batched_equals_loop(sim, four_joints):
         sim(PD(), spec, q0=q0)
     with pytest.raises(ValueError, match="disturbance amplitude has 2 entries .* 4 joints"):
         sim(PD(kp=1.0, kd=1.0), spec, q0=q0, scenario=Scenario())
+
+
+def test_a_rollout_runs_single_threaded_and_restores_torchs_setting():
+    """simulation.ROLLOUT_THREADS: one intra-op thread inside the loop (tiny tensors), the
+    caller's setting afterwards, also when the rollout raises."""
+    from arnac_torch.controllers import Controller
+
+    seen = []
+
+    class Probe(Controller):
+        def step(self, state, q, qd, reference, dt):
+            seen.append(torch.get_num_threads())
+            return torch.zeros_like(q), state, None
+
+    class Broken(Probe):
+        def step(self, state, q, qd, reference, dt):
+            raise RuntimeError("boom")
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        simulate(Probe(), T=0.01, compile=False)
+        assert set(seen) == {1} and torch.get_num_threads() == 2
+        with pytest.raises(RuntimeError, match="boom"):
+            simulate(Broken(), T=0.01, compile=False)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
