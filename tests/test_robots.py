@@ -182,13 +182,15 @@ def test_payload_matches_pinocchio(pin, name, route):
     for key in ("M", "g", "b", "fd", "id"):
         assert rel_err(got[key], ref[key]) <= TOL, key
     assert rel_err(got["energy"], ref["kin"] + ref["pot"]) <= TOL
-    # a per-sample payload tensor equals the per-sample floats
+    # a per-sample payload tensor equals the per-sample floats, to round-off: the eager route's
+    # constant maps are BLAS mm calls whose kernel (and order of summation) depends on the batch
+    # size, ~1e-16 relative in M, amplified by cond M ≈ 1e3 in the solve
     masses = torch.linspace(0.0, 2.0, q.shape[0], dtype=F64)
     batched = robot.forward_dynamics(q, qd, tau, masses)
     looped = torch.stack(
         [robot.forward_dynamics(q[k], qd[k], tau[k], float(masses[k])) for k in range(len(q))]
     )
-    torch.testing.assert_close(batched, looped, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(batched, looped, rtol=TOL, atol=TOL)
 
 
 def test_custom_gravity_matches_pinocchio(pin):

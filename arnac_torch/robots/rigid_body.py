@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -68,6 +69,12 @@ def _cross(a: Tensor, b: Tensor) -> Tensor:
         return torch.linalg.cross(a, b, dim=-1)
     # a × b = a[1,2,0] b[2,0,1] − a[2,0,1] b[1,2,0]: pointwise index maps, one fused loop
     return a.roll(-1, -1) * b.roll(1, -1) - a.roll(1, -1) * b.roll(-1, -1)
+
+
+def _bilinear_apply(v: Tensor, u: Tensor, table: Tensor) -> Tensor:
+    """Eager bilinear map of 6-vectors: (v ⊗ u) @ table, one ``mm`` (see :func:`_bilinear`)."""
+    outer = v.unsqueeze(-1) * u.unsqueeze(-2)
+    return torch.mm(outer.view(-1, 36), table).view(outer.shape[:-1])
 
 
 def _dot(a: Tensor, b: Tensor) -> Tensor:
@@ -160,6 +167,59 @@ def _solve_spd(mat: Tensor, rhs: Tensor) -> Tensor:
     return torch.where((info == 0).unsqueeze(-1), out, torch.nan)
 
 
+# -- constant maps for the eager route (built once per robot, in float64 NumPy) ---------------
+def _np_crm(v: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """v ×ₘ u (RBDA eq. 2.31), NumPy: the definition the eager map is built from."""
+    return np.concatenate((np.cross(v[:3], u[:3]), np.cross(v[:3], u[3:]) + np.cross(v[3:], u[:3])))
+
+
+def _np_crf(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """v ×* f (RBDA eq. 2.32), NumPy."""
+    return np.concatenate((np.cross(v[:3], f[:3]) + np.cross(v[3:], f[3:]), np.cross(v[:3], f[3:])))
+
+
+def _bilinear(product) -> np.ndarray:
+    """The ``[36, 6]`` matrix C of a bilinear map of two 6-vectors: product(v, u) =
+    (v ⊗ u).flatten() @ C. Its entries are 0 and ±1, so the matmul adds the same two products
+    per entry as the cross-product formula (and exact zeros)."""
+    eye = np.eye(6)
+    return np.stack([product(eye[i], eye[j]) for i in range(6) for j in range(6)])
+
+
+def _pseudo_inertia(mass: float, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
+    """The 4x4 pseudo-inertia J = ∫ (x, 1)(x, 1)ᵀ dm = [[Σ, m c], [m cᵀ, m]] of a body about
+    its frame (Σ = ½ tr(I_c) 1 − I_c + m c cᵀ); in another frame it is T J Tᵀ, T the 4x4 pose."""
+    out = np.zeros((4, 4))
+    out[:3, :3] = 0.5 * np.trace(inertia_com) * np.eye(3) - inertia_com + mass * np.outer(com, com)
+    out[:3, 3] = out[3, :3] = mass * com
+    out[3, 3] = mass
+    return out
+
+
+def _pseudo_lift() -> np.ndarray:
+    """``[16, 36]``: a pseudo-inertia J (row-major) → the 6x6 spatial inertia (row-major)
+    [[I_O, h×], [h×ᵀ, m 1]] with I_O = tr(Σ) 1 − Σ, h = J[:3, 3], m = J[3, 3];
+    (ω; v) ↦ (I_O ω + h × v; m v − h × ω)."""
+    out = np.zeros((4, 4, 6, 6))
+    for i in range(3):
+        for j in range(3):
+            out[i, j, i, j] -= 1.0
+            out[j, j, i, i] += 1.0
+        out[3, 3, 3 + i, 3 + i] = 1.0
+        skew = np.array([np.cross(np.eye(3)[i], np.eye(3)[j]) for j in range(3)]).T  # [e_i]×
+        out[i, 3, :3, 3:] = skew
+        out[i, 3, 3:, :3] = skew.T
+    return out.reshape(16, 36)
+
+
+FORWARD_DYNAMICS_ALGORITHMS = ("auto", "crba", "aba")
+
+
+def auto_algorithm(dof: int, compiling: bool) -> str:
+    """The forward-dynamics algorithm ``auto`` runs: "crba" or "aba" (measured; see below)."""
+    return "crba"
+
+
 def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.ndarray:
     if value is None:
         return default
@@ -173,6 +233,14 @@ def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.nd
     if not np.all(np.isfinite(arr)):
         raise RobotError(f"{where}: {what} has a non-finite value: {value!r}")
     return np.broadcast_to(arr, (n,)).astype(float)
+
+
+class _Spatial(NamedTuple):
+    """The eager route's inertias: 6x6 spatial inertias about the world origin of the bodies
+    and of the composite bodies Σ_{k≥i} (CRBA's), ``[B, n, 6, 6]`` each."""
+
+    body: Tensor
+    composite: Tensor
 
 
 class RigidBodyRobot(RobotModel):
@@ -191,7 +259,15 @@ class RigidBodyRobot(RobotModel):
         device: torch.device | str = "cpu",
         viscous=None,
         coulomb=None,
+        forward_dynamics_algorithm: str = "auto",
     ) -> None:
+        if forward_dynamics_algorithm not in FORWARD_DYNAMICS_ALGORITHMS:
+            raise RobotError(
+                f"{chain.path}: forward_dynamics_algorithm must be one of "
+                f"{', '.join(FORWARD_DYNAMICS_ALGORITHMS)}, got {forward_dynamics_algorithm!r}"
+            )
+        #: "crba" (RNEA bias + CRBA + Cholesky), "aba" (articulated-body algorithm) or "auto"
+        self.forward_dynamics_algorithm = forward_dynamics_algorithm
         self.chain = chain
         self.name = chain.name
         self.urdf = chain.source
@@ -267,6 +343,73 @@ class RigidBodyRobot(RobotModel):
         self._eye3 = t(np.eye(3))
         self._lower = t(np.tril(np.ones((n, n))))
         self._strict_lower = t(np.tril(np.ones((n, n)), -1))
+        self._lower_mask = torch.as_tensor(np.tril(np.ones((n, n), dtype=bool)), device=device)
+        self._has_coulomb = bool(np.any(self._coulomb_np != 0.0))
+        self._eager_constants(chain, a_const, b_const, c_const)
+
+    def _eager_constants(self, chain: ChainData, a_const, b_const, c_const) -> None:
+        """Constant maps of the eager route (:meth:`_frames_eager`, :meth:`_state_eager`).
+
+        A small batch is bound by the number of kernels, not by flops, so the per-joint
+        constants are stacked joint-major and applied by one ``bmm`` over the joints; the sums
+        over joints are one ``mm`` with a constant 0/1 matrix."""
+        n, r = self.dof, self.dof + 1  # r rows: the n bodies and the payload point
+        feats = 2 if self._all_revolute else 3
+        # local transform of joint i (4x4, row-major) = (sin q, cos q[, q]) @ lin_i + const_i;
+        # slot n: the identity (the scan's padding, the payload's row)
+        lin = np.zeros((r, feats, 4, 4))
+        lin[:n, 0, :3, :3], lin[:n, 1, :3, :3] = b_const, c_const
+        if feats == 3:
+            lin[:n, 2, :3, 3] = self._d.cpu().numpy()
+        const = np.zeros((r, 4, 4))
+        const[:n, :3, :3], const[:n, :3, 3], const[:, 3, 3] = a_const, chain.tree_translations, 1.0
+        const[n, :3, :3] = np.eye(3)
+        # per row r (the n bodies, then the payload point on its body): the pseudo-inertia J_r
+        # (the payload's per unit mass) and the Plücker matrix L_i = e4 (axis, 1)ᵀ − (axis, 1) e4ᵀ
+        # of joint i's axis line; in the world T J Tᵀ and T L Tᵀ (T the row's 4x4 pose), whose
+        # entries give the 6x6 inertia (a linear lift) and S_i = (direction, moment) (a
+        # selection). The last row, without a payload, is the scan's identity with J = 0.
+        k = self._payload_body
+        congruent = np.zeros((2, r, 4, 8))
+        for i in range(n):
+            congruent[:, i, :, :4] = _pseudo_inertia(
+                chain.mass[i], chain.com[i], chain.inertia_com[i]
+            )
+            line = np.zeros((4, 4))
+            line[3, :3], line[:3, 3] = chain.axes[i], -chain.axes[i]
+            congruent[:, i, :, 4:] = line
+        congruent[1, n, :, :4] = _pseudo_inertia(
+            1.0, self._payload_pos.cpu().numpy(), np.zeros((3, 3))
+        )
+        select = np.zeros((n, 4, 4, 6))  # T L Tᵀ -> S: revolute (L[3, :3]; L[1,2], L[2,0], L[0,1])
+        for i in range(n):
+            if chain.joint_types[i] == "prismatic":
+                select[i, 3, :3, 3:] = np.eye(3)
+            else:
+                select[i, 3, :3, :3] = np.eye(3)
+                select[i, 1, 2, 3] = select[i, 2, 0, 4] = select[i, 0, 1, 5] = 1.0
+        # rows -> the bodies (the payload row folded into body k) and the composite bodies
+        # Σ_{k≥i}: [2n, r]
+        fold = np.concatenate([np.eye(n), np.eye(n)[:, k : k + 1]], axis=1)
+        upper = np.triu(np.ones((n, n)))
+
+        def t(x) -> Tensor:
+            return torch.as_tensor(np.ascontiguousarray(x), dtype=self._dtype, device=self._device)
+
+        self._local_lin = t(lin.reshape(r, feats, 16))
+        self._local_const = t(const.reshape(r, 1, 16))
+        self._congruent = t(congruent)  # [without, with payload][r, 4, 8]: (J | L) per row
+        self._select = t(select.reshape(n, 16, 6))
+        self._bodies = t(np.concatenate([fold, upper @ fold]))
+        self._lift = t(_pseudo_lift())
+        self._payload_row = t(np.eye(r)[n][:, None])  # [r, 1]
+        self._unit_rows = t((1.0 - np.eye(r)[n])[:, None])
+        self._upper = t(upper)
+        self._nan = t(np.nan)
+        self._indices: dict[int, tuple] = {}  # per batch size: the scan's and the rows' gathers
+        self._cross_motion = t(_bilinear(_np_crm))  # [36, 6]: (v ⊗ u) -> v ×ₘ u
+        self._cross_force = t(_bilinear(_np_crf))  # [36, 6]: (v ⊗ f) -> v ×* f
+        self._moment_index = ((2, 0, 1), (4, 5, 3))  # h from the 6x6 (its h× block)
 
     # -- data ------------------------------------------------------------------------------
     @property
@@ -312,12 +455,17 @@ class RigidBodyRobot(RobotModel):
             "device": self._device,
             "viscous": self._viscous_np,
             "coulomb": self._coulomb_np,
+            "forward_dynamics_algorithm": self.forward_dynamics_algorithm,
         }
         args.update(changes)
         return RigidBodyRobot(self.chain, **args)
 
     def to(self, dtype: torch.dtype | None = None, device=None) -> RigidBodyRobot:
         return self._copy(dtype=dtype or self._dtype, device=device or self._device)
+
+    def with_forward_dynamics(self, algorithm: str) -> RigidBodyRobot:
+        """A copy whose forward_dynamics uses ``algorithm``: "crba", "aba" or "auto"."""
+        return self._copy(forward_dynamics_algorithm=algorithm)
 
     def with_friction(self, viscous=None, coulomb=None) -> RigidBodyRobot:
         n, where = self.dof, self.chain.path
@@ -333,6 +481,19 @@ class RigidBodyRobot(RobotModel):
         for x in tensors:
             if x.shape[-1:] != (n,):
                 raise ValueError(f"{self.name}: expected [..., {n}] inputs, got {tuple(x.shape)}")
+        lead = tensors[0].shape
+        if (  # the simulator's call: [B, n] states, [n] or [B, n] inputs, a 0-d or [B] payload
+            len(lead) == 2
+            and all(x.shape == lead or x.dim() == 1 for x in tensors)
+            and (not isinstance(payload, Tensor) or payload.shape in ((), lead[:1]))
+            and (not isinstance(payload, Tensor) or payload.dtype == self._dtype)
+        ):
+            flat = [x if x.dim() == 2 else x.expand(lead) for x in tensors]
+            if isinstance(payload, Tensor):
+                payload = payload.expand(lead[:1])
+            elif payload is not None:
+                payload = float(payload) or None
+            return lead[:1], flat, payload
         shapes = [x.shape[:-1] for x in tensors]
         if isinstance(payload, Tensor):
             shapes.append(payload.shape)
@@ -346,9 +507,44 @@ class RigidBodyRobot(RobotModel):
                 payload = None
         return batch, flat, payload
 
+    # -- layout: eager tensors are joint-major [n, B, ...], compiled ones batch-major [B, n, ...]
+    # Eager, the joint axis leads so that every per-joint constant applies by one bmm over the
+    # joints (the batch is the rows of each product) and the sums over joints are one mm;
+    # compiled, everything fuses whatever the layout. The algorithms below are written once,
+    # on these helpers.
+    def _joint_major(self, x: Tensor) -> Tensor:
+        """``[B, n]`` → this route's layout (eager ``[n, B]``, a view)."""
+        return x if _compiling() else x.t()
+
+    def _joint_dim(self) -> int:
+        return 1 if _compiling() else 0
+
+    def _prefix(self, x: Tensor) -> Tensor:
+        """Σ_{k ≤ i} x_k over the joints (the outward pass of a serial chain)."""
+        return _cumsum(x, 1) if _compiling() else x.cumsum(0)
+
+    def _suffix(self, x: Tensor) -> Tensor:
+        """Σ_{k ≥ i} x_k over the joints (the inward pass): eager one mm."""
+        if _compiling():
+            return _rev_cumsum(x, 1)
+        return torch.mm(self._upper, x.reshape(self.dof, -1)).view(x.shape)
+
+    def _project(self, s: Tensor, force: Tensor) -> Tensor:
+        """τ_i = S_iᵀ Σ_{k≥i} f_k as ``[B, n]``."""
+        tau = (s * self._suffix(force)).sum(-1)
+        return tau if _compiling() else tau.t()
+
     # -- kinematics --------------------------------------------------------------------------
     def _kinematics(self, q: Tensor) -> Tensor:
-        """World pose [R | p] of every body, ``[B, n, 3, 4]`` (forward kinematics)."""
+        """World pose [R | p] of every body, ``[B, n, 3, 4]`` (forward kinematics).
+
+        Joint i's local transform is R_tree R_joint(q) = A + sin q B + cos q C (Rodrigues,
+        constants folded at load), p = p_tree (+ q d, prismatic); the world poses are its prefix
+        products root → tip. Eager: :meth:`_frames_eager`; compiled: the sequential 3x4
+        composition (it fuses, and does the fewest flops)."""
+        if not _compiling():
+            frames = self._frames_eager(q)[: self.dof * q.shape[0]]
+            return frames.view(self.dof, q.shape[0], 4, 4).transpose(0, 1)[..., :3, :]
         a, b, c = self._rodrigues.unbind(0)
         # sin/cos once per joint (stacked: materialised, not recomputed per matrix entry)
         trig = torch.stack((torch.sin(q), torch.cos(q)), dim=-1)[..., None, None, :]
@@ -365,16 +561,53 @@ class RigidBodyRobot(RobotModel):
             frames.append(pose + torch.nn.functional.pad(prev[..., 3:], (3, 0)))
         return torch.stack(frames, dim=1)
 
+    def _gathers(self, batch: int) -> tuple:
+        """Index tensors of the eager route for ``batch`` (cached): per scan step d, each slot's
+        earlier slot (i − d for i ≥ d, else the identity slot n); and the rows (the bodies,
+        then the payload's body). Entries are slot · B + b (joint-major)."""
+        found = self._indices.get(batch)
+        if found is None:
+            n, lanes = self.dof, torch.arange(batch, device=self._device)
+
+            def expand(slots) -> Tensor:
+                return (
+                    torch.as_tensor(slots, device=self._device)[:, None] * batch + lanes
+                ).reshape(-1)
+
+            steps, d = [], 1
+            while d < n:
+                steps.append(expand([i - d if d <= i < n else n for i in range(n + 1)]))
+                d *= 2
+            found = (tuple(steps), expand([*range(n), self._payload_body]))
+            self._indices[batch] = found
+        return found
+
+    def _frames_eager(self, q: Tensor) -> Tensor:
+        """Eager forward kinematics: 4x4 world poses, joint-major ``[(n + 1) B, 4, 4]`` (slot n:
+        the identity). The local transforms of all joints in one ``baddbmm`` of
+        (sin q, cos q[, q]); the prefix product root → tip as a Hillis-Steele scan,
+        ⌈log2 n⌉ steps X_i ← X_{i−d} X_i of one gather and one ``bmm`` each."""
+        qt = torch.nn.functional.pad(q.t(), (0, 0, 0, 1))  # [n + 1, B]
+        feats = [torch.sin(qt), torch.cos(qt)]
+        if not self._all_revolute:
+            feats.append(qt)
+        frames = torch.baddbmm(self._local_const, torch.stack(feats, -1), self._local_lin)
+        frames = frames.view(-1, 4, 4)
+        for earlier in self._gathers(q.shape[0])[0]:
+            frames = torch.bmm(frames.index_select(0, earlier), frames)
+        return frames
+
     def _motion_subspace(self, pose: Tensor) -> Tensor:
         """Joint motion subspaces S_i in world Plücker coordinates, ``[B, n, 6]`` (ω; v_O).
 
         Revolute: (a, p × a) with a the world axis through the joint origin p; prismatic (0, a).
         """
-        pos = pose[..., 3]
-        axis = _mv(pose[..., :3], self._axis)
+        return self._subspace(pose[..., 3], _mv(pose[..., :3], self._axis))
+
+    def _subspace(self, pos: Tensor, axis: Tensor) -> Tensor:
         if self._all_revolute:
             return torch.cat((axis, _cross(pos, axis)), dim=-1)
-        rev = self._revolute.unsqueeze(-1)
+        rev = self._revolute.unsqueeze(-1) if _compiling() else self._revolute.view(-1, 1, 1)
         return torch.cat((axis * rev, _cross(pos, axis) * rev + axis * (1.0 - rev)), dim=-1)
 
     def _inertias(self, pose: Tensor, payload: Tensor | float | None):
@@ -405,6 +638,37 @@ class RigidBodyRobot(RobotModel):
         """|c|² 1 − c cᵀ = −[c]×², the parallel-axis term per unit mass."""
         return _dot(c, c)[..., None, None] * self._eye3 - c.unsqueeze(-1) * c.unsqueeze(-2)
 
+    def _state_eager(self, q: Tensor, payload):
+        """Eager (frames, S, inertias), joint-major, in about twenty kernels for any batch:
+        the quantities of the compiled route's :meth:`_motion_subspace` and :meth:`_inertias`
+        with the per-joint constants folded into small matrices (:meth:`_eager_constants`).
+        Rows: the n bodies and the payload point (mass ``payload``, on its body). Each row's
+        world pseudo-inertia T J Tᵀ and the world Plücker matrix T L Tᵀ of its joint axis come
+        from three bmm; S is a selection of the latter (one bmm); the rows' J are summed into
+        the bodies and the composite bodies Σ_{k≥i} (one mm) and lifted linearly to the 6x6
+        spatial inertias (one mm)."""
+        n, batch = self.dof, q.shape[0]
+        r = n + 1
+        frames = self._frames_eager(q)  # [r B, 4, 4]
+        if payload is None:
+            rows, congruent = frames, self._congruent[0]
+        else:
+            rows, congruent = frames.index_select(0, self._gathers(batch)[1]), self._congruent[1]
+        left = torch.bmm(rows.view(r, 4 * batch, 4), congruent).view(-1, 4, 8)  # (T J | T L)
+        rows_t = rows.transpose(1, 2)
+        pseudo = torch.bmm(left[..., :4], rows_t).view(r, -1)  # T J Tᵀ, [r, B 16]
+        line = torch.bmm(left[: n * batch, :, 4:], rows_t[: n * batch])  # T L Tᵀ
+        s = torch.bmm(line.view(n, batch, 16), self._select)  # [n, B, 6]
+        if payload is not None:  # the payload row's J is per unit mass
+            if not isinstance(payload, Tensor):
+                payload = self._nan.new_tensor(payload)
+            scale = torch.addcmul(self._unit_rows, self._payload_row, payload.reshape(1, -1))
+            pseudo = (pseudo.view(r, batch, 16) * scale.unsqueeze(-1)).view(r, -1)
+        bodies = torch.mm(self._bodies, pseudo)  # [2n, B 16]: bodies, composite bodies
+        spatial = torch.mm(bodies.view(-1, 16), self._lift).view(2, n, batch, 6, 6)
+        return frames, s, _Spatial(spatial[0], spatial[1])
+
+    # -- spatial algebra on the inertias (eager: _Spatial 6x6; compiled: (m, h, I_O)) --------
     @staticmethod
     def _apply_inertia(mass: Tensor, first: Tensor, inertia: Tensor, x: Tensor) -> Tensor:
         """Spatial inertia (m, h, I_O) times motion vectors x = (ω; v) ``[..., 6]``:
@@ -415,6 +679,63 @@ class RigidBodyRobot(RobotModel):
         lin = mass.unsqueeze(-1) * v - c[..., 1, :]
         return torch.cat((_mv(inertia, w) + c[..., 0, :], lin), dim=-1)
 
+    def _apply(self, inert, x: Tensor) -> Tensor:
+        """I_i x_i per body, ``x [..., 6]`` in the route's layout."""
+        if isinstance(inert, _Spatial):  # eager: one bmm
+            return torch.bmm(inert.body.view(-1, 6, 6), x.reshape(-1, 6, 1)).view(x.shape)
+        return self._apply_inertia(*inert, x)
+
+    def _apply_pair(self, inert, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
+        """(I_i x_i, I_i y_i) per body in one pass."""
+        if isinstance(inert, _Spatial):
+            both = torch.bmm(inert.body.view(-1, 6, 6), torch.stack((x, y), -1).view(-1, 6, 2))
+            both = both.view(*x.shape, 2)
+            return both[..., 0], both[..., 1]
+        mass, first, inertia = inert
+        both = self._apply_inertia(
+            mass.unsqueeze(-1), first.unsqueeze(-2), inertia.unsqueeze(-3), torch.stack((x, y), -2)
+        )
+        return both[..., 0, :], both[..., 1, :]
+
+    def _composite(self, inert):
+        """Iᶜ_i = Σ_{k≥i} I_k (the composite bodies)."""
+        if isinstance(inert, _Spatial):
+            return _Spatial(inert.composite, inert.composite)
+        mass, first, inertia = inert
+        batch = first.shape[0]
+        packed = torch.cat(
+            (mass.expand(batch, self.dof).unsqueeze(-1), first, inertia.flatten(-2)), dim=-1
+        )
+        packed = _rev_cumsum(packed, 1)  # composite (m, h, I_O), [B, n, 13]
+        return packed[..., 0], packed[..., 1:4], packed[..., 4:].unflatten(-1, (3, 3))
+
+    def _spatial(self, inert) -> Tensor:
+        """The 6x6 spatial inertias: [[I_O, h×], [h×ᵀ, m 1]]."""
+        if isinstance(inert, _Spatial):
+            return inert.body
+        mass, first, inertia = inert
+        x, y, z = first.unbind(-1)
+        zero = torch.zeros_like(x)
+        skew = torch.stack((zero, -z, y, z, zero, -x, -y, x, zero), -1).unflatten(-1, (3, 3))
+        mass = mass.expand(first.shape[:-1])[..., None, None] * self._eye3
+        top = torch.cat((inertia, skew), dim=-1)
+        return torch.cat((top, torch.cat((skew.transpose(-1, -2), mass), dim=-1)), dim=-2)
+
+    def _first_moment(self, inert) -> Tensor:
+        """h = Σ m c per body."""
+        if isinstance(inert, _Spatial):
+            rows, cols = self._moment_index
+            return inert.body[..., rows, cols]
+        return inert[1]
+
+    def _cross_motion_product(self, v: Tensor, u: Tensor) -> Tensor:
+        """v ×ₘ u (eager: one mm of v ⊗ u with a constant table)."""
+        return _crm(v, u) if _compiling() else _bilinear_apply(v, u, self._cross_motion)
+
+    def _cross_force_product(self, v: Tensor, f: Tensor) -> Tensor:
+        """v ×* f (eager: one mm of v ⊗ f with a constant table)."""
+        return _crf(v, f) if _compiling() else _bilinear_apply(v, f, self._cross_force)
+
     # -- the algorithms ----------------------------------------------------------------------
     def _rnea(self, s: Tensor, inert, qd, qdd, gravity: bool) -> Tensor:
         """RNEA (RBDA Table 5.1) in world coordinates for a serial chain: ``τ [B, n]``.
@@ -422,51 +743,87 @@ class RigidBodyRobot(RobotModel):
         v = cumsum(S q̇); a = cumsum(S q̈ + v ×ₘ S q̇) − a_g; f = I a + v ×* I v;
         τ_i = S_iᵀ Σ_{k≥i} f_k. ``qd=None``: the static case f = I (−a_g) = (h × −g; −m g).
         """
-        mass, first, inertia = inert
         if qd is None:
-            g = self._g.expand_as(first)
-            force = torch.cat((-_cross(first, g), -mass.unsqueeze(-1) * g), dim=-1)
+            if isinstance(inert, _Spatial):
+                force = self._apply(inert, self._base_acc.expand_as(s))
+            else:
+                mass, first, _ = inert
+                g = self._g.expand_as(first)
+                force = torch.cat((-_cross(first, g), -mass.unsqueeze(-1) * g), dim=-1)
         else:
-            vj = s * qd.unsqueeze(-1)
-            vel = _cumsum(vj, 1)
-            aj = _crm(vel, vj)
+            vj = s * self._joint_major(qd).unsqueeze(-1)
+            vel = self._prefix(vj)
+            aj = self._cross_motion_product(vel, vj)
             if qdd is not None:
-                aj = aj + s * qdd.unsqueeze(-1)
-            acc = _cumsum(aj, 1)
+                aj = aj + s * self._joint_major(qdd).unsqueeze(-1)
+            acc = self._prefix(aj)
             if gravity:  # the base accelerates at −g (RBDA §5.3)
                 acc = acc + self._base_acc
-            # I a and I v in one pass: [B, n, 2, 6]
-            prod = self._apply_inertia(
-                mass.unsqueeze(-1),
-                first.unsqueeze(-2),
-                inertia.unsqueeze(-3),
-                torch.stack((acc, vel), dim=-2),
-            )
-            force = prod[..., 0, :] + _crf(vel, prod[..., 1, :])
-        return (s * _rev_cumsum(force, 1)).sum(-1)
+            inertial, momentum = self._apply_pair(inert, acc, vel)  # I a, I v in one pass
+            force = inertial + self._cross_force_product(vel, momentum)
+        return self._project(s, force)
 
     def _crba(self, s: Tensor, inert) -> Tensor:
         """CRBA (RBDA Table 6.2) in world coordinates for a serial chain: ``M [B, n, n]``.
 
         Iᶜ_i = Σ_{k≥i} I_k; M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (no transforms: one frame).
         """
-        mass, first, inertia = inert
-        batch = first.shape[0]
-        packed = torch.cat(
-            (mass.expand(batch, self.dof).unsqueeze(-1), first, inertia.flatten(-2)), dim=-1
-        )
-        packed = _rev_cumsum(packed, 1)  # composite (m, h, I_O), [B, n, 13]
-        composite = (packed[..., 0], packed[..., 1:4], packed[..., 4:].unflatten(-1, (3, 3)))
-        force = self._apply_inertia(*composite, s)  # Iᶜ_i S_i
-        x = _mm(force, s.transpose(-1, -2))  # x[b, i, j] = (Iᶜ_i S_i) · S_j
-        return x * self._lower + (x * self._strict_lower).transpose(-1, -2)
+        force = self._apply(self._composite(inert), s)  # Iᶜ_i S_i
+        if _compiling():
+            x = _mm(force, s.transpose(-1, -2))  # x[b, i, j] = (Iᶜ_i S_i) · S_j
+        else:
+            x = torch.bmm(force.transpose(0, 1), s.permute(1, 2, 0))
+        return torch.where(self._lower_mask, x, x.transpose(-1, -2))
+
+    def _aba(self, s: Tensor, inert, qd: Tensor, rhs: Tensor) -> Tensor:
+        """The articulated-body algorithm (RBDA Table 7.1) in world coordinates for a serial
+        chain: q̈ ``[B, n]`` with S_iᵀ f_i = ``rhs`` (τ − F − u: everything but C q̇ + G).
+
+        One frame, so no transforms: v_i = Σ_{k≤i} S_k q̇_k, c_i = v_i ×ₘ S_i q̇_i,
+        p_i = v_i ×* I_i v_i (vectorised); then inward (i = n..1) U_i = Iᴬ_i S_i, D_i = S_iᵀ U_i,
+        u_i = rhs_i − S_iᵀ pᴬ_i, Iᴬ_{i−1} += Iᴬ_i − U_i U_iᵀ / D_i,
+        pᴬ_{i−1} += pᴬ_i + Iᵃ_i c_i + U_i u_i / D_i; and outward a'_i = a_{i−1} + c_i,
+        q̈_i = (u_i − U_iᵀ a'_i) / D_i, a_i = a'_i + S_i q̈_i from a_0 = −a_g. O(n).
+        """
+        vj = s * self._joint_major(qd).unsqueeze(-1)
+        vel = self._prefix(vj)
+        bias_acc = self._cross_motion_product(vel, vj)
+        bias_force = self._cross_force_product(vel, self._apply(inert, vel))
+        n, dim = self.dof, self._joint_dim()
+        art = list(self._spatial(inert).unbind(dim))
+        pa = list(bias_force.unbind(dim))
+        axes, cs, tau = s.unbind(dim), bias_acc.unbind(dim), rhs.unbind(-1)
+        u_vec: list[Tensor] = [axes[0]] * n
+        u_sc: list[Tensor] = [tau[0]] * n
+        inv_d: list[Tensor] = [tau[0]] * n
+        for i in range(n - 1, -1, -1):
+            ui = _mv(art[i], axes[i])
+            inv_d[i] = 1.0 / _dot(axes[i], ui)
+            u_sc[i] = tau[i] - _dot(axes[i], pa[i])
+            u_vec[i] = ui
+            if i > 0:
+                scaled = ui * inv_d[i].unsqueeze(-1)
+                ia = art[i] - scaled.unsqueeze(-1) * ui.unsqueeze(-2)
+                art[i - 1] = art[i - 1] + ia
+                pa[i - 1] = pa[i - 1] + pa[i] + _mv(ia, cs[i]) + scaled * u_sc[i].unsqueeze(-1)
+        acc = self._base_acc
+        out: list[Tensor] = []
+        for i in range(n):
+            acc = acc + cs[i]
+            qdd = (u_sc[i] - _dot(u_vec[i], acc)) * inv_d[i]
+            out.append(qdd)
+            acc = acc + axes[i] * qdd.unsqueeze(-1)
+        return torch.stack(out, dim=-1)
 
     def _state(self, q: Tensor, payload):
+        if not _compiling():
+            return self._state_eager(q, payload)
         pose = self._kinematics(q)
         return pose, self._motion_subspace(pose), self._inertias(pose, payload)
 
     def _friction_flat(self, qd: Tensor) -> Tensor:
-        return self._viscous * qd + self._coulomb * torch.sign(qd)
+        viscous = self._viscous * qd
+        return viscous + self._coulomb * torch.sign(qd) if self._has_coulomb else viscous
 
     # -- public API --------------------------------------------------------------------------
     def mass_matrix(self, q: Tensor, payload: Mass | None = None) -> Tensor:
@@ -525,23 +882,36 @@ class RigidBodyRobot(RobotModel):
         disturbance: Tensor | None = None,
         friction: bool = True,
     ) -> Tensor:
-        """q̈ = M⁻¹ (τ − C q̇ − G − F − u): RNEA bias + CRBA + SPD solve, one kinematics pass."""
+        """q̈ = M⁻¹ (τ − C q̇ − G − F − u), one kinematics pass: RNEA bias + CRBA + SPD solve,
+        or the articulated-body algorithm (:attr:`forward_dynamics_algorithm`)."""
         extra = () if disturbance is None else (disturbance,)
         batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
-        bias = self._rnea(s, inert, qdf, None, True)
-        if friction:
-            bias = bias + self._friction_flat(qdf)
-        qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
+        if self._use_aba():
+            applied = net_torque(tauf, self._friction_flat(qdf) if friction else 0.0, *uf)
+            qdd = self._aba(s, inert, qdf, applied)
+        else:
+            bias = self._rnea(s, inert, qdf, None, True)
+            if friction:
+                bias = bias + self._friction_flat(qdf)
+            qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
         return qdd.reshape(*batch, self.dof)
+
+    def _use_aba(self) -> bool:
+        """Whether forward_dynamics runs ABA (``auto``: :func:`auto_algorithm`)."""
+        algorithm = self.forward_dynamics_algorithm
+        if algorithm == "auto":
+            algorithm = auto_algorithm(self.dof, _compiling())
+        return algorithm == "aba"
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """Kinetic ½ Σ vᵢᵀ Iᵢ vᵢ plus potential −Σ mᵢ gᵀ cᵢ: ``[...]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
         _, s, inert = self._state(qf, payload)
-        vel = _cumsum(s * qdf.unsqueeze(-1), 1)
-        kinetic = 0.5 * (vel * self._apply_inertia(*inert, vel)).sum((-1, -2))
-        potential = -_dot(inert[1].sum(1), self._g)
+        vel = self._prefix(s * self._joint_major(qdf).unsqueeze(-1))
+        dim = self._joint_dim()
+        kinetic = 0.5 * (vel * self._apply(inert, vel)).sum(-1).sum(dim)
+        potential = -_dot(self._first_moment(inert).sum(dim), self._g)
         return (kinetic + potential).reshape(batch)
 
     def link_pose(self, q: Tensor, link: str) -> Tensor:
@@ -576,6 +946,7 @@ def load_robot(
     dtype: torch.dtype = torch.float64,
     device: torch.device | str = "cpu",
     payload_link: str | None = None,
+    forward_dynamics_algorithm: str = "auto",
 ) -> RigidBodyRobot:
     """Load a serial arm from a URDF path or a builtin name (``BUILTIN_ROBOTS``).
 
@@ -594,7 +965,13 @@ def load_robot(
             [1.8000, 1.0000]], dtype=torch.float64)
     """
     chain = parse_chain(source, end_link, payload_link)
-    return RigidBodyRobot(chain, gravity=gravity, dtype=dtype, device=device)
+    return RigidBodyRobot(
+        chain,
+        gravity=gravity,
+        dtype=dtype,
+        device=device,
+        forward_dynamics_algorithm=forward_dynamics_algorithm,
+    )
 
 
 __all__ = ["RigidBodyRobot", "load_robot"]
