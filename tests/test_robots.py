@@ -491,6 +491,117 @@ def test_torch_compile_fullgraph(mixed_arm):
         torch.testing.assert_close(got, want, rtol=1e-11, atol=1e-11)
 
 
+# -- forward dynamics algorithms: ABA (O(n)) against Pinocchio and CRBA; the eager replay -------
+@pytest.mark.parametrize("payload", [0.0, 0.7])
+def test_aba_matches_pinocchio(pin, robot, route, payload):
+    """Featherstone's ABA (``forward_dynamics_algorithm="aba"``) equals Pinocchio's ``aba``."""
+    aba = robot.with_forward_dynamics("aba")
+    assert aba.forward_dynamics_algorithm == "aba" and robot.forward_dynamics_algorithm == "auto"
+    q, qd, qdd, tau = random_state(robot, seed=21)
+    model = pin_model(pin, robot, payload=payload)
+    ref = pin_quantities(pin, model, *(x.numpy() for x in (q, qd, qdd, tau)))["fd"]
+    got = aba.forward_dynamics(q, qd, tau, payload, friction=False)
+    assert rel_err(got, ref) <= TOL
+    # leading batch dimensions, and a per-sample payload tensor equal to the floats
+    got = aba.forward_dynamics(
+        *(x.reshape(4, 4, -1) for x in (q, qd, tau)), payload, friction=False
+    )
+    assert got.shape == (4, 4, robot.dof) and rel_err(got.reshape(16, -1), ref) <= TOL
+
+
+def test_aba_equals_crba_with_friction_disturbance_and_payload(robot, route):
+    q, qd, _, tau = random_state(robot, batch=12, seed=22)
+    friction = robot.with_friction(0.4, 0.3)
+    u = torch.randn_like(tau)
+    payload = torch.linspace(0.0, 1.5, 12, dtype=F64)
+    want = friction.with_forward_dynamics("crba").forward_dynamics(q, qd, tau, payload, u)
+    got = friction.with_forward_dynamics("aba").forward_dynamics(q, qd, tau, payload, u)
+    assert rel_err(got, want) <= TOL
+    for fric in (False, True):  # the flags as in the CRBA path
+        args = (q[0], qd[0], tau[0], 0.2, u[0], fric)
+        a = friction.with_forward_dynamics("aba").forward_dynamics(*args)
+        b = friction.with_forward_dynamics("crba").forward_dynamics(*args)
+        assert rel_err(a, b) <= TOL
+
+
+def test_aba_gradcheck_and_nonfinite(mixed_arm, route):
+    aba = mixed_arm.with_forward_dynamics("aba")
+    q, qd, _, tau = random_state(mixed_arm, batch=3, seed=23)
+    inputs = tuple(x.clone().requires_grad_() for x in (q[:2], qd[:2], tau[:2]))
+    assert torch.autograd.gradcheck(lambda a, b, c: aba.forward_dynamics(a, b, c, 0.3), inputs)
+    q[1, 0] = torch.nan
+    out = aba.forward_dynamics(q, qd, tau)
+    assert torch.isnan(out[1]).all() and torch.isfinite(out[[0, 2]]).all()
+
+
+def test_forward_dynamics_algorithm_option():
+    arm = load_robot(TEST_ARM, "flange", forward_dynamics_algorithm="aba")
+    assert arm.forward_dynamics_algorithm == "aba"
+    assert arm.with_friction(0.1).forward_dynamics_algorithm == "aba"  # copies keep it
+    assert arm.to(dtype=torch.float32).forward_dynamics_algorithm == "aba"
+    for dof in (2, 6, 7):  # measured: CRBA wins every batch size and route up to 7 joints
+        for batch in (1, 500):
+            for compiling in (False, True):
+                assert rigid_body.auto_algorithm(dof, batch, compiling) == "crba"
+    assert rigid_body.auto_algorithm(14, 500, False) == "aba"  # long chains, large eager batches
+    assert rigid_body.auto_algorithm(28, 500, True) == "crba"
+    with pytest.raises(RobotError, match="forward_dynamics_algorithm must be one of"):
+        load_robot(TEST_ARM, "flange", forward_dynamics_algorithm="lu")
+
+
+def test_eager_replay_is_bit_identical_and_skips_gradients(mixed_arm, monkeypatch):
+    """After REPLAY_AFTER calls of one signature, forward_dynamics replays a trace of itself:
+    the same numbers to the bit; inputs needing a gradient (and floats payloads) stay Python."""
+    monkeypatch.setattr(rigid_body, "REPLAY_AFTER", 2)
+    arm = mixed_arm.with_friction(0.2, 0.1)
+    q, qd, _, tau = random_state(arm, batch=1, seed=24)
+    u, payload = torch.randn(arm.dof, dtype=F64), torch.tensor(0.3, dtype=F64)
+    want = arm._forward_dynamics(q, qd, tau, payload, u, True)
+    for _ in range(4):
+        got = arm.forward_dynamics(q, qd, tau, payload, u)
+        assert torch.equal(got, want)
+    assert any(not isinstance(v, int) for v in arm._replays.values())  # a trace is in use
+    other = random_state(arm, batch=1, seed=25)  # a trace is not specialised to its values
+    torch.testing.assert_close(
+        arm.forward_dynamics(other[0], other[1], other[3], payload, u),
+        arm._forward_dynamics(other[0], other[1], other[3], payload, u, True),
+        rtol=0,
+        atol=0,
+    )
+    before = dict(arm._replays)
+    qg = q.clone().requires_grad_()
+    arm.forward_dynamics(qg, qd, tau, payload, u).sum().backward()
+    assert qg.grad is not None and arm._replays == before
+
+
+@pytest.mark.slow
+@needs_erd
+def test_aba_compiled_rollout_equals_eager():
+    """simulate(compile=True) with ABA (fullgraph) equals the eager loop, and CRBA."""
+    from arnac_torch import PD, RolloutSpec, Scenario, simulate
+    from arnac_torch.trajectory import auto_trajectory
+
+    robot = load_robot("panda", forward_dynamics_algorithm="aba")
+    trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
+    q0 = trajectory(torch.zeros((), dtype=F64))[0] + 0.1
+    scenario = Scenario(payload_time=0.01, disturbance_time=0.015, disturbance_amplitude=2.0)
+    spec = RolloutSpec(robot=robot, scenario=scenario, trajectory=trajectory, q0=q0, T=0.03)
+    kp = torch.tensor([145.5, 279.1, 141.8, 100.0, 3.58, 5.30, 0.668], dtype=F64)
+    with torch.no_grad():
+        runs = [simulate(PD(kp, kp / 5), spec, batch=2, compile=c) for c in (False, True)]
+        crba = simulate(
+            PD(kp, kp / 5),
+            spec.replace(robot=robot.with_forward_dynamics("crba")),
+            batch=2,
+            compile=False,
+        )
+    assert [r.backend for r in runs] == ["eager", "compiled"]
+    assert not runs[0].diverged.any()
+    for other in (runs[1], crba):
+        torch.testing.assert_close(other.q, runs[0].q, rtol=0, atol=1e-10)
+        torch.testing.assert_close(other.qd, runs[0].qd, rtol=0, atol=1e-10)
+
+
 # -- errors --------------------------------------------------------------------------------------
 ARM_TEMPLATE = """<?xml version="1.0"?>
 <robot name="bad">

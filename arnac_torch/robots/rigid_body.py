@@ -3,8 +3,8 @@
 The algorithms are Featherstone's (*Rigid Body Dynamics Algorithms*, 2008, "RBDA"), written
 for a **serial** chain in the **root (world) frame** with spatial vectors about the root
 origin (RBDA §2 Plücker coordinates): body i's parent is body i−1, so every recursion over the
-tree is a prefix sum over joints, and everything but forward kinematics is vectorised over the
-joints, the batch dimension leading:
+tree is a prefix sum over joints, and everything but forward kinematics (and ABA's two sweeps)
+is vectorised over the joints:
 
 - forward kinematics: per joint a closed-form Rodrigues rotation
   R_i(q) = A_i + sin q_i B_i + cos q_i C_i (constants folded at load) composed root → tip;
@@ -13,18 +13,28 @@ joints, the batch dimension leading:
   with q̈ = 0 it is the bias C(q, q̇) q̇ + G(q);
 - CRBA, the composite-rigid-body algorithm (RBDA Table 6.2): Iᶜ_i = Σ_{k≥i} I_k,
   M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (world frame: no transforms in the inner loop);
-- forward dynamics: Cholesky of M and two triangular solves of M q̈ = τ − bias (RBDA §6.2).
-  Eager uses LAPACK (``torch.linalg.cholesky`` / ``cholesky_solve``); under ``torch.compile``
-  an entry-by-entry unrolled Cholesky that fuses into one loop over the batch.
+- forward dynamics (``forward_dynamics_algorithm``): "crba", Cholesky of M and two triangular
+  solves of M q̈ = τ − bias (RBDA §6.2; eager LAPACK, compiled an entry-by-entry unrolled
+  Cholesky that fuses into one loop over the batch); or "aba", the O(n) articulated-body
+  algorithm (RBDA Table 7.1) in the world frame; "auto" picks by :func:`auto_algorithm`.
 
-Eager and compiled code take slightly different (equivalent) routes where that pays: batched
-``matmul`` / ``linalg.cross`` / ``cumsum`` / LAPACK eagerly (few, large kernels); broadcasting
-products, index-mapped cross products, unrolled prefix sums and the unrolled Cholesky when
-``torch.compiler.is_compiling()`` (they fuse; the eager ops would be opaque extern calls).
-Tests run both routes against Pinocchio.
+The two routes keep one set of formulas and differ in how they pack them into kernels:
 
-No Python loop runs over the batch; the loops over joints are static (they unroll under
-``torch.compile(fullgraph=True)``), with no data-dependent control flow and no ``.item()``.
+- compiled (``torch.compiler.is_compiling()``), batch-major ``[B, n, ...]``: broadcasting
+  products, index-mapped cross products, unrolled prefix sums, inertias as (m, h, I_O): they
+  fuse, and do the fewest flops;
+- eager, joint-major ``[n, B, ...]``: a small batch is bound by the number of kernels, so the
+  per-joint constants are folded into small matrices applied by one ``bmm`` over all joints:
+  the local transforms in one ``baddbmm``, the root → tip composition as a log-depth scan,
+  each body's world pseudo-inertia T J Tᵀ and joint-axis Plücker matrix T L Tᵀ by congruence
+  with its 4x4 pose (the 6x6 inertias and S then are linear maps of them, one ``mm`` each),
+  sums over joints as ``mm`` with 0/1 matrices, cross products as ``mm`` of v ⊗ u with ±1
+  tables. Repeated eager calls of one signature replay a trace of the same code
+  (``RigidBodyRobot._replay``), which drops Python's per-kernel overhead.
+
+Tests run both routes against Pinocchio. No Python loop runs over the batch; the loops over
+joints are static (they unroll under ``torch.compile(fullgraph=True)``), with no data-dependent
+control flow and no ``.item()``.
 """
 
 from __future__ import annotations
@@ -225,9 +235,29 @@ def _wrapped(x: Tensor) -> bool:
     return torch._C._functorch.is_functorch_wrapped_tensor(x)
 
 
-def auto_algorithm(dof: int, compiling: bool) -> str:
-    """The forward-dynamics algorithm ``auto`` runs: "crba" or "aba" (measured; see below)."""
-    return "crba"
+def auto_algorithm(dof: int, batch: int, compiling: bool) -> str:
+    """The forward-dynamics algorithm ``auto`` runs: "crba", except "aba" for long chains in
+    large eager batches. Measured (2 shared cores, load 3-4; µs per forward_dynamics call
+    eager, molecule-steps/s of the nnbc closed loop compiled, CRBA vs ABA):
+
+    ========================  ===================  ===================
+    case                      CRBA                 ABA
+    ========================  ===================  ===================
+    Panda n=7, B=1 eager      167 µs               314 µs
+    two-link URDF, B=1 eager  126 µs               147 µs
+    n=14 chain, B=1 eager     189 µs               556 µs
+    n=28 chain, B=1 eager     222 µs               1008 µs
+    Panda, B=500 eager        4.24 ms              4.11 ms
+    n=14 chain, B=500 eager   10.7 ms              8.5 ms
+    n=28 chain, B=500 eager   24.0 ms              21.2 ms
+    Panda, B=500 compiled     5.5e4 /s             3.3e4 /s
+    two-link URDF, B=500 c.   2.1e5 /s             2.3e5 /s (noise)
+    ========================  ===================  ===================
+
+    One Cholesky of n ≤ ~30 is cheap next to ABA's n sequential 6x6 updates (dense in the
+    world frame), so CRBA wins small batches (fewer kernels) and compiled code (fewer flops);
+    ABA's O(n) pays only in large eager batches of long chains."""
+    return "aba" if not compiling and dof >= 14 and batch >= 256 else "crba"
 
 
 def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.ndarray:
@@ -351,8 +381,6 @@ class RigidBodyRobot(RobotModel):
         self._viscous = t(self._viscous_np)
         self._coulomb = t(self._coulomb_np)
         self._eye3 = t(np.eye(3))
-        self._lower = t(np.tril(np.ones((n, n))))
-        self._strict_lower = t(np.tril(np.ones((n, n)), -1))
         self._lower_mask = torch.as_tensor(np.tril(np.ones((n, n), dtype=bool)), device=device)
         self._has_coulomb = bool(np.any(self._coulomb_np != 0.0))
         self._replays: dict = {}  # signature -> calls so far, or its trace (False: untraceable)
@@ -416,7 +444,6 @@ class RigidBodyRobot(RobotModel):
         self._payload_row = t(np.eye(r)[n][:, None])  # [r, 1]
         self._unit_rows = t((1.0 - np.eye(r)[n])[:, None])
         self._upper = t(upper)
-        self._nan = t(np.nan)
         self._indices: dict[int, tuple] = {}  # per batch size: the scan's and the rows' gathers
         self._cross_motion = t(_bilinear(_np_crm))  # [36, 6]: (v ⊗ u) -> v ×ₘ u
         self._cross_force = t(_bilinear(_np_crf))  # [36, 6]: (v ⊗ f) -> v ×* f
@@ -672,7 +699,7 @@ class RigidBodyRobot(RobotModel):
         s = torch.bmm(line.view(n, batch, 16), self._select)  # [n, B, 6]
         if payload is not None:  # the payload row's J is per unit mass
             if not isinstance(payload, Tensor):
-                payload = self._nan.new_tensor(payload)
+                payload = self._mass.new_tensor(payload)
             scale = torch.addcmul(self._unit_rows, self._payload_row, payload.reshape(1, -1))
             pseudo = (pseudo.view(r, batch, 16) * scale.unsqueeze(-1)).view(r, -1)
         bodies = torch.mm(self._bodies, pseudo)  # [2n, B 16]: bodies, composite bodies
@@ -957,7 +984,7 @@ class RigidBodyRobot(RobotModel):
         extra = () if disturbance is None else (disturbance,)
         batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
-        if self._use_aba():
+        if self._use_aba(qf.shape[0]):
             applied = net_torque(tauf, self._friction_flat(qdf) if friction else 0.0, *uf)
             qdd = self._aba(s, inert, qdf, applied)
         else:
@@ -967,11 +994,11 @@ class RigidBodyRobot(RobotModel):
             qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
         return qdd.reshape(*batch, self.dof)
 
-    def _use_aba(self) -> bool:
+    def _use_aba(self, batch: int) -> bool:
         """Whether forward_dynamics runs ABA (``auto``: :func:`auto_algorithm`)."""
         algorithm = self.forward_dynamics_algorithm
         if algorithm == "auto":
-            algorithm = auto_algorithm(self.dof, _compiling())
+            algorithm = auto_algorithm(self.dof, batch, _compiling())
         return algorithm == "aba"
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
