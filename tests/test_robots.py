@@ -17,6 +17,7 @@ by forcing ``torch.compiler.is_compiling()``; one real fullgraph compile is ``sl
 from __future__ import annotations
 
 import math
+import pickle
 import shutil
 import sys
 from pathlib import Path
@@ -568,6 +569,8 @@ def test_eager_replay_is_bit_identical_and_skips_gradients(mixed_arm, monkeypatc
         rtol=0,
         atol=0,
     )
+    copy = pickle.loads(pickle.dumps(arm))  # traces do not pickle: a copy starts afresh
+    assert copy._replays == {} and torch.equal(copy.forward_dynamics(q, qd, tau, payload, u), want)
     before = dict(arm._replays)
     qg = q.clone().requires_grad_()
     arm.forward_dynamics(qg, qd, tau, payload, u).sum().backward()

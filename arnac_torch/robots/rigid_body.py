@@ -486,6 +486,10 @@ class RigidBodyRobot(RobotModel):
             f"dtype={self.dtype}, device={self.device})"
         )
 
+    def __getstate__(self) -> dict:
+        # traces (TorchScript functions) do not pickle; a copy counts and traces afresh
+        return {**self.__dict__, "_replays": {}}
+
     def _copy(self, **changes) -> RigidBodyRobot:
         args = {
             "gravity": self._gravity_np,
