@@ -10,8 +10,9 @@
 - properties: M SPD, Ṁ − 2C skew, power balance, batching, gradients;
 - every error message.
 
-Both code routes are checked: the eager one, and the one ``torch.compile`` traces (run eagerly
-by forcing ``torch.compiler.is_compiling()``; one real fullgraph compile is ``slow``).
+Every code route is checked: the eager ones (joint-major for small batches, batch-major for
+large ones), and the one ``torch.compile`` traces (run eagerly by forcing
+``torch.compiler.is_compiling()``; one real fullgraph compile is ``slow``).
 """
 
 from __future__ import annotations
@@ -102,11 +103,14 @@ def random_state(robot: RobotModel, batch: int = 16, seed: int = 0):
     return q, qd, qdd, tau
 
 
-@pytest.fixture(params=["eager", "compiled-route"])
+@pytest.fixture(params=["eager", "eager-batch-major", "compiled-route"])
 def route(request, monkeypatch):
-    """Run the eager code, or the code ``torch.compile`` traces (executed eagerly)."""
+    """Run the eager code (joint-major for small batches, batch-major for large ones), or the
+    code ``torch.compile`` traces (executed eagerly)."""
     if request.param == "compiled-route":
         monkeypatch.setattr(rigid_body, "_compiling", lambda: True)
+    if request.param == "eager-batch-major":
+        monkeypatch.setattr(rigid_body, "JOINT_MAJOR_MAX_BATCH", 0)
     return request.param
 
 

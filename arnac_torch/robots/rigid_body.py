@@ -224,6 +224,11 @@ def _pseudo_lift() -> np.ndarray:
 
 
 FORWARD_DYNAMICS_ALGORITHMS = ("auto", "crba", "aba")
+#: Eager calls of at most this many robots take the joint-major route (few kernels); larger
+#: batches the batch-major one (fewer flops). Measured on the Panda (Python path, µs per
+#: forward_dynamics, load 2.7): B = 1 joint-major 271 vs batch-major 628, B = 32 518 vs 897,
+#: B = 64 922 vs 1651, B = 128 1809 vs 1588, B = 500 6328 vs 4159.
+JOINT_MAJOR_MAX_BATCH = 64
 #: Eager forward_dynamics calls of one signature after which they replay a trace (None: never).
 REPLAY_AFTER: int | None = 256
 #: At most this many signatures per robot are counted / traced (then: the Python path).
@@ -554,27 +559,36 @@ class RigidBodyRobot(RobotModel):
     # joints (the batch is the rows of each product) and the sums over joints are one mm;
     # compiled, everything fuses whatever the layout. The algorithms below are written once,
     # on these helpers.
-    def _joint_major(self, x: Tensor) -> Tensor:
-        """``[B, n]`` → this route's layout (eager ``[n, B]``, a view)."""
-        return x if _compiling() else x.t()
+    def _joint_major_route(self, batch: int) -> bool:
+        """Whether a call of ``batch`` robots takes the eager joint-major route (else the
+        batch-major one: eager helpers, or compiled)."""
+        return not _compiling() and batch <= JOINT_MAJOR_MAX_BATCH
 
-    def _joint_dim(self) -> int:
-        return 1 if _compiling() else 0
+    @staticmethod
+    def _jm(inert) -> bool:
+        return isinstance(inert, _Spatial)
 
-    def _prefix(self, x: Tensor) -> Tensor:
+    def _joint_major(self, x: Tensor, inert) -> Tensor:
+        """``[B, n]`` → the route's layout (joint-major ``[n, B]``, a view)."""
+        return x.t() if self._jm(inert) else x
+
+    def _joint_dim(self, inert) -> int:
+        return 0 if self._jm(inert) else 1
+
+    def _prefix(self, x: Tensor, inert) -> Tensor:
         """Σ_{k ≤ i} x_k over the joints (the outward pass of a serial chain)."""
-        return _cumsum(x, 1) if _compiling() else x.cumsum(0)
+        return x.cumsum(0) if self._jm(inert) else _cumsum(x, 1)
 
-    def _suffix(self, x: Tensor) -> Tensor:
-        """Σ_{k ≥ i} x_k over the joints (the inward pass): eager one mm."""
-        if _compiling():
+    def _suffix(self, x: Tensor, inert) -> Tensor:
+        """Σ_{k ≥ i} x_k over the joints (the inward pass): joint-major one mm."""
+        if not self._jm(inert):
             return _rev_cumsum(x, 1)
         return torch.mm(self._upper, x.reshape(self.dof, -1)).view(x.shape)
 
-    def _project(self, s: Tensor, force: Tensor) -> Tensor:
+    def _project(self, s: Tensor, force: Tensor, inert) -> Tensor:
         """τ_i = S_iᵀ Σ_{k≥i} f_k as ``[B, n]``."""
-        tau = (s * self._suffix(force)).sum(-1)
-        return tau if _compiling() else tau.t()
+        tau = (s * self._suffix(force, inert)).sum(-1)
+        return tau.t() if self._jm(inert) else tau
 
     # -- kinematics --------------------------------------------------------------------------
     def _kinematics(self, q: Tensor) -> Tensor:
@@ -584,7 +598,7 @@ class RigidBodyRobot(RobotModel):
         constants folded at load), p = p_tree (+ q d, prismatic); the world poses are its prefix
         products root → tip. Eager: :meth:`_frames_eager`; compiled: the sequential 3x4
         composition (it fuses, and does the fewest flops)."""
-        if not _compiling():
+        if self._joint_major_route(q.shape[0]):
             frames = self._frames_eager(q)[: self.dof * q.shape[0]]
             return frames.view(self.dof, q.shape[0], 4, 4).transpose(0, 1)[..., :3, :]
         a, b, c = self._rodrigues.unbind(0)
@@ -649,7 +663,7 @@ class RigidBodyRobot(RobotModel):
     def _subspace(self, pos: Tensor, axis: Tensor) -> Tensor:
         if self._all_revolute:
             return torch.cat((axis, _cross(pos, axis)), dim=-1)
-        rev = self._revolute.unsqueeze(-1) if _compiling() else self._revolute.view(-1, 1, 1)
+        rev = self._revolute.unsqueeze(-1)
         return torch.cat((axis * rev, _cross(pos, axis) * rev + axis * (1.0 - rev)), dim=-1)
 
     def _inertias(self, pose: Tensor, payload: Tensor | float | None):
@@ -770,13 +784,13 @@ class RigidBodyRobot(RobotModel):
             return inert.body[..., rows, cols]
         return inert[1]
 
-    def _cross_motion_product(self, v: Tensor, u: Tensor) -> Tensor:
+    def _cross_motion_product(self, v: Tensor, u: Tensor, inert) -> Tensor:
         """v ×ₘ u (eager: one mm of v ⊗ u with a constant table)."""
-        return _crm(v, u) if _compiling() else _bilinear_apply(v, u, self._cross_motion)
+        return _bilinear_apply(v, u, self._cross_motion) if self._jm(inert) else _crm(v, u)
 
-    def _cross_force_product(self, v: Tensor, f: Tensor) -> Tensor:
+    def _cross_force_product(self, v: Tensor, f: Tensor, inert) -> Tensor:
         """v ×* f (eager: one mm of v ⊗ f with a constant table)."""
-        return _crf(v, f) if _compiling() else _bilinear_apply(v, f, self._cross_force)
+        return _bilinear_apply(v, f, self._cross_force) if self._jm(inert) else _crf(v, f)
 
     # -- the algorithms ----------------------------------------------------------------------
     def _rnea(self, s: Tensor, inert, qd, qdd, gravity: bool) -> Tensor:
@@ -793,17 +807,17 @@ class RigidBodyRobot(RobotModel):
                 g = self._g.expand_as(first)
                 force = torch.cat((-_cross(first, g), -mass.unsqueeze(-1) * g), dim=-1)
         else:
-            vj = s * self._joint_major(qd).unsqueeze(-1)
-            vel = self._prefix(vj)
-            aj = self._cross_motion_product(vel, vj)
+            vj = s * self._joint_major(qd, inert).unsqueeze(-1)
+            vel = self._prefix(vj, inert)
+            aj = self._cross_motion_product(vel, vj, inert)
             if qdd is not None:
-                aj = aj + s * self._joint_major(qdd).unsqueeze(-1)
-            acc = self._prefix(aj)
+                aj = aj + s * self._joint_major(qdd, inert).unsqueeze(-1)
+            acc = self._prefix(aj, inert)
             if gravity:  # the base accelerates at −g (RBDA §5.3)
                 acc = acc + self._base_acc
             inertial, momentum = self._apply_pair(inert, acc, vel)  # I a, I v in one pass
-            force = inertial + self._cross_force_product(vel, momentum)
-        return self._project(s, force)
+            force = inertial + self._cross_force_product(vel, momentum, inert)
+        return self._project(s, force, inert)
 
     def _crba(self, s: Tensor, inert) -> Tensor:
         """CRBA (RBDA Table 6.2) in world coordinates for a serial chain: ``M [B, n, n]``.
@@ -811,10 +825,10 @@ class RigidBodyRobot(RobotModel):
         Iᶜ_i = Σ_{k≥i} I_k; M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (no transforms: one frame).
         """
         force = self._apply(self._composite(inert), s)  # Iᶜ_i S_i
-        if _compiling():
-            x = _mm(force, s.transpose(-1, -2))  # x[b, i, j] = (Iᶜ_i S_i) · S_j
-        else:
+        if self._jm(inert):
             x = torch.bmm(force.transpose(0, 1), s.permute(1, 2, 0))
+        else:
+            x = _mm(force, s.transpose(-1, -2))  # x[b, i, j] = (Iᶜ_i S_i) · S_j
         return torch.where(self._lower_mask, x, x.transpose(-1, -2))
 
     def _aba(self, s: Tensor, inert, qd: Tensor, rhs: Tensor) -> Tensor:
@@ -827,11 +841,11 @@ class RigidBodyRobot(RobotModel):
         pᴬ_{i−1} += pᴬ_i + Iᵃ_i c_i + U_i u_i / D_i; and outward a'_i = a_{i−1} + c_i,
         q̈_i = (u_i − U_iᵀ a'_i) / D_i, a_i = a'_i + S_i q̈_i from a_0 = −a_g. O(n).
         """
-        vj = s * self._joint_major(qd).unsqueeze(-1)
-        vel = self._prefix(vj)
-        bias_acc = self._cross_motion_product(vel, vj)
-        bias_force = self._cross_force_product(vel, self._apply(inert, vel))
-        n, dim = self.dof, self._joint_dim()
+        vj = s * self._joint_major(qd, inert).unsqueeze(-1)
+        vel = self._prefix(vj, inert)
+        bias_acc = self._cross_motion_product(vel, vj, inert)
+        bias_force = self._cross_force_product(vel, self._apply(inert, vel), inert)
+        n, dim = self.dof, self._joint_dim(inert)
         art = list(self._spatial(inert).unbind(dim))
         pa = list(bias_force.unbind(dim))
         axes, cs, tau = s.unbind(dim), bias_acc.unbind(dim), rhs.unbind(-1)
@@ -858,7 +872,7 @@ class RigidBodyRobot(RobotModel):
         return torch.stack(out, dim=-1)
 
     def _state(self, q: Tensor, payload):
-        if not _compiling():
+        if self._joint_major_route(q.shape[0]):
             return self._state_eager(q, payload)
         pose = self._kinematics(q)
         return pose, self._motion_subspace(pose), self._inertias(pose, payload)
@@ -1009,8 +1023,8 @@ class RigidBodyRobot(RobotModel):
         """Kinetic ½ Σ vᵢᵀ Iᵢ vᵢ plus potential −Σ mᵢ gᵀ cᵢ: ``[...]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
         _, s, inert = self._state(qf, payload)
-        vel = self._prefix(s * self._joint_major(qdf).unsqueeze(-1))
-        dim = self._joint_dim()
+        vel = self._prefix(s * self._joint_major(qdf, inert).unsqueeze(-1), inert)
+        dim = self._joint_dim(inert)
         kinetic = 0.5 * (vel * self._apply(inert, vel)).sum(-1).sum(dim)
         potential = -_dot(self._first_moment(inert).sum(dim), self._g)
         return (kinetic + potential).reshape(batch)
