@@ -255,7 +255,7 @@ def auto_algorithm(dof: int, batch: int, compiling: bool) -> str:
     Panda, B=500 eager        4.24 ms              4.11 ms
     n=14 chain, B=500 eager   10.7 ms              8.5 ms
     n=28 chain, B=500 eager   24.0 ms              21.2 ms
-    Panda, B=500 compiled     5.5e4 /s             3.3e4 /s
+    Panda, B=500 compiled     1.2e5 /s             5.5e4 /s
     two-link URDF, B=500 c.   2.1e5 /s             2.3e5 /s (noise)
     ========================  ===================  ===================
 
