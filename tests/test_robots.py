@@ -18,7 +18,6 @@ large ones), and the one ``torch.compile`` traces (run eagerly by forcing
 from __future__ import annotations
 
 import math
-import pickle
 import shutil
 import sys
 from pathlib import Path
@@ -496,7 +495,7 @@ def test_torch_compile_fullgraph(mixed_arm):
         torch.testing.assert_close(got, want, rtol=1e-11, atol=1e-11)
 
 
-# -- forward dynamics algorithms: ABA (O(n)) against Pinocchio and CRBA; the eager replay -------
+# -- forward dynamics algorithms: ABA (O(n)) against Pinocchio and CRBA -------
 @pytest.mark.parametrize("payload", [0.0, 0.7])
 def test_aba_matches_pinocchio(pin, robot, route, payload):
     """Featherstone's ABA (``forward_dynamics_algorithm="aba"``) equals Pinocchio's ``aba``."""
@@ -552,33 +551,6 @@ def test_forward_dynamics_algorithm_option():
     assert rigid_body.auto_algorithm(28, 500, True) == "crba"
     with pytest.raises(RobotError, match="forward_dynamics_algorithm must be one of"):
         load_robot(TEST_ARM, "flange", forward_dynamics_algorithm="lu")
-
-
-def test_eager_replay_is_bit_identical_and_skips_gradients(mixed_arm, monkeypatch):
-    """After REPLAY_AFTER calls of one signature, forward_dynamics replays a trace of itself:
-    the same numbers to the bit; inputs needing a gradient (and floats payloads) stay Python."""
-    monkeypatch.setattr(rigid_body, "REPLAY_AFTER", 2)
-    arm = mixed_arm.with_friction(0.2, 0.1)
-    q, qd, _, tau = random_state(arm, batch=1, seed=24)
-    u, payload = torch.randn(arm.dof, dtype=F64), torch.tensor(0.3, dtype=F64)
-    want = arm._forward_dynamics(q, qd, tau, payload, u, True)
-    for _ in range(4):
-        got = arm.forward_dynamics(q, qd, tau, payload, u)
-        assert torch.equal(got, want)
-    assert any(not isinstance(v, int) for v in arm._replays.values())  # a trace is in use
-    other = random_state(arm, batch=1, seed=25)  # a trace is not specialised to its values
-    torch.testing.assert_close(
-        arm.forward_dynamics(other[0], other[1], other[3], payload, u),
-        arm._forward_dynamics(other[0], other[1], other[3], payload, u, True),
-        rtol=0,
-        atol=0,
-    )
-    copy = pickle.loads(pickle.dumps(arm))  # traces do not pickle: a copy starts afresh
-    assert copy._replays == {} and torch.equal(copy.forward_dynamics(q, qd, tau, payload, u), want)
-    before = dict(arm._replays)
-    qg = q.clone().requires_grad_()
-    arm.forward_dynamics(qg, qd, tau, payload, u).sum().backward()
-    assert qg.grad is not None and arm._replays == before
 
 
 @pytest.mark.slow

@@ -29,8 +29,7 @@ The two routes keep one set of formulas and differ in how they pack them into ke
   each body's world pseudo-inertia T J Tᵀ and joint-axis Plücker matrix T L Tᵀ by congruence
   with its 4x4 pose (the 6x6 inertias and S then are linear maps of them, one ``mm`` each),
   sums over joints as ``mm`` with 0/1 matrices, cross products as ``mm`` of v ⊗ u with ±1
-  tables. Repeated eager calls of one signature replay a trace of the same code
-  (``RigidBodyRobot._replay``), which drops Python's per-kernel overhead.
+  tables.
 
 Tests run both routes against Pinocchio. No Python loop runs over the batch; the loops over
 joints are static (they unroll under ``torch.compile(fullgraph=True)``), with no data-dependent
@@ -40,7 +39,6 @@ control flow and no ``.item()``.
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -229,15 +227,6 @@ FORWARD_DYNAMICS_ALGORITHMS = ("auto", "crba", "aba")
 #: forward_dynamics, load 2.7): B = 1 joint-major 271 vs batch-major 628, B = 32 518 vs 897,
 #: B = 64 922 vs 1651, B = 128 1809 vs 1588, B = 500 6328 vs 4159.
 JOINT_MAJOR_MAX_BATCH = 64
-#: Eager forward_dynamics calls of one signature after which they replay a trace (None: never).
-REPLAY_AFTER: int | None = 256
-#: At most this many signatures per robot are counted / traced (then: the Python path).
-REPLAY_SIGNATURES = 16
-
-
-def _wrapped(x: Tensor) -> bool:
-    """A functorch (vmap / grad / jvp) wrapper: traces must not see it."""
-    return torch._C._functorch.is_functorch_wrapped_tensor(x)
 
 
 def auto_algorithm(dof: int, batch: int, compiling: bool) -> str:
@@ -388,7 +377,6 @@ class RigidBodyRobot(RobotModel):
         self._eye3 = t(np.eye(3))
         self._lower_mask = torch.as_tensor(np.tril(np.ones((n, n), dtype=bool)), device=device)
         self._has_coulomb = bool(np.any(self._coulomb_np != 0.0))
-        self._replays: dict = {}  # signature -> calls so far, or its trace (False: untraceable)
         self._eager_constants(chain, a_const, b_const, c_const)
 
     def _eager_constants(self, chain: ChainData, a_const, b_const, c_const) -> None:
@@ -490,10 +478,6 @@ class RigidBodyRobot(RobotModel):
             f"RigidBodyRobot({self.name!r}, dof={self.dof}, end_link={self.end_link!r}, "
             f"dtype={self.dtype}, device={self.device})"
         )
-
-    def __getstate__(self) -> dict:
-        # traces (TorchScript functions) do not pickle; a copy counts and traces afresh
-        return {**self.__dict__, "_replays": {}}
 
     def _copy(self, **changes) -> RigidBodyRobot:
         args = {
@@ -939,66 +923,7 @@ class RigidBodyRobot(RobotModel):
         friction: bool = True,
     ) -> Tensor:
         """q̈ = M⁻¹ (τ − C q̇ − G − F − u), one kinematics pass: RNEA bias + CRBA + SPD solve,
-        or the articulated-body algorithm (:attr:`forward_dynamics_algorithm`). Eager calls
-        of one signature beyond :data:`REPLAY_AFTER` replay a trace of this code
-        (:meth:`_replay`)."""
-        replay = self._replay(q, qd, tau, payload, disturbance, friction)
-        if replay is not None:
-            return replay
-        return self._forward_dynamics(q, qd, tau, payload, disturbance, friction)
-
-    def _replay(self, q, qd, tau, payload, disturbance, friction) -> Tensor | None:
-        """The eager route's call overhead is mostly Python's (a few µs per kernel, ~half of a
-        single Panda's forward dynamics); a TorchScript trace of :meth:`_forward_dynamics`
-        runs the same kernels in the same order (bit-identical) without it. Used eagerly only,
-        for plain tensors that need no gradient, a tensor or no payload, after
-        :data:`REPLAY_AFTER` calls of one signature (shapes, dtypes, flags); None: run the
-        Python."""
-        if REPLAY_AFTER is None or _compiling() or torch.jit.is_tracing():
-            return None
-        if payload is not None and not isinstance(payload, Tensor):
-            return None
-        args = [q, qd, tau]
-        if disturbance is not None:
-            args.append(disturbance)
-        if payload is not None:
-            args.append(payload)
-        for x in args:
-            if type(x) is not Tensor or x.requires_grad or _wrapped(x):
-                return None
-        key = (
-            tuple((x.shape, x.dtype, x.device) for x in args),
-            disturbance is None,
-            payload is None,
-            bool(friction),
-            self.forward_dynamics_algorithm,
-        )
-        entry = self._replays.get(key, 0)
-        if isinstance(entry, int):
-            if entry < REPLAY_AFTER or len(self._replays) > REPLAY_SIGNATURES:
-                self._replays[key] = entry + 1
-                return None
-            entry = self._trace(key, args)
-        return entry(*args) if entry is not False else None
-
-    def _trace(self, key, args):
-        with_u, with_payload = not key[1], not key[2]
-
-        def call(q, qd, tau, *rest):
-            u = rest[0] if with_u else None
-            payload = rest[-1] if with_payload else None
-            return self._forward_dynamics(q, qd, tau, payload, u, key[3])
-
-        try:
-            with warnings.catch_warnings(), torch.no_grad():
-                warnings.simplefilter("ignore")  # torch.jit.trace is deprecated (PyTorch 2.9+)
-                traced = torch.jit.trace(call, tuple(args), check_trace=False)
-        except Exception:  # untraceable here: stay on the Python path
-            traced = False
-        self._replays[key] = traced
-        return traced
-
-    def _forward_dynamics(self, q, qd, tau, payload, disturbance, friction) -> Tensor:
+        or the articulated-body algorithm (:attr:`forward_dynamics_algorithm`)."""
         extra = () if disturbance is None else (disturbance,)
         batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
