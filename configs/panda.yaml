@@ -48,7 +48,7 @@ baselines:
   nnbc_seeds: 3
 
 pretrain:
-  horizon: 2.0              # s: >= 2000 steps, so the rollouts run compiled
+  horizon: 2.0              # s, the design model before the payload at 3 s
   methods: [acroa, grad]
   seeds: 2
   evaluations: 600
