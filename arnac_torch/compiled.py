@@ -79,8 +79,7 @@ import torch._functorch.config
 #: cache took (a warm cache: tracing and loading, ~3-5 s), measured and kept in
 #: :data:`COST_FILE` next to inductor's cache; ``COMPILE_SECONDS`` if that cache has compiled
 #: it but no warm time is known yet; for a configuration the cache has never seen, a cold
-#: compile: the mean of the cold compiles measured with this cache (per unit of
-#: :attr:`Runner.compile_scale`), ``COLD_COMPILE_SECONDS`` before the first.
+#: compile: ``COLD_COMPILE_SECONDS`` per unit of :attr:`Runner.compile_scale`.
 COMPILE_SECONDS = 5.0
 #: A cold compile of one control period (the unit of :attr:`Runner.compile_scale`: periods per
 #: call times plant substeps); measured 5-9 s for the two-link arm, 30-45 s for 4 periods.
@@ -184,13 +183,7 @@ class JitCache:
     eager_before: dict[str, float] = field(default_factory=dict)  # other processes' eager s
     cost_table: dict[str, dict] = field(default_factory=dict)
     log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
-
-    def compile_cost(self) -> float:
-        """The expected seconds of a cold compile per unit of scale: the mean of those measured
-        with this on-disk cache (this process's and earlier ones'), else
-        :data:`COLD_COMPILE_SECONDS`."""
-        colds = [v["cold"] / v.get("scale", 1.0) for v in self.costs().values() if "cold" in v]
-        return sum(colds) / len(colds) if colds else COLD_COMPILE_SECONDS
+    rows_ahead: int | None = None  # robots the current stage will still roll out (stage())
 
     def costs(self) -> dict[str, dict]:
         """The measured compiles of :data:`COST_FILE` (read once per cache directory)."""
@@ -255,8 +248,12 @@ def compile_report(log: list[CompileRecord] | None = None) -> str:
 
 
 def compile_cost() -> float:
-    """The expected seconds of a cold compile per unit of scale (:meth:`JitCache.compile_cost`)."""
-    return CACHE.compile_cost()
+    """The expected seconds of a cold compile per unit of scale: :data:`COLD_COMPILE_SECONDS`.
+    Not a mean of the cold compiles measured with this cache: they mix configurations (a
+    Panda's periods compile ~8x slower than the two-link arm's), and such a mean once made
+    paper.yaml expect 114 s for a 20-s compile and run ACROA and the gradient stage eagerly
+    for minutes (701 s end to end against ~110 s)."""
+    return COLD_COMPILE_SECONDS
 
 
 def _cost_path() -> Path:
@@ -294,6 +291,21 @@ def expected_compile_seconds(name: str, scale: float = 1.0) -> float:
     if known is None:
         return compile_cost() * scale
     return float(known.get("warm", min(COMPILE_SECONDS, known.get("cold", COMPILE_SECONDS))))
+
+
+@contextmanager
+def stage(rows: int):
+    """Tell "auto" that the rollouts run in this block will cover about ``rows`` robots in all
+    (an optimiser's budget over its seeds): a compile then pays back against the whole stage
+    ahead, not only against what the stage has run so far. Without it a long stage (the
+    gradient pretraining of paper.yaml) ran eagerly until its past work reached the expected
+    cost of a cold compile: 64 s of eager passes before a 49-s compile."""
+    previous = CACHE.rows_ahead
+    CACHE.rows_ahead = int(rows)
+    try:
+        yield
+    finally:
+        CACHE.rows_ahead = previous
 
 
 def pays_back(
@@ -467,6 +479,7 @@ class Runner:
     compile_scale: float = 1.0  # a new compile's cost in compile_cost() units (graph size)
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
     digest: str = ""  # code_digest of the controller and the robot
+    rollouts_ahead: float = 0.0  # rollouts of this size the stage will still run (stage())
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -598,13 +611,15 @@ class Runner:
         projected, remaining = per_step * self.steps, per_step * (self.steps - self.done)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
         elsewhere = CACHE.eager_elsewhere(self.base_name())
+        ahead = projected * self.rollouts_ahead  # the rest of the stage, where it is known
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
         cost = expected_compile_seconds(self.cost_name(), self.compile_scale)
-        if self.done < self.steps and pays_back(remaining, spent + elsewhere, cost):
+        if self.done < self.steps and pays_back(remaining + ahead, spent + elsewhere, cost):
             self.backend, self.chunk = "compiled", self.compiled_chunk
             self.reason = (
-                f"auto: {remaining:.2f} s left + {spent:.2f} s before + {elsewhere:.2f} s in "
-                f"earlier runs >= {cost:.2f} s compile"
+                f"auto: {remaining:.2f} s left + {ahead:.2f} s in the stage ahead + "
+                f"{spent:.2f} s before + {elsewhere:.2f} s in earlier runs >= {cost:.2f} s "
+                "compile"
             )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
@@ -672,6 +687,10 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
     chunk = chunk_for(spec.robot.dof, record)
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
     backend = "tiered" if compile == "auto" and not ready else "compiled"
+    ahead = 0.0
+    if CACHE.rows_ahead is not None:  # inside stage(): this rollout's robots are spent
+        CACHE.rows_ahead = max(0, CACHE.rows_ahead - batch)
+        ahead = CACHE.rows_ahead / batch
     return Runner(
         backend,
         1 if backend == "tiered" else chunk,
@@ -684,4 +703,5 @@ def runner(compile, controller, spec, batch: int, record: bool, reference: Calla
         compile_scale=float(spec.substeps * chunk) * (GRAD_COMPILE_FACTOR if grad else 1.0),
         digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
+        rollouts_ahead=ahead,
     )

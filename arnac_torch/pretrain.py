@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor, nn
 
-from . import optim, paper
+from . import compiled, optim, paper
 from .controllers import AdaptiveRBF
 from .paper import Gains
 from .rbfnn import RBFNN
@@ -187,16 +187,17 @@ def pretrain(
     """
     lower, upper = problem.bounds()
     seeds = [int(s) for s in seeds]
-    results = optim.minimize_many(
-        problem,
-        lower,
-        upper,
-        method=method,
-        evaluations=evaluations,
-        seeds=seeds,
-        callbacks=callbacks,
-        **options,
-    )
+    with compiled.stage(rows=evaluations * len(seeds)):  # the JIT sees the whole stage ahead
+        results = optim.minimize_many(
+            problem,
+            lower,
+            upper,
+            method=method,
+            evaluations=evaluations,
+            seeds=seeds,
+            callbacks=callbacks,
+            **options,
+        )
     return [
         PretrainResult(
             method=method,

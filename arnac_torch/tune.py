@@ -33,7 +33,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from . import optim
+from . import compiled, optim
 from .controllers import AdaptiveRBF, Controller, registry
 from .optim.base import check_budget
 from .pretrain import PretrainProblem
@@ -129,6 +129,13 @@ class TuneProblem:
     network: PretrainProblem | None = None  # joint: molecules of this problem follow the gains
     default_network: Tensor | None = None  # joint: the molecule of the default point
     torque_rms_weight: float = 0.0
+
+    @property
+    def rows_per_candidate(self) -> int:
+        """Robots one candidate is rolled out on (one per fixed network)."""
+        if self.network is None and self.networks is not None:
+            return self.networks.population or 1
+        return 1
 
     @property
     def dimension(self) -> int:
@@ -239,16 +246,18 @@ def tune(
     results = []
     if budget >= 1:
         lower, upper = problem.bounds()
-        runs = optim.minimize_many(
-            problem,
-            lower,
-            upper,
-            method=method,
-            evaluations=budget,
-            seeds=seeds,
-            callbacks=callbacks,
-            **options,
-        )
+        stage = compiled.stage(rows=budget * len(seeds) * problem.rows_per_candidate)
+        with stage:  # the JIT sees the whole stage ahead
+            runs = optim.minimize_many(
+                problem,
+                lower,
+                upper,
+                method=method,
+                evaluations=budget,
+                seeds=seeds,
+                callbacks=callbacks,
+                **options,
+            )
     else:
         runs = [None] * len(seeds)
     seconds = (time.perf_counter() - start) / len(seeds)

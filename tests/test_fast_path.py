@@ -302,7 +302,7 @@ class _Clock:
         return self.now
 
 
-def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0):
+def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0, ahead=0.0):
     """A tiered Runner probed over a rollout of ``steps`` eager steps of 10 ms (fake clock),
     with a compile expected to cost ``cost`` s; returns the backend it chose."""
     from arnac_torch import compiled
@@ -322,7 +322,14 @@ def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0
     args = [None] * 9
     args[compiled._SERIES] = series
     runner = compiled.Runner(
-        "tiered", 1, key, 3, steps=steps, compiled_chunk=4, reference=reference
+        "tiered",
+        1,
+        key,
+        3,
+        steps=steps,
+        compiled_chunk=4,
+        reference=reference,
+        rollouts_ahead=ahead,
     )
     for _ in range(min(steps, compiled.PROBE_STEPS)):
         runner(*args)
@@ -337,6 +344,23 @@ def test_no_compile_late_in_a_rollout_that_cannot_pay_it_back(monkeypatch, tmp_p
     assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=0.1) == "compiled"
     assert _probed(monkeypatch, tmp_path / "c", steps=17, cost=0.1, earlier=0.2) == "compiled"
     assert _probed(monkeypatch, tmp_path / "d", steps=1000, cost=25.0) == "eager"  # 9.84 s
+
+
+def test_a_stage_ahead_pays_for_a_compile_at_its_first_rollout(monkeypatch, tmp_path):
+    """compiled.stage(rows): an optimiser's budget tells the JIT what is still to come, so the
+    first rollout of a long stage compiles (10 s left here, 99 rollouts like it ahead, a 25-s
+    compile), where the same rollout alone stays eager; stage() counts each rollout's robots
+    and leaves the setting as it found it."""
+    from arnac_torch import compiled
+
+    assert _probed(monkeypatch, tmp_path / "a", steps=1000, cost=25.0) == "eager"
+    assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=25.0, ahead=99) == "compiled"
+    spec = RolloutSpec(T=0.01)
+    with compiled.stage(rows=30):
+        assert compiled.CACHE.rows_ahead == 30
+        runner = compiled.runner("auto", ProbedPD(), spec, 3, False, lambda *a: None)
+        assert runner.rollouts_ahead == 9 and compiled.CACHE.rows_ahead == 27
+    assert compiled.CACHE.rows_ahead is None
 
 
 def test_eager_work_of_earlier_runs_counts(monkeypatch, tmp_path):
@@ -354,7 +378,8 @@ def test_eager_work_of_earlier_runs_counts(monkeypatch, tmp_path):
 def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
     """The first compile of a configuration with an on-disk cache is its cold cost; later
     ones are expected warm: COMPILE_SECONDS until measured, then the measured seconds. A
-    configuration never compiled with this cache is expected to cost the mean cold compile."""
+    configuration never compiled with this cache is expected cold (COLD_COMPILE_SECONDS per
+    unit of scale), whatever other configurations cost."""
     from arnac_torch import compiled
 
     path = tmp_path / compiled.COST_FILE
@@ -364,7 +389,7 @@ def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
     compiled.CACHE.remember("a", 30.0, 1.0)
     compiled.CACHE.remember("b", 20.0, 2.0)  # e.g. with autograd: weighs two
     assert compiled.expected_compile_seconds("a") == compiled.COMPILE_SECONDS
-    assert compiled.expected_compile_seconds("c", 2.0) == 2.0 * (30.0 + 10.0) / 2
+    assert compiled.expected_compile_seconds("c", 2.0) == 2.0 * compiled.COLD_COMPILE_SECONDS
     compiled.CACHE.remember("a", 3.5, 1.0)
     assert compiled.expected_compile_seconds("a") == 3.5
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # another process
