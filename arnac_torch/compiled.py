@@ -558,10 +558,11 @@ class Runner:
         sizes = CACHE.batch_sizes.get(self.key, set()) | CACHE.eager_sizes.get(self.key, set())
         small = self.batch < STATIC_MIN_BATCH and not self.grad
         varied = len(sizes | {self.batch}) > 1
-        # An earlier run with this cache compiled the dynamic graph: its sizes varied (ACROA's
-        # populations), and a static graph for the first size would be one compile more.
-        before = f"{self.base_name()}|dynamic" in CACHE.costs()
-        return "dynamic" if self.batch > 1 and (varied or small or before) else "static"
+        # Not history-dependent (an earlier run's dynamic graph is no reason to start dynamic):
+        # the same graphs every run is what makes the second run find them in inductor's cache;
+        # starting dynamic after a run that compiled static-then-dynamic cost paper.yaml two
+        # cold dynamic compiles (~20 s each) in its second run.
+        return "dynamic" if self.batch > 1 and (varied or small) else "static"
 
     def base_name(self) -> str:
         """The configuration's name in :data:`COST_FILE`: its key, chunk and a digest of the

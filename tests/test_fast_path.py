@@ -412,10 +412,10 @@ def test_listeners_hear_when_a_compile_runs():
     assert heard == [True, False]
 
 
-def test_a_population_compiled_dynamic_before_starts_dynamic(monkeypatch, tmp_path):
-    """ACROA's populations change size: once a run with this on-disk cache has compiled the
-    dynamic graph, the next run compiles it for the first population already (not a static
-    graph for the first size and the dynamic one a call later)."""
+def test_the_first_graph_of_a_configuration_does_not_depend_on_earlier_runs(monkeypatch, tmp_path):
+    """The same graphs in every run (so that a second run finds them in inductor's cache): a
+    configuration's first batch size gets its static graph even after an earlier run with this
+    cache compiled the dynamic one."""
     from arnac_torch import compiled
 
     monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
@@ -425,7 +425,7 @@ def test_a_population_compiled_dynamic_before_starts_dynamic(monkeypatch, tmp_pa
     assert runner.graph_kind() == "static"
     compiled.CACHE.remember(runner.cost_name("dynamic"), 30.0, 4.0)
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # the next run
-    assert runner.graph_kind() == "dynamic"
+    assert runner.graph_kind() == "static"
 
 
 def test_the_code_digest_is_the_same_in_another_process():
