@@ -15,8 +15,7 @@ edit recompile instead of reusing a stale graph.
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask),
   ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call),
-  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets), ``memory_planning`` (one
-  allocation per call for the intermediates) and ``cpp.threads=1``: a
+  ``cpp.vec_isa_ok`` (no test builds of vector instruction sets) and ``cpp.threads=1``: a
   control step is dozens of tiny loops, and an OpenMP barrier after each cost more than the
   second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
@@ -113,15 +112,15 @@ RECORD_CHUNK = 1
 #: ``cpp.vec_isa_ok``: trust /proc/cpuinfo for the vector instruction sets instead of
 #: test-building and loading each one in a fresh Python process (~10 processes, ~1 s of every
 #: process's first compile, warm cache included). With ``simdlen=1`` none is used anyway.
-#: ``memory_planning``: the intermediate buffers of a call in one pooled allocation instead of
-#: one each (two-link nnbc, B = 50: 7 allocations per call instead of ~120; 176 against 190 µs
-#: per call of 4 periods, measured side by side in one process).
+#: Not ``memory_planning`` (the intermediate buffers of a call in one pooled allocation: 176
+#: against 190 µs per call of 4 periods at two-link B = 50): its planner recursed past Python's
+#: limit on the Panda's graphs (InductorError: RecursionError), and the 7-joint arm fell back to
+#: the eager loop.
 INDUCTOR_OPTIONS = {
     "cpp.simdlen": 1,
     "cpp_wrapper": True,
     "cpp.threads": 1,
     "cpp.vec_isa_ok": True,
-    "memory_planning": True,
 }
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
