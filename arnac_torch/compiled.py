@@ -30,14 +30,15 @@ edit recompile instead of reusing a stale graph.
   activations per chunk. The first steps of such a rollout run eagerly until the state's
   requires_grad pattern is steady, so that one graph is compiled, not two.
 * ``compile="auto"`` is a tiered JIT (:func:`pays_back`): a configuration runs eagerly until
-  a compile pays back — the eager work still to come (what is left of this rollout, plus as
-  much again as its earlier rollouts took, in this process and in earlier runs with the same
-  on-disk cache) against what its compile is expected to cost (:func:`expected_compile_seconds`:
+  a compile pays back — the eager work still to come (what is left of this rollout, as much
+  again as its earlier rollouts in this process took, and the rest of an optimiser's stage,
+  :func:`stage`) against what its compile is expected to cost (:func:`expected_compile_seconds`:
   measured per configuration and kept next to inductor's cache, so a warm cache is expected
-  warm, ~3-5 s, and a new configuration cold, ~15-30 s). Short rollouts stay eager, a compile
-  late in a short stage is not started, ACROA's populations and the gradient passes compile (a
-  configuration seen at several batch sizes compiles its dynamic graph at once), and a
-  configuration that never pays in one run is compiled by a later run.
+  warm, ~0.4-5 s, and a new configuration cold, ~6 s per control period of the graph). Short
+  rollouts stay eager, a compile late in a short stage is not started, ACROA's populations and
+  the gradient passes compile at their first rollouts. Eager seconds are not carried from one
+  run to the next: a 50-step test rollout then compiled because earlier runs on the machine
+  had run its configuration for minutes.
 * Every compile is logged (:data:`JitCache.log`, :func:`compile_report`; ``ARNAC_JIT_LOG=1``
   prints each and the table at exit), and :func:`on_compile` listeners hear when one runs
   (train's progress bars say "compiling…").
@@ -81,8 +82,10 @@ import torch._functorch.config
 #: compile: ``COLD_COMPILE_SECONDS`` per unit of :attr:`Runner.compile_scale`.
 COMPILE_SECONDS = 5.0
 #: A cold compile of one control period (the unit of :attr:`Runner.compile_scale`: periods per
-#: call times plant substeps); measured 5-9 s for the two-link arm, 30-45 s for 4 periods.
-COLD_COMPILE_SECONDS = 8.0
+#: call times plant substeps); measured on the quiet 2-core machine (two-link, empty cache):
+#: 4-10 s for a recorded deployment graph of one period, 20-21 s for ACROA's population graphs
+#: of 4 periods, 54 s for the gradient graph of 4 periods with autograd (scale 8).
+COLD_COMPILE_SECONDS = 6.0
 #: A graph with autograd is a forward and a backward graph (and the recomputing partition):
 #: its compile weighs this many forward compiles.
 GRAD_COMPILE_FACTOR = 2.0
@@ -179,7 +182,6 @@ class JitCache:
     compile_seconds: list[float] = field(default_factory=list)  # this process's compiles
     cost_path: Path | None = None  # the COST_FILE read into cost_table
     digests: dict[tuple, str] = field(default_factory=dict)  # code_fingerprint -> code_digest
-    eager_before: dict[str, float] = field(default_factory=dict)  # other processes' eager s
     cost_table: dict[str, dict] = field(default_factory=dict)
     log: list[CompileRecord] = field(default_factory=list)  # every compile, with its reason
     rows_ahead: int | None = None  # robots the current stage will still roll out (stage())
@@ -189,24 +191,7 @@ class JitCache:
         path = _cost_path()
         if self.cost_path != path:
             self.cost_path, self.cost_table = path, _read_costs(path)
-            self.eager_before = {}
         return self.cost_table
-
-    def eager_elsewhere(self, base: str) -> float:
-        """The eager seconds earlier processes with this on-disk cache ran configuration
-        ``base`` (:meth:`Runner.base_name`) for, as :data:`COST_FILE` had them when read."""
-        table = self.costs()
-        if base not in self.eager_before:
-            self.eager_before[base] = float(table.get(base, {}).get("eager", 0.0))
-        return self.eager_before[base]
-
-    def add_eager(self, base: str, here: float) -> None:
-        """Keep ``base``'s eager seconds, earlier processes' and this one's (``here``): rent or
-        buy across runs, so that a configuration too short to pay a cold compile in one run
-        is compiled by a later one, and the runs after that find it in the cache."""
-        before = self.eager_elsewhere(base)
-        self.cost_table.setdefault(base, {})["eager"] = before + here
-        _write_costs(self.cost_path, self.cost_table)
 
     def remember(self, name: str, seconds: float, scale: float) -> None:
         """Keep a measured compile: the first of ``name`` with this cache is its cold cost,
@@ -610,23 +595,20 @@ class Runner:
         per_step = self.seconds / timed * (2.0 if self.grad else 1.0)
         projected, remaining = per_step * self.steps, per_step * (self.steps - self.done)
         spent = CACHE.eager_seconds.get(self.key, 0.0)
-        elsewhere = CACHE.eager_elsewhere(self.base_name())
         ahead = projected * self.rollouts_ahead  # the rest of the stage, where it is known
         CACHE.eager_sizes.setdefault(self.key, set()).add(self.batch)
         cost = expected_compile_seconds(self.cost_name(), self.compile_scale)
-        if self.done < self.steps and pays_back(remaining + ahead, spent + elsewhere, cost):
+        if self.done < self.steps and pays_back(remaining + ahead, spent, cost):
             self.backend, self.chunk = "compiled", self.compiled_chunk
             self.reason = (
                 f"auto: {remaining:.2f} s left + {ahead:.2f} s in the stage ahead + "
-                f"{spent:.2f} s before + {elsewhere:.2f} s in earlier runs >= {cost:.2f} s "
-                "compile"
+                f"{spent:.2f} s before >= {cost:.2f} s compile"
             )
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
             self.backend = "eager"
             CACHE.eager_seconds[self.key] = spent + projected
-            CACHE.add_eager(self.base_name(), spent + projected)
         return out
 
     @property

@@ -363,18 +363,6 @@ def test_a_stage_ahead_pays_for_a_compile_at_its_first_rollout(monkeypatch, tmp_
     assert compiled.CACHE.rows_ahead is None
 
 
-def test_eager_work_of_earlier_runs_counts(monkeypatch, tmp_path):
-    """Rent or buy across processes with one on-disk cache: a rollout too short to pay a
-    cold compile alone stays eager, its eager seconds are kept, and the next process (a fresh
-    JitCache) compiles it once the runs together pay."""
-    from arnac_torch import compiled
-
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    assert _probed(monkeypatch, tmp_path, steps=1000, cost=15.0) == "eager"  # 8.9 < 15
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    assert _probed(monkeypatch, tmp_path, steps=1000, cost=15.0) == "compiled"  # + 10 s
-
-
 def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
     """The first compile of a configuration with an on-disk cache is its cold cost; later
     ones are expected warm: COMPILE_SECONDS until measured, then the measured seconds. A

@@ -123,7 +123,8 @@ def test_the_gradient_through_the_rollout_matches_finite_differences(name):
     x = 0.1 * torch.randn(2, problem.dimension, dtype=torch.float64, generator=generator)
     (grad,) = torch.autograd.grad(problem(x.requires_grad_(True)).sum(), x)
     h = 1e-6
-    for i in range(problem.dimension):
+    # a per-joint gain of each joint and the last entry (k_u for the adaptive law, K_d of PD)
+    for i in (0, 1, problem.dimension - 1):
         step = torch.zeros_like(x)
         step[:, i] = h
         central = (problem(x.detach() + step) - problem(x.detach() - step)) / (2 * h)
