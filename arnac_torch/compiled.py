@@ -34,7 +34,7 @@ edit recompile instead of reusing a stale graph.
   again as its earlier rollouts in this process took, and the rest of an optimiser's stage,
   :func:`stage`) against what its compile is expected to cost (:func:`expected_compile_seconds`:
   measured per configuration and kept next to inductor's cache, so a warm cache is expected
-  warm, ~0.4-5 s, and a new configuration cold, ~6 s per control period of the graph). Short
+  warm, ~0.4-5 s, and a new configuration cold, ~5 s per control period of the graph). Short
   rollouts stay eager, a compile late in a short stage is not started, ACROA's populations and
   the gradient passes compile at their first rollouts. Eager seconds are not carried from one
   run to the next: a 50-step test rollout then compiled because earlier runs on the machine
@@ -85,7 +85,7 @@ COMPILE_SECONDS = 5.0
 #: call times plant substeps); measured on the quiet 2-core machine (two-link, empty cache):
 #: 4-10 s for a recorded deployment graph of one period, 20-21 s for ACROA's population graphs
 #: of 4 periods, 54 s for the gradient graph of 4 periods with autograd (scale 8).
-COLD_COMPILE_SECONDS = 6.0
+COLD_COMPILE_SECONDS = 5.0
 #: A graph with autograd is a forward and a backward graph (and the recomputing partition):
 #: its compile weighs this many forward compiles.
 GRAD_COMPILE_FACTOR = 2.0
