@@ -846,6 +846,17 @@ def compare(old: dict, new: dict) -> list[str]:
 
 
 def main(argv=None) -> int:
+    """The benchmark's command line; torch's default dtype is the caller's again afterwards
+    (the rows run with float64 as default: a test calling main must not leak it into the
+    tests after it, where it changed doctest outputs and the golden run's draws)."""
+    previous = torch.get_default_dtype()
+    try:
+        return _main(argv)
+    finally:
+        torch.set_default_dtype(previous)
+
+
+def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m arnac_torch.bench",
         description="Benchmark of the batched closed loop against a per-robot NumPy loop; "

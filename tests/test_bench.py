@@ -109,7 +109,9 @@ def test_a_variant_is_one_line_and_runs_beside_the_others():
 def test_main_writes_rows_and_an_untimed_divergence_does_not_fail_it(tmp_path, capsys):
     # The xArm7 row, eager: RK4 at one step diverges (run for that only), the other two track.
     out = tmp_path / "bench.json"
+    before = torch.get_default_dtype()
     code = bench.main(["--quick", "--rows", "xarm7_pd_b1", "--json", str(out)])
+    assert torch.get_default_dtype() == before  # main's float64 default does not leak
     result = json.loads(out.read_text())
     if not result["rows"][0]["variants"] or any(
         "unavailable" in v for v in result["rows"][0]["variants"].values()
