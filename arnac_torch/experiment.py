@@ -313,6 +313,11 @@ def check_tune(config: Config) -> None:
     if not t.controllers:
         return
     check_choice("tune.method", t.method, optim.methods())
+    if t.joint and t.method == "grad":
+        raise ConfigError(
+            "config key 'tune.joint': joint tuning needs a derivative-free method (acroa, "
+            "cmaes, de, random); the network part of the vector has no gradient here"
+        )
     for group, names in (("budgets", t.budgets), ("gains", t.gains)):
         for name in names:
             check_choice(f"tune.{group}", name, t.controllers)

@@ -249,6 +249,7 @@ def test_a_tuned_checkpoint_rebuilds_the_same_torques(tuned_run):
         (["tune.box={kc: [0.5, 2]}"], "no controller of tune.controllers tunes 'kc'"),
         (["tune.controllers=[linear]"], "'linear' is not deployed by this run"),
         (["gains.k_u=0"], "config key 'gains.k_u' is 0.0: tuning searches factors"),
+        (["tune.joint=true", "tune.method=grad"], "joint tuning needs a derivative-free"),
     ],
 )
 def test_bad_tuning_input_is_one_line_exit_2_and_writes_nothing(
