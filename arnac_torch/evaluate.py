@@ -30,7 +30,7 @@ from .report.tensorboard import TensorBoardLog
 from .train import (
     Progress,
     add_run_arguments,
-    deploy_entry,
+    deploy_row,
     execute,
     json_safe,
     other_engines,
@@ -74,13 +74,7 @@ def run(
         if seeds is not None and len(seeds) != batch:
             seeds = None
         with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout, entry = deploy_entry(exp, controller, batch, seeds, bar)
-        rollouts[name] = rollout
-        metrics["controllers"][name] = entry
-        for other in other_engines(config):
-            metrics["compare"][other][name] = deploy_entry(
-                exp, controller, batch, seeds, None, other
-            )[1]
+            rollout = rollouts[name] = deploy_row(exp, name, controller, batch, seeds, bar, metrics)
         metrics["checkpoints"][name] = {"path": str(path), "dt": info.get("dt")}
         if tb:
             tb.rollout(name, rollout)

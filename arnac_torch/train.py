@@ -92,6 +92,19 @@ def deploy_entry(
     return rollout, entry
 
 
+def deploy_row(
+    exp: Experiment, name: str, controller, batch: int, seeds, bar, metrics: dict[str, Any]
+) -> Rollout:
+    """Deploy ``controller`` as row ``name`` of ``metrics`` (train and evaluate): on the
+    config's plant (its rollout is returned) and on every engine of ``plant.compare``."""
+    rollout, metrics["controllers"][name] = deploy_entry(exp, controller, batch, seeds, bar)
+    for other in other_engines(exp.config):
+        metrics["compare"][other][name] = deploy_entry(exp, controller, batch, seeds, None, other)[
+            1
+        ]
+    return rollout
+
+
 def json_safe(value: Any) -> Any:
     """Non-finite floats (a diverged J or RMSE) as null: JSON has no inf, and readers of
     metrics.json find the divergence in ``diverged_at``."""
@@ -189,13 +202,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
 
     def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
         with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout, entry = deploy_entry(exp, controller, batch, seeds, bar)
-        rollouts[name] = rollout
-        metrics["controllers"][name] = entry
-        for other in other_engines(config):
-            metrics["compare"][other][name] = deploy_entry(
-                exp, controller, batch, seeds, None, other
-            )[1]
+            rollout = rollouts[name] = deploy_row(exp, name, controller, batch, seeds, bar, metrics)
         part = exp.linear_part(name, controller=controller)
         metrics["controllers"][name]["linear_part"] = part._asdict()
         warning = divergence_message(name, rollout.diverged_at.tolist())

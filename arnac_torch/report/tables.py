@@ -362,7 +362,6 @@ def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
             everything, "arnac_tuned", "ARNAC tuned", tuned=True, headers=joint_headers(metrics)
         )
     pretrain = metrics.get("pretrain", {})
-
     if len(pretrain) > 1 and "acroa" in pretrain:
         means = {m: mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
         ranked = sorted((v, m) for m, v in means.items() if v is not None)
