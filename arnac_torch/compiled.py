@@ -58,6 +58,7 @@ import hashlib
 import json
 import os
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -212,6 +213,11 @@ class JitCache:
 
 
 CACHE = JitCache()
+#: Held while the JIT decides, probes or compiles (and while :func:`runner` picks a backend):
+#: rollouts may run in several threads (an optimiser's population split over cores,
+#: :func:`arnac_torch.optim.minimize` ``workers``). A compiled rollout's steady calls do not
+#: take it; its kernels release the GIL, which is what lets the threads run side by side.
+LOCK = threading.RLock()
 
 
 def _report_at_exit() -> None:
@@ -478,6 +484,13 @@ class Runner:
     def __call__(self, *args):
         if self.backend == "eager":
             return self.reference(*args)
+        if self.calls and not self.settling and self.backend == "compiled":
+            self.calls += 1  # the steady state: compiled for this batch already
+            return _compiled(self.reference)(*args)
+        with LOCK:
+            return self._decide(*args)
+
+    def _decide(self, *args):
         if self.backend == "tiered":
             return self._probe(*args)
         if self.settling:
@@ -486,9 +499,6 @@ class Runner:
             if _grad_signature(out[0]) == _grad_signature(args[_STATE]) or self.done >= 8:
                 self.settling, self.chunk = False, self.compiled_chunk
             return out
-        if self.calls:  # compiled already (or found in dynamo's cache) for this batch
-            self.calls += 1
-            return _compiled(self.reference)(*args)
         with torch._functorch.config.patch(**GRAD_OPTIONS) if self.grad else nullcontext():
             return self._first_call(args)
 
@@ -514,7 +524,7 @@ class Runner:
                 # compile one graph for every size >= 2. A population network's parameters
                 # carry the batch dimension too; dynamo would otherwise keep every parameter's
                 # shape static. The first size keeps its static graph, which is faster per step.
-                mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
+                mark_batch_dynamic(args[_CONTROLLER], args[_STATE], args[_SERIES])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
                     out = _compiled(self.reference)(*args)
                 CACHE.dynamic.add(self.key)
@@ -617,7 +627,7 @@ class Runner:
         return "eager" if self.backend == "tiered" else self.backend
 
 
-def mark_batch_dynamic(controller, state) -> None:
+def mark_batch_dynamic(controller, state, series=()) -> None:
     """One graph for every batch size: mark the batch dimension of the carried state and of
     the controller's per-robot tensors (a population network ``[B, ...]``) as dynamic.
 
@@ -636,6 +646,8 @@ def mark_batch_dynamic(controller, state) -> None:
     ]
     for t in tensors:
         torch._dynamo.maybe_mark_dynamic(t, 0)
+    for t in series:
+        torch._dynamo.mark_static(t)
 
 
 def _compiler_missing(device) -> str | None:
@@ -650,6 +662,11 @@ def _compiler_missing(device) -> str | None:
 
 def runner(compile, controller, spec, batch: int, record: bool, reference: Callable) -> Runner:
     """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``)."""
+    with LOCK:
+        return _runner(compile, controller, spec, batch, record, reference)
+
+
+def _runner(compile, controller, spec, batch: int, record: bool, reference: Callable) -> Runner:
     if compile not in (True, False, "auto"):
         raise ValueError(f"compile must be True, False or 'auto', got {compile!r}")
     grad = _needs_grad(controller, spec)

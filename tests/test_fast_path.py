@@ -448,3 +448,36 @@ def test_the_progress_bar_says_compiling():
     assert not compiled.LISTENERS
     with Progress(quiet=True).bar(10, "simulate pd", "step") as bar:
         assert bar is None and not compiled.LISTENERS
+
+
+def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_path):
+    """Two threads roll out halves of a population at once, compiled (the first call of each
+    compiles or waits under compiled.LOCK): the same J as one batch, eager."""
+    import threading
+
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+    spec = TWO_LINK.replace(T=0.04)
+    network = _network(2, 40, seed=3)
+    with torch.no_grad():
+        whole = simulate(AdaptiveRBF(network), spec, batch=40, record=False, compile=False)
+    halves = [None, None]
+
+    def half(i):
+        rows = slice(20 * i, 20 * (i + 1))
+        part = RBFNN.from_vector(network.to_vector()[rows], 10, network.hidden, 2)
+        with torch.no_grad():
+            halves[i] = simulate(AdaptiveRBF(part), spec, batch=20, record=False, compile=True)
+
+    threads = [threading.Thread(target=half, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert [h.backend for h in halves] == ["compiled", "compiled"]
+    joined = torch.cat([h.objective for h in halves])
+    torch.testing.assert_close(joined, whole.objective, rtol=0, atol=TOL)
+    assert len(compiled.CACHE.log) == 1  # one graph, compiled by whichever thread came first

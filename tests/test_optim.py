@@ -409,3 +409,66 @@ def test_de_state_does_not_pickle(tmp_path):
             opt.dump(tmp_path / "de.pkl")
     finally:
         opt.close()
+
+
+# --- populations split over threads --------------------------------------------------------------
+
+
+def test_shards_cover_the_rows_in_near_equal_parts():
+    from arnac_torch.optim.base import MIN_SHARD_ROWS, shards
+
+    assert shards(240, 2) == [slice(0, 120), slice(120, 240)]
+    assert shards(233, 3) == [slice(0, 77), slice(77, 155), slice(155, 233)]
+    assert shards(2 * MIN_SHARD_ROWS - 1, 2) == [slice(0, 2 * MIN_SHARD_ROWS - 1)]  # too few
+    assert shards(50, 1) == [slice(0, 50)]
+
+
+class ThreadLog:
+    """A row-wise objective that notes which threads evaluated it (and in what grad mode)."""
+
+    def __init__(self, objective):
+        self.objective, self.threads, self.grad_modes = objective, set(), set()
+        self.lock = threading.Lock()
+
+    def __call__(self, x):
+        with self.lock:
+            self.threads.add(threading.get_ident())
+            self.grad_modes.add(torch.is_grad_enabled())
+        return self.objective(x)
+
+
+@pytest.mark.parametrize("method", ["acroa", "cmaes", "random"])
+def test_workers_split_populations_and_change_nothing(method):
+    f, lo, hi = RASTRIGIN10
+    seeds = [5, 0, 9]
+    serial = minimize_many(f, lo, hi, method=method, evaluations=1200, seeds=seeds)
+    log = ThreadLog(f)
+    with torch.no_grad():
+        split = minimize_many(log, lo, hi, method=method, evaluations=1200, seeds=seeds, workers=3)
+    assert len(log.threads) == 3  # the populations (>= 50 rows) were split
+    assert log.grad_modes == {False}  # every shard ran in the caller's grad mode
+    for a, b in zip(serial, split, strict=True):
+        same(a, b)
+
+
+def test_the_gradient_method_keeps_one_call():
+    f, lo, hi = SPHERE30
+    log = ThreadLog(f)
+    minimize(log, lo, hi, method="grad", evaluations=64, seed=0, workers=4, starts=32)
+    assert len(log.threads) == 1
+
+
+def test_a_failing_shard_raises_in_the_caller():
+    def objective(x):
+        if threading.current_thread() is not threading.main_thread():
+            raise RuntimeError("shard failed")
+        return sphere(x)
+
+    with pytest.raises(RuntimeError, match="shard failed"):
+        minimize(objective, *box(3, -1, 1), method="random", evaluations=100, seed=0, workers=2)
+
+
+@pytest.mark.parametrize("workers", [0, 1.5, True, "2"])
+def test_bad_workers(workers):
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        minimize(sphere, *box(3, -1, 1), method="random", evaluations=10, seed=0, workers=workers)
