@@ -150,13 +150,14 @@ class CompileRecord:
     batch: int
     grad: bool
     record: bool
-    chunk: int
+    chunk: int  # control periods per call (unrolled), or 0: a while loop (run_loop)
     dtype: str
     reason: str  # "compile=True", or "auto: ..." with the cost model's numbers
     seconds: float
 
     def line(self) -> str:
-        flags = f"grad={int(self.grad)} record={int(self.record)} chunk={self.chunk}"
+        periods = f"chunk={self.chunk}" if self.chunk else "loop"
+        flags = f"grad={int(self.grad)} record={int(self.record)} {periods}"
         return (
             f"{self.seconds:7.2f} s  {self.kind:7s} B={self.batch:<5d} {flags}  {self.name} "
             f"{self.dtype}  ({self.reason})"
@@ -173,7 +174,7 @@ class JitCache:
     that a test or a long-lived process can start afresh with ``compiled.CACHE = JitCache()``.
     Every dict is keyed by a configuration (:func:`_key`)."""
 
-    run_steps: Callable | None = None  # the compiled run_steps (one code object for all)
+    compiled_fns: dict[Callable, Callable] = field(default_factory=dict)  # run_steps, run_loop
     batch_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes compiled for
     traced_code: dict[tuple, tuple] = field(default_factory=dict)  # code its graphs traced
     failed: dict[tuple, str] = field(default_factory=dict)  # could not compile, and why
@@ -321,18 +322,19 @@ def chunk_for(dof: int, record: bool = False) -> int:
     return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
-def _compiled(run_steps: Callable):
-    """The compiled :func:`~arnac_torch.simulation.run_steps` (handed in by ``simulate``: this
-    module imports nothing of the simulation, so that there is no import cycle)."""
-    if CACHE.run_steps is None:
+def _compiled(function: Callable):
+    """The compiled :func:`~arnac_torch.simulation.run_steps` or
+    :func:`~arnac_torch.simulation.run_loop` (handed in by ``simulate``: this module imports
+    nothing of the simulation, so that there is no import cycle)."""
+    if function not in CACHE.compiled_fns:
         # One code object serves every configuration: allow more than dynamo's default 8.
         config = torch._dynamo.config
         config.cache_size_limit = max(config.cache_size_limit, 64)
         config.accumulated_cache_size_limit = max(config.accumulated_cache_size_limit, 512)
-        CACHE.run_steps = torch.compile(
-            run_steps, fullgraph=True, dynamic=None, options=INDUCTOR_OPTIONS
+        CACHE.compiled_fns[function] = torch.compile(
+            function, fullgraph=True, dynamic=None, options=INDUCTOR_OPTIONS
         )
-    return CACHE.run_steps
+    return CACHE.compiled_fns[function]
 
 
 def _needs_grad(controller, spec) -> bool:
@@ -465,7 +467,10 @@ class Runner:
     done: int = 0
     seconds: float = 0.0  # eager seconds of this rollout's probe
     settling: bool = False
-    reference: Callable | None = None  # simulation.run_steps, the function compiled
+    reference: Callable | None = None  # simulation.run_steps: the eager steps (and compiled)
+    #: simulation.run_loop, compiled instead of ``reference`` for an unrecorded rollout without
+    #: autograd: the rollout's periods in one call (any number >= 2 of them)
+    loop: Callable | None = None
     compile_scale: float = 1.0  # a new compile's cost in compile_cost() units (graph size)
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
     digest: str = ""  # code_digest of the controller and the robot
@@ -474,6 +479,17 @@ class Runner:
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
             self._settle()
+
+    @property
+    def target(self) -> Callable:
+        """The function compiled: run_loop where it serves, else run_steps."""
+        return self.loop or self.reference
+
+    def takes(self, periods: int) -> bool:
+        """Whether a call of ``periods`` control periods runs here (else: the eager steps)."""
+        if self.backend == "compiled" and self.loop is not None and not self.settling:
+            return periods >= 2  # a loop's length is dynamic, but 0/1 sizes are specialised
+        return periods == self.chunk
 
     def _settle(self) -> None:
         """With autograd the state's requires_grad pattern changes over the first steps (q(0)
@@ -486,7 +502,7 @@ class Runner:
             return self.reference(*args)
         if self.calls and not self.settling and self.backend == "compiled":
             self.calls += 1  # the steady state: compiled for this batch already
-            return _compiled(self.reference)(*args)
+            return _compiled(self.target)(*args)
         with LOCK:
             return self._decide(*args)
 
@@ -518,19 +534,23 @@ class Runner:
         graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
         start = time.perf_counter()
         try:
+            if self.loop is not None:  # one graph for every rollout length
+                for t in args[_SERIES]:
+                    torch._dynamo.maybe_mark_dynamic(t, 0)
             if self.graph_kind() == "dynamic":
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration; "auto" may have seen them on the eager loop already):
                 # compile one graph for every size >= 2. A population network's parameters
                 # carry the batch dimension too; dynamo would otherwise keep every parameter's
                 # shape static. The first size keeps its static graph, which is faster per step.
-                mark_batch_dynamic(args[_CONTROLLER], args[_STATE], args[_SERIES])
+                static_series = () if self.loop is not None else args[_SERIES]
+                mark_batch_dynamic(args[_CONTROLLER], args[_STATE], static_series)
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
-                    out = _compiled(self.reference)(*args)
+                    out = _compiled(self.target)(*args)
                 CACHE.dynamic.add(self.key)
                 kind = "dynamic"
             else:
-                out = _compiled(self.reference)(*args)
+                out = _compiled(self.target)(*args)
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
@@ -563,7 +583,8 @@ class Runner:
         traced code (the same in every process)."""
         key = self.key
         parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
-        return "|".join([*parts, f"chunk{self.compiled_chunk}", self.digest])
+        periods = "loop" if self.loop is not None else f"chunk{self.compiled_chunk}"
+        return "|".join([*parts, periods, self.digest])
 
     def cost_name(self, kind: str | None = None) -> str:
         """The name of one graph of the configuration: :meth:`base_name`, the graph kind
@@ -582,7 +603,7 @@ class Runner:
             self.batch,
             self.grad,
             key[7],
-            self.chunk,
+            0 if self.loop is not None else self.chunk,
             str(key[9]).split(".")[-1],
             self.reason,
             seconds,
@@ -633,6 +654,9 @@ def mark_batch_dynamic(controller, state, series=()) -> None:
 
     ACROA's populations change size every iteration; without this each size would compile
     anew. ``maybe_mark_dynamic`` lets dynamo specialise where the maths needs a fixed size.
+    ``series`` (an unrolled chunk's step inputs) are marked static: dynamo would otherwise make
+    their length dynamic (it saw other chunk lengths) and with it their storage offset, which
+    it specialises to >= 2, so the first chunk of the next rollout (offset 0) recompiled.
     """
     batch = state.q.shape[0]
     if batch < 2:  # size-1 dimensions are always specialised
@@ -660,13 +684,18 @@ def _compiler_missing(device) -> str | None:
     return None if which(cxx) else f"no C++ compiler {cxx!r} found for inductor"
 
 
-def runner(compile, controller, spec, batch: int, record: bool, reference: Callable) -> Runner:
-    """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``)."""
+def runner(
+    compile, controller, spec, batch: int, record: bool, reference: Callable, loop=None
+) -> Runner:
+    """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``).
+    ``reference``: :func:`~arnac_torch.simulation.run_steps`; ``loop``:
+    :func:`~arnac_torch.simulation.run_loop`, compiled instead for an unrecorded rollout
+    without autograd."""
     with LOCK:
-        return _runner(compile, controller, spec, batch, record, reference)
+        return _runner(compile, controller, spec, batch, record, reference, loop)
 
 
-def _runner(compile, controller, spec, batch: int, record: bool, reference: Callable) -> Runner:
+def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner:
     if compile not in (True, False, "auto"):
         raise ValueError(f"compile must be True, False or 'auto', got {compile!r}")
     grad = _needs_grad(controller, spec)
@@ -684,6 +713,10 @@ def _runner(compile, controller, spec, batch: int, record: bool, reference: Call
         CACHE.forget_graphs()  # a method changed since the cached graphs were traced
         CACHE.traced_code[key] = fingerprint
     chunk = chunk_for(spec.robot.dof, record)
+    loop = loop if not (record or grad) else None  # a loop carries no trace and no autograd
+    scale = float(spec.substeps * (1 if loop else chunk))  # periods in the graph
+    if loop is not None:
+        chunk = spec.steps  # the whole rollout per call
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
     backend = "tiered" if compile == "auto" and not ready else "compiled"
     ahead = 0.0
@@ -699,8 +732,9 @@ def _runner(compile, controller, spec, batch: int, record: bool, reference: Call
         steps=spec.steps,
         grad=grad,
         compiled_chunk=chunk,
-        compile_scale=float(spec.substeps * chunk) * (GRAD_COMPILE_FACTOR if grad else 1.0),
+        compile_scale=scale * (GRAD_COMPILE_FACTOR if grad else 1.0),
         digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
+        loop=loop,
         rollouts_ahead=ahead,
     )
