@@ -8,10 +8,18 @@ traces whatever Python those objects run today, so an edited law, a user's ``Con
 subclass or a URDF robot is compiled like the built-in ones; guards on the traced code make an
 edit recompile instead of reusing a stale graph.
 
-* A compiled call runs ``chunk`` control periods (unrolled in the graph), so the per-call
-  overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots with
-  many joints, whose single step is already a big graph, and is 1 for a recorded rollout (a
-  deployment runs once: a longer unroll's compile costs more than it saves, :data:`RECORD_CHUNK`).
+* An unrecorded rollout without autograd (an optimiser's population, a benchmark) compiles
+  :func:`~arnac_torch.simulation.run_loop`: the control period in one ``torch.while_loop``,
+  compiled once, and the rest of the rollout in one call, so no Python runs between steps
+  (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s unrolled; its graph compiled
+  cold in ~9 s against ~15-20 s). Inductor's on-disk cache does not keep graphs with a while
+  loop (``fxgraph_cache_bypass``): each process lowers them again, ~5 s with a warm C++ cache.
+* Otherwise a compiled call runs ``chunk`` control periods (unrolled in the graph), so the
+  per-call overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots
+  with many joints, whose single step is already a big graph, and is 1 for a recorded rollout
+  (a deployment runs once: a longer unroll's compile costs more than it saves,
+  :data:`RECORD_CHUNK`). With autograd (``torch.while_loop``'s backward keeps every step's
+  state) and with a trace to record, the unrolled chunks are the form compiled.
 * Inductor's options: ``cpp.simdlen=1`` (the innermost dimensions are the n joints, 3-vectors
   and the r hidden units — too short for vector code, which inductor would mask),
   ``cpp_wrapper`` (a C++ launcher instead of Python glue: ~40 % less overhead per call),
@@ -214,10 +222,9 @@ class JitCache:
 
 
 CACHE = JitCache()
-#: Held while the JIT decides, probes or compiles (and while :func:`runner` picks a backend):
-#: rollouts may run in several threads (an optimiser's population split over cores,
-#: :func:`arnac_torch.optim.minimize` ``workers``). A compiled rollout's steady calls do not
-#: take it; its kernels release the GIL, which is what lets the threads run side by side.
+#: Held while the JIT decides, probes or compiles (and while :func:`runner` picks a backend), so
+#: that rollouts started from several threads keep its bookkeeping whole and compile a graph
+#: once. A compiled rollout's steady calls do not take it (its kernels release the GIL).
 LOCK = threading.RLock()
 
 
@@ -568,10 +575,15 @@ class Runner:
 
     def graph_kind(self) -> str:
         """ "dynamic" (one graph for every batch size >= 2) for a configuration seen at several
-        sizes (compiled or eager) and for small batches without autograd, else "static"."""
+        sizes (compiled or eager), for small batches without autograd and for a loop
+        (run_loop) of more than one robot, else "static"."""
         sizes = CACHE.batch_sizes.get(self.key, set()) | CACHE.eager_sizes.get(self.key, set())
         small = self.batch < STATIC_MIN_BATCH and not self.grad
         varied = len(sizes | {self.batch}) > 1
+        if self.loop is not None:
+            # A loop's static code was no faster (two-link, B = 240: 0.26 against 0.27 s per
+            # rollout), and one dynamic graph spares ACROA's stage its second compile.
+            return "dynamic" if self.batch > 1 else "static"
         # Not history-dependent (an earlier run's dynamic graph is no reason to start dynamic):
         # the same graphs every run is what makes the second run find them in inductor's cache;
         # starting dynamic after a run that compiled static-then-dynamic cost paper.yaml two

@@ -39,9 +39,6 @@ class SimConfig:
     # with margin on the robot's damping (1 for the paper's arm)
     substeps: int | str = "auto"
     divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
-    # threads an optimiser's population is split over (pretraining, tuning: one rollout per
-    # thread, the same results); auto: the cores this process may use, 1 on a GPU
-    workers: int | str = "auto"
 
 
 @dataclass
@@ -519,11 +516,6 @@ def validate(c: Config) -> None:
     _check(
         s.substeps == "auto" or (isinstance(s.substeps, int) and s.substeps >= 1),
         f"config key 'sim.substeps' must be auto or a whole number >= 1, got {s.substeps!r}",
-    )
-    _check(
-        s.workers == "auto"
-        or (isinstance(s.workers, int) and not isinstance(s.workers, bool) and s.workers >= 1),
-        f"config key 'sim.workers' must be auto or a whole number >= 1, got {s.workers!r}",
     )
     if c.gains.rule is not None:
         check_choice("gains.rule.kind", c.gains.rule.kind, ["critically_damped"])

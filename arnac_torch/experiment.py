@@ -24,15 +24,7 @@ from .pretrain import PretrainProblem
 from .rbfnn import RBFNN
 from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from .scenario import Scenario
-from .simulation import (
-    INTEGRATORS,
-    Rollout,
-    RolloutSpec,
-    Stiffness,
-    plant_stiffness,
-    rollout_workers,
-    simulate,
-)
+from .simulation import INTEGRATORS, Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
 from .trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
 from .tune import GainSpace, TuneProblem
 
@@ -71,8 +63,6 @@ class Experiment:
             dtype=self.dtype,
             device=self.device,
         )
-        #: threads an optimiser's population is split over (sim.workers)
-        self.workers = rollout_workers(sim.workers, self.device)
         self.gains = config.gains
         n = config.network
         self.problem = PretrainProblem(

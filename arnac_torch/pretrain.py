@@ -176,7 +176,6 @@ def pretrain(
     seeds,
     evaluations: int,
     callbacks=None,
-    workers: int = 1,
     **options,
 ) -> list[PretrainResult]:
     """Minimise J over the box with an :mod:`arnac_torch.optim` method, one run per seed.
@@ -184,8 +183,7 @@ def pretrain(
     The runs advance in lockstep: each round, the populations of all seeds are one batched
     rollout. ``evaluations`` is the budget per seed in objective rows (a forward + backward
     pass over S gradient starts counts S). ``callbacks``: one per seed (or None), called with
-    the optimiser's status dict after every population. ``workers``: threads each population's
-    rows are split over (:func:`~arnac_torch.simulation.rollout_workers`; the same results).
+    the optimiser's status dict after every population.
     """
     lower, upper = problem.bounds()
     seeds = [int(s) for s in seeds]
@@ -198,7 +196,6 @@ def pretrain(
             evaluations=evaluations,
             seeds=seeds,
             callbacks=callbacks,
-            workers=workers,
             **options,
         )
     return [

@@ -22,7 +22,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -551,28 +551,6 @@ def rollout_threads():
         yield
     finally:
         torch.set_num_threads(previous)
-
-
-#: ``sim.workers: auto`` uses at most this many threads (each adds a rollout's per-call
-#: overhead; the population's rows are what is split).
-MAX_WORKERS = 8
-
-
-def rollout_workers(setting: int | str = "auto", device="cpu") -> int:
-    """The threads a population's rollouts are split over (:func:`arnac_torch.optim.minimize`
-    ``workers``): ``setting`` if a number; ``auto``: 1 on a GPU (one device runs one batch
-    best), else the cores this process may use — ``OMP_NUM_THREADS`` where set (a Ray cell
-    gets its share so), or the CPU affinity — at most :data:`MAX_WORKERS`."""
-    if setting != "auto":
-        return int(setting)
-    if torch.device(device).type != "cpu":
-        return 1
-    import os
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    with suppress(ValueError):  # unset or not a number: the affinity
-        cores = int(os.environ.get("OMP_NUM_THREADS", "")) or cores
-    return max(1, min(MAX_WORKERS, cores or 1))
 
 
 def _simulate(controller, spec, batch, record, compile, progress, progress_every, changes):

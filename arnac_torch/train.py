@@ -256,7 +256,6 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                 seeds=seeds,
                 evaluations=budget,
                 callbacks=optimiser_callbacks(bar, logs),
-                workers=exp.workers,
                 **pc.options.get(method, {}),
             )
         # The checkpoint is chosen by pretraining J (what a designer knows), not by deployed RMSE.
@@ -340,7 +339,6 @@ def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb
                 seeds=seeds,
                 evaluations=budget,
                 callbacks=optimiser_callbacks(bar, logs),
-                workers=exp.workers,
                 **tc.options.get(tc.method, {}),
             )
         best = min(results, key=lambda r: r.objective)

@@ -230,13 +230,11 @@ def tune(
     seeds,
     evaluations: int,
     callbacks=None,
-    workers: int = 1,
     **options,
 ) -> list[TuneResult]:
     """Minimise ``problem`` with an :mod:`arnac_torch.optim` method, one run per seed, in
     lockstep (each round one batched rollout). The default point is evaluated once first and
-    counts one row of every seed's ``evaluations``; the optimiser gets the rest. ``workers``:
-    threads each population's rows are split over (the same results)."""
+    counts one row of every seed's ``evaluations``; the optimiser gets the rest."""
     budget = check_budget(evaluations)
     seeds = [int(s) for s in seeds]
     start = time.perf_counter()
@@ -258,7 +256,6 @@ def tune(
                 evaluations=budget,
                 seeds=seeds,
                 callbacks=callbacks,
-                workers=workers,
                 **options,
             )
     else:

@@ -281,8 +281,6 @@ def test_bad_set_syntax_raises(item, match):
         ("pretrain.evaluations=2.5", r"'pretrain.evaluations' must be an integer, got 2.5"),
         ("sim.dt=fast", r"'sim.dt' must be a number, got 'fast'"),
         ("sim.T=true", r"'sim.T' must be a number, got True"),
-        ("sim.workers=0", r"'sim.workers' must be auto or a whole number >= 1, got 0"),
-        ("sim.workers=many", r"'sim.workers' must be auto or a whole number >= 1, got 'many'"),
         ("gains.k=fast", r"'gains.k' must be a number or a list of numbers, got 'fast'"),
         ("gains.k=true", r"'gains.k' must be a number or a list of numbers, got True"),
         ("gains.k=[]", r"'gains.k' must be a list of numbers, got \[\]"),

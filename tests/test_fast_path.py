@@ -481,3 +481,23 @@ def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_p
     joined = torch.cat([h.objective for h in halves])
     torch.testing.assert_close(joined, whole.objective, rtol=0, atol=TOL)
     assert len(compiled.CACHE.log) == 1  # one graph, compiled by whichever thread came first
+
+
+def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, tmp_path):
+    """record=False without autograd compiles simulation.run_loop: one graph (chunk 0 in the
+    log) serves rollouts of other lengths, and a rollout that switched to it mid-way (the
+    tiered JIT) as well as one compiled from step 0; it equals the eager loop."""
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+    for T in (0.05, 0.03, 0.04):
+        _assert_same(*_both(lambda: AdaptiveRBF(_network(2, 3)), TWO_LINK.replace(T=T), 3, False))
+    assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
+
+
+def test_panda_unrecorded_loop_equals_eager(panda_spec):
+    robot = panda_spec.robot
+    network = lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0)  # noqa: E731
+    _assert_same(*_both(network, panda_spec, batch=2, record=False))

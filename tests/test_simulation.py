@@ -640,17 +640,3 @@ def test_a_rollout_runs_single_threaded_and_restores_torchs_setting():
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
-
-
-def test_rollout_workers_follow_the_setting_the_cores_and_the_device(monkeypatch):
-    import os
-
-    from arnac_torch.simulation import MAX_WORKERS, rollout_workers
-
-    assert rollout_workers(3) == 3
-    assert rollout_workers("auto", "cuda") == 1  # one device: one batch
-    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a Ray cell's share
-    assert rollout_workers() == 1
-    monkeypatch.delenv("OMP_NUM_THREADS")
-    cores = len(os.sched_getaffinity(0))
-    assert rollout_workers() == max(1, min(MAX_WORKERS, cores))

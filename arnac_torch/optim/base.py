@@ -280,8 +280,7 @@ def resolve_options(cls: type[Optimizer], options: dict) -> dict[str, Any]:
 # --- the loop ------------------------------------------------------------------------------------
 
 
-def _evaluate_rows(objective: Objective, X: Tensor, gradient: bool):
-    """J (and dJ/dX for the gradient method) of the rows ``X``, in the calling thread."""
+def _evaluate(objective: Objective, X: Tensor, gradient: bool) -> tuple[Tensor, Tensor | None]:
     if not gradient:
         J = torch.as_tensor(objective(X))
         grad = None
@@ -307,48 +306,7 @@ def _evaluate_rows(objective: Objective, X: Tensor, gradient: bool):
             f"objective returned the wrong shape: expected [B] = [{X.shape[0]}], "
             f"got {list(J.shape)}"
         )
-    return J.detach(), grad
-
-
-#: Rows below which a population is not split over worker threads (a shard's per-call
-#: overhead would outweigh the core it gains).
-MIN_SHARD_ROWS = 8
-
-
-def shards(rows: int, workers: int) -> list[slice]:
-    """The row ranges of ``rows`` split over at most ``workers`` threads, each at least
-    :data:`MIN_SHARD_ROWS` long and of sizes within one of each other."""
-    count = max(1, min(int(workers), rows // MIN_SHARD_ROWS))
-    bounds = [rows * i // count for i in range(count + 1)]
-    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-
-
-def _evaluate(
-    objective: Objective, X: Tensor, gradient: bool, workers: int = 1
-) -> tuple[Tensor, Tensor | None]:
-    """One batched objective call, or with ``workers`` > 1 one call per shard of rows, each in
-    its own thread (the calling thread runs the first). A batched objective's rows are
-    independent, so J is the same either way; a rollout's compiled kernels release the GIL, so
-    the shards run on separate cores (ACROA's populations of ~240 rows: 1.56x on two cores).
-    Not for the gradient method: its forward and backward passes in two threads took 15.3 s
-    against 8.0 s in one (two-link, 24 starts), so it keeps one call."""
-    parts = shards(X.shape[0], 1 if gradient else workers)
-    if len(parts) == 1:
-        J, grad = _evaluate_rows(objective, X, gradient)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        grad_mode = torch.is_grad_enabled()  # per thread in torch: run every shard in ours
-
-        def evaluate(rows: slice) -> Tensor:
-            with torch.set_grad_enabled(grad_mode):
-                return _evaluate_rows(objective, X[rows], gradient)[0]
-
-        with ThreadPoolExecutor(len(parts) - 1, thread_name_prefix="arnac-shard") as pool:
-            futures = [pool.submit(evaluate, rows) for rows in parts[1:]]
-            J = torch.cat([evaluate(parts[0])] + [f.result() for f in futures])
-        grad = None
-    return clean(J.to(device=X.device, dtype=DTYPE)), grad
+    return clean(J.detach().to(device=X.device, dtype=DTYPE)), grad
 
 
 def run_lockstep(
@@ -356,7 +314,6 @@ def run_lockstep(
     optimizers: Sequence[Optimizer],
     callbacks: Sequence[StatusCallback | None],
     start: float,
-    workers: int = 1,
 ) -> list[Result]:
     """Drive ``optimizers`` (one method, one per seed) in lockstep: each round, the asks of all
     live runs are concatenated into ONE objective call and each run is told its own rows."""
@@ -380,7 +337,7 @@ def run_lockstep(
                 break
             asks = [optimizers[i].ask() for i in live]
             sizes = [a.shape[0] for a in asks]
-            J, grad = _evaluate(objective, torch.cat(asks), gradient, workers)
+            J, grad = _evaluate(objective, torch.cat(asks), gradient)
             Js = J.split(sizes)
             grads = grad.split(sizes) if grad is not None else [None] * len(live)
             seconds = time.perf_counter() - start
@@ -442,7 +399,6 @@ def minimize(
     evaluations: int,
     seed: int,
     callback: StatusCallback | None = None,
-    workers: int = 1,
     **options,
 ) -> Result:
     """Minimise ``objective(X [B, D]) -> J [B]`` over the box ``[lower, upper]``.
@@ -453,9 +409,6 @@ def minimize(
     TypeError. ``callback(status)`` is called after every population with ``{"method", "seed",
     "population", "evaluations", "best_objective", "median_objective", "seconds", "best_x"}``
     (median over the rows of that population); returning a truthy value stops the run.
-    ``workers`` > 1 splits each population's rows over that many threads, one objective call
-    per shard (for an objective whose rows are independent: the same results; the gradient
-    method keeps one call, see ``_evaluate``).
 
     >>> import torch
     >>> from arnac_torch import optim
@@ -473,7 +426,6 @@ def minimize(
         evaluations=evaluations,
         seeds=[seed],
         callbacks=[callback],
-        workers=workers,
         **options,
     )
     return result
@@ -488,7 +440,6 @@ def minimize_many(
     evaluations: int,
     seeds: Sequence[int],
     callbacks: Sequence[StatusCallback | None] | None = None,
-    workers: int = 1,
     **options,
 ) -> list[Result]:
     """Independent runs of one method, one per seed, advanced in lockstep.
@@ -509,8 +460,6 @@ def minimize_many(
     resolve_options(cls, options)  # fail on unknown options before any work
     lower, upper = as_box(lower, upper)
     budget = check_budget(evaluations)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
     start = time.perf_counter()
     optimizers: list[Optimizer] = []
     try:
@@ -520,4 +469,4 @@ def minimize_many(
         for opt in optimizers:
             opt.close()
         raise
-    return run_lockstep(objective, optimizers, callbacks, start, workers)
+    return run_lockstep(objective, optimizers, callbacks, start)
