@@ -128,11 +128,18 @@ RECORD_CHUNK = 1
 #: against 190 µs per call of 4 periods at two-link B = 50): its planner recursed past Python's
 #: limit on the Panda's graphs (InductorError: RecursionError), and the 7-joint arm fell back to
 #: the eager loop.
+#: ``unsafe_marked_cacheable_functions``: let inductor's on-disk caches keep graphs with a
+#: ``torch.while_loop`` (:func:`~arnac_torch.simulation.run_loop`), which they bypass by default:
+#: every process lowered ACROA's loop again (~5-6 s with a warm C++ cache, against ~2 s for a
+#: cached graph). The loop's body and condition are sub-GraphModules, and their code is part of
+#: the cache key (the key pickles the graph module with its submodules); a test edits a law
+#: after a compile and checks that the edited loop is compiled, not loaded.
 INDUCTOR_OPTIONS = {
     "cpp.simdlen": 1,
     "cpp_wrapper": True,
     "cpp.threads": 1,
     "cpp.vec_isa_ok": True,
+    "unsafe_marked_cacheable_functions": {"torch.ops.higher_order.while_loop": torch.__version__},
 }
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of

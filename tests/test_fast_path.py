@@ -501,3 +501,30 @@ def test_panda_unrecorded_loop_equals_eager(panda_spec):
     robot = panda_spec.robot
     network = lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0)  # noqa: E731
     _assert_same(*_both(network, panda_spec, batch=2, record=False))
+
+
+def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path):
+    """Inductor's on-disk cache keeps graphs with a while loop (compiled.INDUCTOR_OPTIONS): an
+    edited law inside the loop's body must be a cache miss, compiled anew, not loaded."""
+    from torch._dynamo.utils import counters
+
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+    factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
+    before = _both(factory, TWO_LINK, record=False)[1]
+    original = AdaptiveRBF.step
+
+    def plus_one_newton_metre(self, state, q, qd, reference, dt):
+        tau, state, y_hat = original(self, state, q, qd, reference, dt)
+        return tau + 1.0, state, y_hat
+
+    monkeypatch.setattr(AdaptiveRBF, "step", plus_one_newton_metre)
+    hits = counters["inductor"]["fxgraph_cache_hit"]
+    eager, fast = _both(factory, TWO_LINK, record=False)
+    _assert_same(eager, fast)
+    assert (fast.rmse - before.rmse).abs().max() > 1e-6, "the compiled loop kept the old law"
+    assert counters["inductor"]["fxgraph_cache_hit"] == hits
+    assert [r.chunk for r in compiled.CACHE.log] == [0, 0]
