@@ -591,7 +591,9 @@ def grad_step(starts: int = 24, repeats: int = 2):
     (MB, compile included, so an upper bound); ``diverged``: starts whose J is not finite."""
     from .pretrain import PretrainProblem
 
-    problem = PretrainProblem()
+    # compiled, not "auto": the row times the compiled pass, whatever the JIT would choose
+    # for three passes (a cold compile of the gradient graph takes longer than they do eagerly)
+    problem = PretrainProblem(compile=True)
     X = problem.sample(starts, torch.Generator().manual_seed(0))
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 

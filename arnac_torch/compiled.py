@@ -210,12 +210,17 @@ class JitCache:
             self.cost_path, self.cost_table = path, _read_costs(path)
         return self.cost_table
 
-    def remember(self, name: str, seconds: float, scale: float) -> None:
-        """Keep a measured compile: the first of ``name`` with this cache is its cold cost,
-        later ones its warm cost."""
+    def remember(self, name: str, seconds: float, scale: float, warm: bool | None = None) -> None:
+        """Keep a measured compile: ``warm`` says whether inductor found the graph in its
+        cache (a cold compile updates the cold cost, a warm one the warm cost); None (not
+        known): the first of ``name`` with this cache is its cold cost, later ones its warm
+        cost. Keyed by inductor's answer, a compile the cache missed (its key changed with an
+        option) cannot pass for a 15-s warm compile that no later rollout would pay back."""
         table = self.costs()
         entry = table.setdefault(name, {})
-        if "cold" in entry:
+        if warm is None:
+            warm = "cold" in entry
+        if warm:
             entry["warm"] = seconds
         else:
             entry.update(cold=seconds, scale=scale)
@@ -324,6 +329,12 @@ def pays_back(
     return (remaining + earlier) * (1.0 - fraction) >= cost
 
 
+def _misses() -> int:
+    """Graphs inductor compiled from scratch (its cache missed or was bypassed) so far."""
+    counters = torch._dynamo.utils.counters["inductor"]
+    return counters["fxgraph_cache_miss"] + counters["fxgraph_cache_bypass"]
+
+
 def _grad_signature(state) -> tuple:
     tensors = (state.q, state.qd, state.squared_error, *state.controller)
     return tuple(t.requires_grad for t in tensors)
@@ -412,7 +423,9 @@ def code_digest(controller, robot) -> str:
     """A digest of the code :func:`code_fingerprint` names, the same in every process (the
     bytecode and constants, not object ids): an edited law is a configuration of its own in
     :data:`COST_FILE`, expected to compile cold."""
-    digest = hashlib.sha1(torch.__version__.encode())
+    # torch's version and the compile options: either changes inductor's cache keys
+    options = repr(sorted(INDUCTOR_OPTIONS.items())) + repr(sorted(GRAD_OPTIONS.items()))
+    digest = hashlib.sha1((torch.__version__ + options).encode())
 
     def add(code) -> None:  # nested code objects by their own bytecode, not their address
         digest.update(code.co_code)
@@ -545,7 +558,9 @@ class Runner:
             _notify(False)
 
     def _compile(self, args):
-        graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+        counters = torch._dynamo.utils.counters
+        graphs = counters["stats"]["unique_graphs"]
+        hits, misses = counters["inductor"]["fxgraph_cache_hit"], _misses()
         start = time.perf_counter()
         try:
             if self.loop is not None:  # one graph for every rollout length
@@ -556,7 +571,8 @@ class Runner:
                 # every iteration; "auto" may have seen them on the eager loop already):
                 # compile one graph for every size >= 2. A population network's parameters
                 # carry the batch dimension too; dynamo would otherwise keep every parameter's
-                # shape static. The first size keeps its static graph, which is faster per step.
+                # shape static. An unrolled graph's first size keeps its static graph, which is
+                # faster per step.
                 static_series = () if self.loop is not None else args[_SERIES]
                 mark_batch_dynamic(args[_CONTROLLER], args[_STATE], static_series)
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
@@ -572,10 +588,12 @@ class Runner:
             self.backend = "eager"
             return self.reference(*args)
         seconds = time.perf_counter() - start
-        new_graph = torch._dynamo.utils.counters["stats"]["unique_graphs"] > graphs
+        new_graph = counters["stats"]["unique_graphs"] > graphs
         if new_graph:
+            missed, hit = _misses() > misses, counters["inductor"]["fxgraph_cache_hit"] > hits
             CACHE.compile_seconds.append(seconds)
-            CACHE.remember(self.cost_name(kind), seconds, self.compile_scale)
+            warm = False if missed else True if hit else None
+            CACHE.remember(self.cost_name(kind), seconds, self.compile_scale, warm)
             self._log(kind, seconds)
         self.calls = 1
         return out

@@ -50,6 +50,8 @@ class PretrainProblem:
     width_range: tuple[float, float] = paper.WIDTH_RANGE
     centre_range: tuple[float, float] = paper.CENTRE_RANGE
     weight_range: tuple[float, float] = paper.WEIGHT_RANGE
+    #: the rollouts' backend (:func:`~arnac_torch.simulation.simulate`'s ``compile``)
+    compile: bool | str = "auto"
 
     @property
     def outputs(self) -> int:
@@ -100,7 +102,9 @@ class PretrainProblem:
     def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
         """J ``[B]`` of a population network, one batched rollout."""
         controller = AdaptiveRBF.from_gains(self.gains, rbf, differentiable=differentiable)
-        run = simulate(controller, self.rollout, batch=rbf.population, record=False)
+        run = simulate(
+            controller, self.rollout, batch=rbf.population, record=False, compile=self.compile
+        )
         return run.objective
 
     def __call__(self, molecules: Tensor) -> Tensor:
@@ -134,6 +138,7 @@ class _Rollout(nn.Module):
             self.problem.rollout,
             batch=self.controller.rbf.population,
             record=False,
+            compile=self.problem.compile,
         )
         return run.objective
 

@@ -382,6 +382,24 @@ def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
     assert compiled.expected_compile_seconds("a") == 3.5
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # another process
     assert compiled.expected_compile_seconds("a") == 3.5
+    # a compile inductor's cache missed (its key changed: an option, an upgrade) is a cold
+    # cost, not a slow warm one that no later rollout would pay back
+    compiled.CACHE.remember("a", 45.0, 1.0, warm=False)
+    assert compiled.CACHE.costs()["a"] == {"cold": 45.0, "scale": 1.0, "warm": 3.5}
+    assert compiled.expected_compile_seconds("a") == 3.5
+
+
+def test_a_compile_records_whether_inductors_cache_hit(monkeypatch, tmp_path):
+    """The cost table's cold and warm entries follow inductor's own cache hits and misses."""
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    for _ in range(2):  # a fresh cache (a miss), then a new process on the same cache (a hit)
+        monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+        torch._dynamo.reset()
+        _both(ListenedPD, TWO_LINK, batch=2)
+    (entry,) = [v for k, v in compiled.CACHE.costs().items() if "ListenedPD" in k]
+    assert set(entry) == {"cold", "scale", "warm"}
 
 
 class ListenedPD(PD):
