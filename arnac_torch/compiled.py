@@ -8,12 +8,13 @@ traces whatever Python those objects run today, so an edited law, a user's ``Con
 subclass or a URDF robot is compiled like the built-in ones; guards on the traced code make an
 edit recompile instead of reusing a stale graph.
 
-* An unrecorded rollout without autograd (an optimiser's population, a benchmark) compiles
-  :func:`~arnac_torch.simulation.run_loop`: the control period in one ``torch.while_loop``,
-  compiled once, and the rest of the rollout in one call, so no Python runs between steps
-  (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s unrolled; its graph compiled
-  cold in ~9 s against ~15-20 s). Inductor's on-disk cache does not keep graphs with a while
-  loop (``fxgraph_cache_bypass``): each process lowers them again, ~5 s with a warm C++ cache.
+* An unrecorded rollout without autograd (an optimiser's population, a benchmark) of an arm
+  with up to 4 joints compiles :func:`~arnac_torch.simulation.run_loop`: the control period
+  in one ``torch.while_loop``, compiled once, and the rest of the rollout in one call, so no
+  Python runs between steps (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s
+  unrolled; its graph compiled cold in ~10 s against ~15-20 s). Inductor's on-disk cache keeps
+  it (see :data:`INDUCTOR_OPTIONS`). A 7-joint arm's loop compiled for minutes and paid
+  nothing: it keeps one unrolled period per call.
 * Otherwise a compiled call runs ``chunk`` control periods (unrolled in the graph), so the
   per-call overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots
   with many joints, whose single step is already a big graph, and is 1 for a recorded rollout
@@ -750,7 +751,11 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
         CACHE.forget_graphs()  # a method changed since the cached graphs were traced
         CACHE.traced_code[key] = fingerprint
     chunk = chunk_for(spec.robot.dof, record)
-    loop = loop if not (record or grad) else None  # a loop carries no trace and no autograd
+    # A loop carries no trace and no autograd, and it replaces an unrolled chunk: for a robot
+    # whose single step is a big graph (chunk 1) it paid nothing. The Panda's loop compiled cold
+    # in 350 s, against 31-125 s for its one-period graph, and ran at B = 500 no faster (1.1e5
+    # against 1.2e5 molecule-steps/s).
+    loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
     scale = float(spec.substeps * (1 if loop else chunk))  # periods in the graph
     if loop is not None:
         chunk = spec.steps  # the whole rollout per call

@@ -515,10 +515,16 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
 
 
-def test_panda_unrecorded_loop_equals_eager(panda_spec):
+def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch, tmp_path):
+    """Seven joints: one period per call, no loop (its compile took minutes and paid nothing);
+    the same numbers as the eager loop."""
+    from arnac_torch import compiled
+
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
     robot = panda_spec.robot
     network = lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0)  # noqa: E731
     _assert_same(*_both(network, panda_spec, batch=2, record=False))
+    assert [r.chunk for r in compiled.CACHE.log] == [1]
 
 
 def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path):
