@@ -91,10 +91,12 @@ import torch._functorch.config
 #: it but no warm time is known yet; for a configuration the cache has never seen, a cold
 #: compile: ``COLD_COMPILE_SECONDS`` per unit of :attr:`Runner.compile_scale`.
 COMPILE_SECONDS = 5.0
-#: A cold compile of one control period (the unit of :attr:`Runner.compile_scale`: periods per
-#: call times plant substeps); measured on the quiet 2-core machine (two-link, empty cache):
-#: 4-10 s for a recorded deployment graph of one period, 20-21 s for ACROA's population graphs
-#: of 4 periods, 54 s for the gradient graph of 4 periods with autograd (scale 8).
+#: A cold compile of one control period of a two-joint arm (the unit of
+#: :attr:`Runner.compile_scale`: periods per call times plant substeps, times n / 2 for n > 2
+#: joints); measured on the quiet 2-core machine (two-link, empty cache):
+#: 4-10 s for a recorded deployment graph of one period, 10-13 s for ACROA's loop (one period),
+#: 44-52 s for the gradient graph of 4 periods with autograd (scale 8); the Panda's graphs of
+#: one period 31-35 s (scale 3.5).
 COLD_COMPILE_SECONDS = 5.0
 #: A graph with autograd is a forward and a backward graph (and the recomputing partition):
 #: its compile weighs this many forward compiles.
@@ -756,7 +758,10 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     # in 350 s, against 31-125 s for its one-period graph, and ran at B = 500 no faster (1.1e5
     # against 1.2e5 molecule-steps/s).
     loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
-    scale = float(spec.substeps * (1 if loop else chunk))  # periods in the graph
+    # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
+    # cold in 31-35 s, the two-link arm's in 4-10 s: the cold prior grows with n / 2).
+    periods = spec.substeps * (1 if loop else chunk)
+    scale = float(periods) * max(1.0, spec.robot.dof / 2)
     if loop is not None:
         chunk = spec.steps  # the whole rollout per call
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
