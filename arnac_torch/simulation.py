@@ -13,7 +13,9 @@ untouched.
 One maths: :func:`closed_loop_step` (controller law, integrator, robot dynamics, divergence
 mask) is the only statement of a control period. The eager loop calls it step by step; the fast
 path (:mod:`arnac_torch.compiled`) hands the same function, with the same controller and robot
-objects, to ``torch.compile``. Edit a law or the dynamics in Python and both paths follow.
+objects, to ``torch.compile``: a few periods unrolled per call (:func:`run_steps`), or for an
+unrecorded rollout as the body of one ``torch.while_loop`` (:func:`run_loop`). Edit a law or the
+dynamics in Python and both paths follow.
 """
 
 from __future__ import annotations
@@ -501,8 +503,8 @@ def simulate(
         record: keep the time series (``q``, ``qd``, ``tau``, ``error``, ``y_hat`` …,
             ``[B, S, n]``); ``False`` keeps only the RMSE/objective accumulators.
         compile: the backend. ``False``: the eager reference loop. ``True``: the compiled loop
-            (``torch.compile`` of :func:`run_steps`, the same functions), falling back to eager
-            with one warning if it cannot be compiled. ``"auto"`` (default): a tiered JIT — eager
+            (``torch.compile`` of :func:`run_steps` or :func:`run_loop`, the same functions),
+            falling back to eager with one warning if it cannot be compiled. ``"auto"`` (default): a tiered JIT — eager
             until the configuration's eager work (this rollout's, projected from its first
             steps, plus its earlier ones') reaches the expected cost of a compile, then
             compiled, mid-rollout if need be; a configuration compiled already runs compiled
