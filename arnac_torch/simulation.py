@@ -504,11 +504,11 @@ def simulate(
             ``[B, S, n]``); ``False`` keeps only the RMSE/objective accumulators.
         compile: the backend. ``False``: the eager reference loop. ``True``: the compiled loop
             (``torch.compile`` of :func:`run_steps` or :func:`run_loop`, the same functions),
-            falling back to eager with one warning if it cannot be compiled. ``"auto"`` (default): a tiered JIT — eager
-            until the configuration's eager work (this rollout's, projected from its first
-            steps, plus its earlier ones') reaches the expected cost of a compile, then
-            compiled, mid-rollout if need be; a configuration compiled already runs compiled
-            at once (see :mod:`arnac_torch.compiled`).
+            falling back to eager with one warning if it cannot be compiled. ``"auto"``
+            (default): a tiered JIT — eager until the configuration's eager work (this
+            rollout's, projected from its first steps, plus its earlier ones') reaches the
+            expected cost of a compile, then compiled, mid-rollout if need be; a configuration
+            compiled already runs compiled at once (see :mod:`arnac_torch.compiled`).
             Gradients flow through either backend when the controller is differentiable or
             ``q0`` requires grad.
         progress: called with the number of samples done, every ``progress_every`` samples.
