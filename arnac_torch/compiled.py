@@ -10,11 +10,12 @@ edit recompile instead of reusing a stale graph.
 
 * An unrecorded rollout without autograd (an optimiser's population, a benchmark) of an arm
   with up to 4 joints compiles :func:`~arnac_torch.simulation.run_loop`: the control period
-  in one ``torch.while_loop``, compiled once, and the rest of the rollout in one call, so no
-  Python runs between steps (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s
-  unrolled; its graph compiled cold in ~10 s against ~15-20 s). Inductor's on-disk cache keeps
-  it (see :data:`INDUCTOR_OPTIONS`). A 7-joint arm's loop compiled for minutes and paid
-  nothing: it keeps one unrolled period per call.
+  in one ``torch.while_loop``, compiled once, and the rest of the rollout in one call (calls of
+  ``progress_every`` periods when ``simulate`` reports progress), so no Python runs between
+  steps (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s unrolled; its graph
+  compiled cold in ~10 s against ~15-20 s). Inductor's on-disk cache keeps it (see
+  :data:`INDUCTOR_OPTIONS`). A 7-joint arm's loop compiled for minutes and paid nothing: it
+  keeps one unrolled period per call.
 * Otherwise a compiled call runs ``chunk`` control periods (unrolled in the graph), so the
   per-call overhead (~50 µs on a CPU) is shared by several steps; the chunk shrinks for robots
   with many joints, whose single step is already a big graph, and is 1 for a recorded rollout
@@ -333,9 +334,8 @@ def pays_back(
 
 
 def _misses() -> int:
-    """Graphs inductor compiled from scratch (its cache missed or was bypassed) so far."""
-    counters = torch._dynamo.utils.counters["inductor"]
-    return counters["fxgraph_cache_miss"] + counters["fxgraph_cache_bypass"]
+    """Graphs inductor compiled from scratch and kept in its cache so far (cache misses)."""
+    return torch._dynamo.utils.counters["inductor"]["fxgraph_cache_miss"]
 
 
 def _grad_signature(state) -> tuple:
@@ -482,8 +482,9 @@ def _notify(compiling: bool) -> None:
 
 @dataclass
 class Runner:
-    """Runs ``chunk`` control periods per call: the eager reference (``backend`` "eager"), the
-    compiled loop ("compiled"), or "tiered" ("auto" before it has decided: eager steps, timed,
+    """Runs ``chunk`` control periods per call (a compiled while loop, :attr:`loop`: any
+    number >= 2 of them): the eager reference (``backend`` "eager"), the compiled path
+    ("compiled"), or "tiered" ("auto" before it has decided: eager steps, timed,
     until :data:`PROBE_STEPS` tell what the rollout would cost eagerly)."""
 
     backend: str
@@ -537,6 +538,9 @@ class Runner:
             return self._decide(*args)
 
     def _decide(self, *args):
+        if self.key in CACHE.failed:  # another thread's compile of this configuration failed
+            self.backend = "eager"
+            return self.reference(*args)
         if self.backend == "tiered":
             return self._probe(*args)
         if self.settling:
@@ -564,6 +568,7 @@ class Runner:
         counters = torch._dynamo.utils.counters
         graphs = counters["stats"]["unique_graphs"]
         hits, misses = counters["inductor"]["fxgraph_cache_hit"], _misses()
+        bypasses = counters["inductor"]["fxgraph_cache_bypass"]
         start = time.perf_counter()
         try:
             if self.loop is not None:  # one graph for every rollout length
@@ -583,6 +588,9 @@ class Runner:
                 CACHE.dynamic.add(self.key)
                 kind = "dynamic"
             else:
+                if self.loop is None:  # see mark_batch_dynamic: no dynamic length, no offset
+                    for t in args[_SERIES]:
+                        torch._dynamo.mark_static(t)
                 out = _compiled(self.target)(*args)
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
@@ -594,8 +602,12 @@ class Runner:
         new_graph = counters["stats"]["unique_graphs"] > graphs
         if new_graph:
             missed, hit = _misses() > misses, counters["inductor"]["fxgraph_cache_hit"] > hits
+            bypassed = counters["inductor"]["fxgraph_cache_bypass"] > bypasses
             CACHE.compile_seconds.append(seconds)
-            warm = False if missed else True if hit else None
+            # A graph inductor cannot keep costs its full compile in every process: the old
+            # rule (first cold, later warm) then records what a later run really pays. The
+            # forward graph alone is seen here: a backward graph is lowered at its first pass.
+            warm = None if bypassed else False if missed else True if hit else None
             CACHE.remember(self.cost_name(kind), seconds, self.compile_scale, warm)
             self._log(kind, seconds)
         self.calls = 1

@@ -412,7 +412,7 @@ def run_loop(
     rollout. The body is :func:`closed_loop_step`, compiled once (not unrolled), and a whole
     rollout is one call, with no Python between its steps: ACROA's populations of 240 robots
     ran 1.76x faster than with 4 unrolled periods per call, and the graph compiles in less time.
-    Eagerly it is a Python loop over the same steps."""
+    Only the compiled path calls it; the eager reference is :func:`run_steps`."""
     if record:
         raise ValueError("run_loop keeps no trace: use run_steps to record")
     from torch._higher_order_ops.while_loop import while_loop

@@ -390,16 +390,28 @@ def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
 
 
 def test_a_compile_records_whether_inductors_cache_hit(monkeypatch, tmp_path):
-    """The cost table's cold and warm entries follow inductor's own cache hits and misses."""
+    """Cold or warm as inductor's cache answered, not by the order of compiles: a cost table
+    that knows the configuration (its cold entry) meets an empty inductor cache — a miss, a
+    cold cost again, no warm entry; the next process finds the graph — a warm cost."""
+    import shutil
+
     from arnac_torch import compiled
 
-    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
-    for _ in range(2):  # a fresh cache (a miss), then a new process on the same cache (a hit)
+    first, second = tmp_path / "a", tmp_path / "b"
+
+    def compile_in(cache):
+        monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache))
         monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
         torch._dynamo.reset()
         _both(ListenedPD, TWO_LINK, batch=2)
-    (entry,) = [v for k, v in compiled.CACHE.costs().items() if "ListenedPD" in k]
-    assert set(entry) == {"cold", "scale", "warm"}
+        (entry,) = [v for k, v in compiled.CACHE.costs().items() if "ListenedPD" in k]
+        return set(entry)
+
+    assert compile_in(first) == {"cold", "scale"}
+    second.mkdir()
+    shutil.copy(first / compiled.COST_FILE, second / compiled.COST_FILE)
+    assert compile_in(second) == {"cold", "scale"}  # the old rule called this one warm
+    assert compile_in(second) == {"cold", "scale", "warm"}
 
 
 class ListenedPD(PD):
@@ -510,8 +522,14 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
     torch._dynamo.reset()
-    for T in (0.05, 0.03, 0.04):
-        _assert_same(*_both(lambda: AdaptiveRBF(_network(2, 3)), TWO_LINK.replace(T=T), 3, False))
+    factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
+    with torch.no_grad(), compiled.stage(rows=10_000):  # "auto" compiles at its probe's end
+        reference = simulate(factory(), TWO_LINK, batch=3, record=False, compile=False)
+        switched = simulate(factory(), TWO_LINK, batch=3, record=False)
+    assert switched.backend == "compiled"
+    _assert_same(reference, switched)  # 16 eager steps, then the loop from step 16
+    for T in (0.05, 0.03, 0.04):  # from step 0, other lengths: the same graph
+        _assert_same(*_both(factory, TWO_LINK.replace(T=T), 3, False))
     assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
 
 
@@ -539,6 +557,12 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     torch._dynamo.reset()
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
     before = _both(factory, TWO_LINK, record=False)[1]
+    # the unedited law in a "new process": found in the cache (the loop is kept there)
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+    hits = counters["inductor"]["fxgraph_cache_hit"]
+    _both(factory, TWO_LINK, record=False)
+    assert counters["inductor"]["fxgraph_cache_hit"] > hits
     original = AdaptiveRBF.step
 
     def plus_one_newton_metre(self, state, q, qd, reference, dt):
@@ -551,4 +575,4 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     _assert_same(eager, fast)
     assert (fast.rmse - before.rmse).abs().max() > 1e-6, "the compiled loop kept the old law"
     assert counters["inductor"]["fxgraph_cache_hit"] == hits
-    assert [r.chunk for r in compiled.CACHE.log] == [0, 0]
+    assert [r.chunk for r in compiled.CACHE.log] == [0, 0]  # the cached one, the edited one
