@@ -380,7 +380,8 @@ def run_steps(
     series: StepInput,
     record: bool,
 ) -> tuple[LoopState, Trace | None]:
-    """``len(series.time)`` control periods in a row (the unit the fast path compiles)."""
+    """``len(series.time)`` control periods in a row (the unit the fast path unrolls and
+    compiles; :func:`run_loop` is its while-loop form for unrecorded rollouts)."""
     samples: list[tuple] = []
     for k in range(series.time.shape[0]):
         before = state
