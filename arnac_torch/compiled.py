@@ -197,6 +197,7 @@ class JitCache:
     batch_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes compiled for
     traced_code: dict[tuple, tuple] = field(default_factory=dict)  # code its graphs traced
     failed: dict[tuple, str] = field(default_factory=dict)  # could not compile, and why
+    loop_failed: dict[tuple, str] = field(default_factory=dict)  # no while loop, and why
     dynamic: set[tuple] = field(default_factory=set)  # a graph for every batch size >= 2
     eager_seconds: dict[tuple, float] = field(default_factory=dict)  # eager s run by "auto"
     eager_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes run eagerly
@@ -233,8 +234,9 @@ class JitCache:
     def forget_graphs(self) -> None:
         """A traced method changed: the graphs (and what was learnt of them) are stale."""
         torch._dynamo.reset()
-        for known in (self.traced_code, self.batch_sizes, self.dynamic, self.eager_sizes):
-            known.clear()
+        known = (self.traced_code, self.batch_sizes, self.dynamic, self.eager_sizes)
+        for entries in (*known, self.loop_failed):
+            entries.clear()
 
 
 CACHE = JitCache()
@@ -502,6 +504,7 @@ class Runner:
     #: simulation.run_loop, compiled instead of ``reference`` for an unrecorded rollout without
     #: autograd: the rollout's periods in one call (any number >= 2 of them)
     loop: Callable | None = None
+    unrolled_chunk: int = 1  # the periods per call of run_steps, should the loop fail
     compile_scale: float = 1.0  # a new compile's cost in compile_cost() units (graph size)
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
     digest: str = ""  # code_digest of the controller and the robot
@@ -595,6 +598,9 @@ class Runner:
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
+            if self.loop is not None:  # e.g. a controller whose tensors alias one another
+                self._unroll(reason)
+                return self.reference(*args)
             _warn_once(self.key, reason)
             self.backend = "eager"
             return self.reference(*args)
@@ -612,6 +618,22 @@ class Runner:
             self._log(kind, seconds)
         self.calls = 1
         return out
+
+    def _unroll(self, reason: str) -> None:
+        """The loop could not be compiled: the rest of this rollout runs eagerly, and later
+        rollouts of this configuration compile unrolled periods."""
+        if self.key not in CACHE.loop_failed:
+            warnings.warn(
+                f"arnac_torch: no compiled while loop for this rollout ({reason}); compiling "
+                "unrolled control periods instead (same results)",
+                RuntimeWarning,
+                stacklevel=5,
+            )
+        CACHE.loop_failed[self.key] = reason
+        CACHE.batch_sizes.get(self.key, set()).discard(self.batch)
+        CACHE.dynamic.discard(self.key)
+        self.loop, self.backend = None, "eager"  # this rollout's rest: eagerly
+        self.chunk = self.compiled_chunk = self.unrolled_chunk
 
     def graph_kind(self) -> str:
         """ "dynamic" (one graph for every batch size >= 2) for a configuration seen at several
@@ -769,7 +791,9 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     # whose single step is a big graph (chunk 1) it paid nothing. The Panda's loop compiled cold
     # in 350 s, against 31-125 s for its one-period graph, and ran at B = 500 no faster (1.1e5
     # against 1.2e5 molecule-steps/s).
+    unrolled = chunk
     loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
+    loop = None if key in CACHE.loop_failed else loop
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
     # cold in 31-35 s, the two-link arm's in 4-10 s: the cold prior grows with n / 2).
     periods = spec.substeps * (1 if loop else chunk)
@@ -795,5 +819,6 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
         digest=CACHE.digests.setdefault(fingerprint, code_digest(controller, spec.robot)),
         reference=reference,
         loop=loop,
+        unrolled_chunk=unrolled,
         rollouts_ahead=ahead,
     )

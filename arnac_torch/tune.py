@@ -93,8 +93,10 @@ class GainSpace:
         return dict(zip(self.names, scaled.split(self.sizes, -1), strict=True))
 
     def gains(self, x: Tensor):
-        """The run's gains with the tuned ones replaced by a population ``[B, size]``."""
-        return dataclasses.replace(self.default, **self.values(x))
+        """The run's gains with the tuned ones replaced by a population ``[B, size]``, each its
+        own tensor (not a view of one: a compiled while loop refuses inputs that alias)."""
+        values = {name: value.clone() for name, value in self.values(x).items()}
+        return dataclasses.replace(self.default, **values)
 
     def plain(self, x: Tensor) -> dict[str, float | list[float]]:
         """One point ``x [D]`` as config values: a list per joint, a number for X, k_σ, k_u."""

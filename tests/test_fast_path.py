@@ -576,3 +576,29 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     assert (fast.rmse - before.rmse).abs().max() > 1e-6, "the compiled loop kept the old law"
     assert counters["inductor"]["fxgraph_cache_hit"] == hits
     assert [r.chunk for r in compiled.CACHE.log] == [0, 0]  # the cached one, the edited one
+
+
+def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch, tmp_path):
+    """Gains that are views of one tensor alias each other, which a while loop refuses: one
+    warning, this rollout's rest runs eagerly, later rollouts compile unrolled periods; the
+    numbers are the eager loop's throughout."""
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+
+    def aliased():
+        both = torch.tensor([[5.0, 5.0, 40.0, 40.0]] * 3, dtype=torch.float64)
+        law = AdaptiveRBF(_network(2, 3))
+        law.lam, law.k = both[:, :2], both[:, 2:]  # two views of one tensor
+        return law
+
+    with torch.no_grad():
+        eager = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=False)
+        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
+            first = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=True)
+    assert first.backend == "eager"
+    _assert_same(eager, first)
+    _assert_same(*_both(aliased, TWO_LINK, record=False))  # compiled, unrolled
+    assert [r.chunk for r in compiled.CACHE.log] == [4]  # the unrolled graph, once
