@@ -335,9 +335,24 @@ def pays_back(
     return (remaining + earlier) * (1.0 - fraction) >= cost
 
 
-def _misses() -> int:
-    """Graphs inductor compiled from scratch and kept in its cache so far (cache misses)."""
-    return torch._dynamo.utils.counters["inductor"]["fxgraph_cache_miss"]
+def _cache_answers() -> tuple[int, int, int]:
+    """Inductor's FX-graph cache answers so far: (hits, misses, bypasses)."""
+    counters = torch._dynamo.utils.counters["inductor"]
+    return (
+        counters["fxgraph_cache_hit"],
+        counters["fxgraph_cache_miss"],
+        counters["fxgraph_cache_bypass"],
+    )
+
+
+def _fresh_series(args: tuple) -> tuple:
+    """``args`` with the step inputs copied to storage offset 0. A loop's length is dynamic,
+    and with it dynamo makes the inputs' storage offset symbolic and specialises 0 against
+    >= 2: a rollout that started compiled at step 0 and one that switched to the loop after the
+    tiered JIT's probe would need two graphs."""
+    series = args[_SERIES]
+    fresh = type(series)(*(t.clone() for t in series))
+    return (*args[:_SERIES], fresh, *args[_SERIES + 1 :])
 
 
 def _grad_signature(state) -> tuple:
@@ -525,6 +540,10 @@ class Runner:
             return periods >= 2  # a loop's length is dynamic, but 0/1 sizes are specialised
         return periods == self.chunk
 
+    def _inputs(self, args: tuple) -> tuple:
+        """The arguments the compiled function is called with (a loop's, at offset 0)."""
+        return _fresh_series(args) if self.loop is not None else args
+
     def _settle(self) -> None:
         """With autograd the state's requires_grad pattern changes over the first steps (q(0)
         is a constant, q(dt) depends on the parameters); a graph traced then would be
@@ -536,7 +555,7 @@ class Runner:
             return self.reference(*args)
         if self.calls and not self.settling and self.backend == "compiled":
             self.calls += 1  # the steady state: compiled for this batch already
-            return _compiled(self.target)(*args)
+            return _compiled(self.target)(*self._inputs(args))
         with LOCK:
             return self._decide(*args)
 
@@ -570,13 +589,19 @@ class Runner:
     def _compile(self, args):
         counters = torch._dynamo.utils.counters
         graphs = counters["stats"]["unique_graphs"]
-        hits, misses = counters["inductor"]["fxgraph_cache_hit"], _misses()
-        bypasses = counters["inductor"]["fxgraph_cache_bypass"]
+        answers = _cache_answers()
+        inputs = self._inputs(args)
         start = time.perf_counter()
         try:
-            if self.loop is not None:  # one graph for every rollout length
-                for t in args[_SERIES]:
+            # The step inputs: a loop's length is dynamic (one graph for every rollout length);
+            # an unrolled chunk's are static, or dynamo would make their length dynamic (it saw
+            # other chunk lengths on the same code) and with it their storage offset, which it
+            # specialises to >= 2: the first chunk of the next rollout (offset 0) recompiled.
+            for t in inputs[_SERIES]:
+                if self.loop is not None:
                     torch._dynamo.maybe_mark_dynamic(t, 0)
+                else:
+                    torch._dynamo.mark_static(t)
             if self.graph_kind() == "dynamic":
                 # A second batch size for this configuration (ACROA's populations change size
                 # every iteration; "auto" may have seen them on the eager loop already):
@@ -584,17 +609,13 @@ class Runner:
                 # carry the batch dimension too; dynamo would otherwise keep every parameter's
                 # shape static. An unrolled graph's first size keeps its static graph, which is
                 # faster per step.
-                static_series = () if self.loop is not None else args[_SERIES]
-                mark_batch_dynamic(args[_CONTROLLER], args[_STATE], static_series)
+                mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
-                    out = _compiled(self.target)(*args)
+                    out = _compiled(self.target)(*inputs)
                 CACHE.dynamic.add(self.key)
                 kind = "dynamic"
             else:
-                if self.loop is None:  # see mark_batch_dynamic: no dynamic length, no offset
-                    for t in args[_SERIES]:
-                        torch._dynamo.mark_static(t)
-                out = _compiled(self.target)(*args)
+                out = _compiled(self.target)(*inputs)
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
@@ -607,13 +628,13 @@ class Runner:
         seconds = time.perf_counter() - start
         new_graph = counters["stats"]["unique_graphs"] > graphs
         if new_graph:
-            missed, hit = _misses() > misses, counters["inductor"]["fxgraph_cache_hit"] > hits
-            bypassed = counters["inductor"]["fxgraph_cache_bypass"] > bypasses
+            hit, missed, bypassed = (a > b for a, b in zip(_cache_answers(), answers, strict=True))
             CACHE.compile_seconds.append(seconds)
-            # A graph inductor cannot keep costs its full compile in every process: the old
-            # rule (first cold, later warm) then records what a later run really pays. The
-            # forward graph alone is seen here: a backward graph is lowered at its first pass.
-            warm = None if bypassed else False if missed else True if hit else None
+            # Cold if the cache missed, warm if it hit. A graph inductor cannot keep (bypassed)
+            # costs its full compile in every process: the old rule (first cold, later warm)
+            # then records what a later run really pays. The forward graph alone is seen here:
+            # a backward graph is lowered at its first pass.
+            warm = None if bypassed or not (hit or missed) else not missed
             CACHE.remember(self.cost_name(kind), seconds, self.compile_scale, warm)
             self._log(kind, seconds)
         self.calls = 1
@@ -722,15 +743,12 @@ class Runner:
         return "eager" if self.backend == "tiered" else self.backend
 
 
-def mark_batch_dynamic(controller, state, series=()) -> None:
+def mark_batch_dynamic(controller, state) -> None:
     """One graph for every batch size: mark the batch dimension of the carried state and of
     the controller's per-robot tensors (a population network ``[B, ...]``) as dynamic.
 
     ACROA's populations change size every iteration; without this each size would compile
     anew. ``maybe_mark_dynamic`` lets dynamo specialise where the maths needs a fixed size.
-    ``series`` (an unrolled chunk's step inputs) are marked static: dynamo would otherwise make
-    their length dynamic (it saw other chunk lengths) and with it their storage offset, which
-    it specialises to >= 2, so the first chunk of the next rollout (offset 0) recompiled.
     """
     batch = state.q.shape[0]
     if batch < 2:  # size-1 dimensions are always specialised
@@ -744,8 +762,6 @@ def mark_batch_dynamic(controller, state, series=()) -> None:
     ]
     for t in tensors:
         torch._dynamo.maybe_mark_dynamic(t, 0)
-    for t in series:
-        torch._dynamo.mark_static(t)
 
 
 def _compiler_missing(device) -> str | None:

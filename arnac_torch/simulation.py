@@ -595,11 +595,6 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if progress is not None and runner.loop is not None:
             k = min(k, progress_every)  # a compiled loop reports between its calls
         run = runner if runner.takes(k) else run_steps  # e.g. a short last chunk: eagerly
-        series = StepInput(*(x[done : done + k] for x in inputs))
-        if k > 1 and runner.loop is not None:
-            # a loop's inputs at storage offset 0: dynamo specialises an offset of 0 against
-            # one >= 2, which would compile a second graph for a rollout started at step 0
-            series = StepInput(*(x.clone() for x in series))
         state, trace = run(
             controller,
             robot,
@@ -608,7 +603,7 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
             spec.divergence_limit,
             spec.dt,
             state,
-            series,
+            StepInput(*(x[done : done + k] for x in inputs)),
             record,
         )
         if record:
