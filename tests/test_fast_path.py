@@ -70,6 +70,15 @@ def _network(dof: int, batch: int, seed: int = 0) -> RBFNN:
 TWO_LINK = RolloutSpec(scenario=EVENTS, T=0.05)
 
 
+def _fresh_jit(monkeypatch, cache_dir) -> None:
+    """A new process, as far as the JIT knows: inductor's cache in ``cache_dir``, no graphs."""
+    from arnac_torch import compiled
+
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache_dir))
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    torch._dynamo.reset()
+
+
 @pytest.mark.parametrize(
     "name, factory",
     [
@@ -400,9 +409,7 @@ def test_a_compile_records_whether_inductors_cache_hit(monkeypatch, tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
 
     def compile_in(cache):
-        monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache))
-        monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-        torch._dynamo.reset()
+        _fresh_jit(monkeypatch, cache)
         _both(ListenedPD, TWO_LINK, batch=2)
         (entry,) = [v for k, v in compiled.CACHE.costs().items() if "ListenedPD" in k]
         return set(entry)
@@ -487,9 +494,7 @@ def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_p
 
     from arnac_torch import compiled
 
-    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    _fresh_jit(monkeypatch, tmp_path)
     spec = TWO_LINK.replace(T=0.04)
     network = _network(2, 40, seed=3)
     with torch.no_grad():
@@ -519,9 +524,7 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     tiered JIT) as well as one compiled from step 0; it equals the eager loop."""
     from arnac_torch import compiled
 
-    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    _fresh_jit(monkeypatch, tmp_path)
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
     with torch.no_grad(), compiled.stage(rows=10_000):  # "auto" compiles at its probe's end
         reference = simulate(factory(), TWO_LINK, batch=3, record=False, compile=False)
@@ -552,9 +555,7 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
 
     from arnac_torch import compiled
 
-    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    _fresh_jit(monkeypatch, tmp_path)
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
     before = _both(factory, TWO_LINK, record=False)[1]
     # the unedited law in a "new process": found in the cache (the loop is kept there)
@@ -584,9 +585,7 @@ def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch
     numbers are the eager loop's throughout."""
     from arnac_torch import compiled
 
-    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    _fresh_jit(monkeypatch, tmp_path)
 
     def aliased():
         both = torch.tensor([[5.0, 5.0, 40.0, 40.0]] * 3, dtype=torch.float64)
