@@ -181,6 +181,29 @@ def test_full_figure_set_is_written(n, tmp_path):
     )
 
 
+def test_figures_drawn_in_processes_equal_those_drawn_here(tmp_path):
+    """make_figures(workers=2) forks and draws there: byte for byte the files of one process."""
+    rollouts = {name: r for name, r in rollout_set(2).items() if name in ("pd", "arnac")}
+    kwargs = dict(event_times=EVENTS, end_positions=planar_end, seeds=SEEDS, saved_seed=SAVED)
+    here = make_figures(rollouts, tmp_path / "here", workers=1, **kwargs)
+    forked = make_figures(rollouts, tmp_path / "forked", workers=2, **kwargs)
+    assert list(forked) == list(here)  # the same keys, in the same order
+    for key, path in here.items():
+        assert forked[key].read_bytes() == path.read_bytes(), key
+
+
+def test_a_figure_that_fails_in_a_worker_raises_its_own_error(tmp_path, monkeypatch):
+    from arnac_torch.report import figures
+
+    def broken(*args):
+        raise RuntimeError("cannot draw this one")
+
+    monkeypatch.setattr(figures, "_rmse_bars_figure", broken)
+    with pytest.raises(RuntimeError, match="cannot draw this one"):
+        make_figures(rollout_set(2), tmp_path, workers=2)
+    assert figures._PLAN == []  # the plan is not kept for the next call
+
+
 @pytest.fixture(scope="module")
 def figures_by_n():
     """Every figure (not rendered) for n = 2 and n = 7, built once for the tests below."""

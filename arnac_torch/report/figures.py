@@ -21,10 +21,15 @@ time are not drawn.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import torch
 from matplotlib.figure import Figure
 
 from .. import ablation
@@ -44,6 +49,11 @@ from .style import (
     controller_order,
 )
 from .time_series import _approximation_figure, _torque_rmse_figure, _tracking_figure
+
+#: :func:`make_figures` draws in at most this many forked processes. Agg's rendering holds the
+#: GIL, so threads do not help (measured: 3.56 s against 3.53 s); processes do. Most of a figure's
+#: time is matplotlib's text layout (constrained layout and ticks: ~0.5 s per figure on 2 cores).
+MAX_FIGURE_WORKERS = 4
 
 # --------------------------------------------------------------------------- public
 
@@ -165,6 +175,7 @@ def make_figures(
     seeds: Mapping[str, Sequence[int]] | None = None,
     saved_seed: Mapping[str, int] | None = None,
     joint_names: Sequence[str] | None = None,
+    workers: int | None = None,
 ) -> dict[str, Path]:
     """Write the figure set into ``out_dir / "figures"`` and return ``{key: path}``.
 
@@ -207,6 +218,9 @@ def make_figures(
     ``event_times``: vertical dashed markers; a sequence is labelled (mass change, disturbance
     on, ...) by position, a mapping ``{label: time}`` labels itself; ``None``/``()`` for none.
 
+    ``workers``: processes to draw in (default :func:`figure_workers`; 1: in this process).
+    The files are the same whichever number draws them.
+
     Everything is validated before the first file is written.
     """
     out = Path(out_dir) / FIGURE_DIR
@@ -221,9 +235,60 @@ def make_figures(
         joint_names=joint_names,
     )
     out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
-    for key, build in plan:  # one figure in memory at a time
-        fig = build()
-        if fig is not None:
-            written[key] = _save(fig, out / f"{key}.png")
-    return written
+    paths = [out / f"{key}.png" for key, _ in plan]
+    workers = min(figure_workers() if workers is None else max(1, int(workers)), len(plan))
+    if workers <= 1:
+        drawn = [_draw_and_save(build, path) for (_, build), path in zip(plan, paths, strict=True)]
+    else:
+        drawn = _draw_in_processes(plan, paths, workers)
+    return {key: path for (key, _), path, done in zip(plan, paths, drawn, strict=True) if done}
+
+
+def figure_workers() -> int:
+    """How many processes :func:`make_figures` draws in by default: the CPUs this process may
+    use, at most :data:`MAX_FIGURE_WORKERS`; 1 (in this process) where ``fork`` is not the
+    safe default (macOS, Windows) and inside a Ray task (a sweep's cells share the cores
+    already, and a Ray worker's threads are not this module's to fork)."""
+    if sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    ray = sys.modules.get("ray")
+    if ray is not None and getattr(ray, "is_initialized", lambda: False)():
+        return 1
+    return max(1, min(MAX_FIGURE_WORKERS, len(os.sched_getaffinity(0))))
+
+
+def _draw_and_save(build: Callable[[], Figure | None], path: Path) -> bool:
+    fig = build()  # one figure in memory at a time
+    if fig is None:
+        return False
+    _save(fig, path)
+    return True
+
+
+#: The plan a forked worker draws from: inherited through fork, not pickled (its entries are
+#: closures over the rollouts).
+_PLAN: list[tuple[str, Callable[[], Figure | None]]] = []
+
+
+def _draw_planned(index: int, path: Path) -> bool:
+    # As torch's DataLoader workers do: one intra-op thread, since an OpenMP pool does not
+    # survive a fork.
+    torch.set_num_threads(1)
+    return _draw_and_save(_PLAN[index][1], path)
+
+
+def _draw_in_processes(plan, paths: list[Path], workers: int) -> list[bool]:
+    """Each figure of ``plan`` drawn and saved in one of ``workers`` forked processes. A
+    figure that fails raises its own exception here (with the worker's traceback)."""
+    global _PLAN
+    _PLAN = plan
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+            futures = [pool.submit(_draw_planned, i, path) for i, path in enumerate(paths)]
+            try:
+                return [future.result() for future in futures]
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    finally:
+        _PLAN = []
