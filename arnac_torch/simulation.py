@@ -24,7 +24,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -532,6 +532,23 @@ def simulate(
         )
 
 
+#: Run the eager steps of a rollout that nothing differentiates (``torch.no_grad()``, or no
+#: tensor of it requires grad) under ``torch.inference_mode()``: ATen then skips the version
+#: counters and autograd's dispatch of each of a step's hundreds of tiny operations. The same
+#: kernels, so the same numbers; the Panda's eager single-robot step ran 1.2-1.5x faster
+#: (measured side by side, pd/ctc/nnbc). What a rollout returns is made of normal tensors.
+INFERENCE_MODE = True
+
+
+def _normal_tensors(state: LoopState) -> LoopState:
+    """``state`` as normal tensors (clones): inference tensors cannot be saved for backward nor
+    updated in place outside inference mode."""
+    q, qd, ctrl, *rest = (
+        tuple(x.clone() for x in v) if isinstance(v, tuple) else v.clone() for v in state
+    )
+    return LoopState(q, qd, ctrl, *rest)
+
+
 #: Intra-op threads while a rollout runs (None: leave torch's setting). A closed loop is
 #: thousands of operations on tiny tensors ([B, n], [B, r]); with two threads ATen's OpenMP
 #: regions cost more than they give: the two-link nnbc eager loop ran 250 control periods/s at
@@ -580,6 +597,9 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
     if spec.engine is not None:  # an external plant steps in its own code: eagerly
         compile, integrate = False, spec.engine.integrator(spec, batch)
     runner = compiled.runner(compile, controller, spec, batch, record, run_steps, run_loop)
+    # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
+    # the compiled calls do not (their graphs and guards are those of normal tensors).
+    lean = INFERENCE_MODE and not compiled._needs_grad(controller, spec)
     traces: list[Trace] = []
     reported = 0
 
@@ -595,17 +615,21 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if progress is not None and runner.loop is not None:
             k = min(k, progress_every)  # a compiled loop reports between its calls
         run = runner if runner.takes(k) else run_steps  # e.g. a short last chunk: eagerly
-        state, trace = run(
-            controller,
-            robot,
-            integrate,
-            spec.scenario.friction,
-            spec.divergence_limit,
-            spec.dt,
-            state,
-            StepInput(*(x[done : done + k] for x in inputs)),
-            record,
-        )
+        inference = lean and (run is run_steps or runner.backend in ("eager", "tiered"))
+        with torch.inference_mode() if inference else nullcontext():
+            state, trace = run(
+                controller,
+                robot,
+                integrate,
+                spec.scenario.friction,
+                spec.divergence_limit,
+                spec.dt,
+                state,
+                StepInput(*(x[done : done + k] for x in inputs)),
+                record,
+            )
+        if inference and (runner.backend == "compiled" or done + k >= steps):
+            state = _normal_tensors(state)  # for the compiled calls, and what is returned
         if record:
             traces.append(trace)
         done += k

@@ -640,3 +640,66 @@ def test_a_rollout_runs_single_threaded_and_restores_torchs_setting():
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+class _ModeProbe(Controller):
+    """PD that notes whether each step ran under inference mode."""
+
+    def __init__(self, seen, **gains):
+        super().__init__()
+        self.pd, self.seen = PD(**gains), seen
+
+    def step(self, state, q, qd, reference, dt):
+        self.seen.append(torch.is_inference_mode_enabled())
+        return self.pd.step(state, q, qd, reference, dt)
+
+
+def test_eager_steps_without_autograd_run_in_inference_mode_with_the_same_numbers(monkeypatch):
+    """simulation.INFERENCE_MODE: the eager steps of a rollout under no_grad run in inference
+    mode (cheaper per operation), bit for bit the numbers of the normal mode, and what the
+    rollout returns is normal tensors (usable by autograd and in place afterwards)."""
+    import arnac_torch.simulation as simulation
+
+    runs = {}
+    for mode in (False, True):
+        monkeypatch.setattr(simulation, "INFERENCE_MODE", mode)
+        seen = []
+        with torch.no_grad():
+            runs[mode] = simulate(_ModeProbe(seen), T=0.05, batch=3, compile=False)
+        assert len(seen) == 51 and set(seen[:-1]) == {mode}  # the last: t = T, measured only
+    for name in ("q", "qd", "tau", "error", "rmse", "objective", "diverged_at"):
+        fast, plain = getattr(runs[True], name), getattr(runs[False], name)
+        assert torch.equal(fast, plain), name
+        assert not fast.is_inference(), name
+    runs[True].q.add_(1.0)  # a normal tensor: in place outside inference mode is allowed
+    weight = torch.ones((), dtype=D64, requires_grad=True)
+    (weight * runs[True].tau).sum().backward()  # and autograd may save it
+    assert weight.grad is not None
+
+
+def test_steps_that_autograd_differentiates_do_not_run_in_inference_mode():
+    seen = []
+    rbf = population(3, 2)
+    r = simulate(AdaptiveRBF(rbf, differentiable=True), T=0.01, batch=2, compile=False)
+    r.objective.sum().backward()
+    assert rbf.weights.grad is not None and rbf.weights.grad.abs().sum() > 0
+    q0 = torch.zeros(2, dtype=D64, requires_grad=True)
+    simulate(_ModeProbe(seen), T=0.01, compile=False, q0=q0).objective.backward()
+    assert set(seen) == {False} and q0.grad is not None
+    seen.clear()
+    simulate(_ModeProbe(seen), T=0.01, compile=False)  # grad enabled, nothing requires it
+    assert set(seen[:-1]) == {True}
+
+
+def test_urdf_index_cache_built_in_inference_mode_serves_autograd_later(four_joints):
+    """The rigid-body robot caches index tensors per batch size at its first eager call; one made
+    in an inference-mode deployment must still serve a differentiated rollout after it."""
+    robot, trajectory, start = four_joints
+    spec = RolloutSpec(robot=robot, trajectory=trajectory, scenario=Scenario.nominal(), T=0.01)
+    pd = PD(kp=20.0, kd=5.0)
+    with torch.no_grad():
+        simulate(pd, spec.replace(q0=tuple(start.tolist())), batch=2, compile=False)
+    q0 = start.clone().requires_grad_(True)
+    r = simulate(pd, spec.replace(q0=q0), batch=2, compile=False)
+    r.objective.sum().backward()
+    assert q0.grad is not None and torch.isfinite(q0.grad).all() and q0.grad.abs().sum() > 0

@@ -607,20 +607,23 @@ class RigidBodyRobot(RobotModel):
         then the payload's body). Entries are slot · B + b (joint-major)."""
         found = self._indices.get(batch)
         if found is None:
-            n, lanes = self.dof, torch.arange(batch, device=self._device)
-
-            def expand(slots) -> Tensor:
-                return (
-                    torch.as_tensor(slots, device=self._device)[:, None] * batch + lanes
-                ).reshape(-1)
-
-            steps, d = [], 1
-            while d < n:
-                steps.append(expand([i - d if d <= i < n else n for i in range(n + 1)]))
-                d *= 2
-            found = (tuple(steps), expand([*range(n), self._payload_body]))
+            with torch.inference_mode(False):  # normal tensors: autograd may save them later
+                found = self._new_gathers(batch)
             self._indices[batch] = found
         return found
+
+    def _new_gathers(self, batch: int) -> tuple:
+        n, lanes = self.dof, torch.arange(batch, device=self._device)
+
+        def expand(slots) -> Tensor:
+            slots = torch.as_tensor(slots, device=self._device)
+            return (slots[:, None] * batch + lanes).reshape(-1)
+
+        steps, d = [], 1
+        while d < n:
+            steps.append(expand([i - d if d <= i < n else n for i in range(n + 1)]))
+            d *= 2
+        return tuple(steps), expand([*range(n), self._payload_body])
 
     def _frames_eager(self, q: Tensor) -> Tensor:
         """Eager forward kinematics: 4x4 world poses, joint-major ``[(n + 1) B, 4, 4]`` (slot n:
