@@ -77,7 +77,8 @@ from .trajectory import paper_trajectory
 
 DT = 1e-3
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-#: seconds of the untimed rollout before a compiled one (pays the compile of its batch size)
+#: seconds of the untimed rollout before a timed one (pays a compile of its batch size, or an
+#: eager loop's first calls)
 WARMUP_T = 0.02
 _START = time.perf_counter()
 
@@ -235,6 +236,11 @@ ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
                variants={"torch": Variant(engine="torch"),
                          "mujoco": Variant(engine="mujoco", options={"compile": False})},
                needs="mujoco"),
+    # a small run's deployments on a URDF arm: one robot, too short to compile (issue 22: >= 1e3)
+    *(RolloutRow(f"panda_{name}_b1", f"Franka Panda, panda.yaml, {name}, one robot, eager",
+                 config="panda.yaml", controller=name, batch=1, T=0.5, quick_T=0.3,
+                 variants={"eager": Variant(**_ONE_THREAD_EAGER)})
+      for name in ("pd", "ctc", "nnbc")),
     RolloutRow("xarm7_pd_b1", "stiff plant: xArm7 on panda.yaml's rules, PD, eager, B = 1, "
                "1 thread; RK4 at one step only for its time of divergence", config="panda.yaml",
                overrides=_XARM7, controller="pd", batch=1, T=0.05, unit="ms/step",
@@ -347,7 +353,7 @@ def run_variant(row: RolloutRow, variant: str, *, T: float | None = None, batch:
         torch.set_num_threads(v.threads)
     try:
         with torch.no_grad():
-            if v.timed and opts.get("compile") is not False and c.spec.T > WARMUP_T:
+            if v.timed and c.spec.T > WARMUP_T:  # a compile; an eager loop's first calls
                 simulate(c.controller, c.spec.replace(T=WARMUP_T), batch=c.batch, record=False,
                          **opts)  # fmt: skip
             start = time.perf_counter()
