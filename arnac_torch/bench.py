@@ -1008,4 +1008,6 @@ def _main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from ._cli import exit_program
+
+    exit_program(main())

@@ -811,5 +811,6 @@ if __name__ == "__main__":
     # Run through the package module, not __main__, so that Ray workers import the cell task by
     # its name (arnac_torch.sweep._cell_task) instead of receiving a pickled copy of this script.
     from arnac_torch import sweep as _sweep
+    from arnac_torch._cli import exit_program
 
-    sys.exit(_sweep.main())
+    exit_program(_sweep.main())

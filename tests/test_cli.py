@@ -796,3 +796,17 @@ def test_diverging_deployed_controllers_are_reported_not_nan(tmp_path):
     assert "diverged (first at t = " in stdout
     assert "nan" not in stdout.lower()
     assert "diverged" in (out / "results.md").read_text()
+
+
+def test_a_tool_exits_with_its_code_after_its_exit_handlers_and_output():
+    """_cli.exit_program (every ``python -m arnac_torch.<tool>``): the code, the atexit handlers
+    (the JIT's compile report) and buffered output survive skipping the last collection."""
+    script = (
+        "import atexit, sys\n"
+        "from arnac_torch._cli import exit_program\n"
+        "atexit.register(lambda: print('handler ran', file=sys.stderr))\n"
+        "sys.stdout.write('buffered')\n"
+        "exit_program(3)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert (done.returncode, done.stdout, done.stderr.strip()) == (3, "buffered", "handler ran")

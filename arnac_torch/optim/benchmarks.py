@@ -132,4 +132,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from .._cli import exit_program
+
+    exit_program(main())
