@@ -16,7 +16,7 @@ import sys
 import time
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import yaml
@@ -37,6 +37,9 @@ from .robots.stiffness import closed_loop_rate
 from .rundir import new_run_dir
 from .simulation import Rollout, divergence_message
 from .tune import TUNE_SEED_OFFSET, tune
+
+if TYPE_CHECKING:
+    from .report.figures import FigureJob
 
 INCOMPLETE_MARKER = "INCOMPLETE"
 EXIT_USAGE = 2
@@ -242,6 +245,20 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
             # the population of networks, one per seed: load_controller gives all of them
             save(entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds})
     timings["baselines"] = time.perf_counter() - t0
+    # The baselines' own figures, drawn in a forked process on the other core while the
+    # pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
+    # the run fail meanwhile, the process finishes them as it exits.
+    early = None
+    if config.output.figures and (config.pretrain.methods or config.tune.controllers):
+        from .report.figures import controller_figures, start_figures  # matplotlib: lazily
+
+        early = start_figures(
+            dict(rollouts),
+            run_dir,
+            workers=1,
+            keys=[key for name in rollouts for key in controller_figures(name)],
+            **figure_arguments(exp, metrics, histories),
+        )
 
     pc = config.pretrain
     seeds = [config.seed + OPTIMISER_SEED_OFFSET + i for i in range(pc.seeds)]
@@ -304,7 +321,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
 
     # the numbers first: a failure in the figures must not lose them
     atomic_write_text(run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2) + "\n")
-    write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb)
+    write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb, early)
     timings["total"] = time.perf_counter() - t0
     atomic_write_text(
         run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
@@ -401,9 +418,12 @@ def write_outputs(
     rollouts: dict[str, Rollout],
     histories: dict[str, list[float]],
     tb: TensorBoardLog | None,
+    early: FigureJob | None = None,
 ) -> None:
     """sim/versions into ``metrics``, the figures, results.md and the TensorBoard summary
-    (what ``train`` and ``evaluate`` write after their rollouts; metrics.json is the caller's)."""
+    (what ``train`` and ``evaluate`` write after their rollouts; metrics.json is the caller's).
+    ``early``: figures started before (:func:`~arnac_torch.report.figures.start_figures`),
+    waited for here; the others are drawn here."""
     t = time.perf_counter()
     metrics["sim"] = {
         "T": config.sim.T,
@@ -415,18 +435,11 @@ def write_outputs(
     if config.output.figures:
         from .report.figures import make_figures  # imported lazily: matplotlib
 
-        sc = config.scenario
+        drawn = early.keys if early else ()
         figures = make_figures(
-            rollouts,
-            run_dir,
-            pretrain_history=histories,
-            rmse_table=metrics["controllers"],
-            event_times=tuple(t for t in (sc.payload_time, sc.disturbance_time) if t is not None),
-            end_positions=lambda q: exp.robot.end_pose(q)[..., :3, 3],
-            seeds={k: v["seeds"] for k, v in metrics["controllers"].items() if "seeds" in v},
-            saved_seed={controller_name(m): p["best_seed"] for m, p in metrics["pretrain"].items()},
-            joint_names=list(exp.robot.joint_names),
+            rollouts, run_dir, skip=drawn, **figure_arguments(exp, metrics, histories)
         )
+        figures = {**(early.result() if early else {}), **figures}
         if tb:
             tb.figures(figures)
     results = results_markdown(metrics, run_dir.name)
@@ -452,6 +465,20 @@ def write_outputs(
         tb.hparams(hparams, final)
         tb.close()
     metrics["timings"]["outputs"] = time.perf_counter() - t
+
+
+def figure_arguments(exp: Experiment, metrics: dict, histories: dict) -> dict[str, Any]:
+    """What :func:`~arnac_torch.report.make_figures` needs of a run besides its rollouts."""
+    sc = exp.config.scenario
+    return dict(
+        pretrain_history=histories,
+        rmse_table=metrics["controllers"],
+        event_times=tuple(t for t in (sc.payload_time, sc.disturbance_time) if t is not None),
+        end_positions=lambda q: exp.robot.end_pose(q)[..., :3, 3],
+        seeds={k: v["seeds"] for k, v in metrics["controllers"].items() if "seeds" in v},
+        saved_seed={controller_name(m): p["best_seed"] for m, p in metrics["pretrain"].items()},
+        joint_names=list(exp.robot.joint_names),
+    )
 
 
 OUTPUT_PATTERNS = (

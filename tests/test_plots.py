@@ -192,6 +192,30 @@ def test_figures_drawn_in_processes_equal_those_drawn_here(tmp_path):
         assert forked[key].read_bytes() == path.read_bytes(), key
 
 
+def test_figures_started_early_and_drawn_later_make_the_whole_set(tmp_path):
+    """What train does: one controller's figures started in a background process as soon as it
+    has run (start_figures), the rest at the end (make_figures(skip=...)): the same files as one
+    make_figures of everything."""
+    from arnac_torch.report.figures import controller_figures, start_figures
+
+    rollouts = {name: r for name, r in rollout_set(2).items() if name in ("pd", "arnac")}
+    kwargs = dict(event_times=EVENTS, end_positions=planar_end, seeds=SEEDS)
+    whole = make_figures(rollouts, tmp_path / "whole", workers=1, saved_seed=SAVED, **kwargs)
+    early = start_figures(
+        {"pd": rollouts["pd"]},
+        tmp_path / "split",
+        workers=1,
+        keys=controller_figures("pd"),
+        **kwargs,
+    )
+    assert early.keys == controller_figures("pd")
+    rest = make_figures(rollouts, tmp_path / "split", skip=early.keys, saved_seed=SAVED, **kwargs)
+    split = {**early.result(), **rest}
+    assert set(split) == set(whole)
+    for key, path in whole.items():
+        assert split[key].read_bytes() == path.read_bytes(), key
+
+
 def test_a_figure_that_fails_in_a_worker_raises_its_own_error(tmp_path, monkeypatch):
     from arnac_torch.report import figures
 

@@ -24,8 +24,9 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Collection, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -61,13 +62,13 @@ MAX_FIGURE_WORKERS = 4
 def _figures(
     rollouts: Mapping[str, Rollout],
     *,
-    pretrain_history: Mapping[str, Any] | None,
-    rmse_table: Mapping[str, Mapping] | None,
-    event_times,
-    end_positions: EndPositions | None,
-    seeds: Mapping[str, Sequence[int]] | None,
-    saved_seed: Mapping[str, int] | None,
-    joint_names: Sequence[str] | None,
+    pretrain_history: Mapping[str, Any] | None = None,
+    rmse_table: Mapping[str, Mapping] | None = None,
+    event_times=(3.0, 6.0),
+    end_positions: EndPositions | None = None,
+    seeds: Mapping[str, Sequence[int]] | None = None,
+    saved_seed: Mapping[str, int] | None = None,
+    joint_names: Sequence[str] | None = None,
 ) -> list[tuple[str, Callable[[], Figure | None]]]:
     """Validate every argument, then return ``[(key, build)]``: each ``build()`` draws one
     figure, so that a caller can draw (and free) one at a time, or only some."""
@@ -94,14 +95,10 @@ def _figures(
     plan: list[tuple[str, Callable[[], Figure | None]]] = []
     for name in names:
         args = (name, rollouts[name], events, infos[name], joint_names)
-        plan.append((f"{name}_tracking", lambda args=args: _tracking_figure(*args)))
         limits = ((rmse_table or {}).get(name) or {}).get("plant", {}).get("torque_limits")
-        plan.append(
-            (
-                f"{name}_torque_rmse",
-                lambda args=args, limits=limits: _torque_rmse_figure(*args, limits),
-            )
-        )
+        tracking, torque = controller_figures(name)
+        plan.append((tracking, lambda args=args: _tracking_figure(*args)))
+        plan.append((torque, lambda args=args, limits=limits: _torque_rmse_figure(*args, limits)))
     adaptive = [
         m for m in names if rollouts[m].y_hat is not None and rollouts[m].y_true is not None
     ]
@@ -128,6 +125,12 @@ def _figures(
             )
         )
     return plan
+
+
+def controller_figures(name: str) -> tuple[str, str]:
+    """The keys of the figures of one controller's rollout alone (tracking, torque and RMSE):
+    what can be drawn as soon as that controller has run."""
+    return f"{name}_tracking", f"{name}_torque_rmse"
 
 
 def build_figures(
@@ -176,6 +179,8 @@ def make_figures(
     saved_seed: Mapping[str, int] | None = None,
     joint_names: Sequence[str] | None = None,
     workers: int | None = None,
+    keys: Collection[str] | None = None,
+    skip: Collection[str] = (),
 ) -> dict[str, Path]:
     """Write the figure set into ``out_dir / "figures"`` and return ``{key: path}``.
 
@@ -219,13 +224,14 @@ def make_figures(
     on, ...) by position, a mapping ``{label: time}`` labels itself; ``None``/``()`` for none.
 
     ``workers``: processes to draw in (default :func:`figure_workers`; 1: in this process).
-    The files are the same whichever number draws them.
+    The files are the same whichever number draws them. ``keys``: draw only these (a key that
+    does not apply is skipped); ``skip``: not these (drawn already, e.g. by
+    :func:`start_figures`).
 
     Everything is validated before the first file is written.
     """
-    out = Path(out_dir) / FIGURE_DIR
-    plan = _figures(
-        rollouts,
+    workers = figure_workers() if workers is None else int(workers)
+    arguments = dict(
         pretrain_history=pretrain_history,
         rmse_table=rmse_table,
         event_times=event_times,
@@ -234,14 +240,66 @@ def make_figures(
         saved_seed=saved_seed,
         joint_names=joint_names,
     )
+    # workers=1: in this process (start_figures' 0), no fork
+    job = start_figures(rollouts, out_dir, workers=workers if workers > 1 else 0,
+                        keys=keys, skip=skip, **arguments)  # fmt: skip
+    return job.result()
+
+
+@dataclass
+class FigureJob:
+    """Figures being drawn in forked processes (:func:`start_figures`); :meth:`result` waits
+    for them."""
+
+    keys: tuple[str, ...]  # what is being drawn (a figure that does not apply is not written)
+    paths: tuple[Path, ...]
+    futures: list[Future] = field(default_factory=list)
+    pool: ProcessPoolExecutor | None = None
+    drawn: list[bool] | None = None  # None: not finished
+
+    def result(self) -> dict[str, Path]:
+        """``{key: path}`` of the figures written, once all are; a figure that failed raises
+        its own exception here (with the worker's traceback)."""
+        if self.drawn is None:
+            try:
+                self.drawn = [future.result() for future in self.futures]
+            finally:
+                self.close()
+        return {k: p for k, p, done in zip(self.keys, self.paths, self.drawn, strict=True) if done}
+
+    def close(self) -> None:
+        """Stop: the figures not started are not drawn (a run that failed meanwhile)."""
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
+def start_figures(
+    rollouts: Mapping[str, Rollout],
+    out_dir: str | Path,
+    *,
+    workers: int = 1,
+    keys: Collection[str] | None = None,
+    skip: Collection[str] = (),
+    **arguments,
+) -> FigureJob:
+    """:func:`make_figures` (its arguments), started in ``workers`` forked processes while the
+    caller goes on, e.g. a run's baseline figures while it pretrains (one core draws, the other
+    pretrains); where :func:`figure_workers` is 1 (no ``fork``, or inside Ray), or with
+    ``workers=0``, drawn here before it returns. Validated before it returns."""
+    out = Path(out_dir) / FIGURE_DIR
+    plan = _figures(rollouts, **arguments)
+    plan = [(k, b) for k, b in plan if (keys is None or k in keys) and k not in skip]
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"{key}.png" for key, _ in plan]
-    workers = min(figure_workers() if workers is None else max(1, int(workers)), len(plan))
-    if workers <= 1:
-        drawn = [_draw_and_save(build, path) for (_, build), path in zip(plan, paths, strict=True)]
-    else:
-        drawn = _draw_in_processes(plan, paths, workers)
-    return {key: path for (key, _), path, done in zip(plan, paths, drawn, strict=True) if done}
+    paths = tuple(out / f"{key}.png" for key, _ in plan)
+    job = FigureJob(tuple(k for k, _ in plan), paths)
+    workers = min(workers, len(plan)) if figure_workers() > 1 else 0
+    if workers < 1:
+        job.drawn = [
+            _draw_and_save(build, path) for (_, build), path in zip(plan, paths, strict=True)
+        ]
+        return job
+    return _start_in_processes(job, plan, workers)
 
 
 def figure_workers() -> int:
@@ -277,18 +335,18 @@ def _draw_planned(index: int, path: Path) -> bool:
     return _draw_and_save(_PLAN[index][1], path)
 
 
-def _draw_in_processes(plan, paths: list[Path], workers: int) -> list[bool]:
-    """Each figure of ``plan`` drawn and saved in one of ``workers`` forked processes. A
-    figure that fails raises its own exception here (with the worker's traceback)."""
+def _start_in_processes(job: FigureJob, plan, workers: int) -> FigureJob:
+    """Submit every figure of ``plan`` to ``workers`` forked processes."""
     global _PLAN
     _PLAN = plan
     try:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = [pool.submit(_draw_planned, i, path) for i, path in enumerate(paths)]
-            try:
-                return [future.result() for future in futures]
-            except BaseException:
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
+        job.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        # The workers fork at the first submit (a fork-context pool starts them all at once),
+        # so each holds this plan whatever the next job sets.
+        job.futures = [job.pool.submit(_draw_planned, i, path) for i, path in enumerate(job.paths)]
+    except BaseException:
+        job.close()
+        raise
     finally:
         _PLAN = []
+    return job
