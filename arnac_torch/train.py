@@ -188,145 +188,161 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
     progress = Progress(quiet)
     steps = round(config.sim.T / config.sim.dt) + 1
     tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
-    rollouts: dict[str, Rollout] = {}
-    metrics = run_metrics(config, exp)
-    metrics["stiffness"] = {**exp.stiffness.as_dict(), "closed_loop_rate": closed_loop_rates(exp)}
-    if exp.stiffness.substeps > 1:
-        st = exp.stiffness
-        print(
-            f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
-            f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
-            file=sys.stderr,
-        )
-    if other_engines(config):
-        metrics["compare"] = {e: {} for e in other_engines(config)}
-    timings = metrics["timings"]
-    histories: dict[str, list[float]] = {}
-
-    def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
-        with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout = rollouts[name] = deploy_row(exp, name, controller, batch, seeds, bar, metrics)
-        part = exp.linear_part(name, controller=controller)
-        metrics["controllers"][name]["linear_part"] = part._asdict()
-        warning = divergence_message(name, rollout.diverged_at.tolist())
-        if warning:
-            print(f"warning: {warning}", file=sys.stderr)
-        if tb:
-            tb.rollout(name, rollout)
-
-    def save(name: str, controller: Controller, prefix: str, metadata: dict) -> None:
-        """The deployed controller as a checkpoint that load_controller rebuilds."""
-        save_controller(
-            run_dir / f"{prefix}_{name}.pt",
-            controller,
-            name=name,
-            dt=config.sim.dt,
-            robot=exp.robot,
-            dtype=exp.dtype,
-            metadata={**metadata, "config": config.to_dict()},
-        )
-
-    t0 = time.perf_counter()
-    base = config.baselines
-    entries = [exp.entry(name) for name in base.controllers]
-    for entry in entries:  # memory-less and user controllers: one robot
-        if entry.network is None:
-            controller = exp.controller(entry.name)
-            deploy(entry.name, controller, 1)
-            save(entry.name, exp.controller(entry.name), "ctrl", {})
-    seeds = [config.seed + i for i in range(base.nnbc_seeds)]
-    # drawn once: nnbc_frozen is the very networks of nnbc, X = 0 (and tuning keeps them)
-    random_networks = exp.random_networks(seeds)
-    #: per network source: (the deployed population, the network a checkpoint keeps, seeds)
-    networks = {"random": (random_networks, random_networks, seeds)}
-    for entry in entries:
-        if entry.network == "random":
-            deploy(entry.name, exp.controller(entry.name, random_networks), len(seeds), seeds)
-            # the population of networks, one per seed: load_controller gives all of them
-            save(entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds})
-    timings["baselines"] = time.perf_counter() - t0
-    # The baselines' own figures, drawn in a forked process on the other core while the
-    # pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
-    # the run fail meanwhile, the process finishes them as it exits.
-    early = None
-    if config.output.figures and (config.pretrain.methods or config.tune.controllers):
-        from .report.figures import controller_figures, start_figures  # matplotlib: lazily
-
-        early = start_figures(
-            dict(rollouts),
-            run_dir,
-            workers=1,
-            keys=[key for name in rollouts for key in controller_figures(name)],
-            **figure_arguments(exp, metrics, histories),
-        )
-
-    pc = config.pretrain
-    seeds = [config.seed + OPTIMISER_SEED_OFFSET + i for i in range(pc.seeds)]
-    for method in pc.methods:
-        t = time.perf_counter()
-        budget = pc.budgets.get(method, pc.evaluations)
-        logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
-        with progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
-            results = pretrain(
-                exp.problem,
-                method,
-                seeds=seeds,
-                evaluations=budget,
-                callbacks=optimiser_callbacks(bar, logs),
-                **pc.options.get(method, {}),
-            )
-        # The checkpoint is chosen by pretraining J (what a designer knows), not by deployed RMSE.
-        best = min(results, key=lambda r: r.objective)
-        histories[method] = [r.history for r in results]
-        metrics["pretrain"][method] = {
-            "best_objective": best.objective,
-            "evaluations": sum(r.evaluations for r in results),
-            "seconds": time.perf_counter() - t,
-            "objective_per_seed": [r.objective for r in results],
-            "evaluations_per_seed": [r.evaluations for r in results],
-            "backward_passes_per_seed": [r.backward_passes for r in results],
-            "budget_per_seed": budget,
-            "seeds": seeds,
-            "best_seed": best.seed,
-            "history_per_seed": [r.history for r in results],
+    early = None  # the figures drawn while the run goes on (FigureJob)
+    try:
+        rollouts: dict[str, Rollout] = {}
+        metrics = run_metrics(config, exp)
+        metrics["stiffness"] = {
+            **exp.stiffness.as_dict(),
+            "closed_loop_rate": closed_loop_rates(exp),
         }
-        name = controller_name(method)
-        population = exp.problem.network(torch.stack([r.x for r in results]))
-        deploy(name, exp.controller(name, population), len(seeds), seeds)
-        for entry in entries:  # the ablation: the same networks, X = 0
-            if entry.network == "pretrained" and entry.method == method:
-                deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
-        metadata = {"method": method, "seed": best.seed, "objective": best.objective}
-        network = best.network(exp.problem)
-        networks[method] = (population, network, seeds)
-        finite = math.isfinite(best.objective)
-        metrics["pretrain"][method]["checkpoint"] = f"rbf_{name}.pt" if finite else None
-        if not finite:  # every candidate diverged: there is no network to keep
+        if exp.stiffness.substeps > 1:
+            st = exp.stiffness
             print(
-                f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
-                f"finite); rbf_{name}.pt not written",
+                f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
+                f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
                 file=sys.stderr,
             )
-        else:
-            save(name, exp.controller(name, network), "rbf", metadata)
-            for entry in entries:
+        if other_engines(config):
+            metrics["compare"] = {e: {} for e in other_engines(config)}
+        timings = metrics["timings"]
+        histories: dict[str, list[float]] = {}
+
+        def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
+            with progress.bar(steps, f"simulate {name}", "step") as bar:
+                rollout = rollouts[name] = deploy_row(
+                    exp, name, controller, batch, seeds, bar, metrics
+                )
+            part = exp.linear_part(name, controller=controller)
+            metrics["controllers"][name]["linear_part"] = part._asdict()
+            warning = divergence_message(name, rollout.diverged_at.tolist())
+            if warning:
+                print(f"warning: {warning}", file=sys.stderr)
+            if tb:
+                tb.rollout(name, rollout)
+
+        def save(name: str, controller: Controller, prefix: str, metadata: dict) -> None:
+            """The deployed controller as a checkpoint that load_controller rebuilds."""
+            save_controller(
+                run_dir / f"{prefix}_{name}.pt",
+                controller,
+                name=name,
+                dt=config.sim.dt,
+                robot=exp.robot,
+                dtype=exp.dtype,
+                metadata={**metadata, "config": config.to_dict()},
+            )
+
+        t0 = time.perf_counter()
+        base = config.baselines
+        entries = [exp.entry(name) for name in base.controllers]
+        for entry in entries:  # memory-less and user controllers: one robot
+            if entry.network is None:
+                controller = exp.controller(entry.name)
+                deploy(entry.name, controller, 1)
+                save(entry.name, exp.controller(entry.name), "ctrl", {})
+        seeds = [config.seed + i for i in range(base.nnbc_seeds)]
+        # drawn once: nnbc_frozen is the very networks of nnbc, X = 0 (and tuning keeps them)
+        random_networks = exp.random_networks(seeds)
+        #: per network source: (the deployed population, the network a checkpoint keeps, seeds)
+        networks = {"random": (random_networks, random_networks, seeds)}
+        for entry in entries:
+            if entry.network == "random":
+                deploy(entry.name, exp.controller(entry.name, random_networks), len(seeds), seeds)
+                # the population of networks, one per seed: load_controller gives all of them
+                save(
+                    entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds}
+                )
+        timings["baselines"] = time.perf_counter() - t0
+        # The baselines' own figures, drawn in a forked process on the other core while the
+        # pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
+        # the run fail meanwhile, the process finishes them as it exits.
+        if config.output.figures and (config.pretrain.methods or config.tune.controllers):
+            from .report.figures import controller_figures, start_figures  # matplotlib: lazily
+
+            early = start_figures(
+                dict(rollouts),
+                run_dir,
+                processes=1,
+                keys=[key for name in rollouts for key in controller_figures(name)],
+                **figure_arguments(exp, metrics, histories),
+            )
+
+        pc = config.pretrain
+        seeds = [config.seed + OPTIMISER_SEED_OFFSET + i for i in range(pc.seeds)]
+        for method in pc.methods:
+            t = time.perf_counter()
+            budget = pc.budgets.get(method, pc.evaluations)
+            logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
+            with progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
+                results = pretrain(
+                    exp.problem,
+                    method,
+                    seeds=seeds,
+                    evaluations=budget,
+                    callbacks=optimiser_callbacks(bar, logs),
+                    **pc.options.get(method, {}),
+                )
+            # The checkpoint is chosen by pretraining J (what a designer knows), not by
+            # deployed RMSE.
+            best = min(results, key=lambda r: r.objective)
+            histories[method] = [r.history for r in results]
+            metrics["pretrain"][method] = {
+                "best_objective": best.objective,
+                "evaluations": sum(r.evaluations for r in results),
+                "seconds": time.perf_counter() - t,
+                "objective_per_seed": [r.objective for r in results],
+                "evaluations_per_seed": [r.evaluations for r in results],
+                "backward_passes_per_seed": [r.backward_passes for r in results],
+                "budget_per_seed": budget,
+                "seeds": seeds,
+                "best_seed": best.seed,
+                "history_per_seed": [r.history for r in results],
+            }
+            name = controller_name(method)
+            population = exp.problem.network(torch.stack([r.x for r in results]))
+            deploy(name, exp.controller(name, population), len(seeds), seeds)
+            for entry in entries:  # the ablation: the same networks, X = 0
                 if entry.network == "pretrained" and entry.method == method:
-                    save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
-        timings[method] = time.perf_counter() - t
+                    deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
+            metadata = {"method": method, "seed": best.seed, "objective": best.objective}
+            network = best.network(exp.problem)
+            networks[method] = (population, network, seeds)
+            finite = math.isfinite(best.objective)
+            metrics["pretrain"][method]["checkpoint"] = f"rbf_{name}.pt" if finite else None
+            if not finite:  # every candidate diverged: there is no network to keep
+                print(
+                    f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
+                    f"finite); rbf_{name}.pt not written",
+                    file=sys.stderr,
+                )
+            else:
+                save(name, exp.controller(name, network), "rbf", metadata)
+                for entry in entries:
+                    if entry.network == "pretrained" and entry.method == method:
+                        save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
+            timings[method] = time.perf_counter() - t
 
-    if config.tune.controllers:
-        t = time.perf_counter()
-        metrics["tune"] = tune_controllers(exp, networks, deploy, save, progress, tb)
-        timings["tune"] = time.perf_counter() - t
+        if config.tune.controllers:
+            t = time.perf_counter()
+            metrics["tune"] = tune_controllers(exp, networks, deploy, save, progress, tb)
+            timings["tune"] = time.perf_counter() - t
 
-    # the numbers first: a failure in the figures must not lose them
-    atomic_write_text(run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2) + "\n")
-    write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb, early)
-    timings["total"] = time.perf_counter() - t0
-    atomic_write_text(
-        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
-    )
-    return metrics
+        # the numbers first: a failure in the figures must not lose them
+        atomic_write_text(run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2) + "\n")
+        write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb, early)
+        timings["total"] = time.perf_counter() - t0
+        atomic_write_text(
+            run_dir / "metrics.json",
+            json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n",
+        )
+        return metrics
+    except BaseException:  # a failure or Ctrl-C: stop drawing, keep what was logged
+        if early is not None:
+            early.close()
+        if tb is not None:
+            tb.close()
+        raise
 
 
 def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb) -> dict:

@@ -601,3 +601,32 @@ def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch
     _assert_same(eager, first)
     _assert_same(*_both(aliased, TWO_LINK, record=False))  # compiled, unrolled
     assert [r.chunk for r in compiled.CACHE.log] == [4]  # the unrolled graph, once
+
+
+def test_no_compiled_call_runs_in_inference_mode_nor_gets_its_tensors(monkeypatch, tmp_path):
+    """simulation.INFERENCE_MODE covers the eager steps only: the tiered probe's steps run in
+    inference mode, then every compiled call (here a stand-in that runs the same function and
+    checks) gets normal tensors outside it, and so does what the rollout returns."""
+    from arnac_torch import compiled
+
+    _fresh_jit(monkeypatch, tmp_path)
+    calls = []
+
+    def checked(function):
+        def call(*args):
+            tensors = [a for a in torch.utils._pytree.tree_leaves(args) if torch.is_tensor(a)]
+            calls.append(
+                (torch.is_inference_mode_enabled(), any(t.is_inference() for t in tensors))
+            )
+            return function(*args)
+
+        return call
+
+    monkeypatch.setattr(compiled, "_compiled", checked)
+    monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 0.0)
+    with torch.no_grad():
+        eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
+        run = simulate(TieredPD(), TWO_LINK, batch=3)  # probes eagerly, then "compiles"
+    assert run.backend == "compiled" and calls and set(calls) == {(False, False)}
+    _assert_same(eager, run)
+    assert not any(getattr(run, f).is_inference() for f in ("q", "tau", "rmse", "diverged_at"))

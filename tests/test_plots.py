@@ -10,7 +10,9 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+import multiprocessing
 import re
+import signal
 import sys
 
 import numpy as np
@@ -181,18 +183,32 @@ def test_full_figure_set_is_written(n, tmp_path):
     )
 
 
-def test_figures_drawn_in_processes_equal_those_drawn_here(tmp_path):
-    """make_figures(workers=2) forks and draws there: byte for byte the files of one process."""
+@pytest.fixture
+def forking(monkeypatch):
+    """Fork even where figure_workers() would not (one CPU); Linux only."""
+    from arnac_torch.report import figures
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    monkeypatch.setattr(figures, "figure_workers", lambda: 2)
+    return figures
+
+
+def test_figures_drawn_in_processes_equal_those_drawn_here(tmp_path, forking):
+    """Figures drawn in two forked processes: byte for byte the files of one process."""
     rollouts = {name: r for name, r in rollout_set(2).items() if name in ("pd", "arnac")}
     kwargs = dict(event_times=EVENTS, end_positions=planar_end, seeds=SEEDS, saved_seed=SAVED)
     here = make_figures(rollouts, tmp_path / "here", workers=1, **kwargs)
-    forked = make_figures(rollouts, tmp_path / "forked", workers=2, **kwargs)
+    job = forking.start_figures(rollouts, tmp_path / "forked", processes=2, **kwargs)
+    assert job.pool is not None  # drawing elsewhere while this process goes on
+    forked = job.result()
     assert list(forked) == list(here)  # the same keys, in the same order
     for key, path in here.items():
         assert forked[key].read_bytes() == path.read_bytes(), key
+    assert make_figures(rollouts, tmp_path / "pool", workers=2, **kwargs).keys() == here.keys()
 
 
-def test_figures_started_early_and_drawn_later_make_the_whole_set(tmp_path):
+def test_figures_started_early_and_drawn_later_make_the_whole_set(tmp_path, forking):
     """What train does: one controller's figures started in a background process as soon as it
     has run (start_figures), the rest at the end (make_figures(skip=...)): the same files as one
     make_figures of everything."""
@@ -204,7 +220,7 @@ def test_figures_started_early_and_drawn_later_make_the_whole_set(tmp_path):
     early = start_figures(
         {"pd": rollouts["pd"]},
         tmp_path / "split",
-        workers=1,
+        processes=1,
         keys=controller_figures("pd"),
         **kwargs,
     )
@@ -216,16 +232,41 @@ def test_figures_started_early_and_drawn_later_make_the_whole_set(tmp_path):
         assert split[key].read_bytes() == path.read_bytes(), key
 
 
-def test_a_figure_that_fails_in_a_worker_raises_its_own_error(tmp_path, monkeypatch):
-    from arnac_torch.report import figures
-
+def test_a_figure_that_fails_in_a_worker_raises_its_own_error(tmp_path, monkeypatch, forking):
     def broken(*args):
         raise RuntimeError("cannot draw this one")
 
-    monkeypatch.setattr(figures, "_rmse_bars_figure", broken)
-    with pytest.raises(RuntimeError, match="cannot draw this one"):
-        make_figures(rollout_set(2), tmp_path, workers=2)
-    assert figures._PLAN == []  # the plan is not kept for the next call
+    monkeypatch.setattr(forking, "_rmse_bars_figure", broken)
+    job = forking.start_figures(rollout_set(2), tmp_path, processes=2)
+    for _ in range(2):  # and again on a second call, not a CancelledError
+        with pytest.raises(RuntimeError, match="cannot draw this one"):
+            job.result()
+    assert job.pool is None
+
+
+def test_no_fork_once_cuda_is_initialised(monkeypatch):
+    """A forked child cannot use CUDA (and a rollout may live on the GPU): draw here."""
+    from arnac_torch.report import figures
+
+    monkeypatch.setattr(torch.cuda, "is_initialized", lambda: True)
+    assert figures.figure_workers() == 1
+
+
+def test_a_figure_worker_leaves_ctrl_c_to_the_run_and_draws_on_one_thread():
+    from arnac_torch.report import figures
+
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    threads = torch.get_num_threads()
+    try:
+        figures._install_plan([("key", lambda: None)])
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        assert torch.get_num_threads() == 1 and figures._PLAN[0][0] == "key"
+    finally:
+        signal.signal(signal.SIGINT, handlers[0])
+        signal.signal(signal.SIGTERM, handlers[1])
+        torch.set_num_threads(threads)
+        figures._PLAN = []
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable, Collection, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -240,8 +241,7 @@ def make_figures(
         saved_seed=saved_seed,
         joint_names=joint_names,
     )
-    # workers=1: in this process (start_figures' 0), no fork
-    job = start_figures(rollouts, out_dir, workers=workers if workers > 1 else 0,
+    job = start_figures(rollouts, out_dir, processes=workers if workers > 1 else 0,
                         keys=keys, skip=skip, **arguments)  # fmt: skip
     return job.result()
 
@@ -256,13 +256,19 @@ class FigureJob:
     futures: list[Future] = field(default_factory=list)
     pool: ProcessPoolExecutor | None = None
     drawn: list[bool] | None = None  # None: not finished
+    error: BaseException | None = None
 
     def result(self) -> dict[str, Path]:
         """``{key: path}`` of the figures written, once all are; a figure that failed raises
-        its own exception here (with the worker's traceback)."""
+        its own exception here (with the worker's traceback), on every call."""
+        if self.error is not None:
+            raise self.error
         if self.drawn is None:
             try:
                 self.drawn = [future.result() for future in self.futures]
+            except BaseException as exc:
+                self.error = exc
+                raise
             finally:
                 self.close()
         return {k: p for k, p, done in zip(self.keys, self.paths, self.drawn, strict=True) if done}
@@ -278,36 +284,39 @@ def start_figures(
     rollouts: Mapping[str, Rollout],
     out_dir: str | Path,
     *,
-    workers: int = 1,
+    processes: int = 1,
     keys: Collection[str] | None = None,
     skip: Collection[str] = (),
     **arguments,
 ) -> FigureJob:
-    """:func:`make_figures` (its arguments), started in ``workers`` forked processes while the
-    caller goes on, e.g. a run's baseline figures while it pretrains (one core draws, the other
-    pretrains); where :func:`figure_workers` is 1 (no ``fork``, or inside Ray), or with
-    ``workers=0``, drawn here before it returns. Validated before it returns."""
+    """:func:`make_figures` (its other arguments), drawn in ``processes`` forked processes while
+    the caller goes on, e.g. a run's baseline figures while it pretrains (one core draws, the
+    other pretrains). With ``processes=0``, or where :func:`figure_workers` is 1 (no ``fork``,
+    CUDA in use, inside Ray), drawn here before it returns. Validated before it returns."""
     out = Path(out_dir) / FIGURE_DIR
     plan = _figures(rollouts, **arguments)
     plan = [(k, b) for k, b in plan if (keys is None or k in keys) and k not in skip]
     out.mkdir(parents=True, exist_ok=True)
     paths = tuple(out / f"{key}.png" for key, _ in plan)
     job = FigureJob(tuple(k for k, _ in plan), paths)
-    workers = min(workers, len(plan)) if figure_workers() > 1 else 0
-    if workers < 1:
+    processes = min(processes, len(plan)) if figure_workers() > 1 else 0
+    if processes < 1:
         job.drawn = [
             _draw_and_save(build, path) for (_, build), path in zip(plan, paths, strict=True)
         ]
         return job
-    return _start_in_processes(job, plan, workers)
+    return _start_in_processes(job, plan, processes)
 
 
 def figure_workers() -> int:
     """How many processes :func:`make_figures` draws in by default: the CPUs this process may
     use, at most :data:`MAX_FIGURE_WORKERS`; 1 (in this process) where ``fork`` is not the
-    safe default (macOS, Windows) and inside a Ray task (a sweep's cells share the cores
+    safe default (macOS, Windows), once CUDA is initialised (a forked child cannot use it, and
+    a rollout may live on the GPU) and inside a Ray task (a sweep's cells share the cores
     already, and a Ray worker's threads are not this module's to fork)."""
     if sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    if torch.cuda.is_initialized():
         return 1
     ray = sys.modules.get("ray")
     if ray is not None and getattr(ray, "is_initialized", lambda: False)():
@@ -323,30 +332,39 @@ def _draw_and_save(build: Callable[[], Figure | None], path: Path) -> bool:
     return True
 
 
-#: The plan a forked worker draws from: inherited through fork, not pickled (its entries are
-#: closures over the rollouts).
+#: A worker's plan: set by :func:`_install_plan` in each forked worker (its entries are
+#: closures over the rollouts: a fork-context process inherits its arguments, nothing is
+#: pickled), so overlapping jobs, from any thread, each draw their own.
 _PLAN: list[tuple[str, Callable[[], Figure | None]]] = []
 
 
-def _draw_planned(index: int, path: Path) -> bool:
+def _install_plan(plan) -> None:
+    global _PLAN
+    _PLAN = plan
     # As torch's DataLoader workers do: one intra-op thread, since an OpenMP pool does not
     # survive a fork.
     torch.set_num_threads(1)
+    # Ctrl-C and SIGTERM are the parent's to handle (it closes the job): a worker neither
+    # turns them into a figure's error nor prints a traceback of its own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _draw_planned(index: int, path: Path) -> bool:
     return _draw_and_save(_PLAN[index][1], path)
 
 
-def _start_in_processes(job: FigureJob, plan, workers: int) -> FigureJob:
-    """Submit every figure of ``plan`` to ``workers`` forked processes."""
-    global _PLAN
-    _PLAN = plan
+def _start_in_processes(job: FigureJob, plan, processes: int) -> FigureJob:
+    """Submit every figure of ``plan`` to ``processes`` forked processes."""
+    job.pool = ProcessPoolExecutor(
+        processes,
+        mp_context=multiprocessing.get_context("fork"),
+        initializer=_install_plan,
+        initargs=(plan,),
+    )
     try:
-        job.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
-        # The workers fork at the first submit (a fork-context pool starts them all at once),
-        # so each holds this plan whatever the next job sets.
         job.futures = [job.pool.submit(_draw_planned, i, path) for i, path in enumerate(job.paths)]
     except BaseException:
         job.close()
         raise
-    finally:
-        _PLAN = []
     return job

@@ -110,6 +110,7 @@ class TensorBoardLog:
         self.joint_names = None if joint_names is None else [str(n) for n in joint_names]
         self.joints: int | None = None
         self._writers: dict[str, Any] = {}
+        self._closed = False
         self._final: dict[str, tuple[int, list[float | None]]] = {}  # run: (last step, RMSE)
         self.stages: set[str] = set()  # optimiser stages logged: "pretrain", "tune"
 
@@ -297,7 +298,11 @@ class TensorBoardLog:
         self.text("hparams", "\n".join(lines))
 
     def close(self) -> None:
-        """Write the custom-scalars layout (run ``summary``), flush and close every writer."""
+        """Write the custom-scalars layout (run ``summary``), flush and close every writer
+        (once: a later call does nothing)."""
+        if self._closed:
+            return
+        self._closed = True
         self.writer(SUMMARY_RUN).add_custom_scalars(
             {
                 category: {title: ["Multiline", tags] for title, tags in charts.items()}
