@@ -93,11 +93,13 @@ import torch._functorch.config
 #: compile: ``COLD_COMPILE_SECONDS`` per unit of :attr:`Runner.compile_scale`.
 COMPILE_SECONDS = 5.0
 #: A cold compile of one control period of a two-joint arm (the unit of
-#: :attr:`Runner.compile_scale`: periods per call times plant substeps, times n / 2 for n > 2
-#: joints); measured on the quiet 2-core machine (two-link, empty cache):
-#: 4-10 s for a recorded deployment graph of one period, 10-13 s for ACROA's loop (one period),
-#: 44-52 s for the gradient graph of 4 periods with autograd (scale 8); the Panda's graphs of
-#: one period 31-35 s (scale 3.5).
+#: :attr:`Runner.compile_scale`: periods per call times plant substeps, times (n / 2)² for n > 2
+#: joints); measured on the 2-core machine (empty cache): two-link 4-10 s for a recorded
+#: deployment graph of one period, 10-13 s for ACROA's loop (one period), 44-52 s for the
+#: gradient graph of 4 periods with autograd (scale 8); the Panda's (n = 7) graphs of one
+#: period 31-38 s static and 62 s with a dynamic batch (ACROA's populations): 6-12x the
+#: two-link arm's, so (n / 2)² (12.25; n / 2, 3.5, expected 17.5 s, and a panda_quick run that
+#: compiled ACROA's graph on that estimate took 90 s instead of 38 s).
 COLD_COMPILE_SECONDS = 5.0
 #: A graph with autograd is a forward and a backward graph (and the recomputing partition):
 #: its compile weighs this many forward compiles.
@@ -811,9 +813,9 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
     loop = None if key in CACHE.loop_failed else loop
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
-    # cold in 31-35 s, the two-link arm's in 4-10 s: the cold prior grows with n / 2).
+    # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²).
     periods = spec.substeps * (1 if loop else chunk)
-    scale = float(periods) * max(1.0, spec.robot.dof / 2)
+    scale = float(periods) * max(1.0, spec.robot.dof / 2) ** 2
     if loop is not None:
         chunk = spec.steps  # the whole rollout per call
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)

@@ -630,3 +630,20 @@ def test_no_compiled_call_runs_in_inference_mode_nor_gets_its_tensors(monkeypatc
     assert run.backend == "compiled" and calls and set(calls) == {(False, False)}
     _assert_same(eager, run)
     assert not any(getattr(run, f).is_inference() for f in ("q", "tau", "rmse", "diverged_at"))
+
+
+def test_the_cold_prior_of_a_new_configuration_grows_with_its_joints(panda_spec, monkeypatch):
+    """A graph never compiled is expected to cost COLD_COMPILE_SECONDS per period times
+    (n / 2)² for n > 2 joints: the Panda's compiled cold in 31-62 s against 4-10 s for the
+    two-link arm's, and an estimate of n / 2 (17.5 s) once made panda_quick compile a 62-s
+    graph it could not pay back."""
+    from arnac_torch import compiled
+    from arnac_torch.simulation import run_loop, run_steps
+
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    runners = {
+        name: compiled.runner("auto", PD(1.0, 1.0), spec, 8, True, run_steps, run_loop)
+        for name, spec in (("two_link", TWO_LINK), ("panda", panda_spec))
+    }
+    assert runners["two_link"].compile_scale == 1.0  # one recorded period
+    assert runners["panda"].compile_scale == pytest.approx(3.5**2)
