@@ -111,6 +111,9 @@ COMPILED_FRACTION = 0.1
 #: ``TORCHINDUCTOR_CACHE_DIR`` starts with none: every compile is expected cold).
 COST_FILE = "arnac_torch_jit.json"
 PROBE_STEPS = 16
+#: Control periods per call of the eager loop (run_steps): fewer slices of the step inputs,
+#: stacks of the trace and Python between them than one period per call.
+EAGER_CHUNK = 50
 #: The probe's first steps are not timed (the first eager calls pay one-off costs).
 PROBE_SKIP = 4
 #: A configuration's first batch size gets a static graph when at least this large (static code
@@ -735,7 +738,7 @@ class Runner:
             if self.grad and _grad_signature(out[0]) != _grad_signature(args[_STATE]):
                 self._settle()
         else:
-            self.backend = "eager"
+            self.backend, self.chunk = "eager", EAGER_CHUNK
             CACHE.eager_seconds[self.key] = spent + projected
         return out
 
@@ -793,13 +796,13 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     grad = _needs_grad(controller, spec)
     key = _key(controller, spec, batch, record, grad)
     if compile is False:
-        return Runner("eager", 1, reference=reference)
+        return Runner("eager", EAGER_CHUNK, reference=reference)
     if key in CACHE.failed:
-        return Runner("eager", 1, reference=reference)
+        return Runner("eager", EAGER_CHUNK, reference=reference)
     missing = _compiler_missing(spec.device)
     if missing:
         _warn_once(key, missing)
-        return Runner("eager", 1, reference=reference)
+        return Runner("eager", EAGER_CHUNK, reference=reference)
     fingerprint = code_fingerprint(controller, spec.robot)
     if CACHE.traced_code.setdefault(key, fingerprint) != fingerprint:
         CACHE.forget_graphs()  # a method changed since the cached graphs were traced

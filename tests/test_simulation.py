@@ -703,3 +703,17 @@ def test_urdf_index_cache_built_in_inference_mode_serves_autograd_later(four_joi
     r = simulate(pd, spec.replace(q0=q0), batch=2, compile=False)
     r.objective.sum().backward()
     assert q0.grad is not None and torch.isfinite(q0.grad).all() and q0.grad.abs().sum() > 0
+
+
+def test_the_eager_loop_gives_the_same_rollout_whatever_its_periods_per_call(monkeypatch):
+    """compiled.EAGER_CHUNK: run_steps called for several periods at a time (7 here, and a short
+    last call) rather than one: the same trace and metrics, bit for bit."""
+    from arnac_torch import compiled
+
+    runs = []
+    for chunk in (1, 7):
+        monkeypatch.setattr(compiled, "EAGER_CHUNK", chunk)
+        with torch.no_grad():
+            runs.append(simulate(AdaptiveRBF(population(4, 2)), T=0.05, batch=2, compile=False))
+    for name in ("q", "qd", "tau", "y_hat", "rmse", "objective"):
+        assert torch.equal(getattr(runs[0], name), getattr(runs[1], name)), name
