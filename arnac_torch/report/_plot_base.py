@@ -18,6 +18,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .. import paper
 from .._files import atomic_write_with
 from ..simulation import Rollout
 
@@ -29,6 +30,8 @@ MAX_COLUMNS = 4
 ACTUAL_COLOR, ERROR_COLOR = "tab:blue", "tab:red"
 #: Default labels of the positional ``event_times`` (paper: eq. 29 at 3 s, eq. 30 at 6 s).
 EVENT_LABELS = ("mass change", "disturbance on")
+#: The figures' default ``event_times``: the paper's events, in EVENT_LABELS' order.
+PAPER_EVENT_TIMES = (paper.PAYLOAD_TIME, paper.DISTURBANCE_TIME)
 #: Event markers: colour and line style each, unlike each other and every controller colour.
 _EVENT_STYLES = (("black", "--"), ("deeppink", "-."), ("tab:olive", ":"), ("tab:cyan", "--"))
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
