@@ -111,11 +111,11 @@ COMPILED_FRACTION = 0.1
 #: ``TORCHINDUCTOR_CACHE_DIR`` starts with none: every compile is expected cold).
 COST_FILE = "arnac_torch_jit.json"
 PROBE_STEPS = 16
+#: The probe's first steps are not timed (the first eager calls pay one-off costs).
+PROBE_SKIP = 4
 #: Control periods per call of the eager loop (run_steps): fewer slices of the step inputs,
 #: stacks of the trace and Python between them than one period per call.
 EAGER_CHUNK = 50
-#: The probe's first steps are not timed (the first eager calls pay one-off costs).
-PROBE_SKIP = 4
 #: A configuration's first batch size gets a static graph when at least this large (static code
 #: is faster per step; for a handful of robots inductor's static code was slower, measured
 #: ~675 µs against ~90 µs per step at B = 2, so small batches start dynamic). With autograd the
@@ -544,6 +544,11 @@ class Runner:
         if self.backend == "compiled" and self.loop is not None and not self.settling:
             return periods >= 2  # a loop's length is dynamic, but 0/1 sizes are specialised
         return periods == self.chunk
+
+    @property
+    def runs_eagerly(self) -> bool:
+        """Whether the next call runs the eager steps (the reference, or the tiered probe)."""
+        return self.backend in ("eager", "tiered")
 
     def _inputs(self, args: tuple) -> tuple:
         """The arguments the compiled function is called with (a loop's, at offset 0)."""

@@ -535,7 +535,7 @@ def simulate(
 #: Run the eager steps of a rollout that nothing differentiates (``torch.no_grad()``, or no
 #: tensor of it requires grad) under ``torch.inference_mode()``: ATen then skips the version
 #: counters and autograd's dispatch of each of a step's hundreds of tiny operations. The same
-#: kernels, so the same numbers; the Panda's eager single-robot step ran 1.2-1.5x faster
+#: kernels, so the same numbers; the Panda's eager single-robot rollouts ran 1.17-1.25x faster
 #: (measured side by side, pd/ctc/nnbc). What a rollout returns is made of normal tensors.
 INFERENCE_MODE = True
 
@@ -615,7 +615,7 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if progress is not None and runner.loop is not None:
             k = min(k, progress_every)  # a compiled loop reports between its calls
         run = runner if runner.takes(k) else run_steps  # e.g. a short last chunk: eagerly
-        inference = lean and (run is run_steps or runner.backend in ("eager", "tiered"))
+        inference = lean and (run is run_steps or runner.runs_eagerly)
         with torch.inference_mode() if inference else nullcontext():
             state, trace = run(
                 controller,
@@ -628,7 +628,7 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
                 StepInput(*(x[done : done + k] for x in inputs)),
                 record,
             )
-        if inference and (runner.backend == "compiled" or done + k >= steps):
+        if inference and (not runner.runs_eagerly or done + k >= steps):
             state = _normal_tensors(state)  # for the compiled calls, and what is returned
         if record:
             traces.append(trace)
