@@ -256,7 +256,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
         timings["baselines"] = time.perf_counter() - t0
         # The baselines' own figures, drawn in a forked process on the other core while the
         # pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
-        # the run fail meanwhile, the process finishes them as it exits.
+        # the run fail meanwhile, the figures not started are dropped (the except below).
         if config.output.figures and (config.pretrain.methods or config.tune.controllers):
             from .report.figures import controller_figures, start_figures  # matplotlib: lazily
 
