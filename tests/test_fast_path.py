@@ -536,7 +536,7 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
 
 
-def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch, tmp_path):
+def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
     """Seven joints: one period per call, no loop (its compile took minutes and paid nothing);
     the same numbers as the eager loop."""
     from arnac_torch import compiled
@@ -559,8 +559,7 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
     before = _both(factory, TWO_LINK, record=False)[1]
     # the unedited law in a "new process": found in the cache (the loop is kept there)
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    _fresh_jit(monkeypatch, tmp_path)
     hits = counters["inductor"]["fxgraph_cache_hit"]
     _both(factory, TWO_LINK, record=False)
     assert counters["inductor"]["fxgraph_cache_hit"] > hits
