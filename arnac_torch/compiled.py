@@ -57,6 +57,10 @@ edit recompile instead of reusing a stale graph.
   the number of substeps is part of a configuration's key. The graph grows with it, and so
   does its compile: "auto" weighs a new compile as :func:`compile_cost` times the substeps
   and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
+* An arm of n >= 5 joints (one period per call) without autograd runs its RK4 stages and
+  substeps as one ``torch.while_loop`` instead (:func:`loops_stages`,
+  :func:`~arnac_torch.simulation.rk4_loop`): the graph holds one forward dynamics, whatever
+  the substeps, and compiles in about half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`).
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -169,7 +173,7 @@ class CompileRecord:
     (``reason``) and what it cost (``seconds``; a graph inductor finds in its on-disk cache
     is cheaper: tracing and loading only)."""
 
-    name: str  # controller/robot/integrator, e.g. "AdaptiveRBF/two_link/rk4"
+    name: str  # controller/robot/integrator: "AdaptiveRBF/two_link/rk4", "PD/panda/rk4 stage-loop"
     kind: str  # "static" or "dynamic"
     batch: int
     grad: bool
@@ -372,6 +376,27 @@ def chunk_for(dof: int, record: bool = False) -> int:
     return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
+#: RK4 stages per plant step, run by one compiled stage graph when :func:`loops_stages`.
+#: A looped configuration's cold compile weighs this fraction of its unrolled period's: the
+#: Panda's one-period graphs (B = 500, warm C++ headers) PD 43.8 -> 18.5 s, CTC 60.8 -> 29.3 s,
+#: and at B = 50 PD 30.9 -> 20.2 s.
+STAGE_LOOP_COMPILE_FACTOR = 0.5
+
+
+def loops_stages(dof: int, grad: bool) -> bool:
+    """Whether a compiled rollout runs its plant's RK4 stages (and substeps) as one while loop
+    (:func:`~arnac_torch.simulation.rk4_loop`): for an arm whose one control period is a graph
+    of its own (:func:`chunk_for` 1: n >= 5 joints) without autograd. Four forward dynamics of
+    a 7-joint arm are most of its graph, and the loop traces and compiles one: the Panda's
+    cold compile fell 2-2.4x (:data:`STAGE_LOOP_COMPILE_FACTOR`) at the same speed (B = 500:
+    0.8-1.05e5 molecule-steps/s either way; B = 50: 4.4-7.2e4 against 5.0-6.2e4). The
+    two-link arm keeps its four unrolled stages: its loop of control periods
+    (:func:`~arnac_torch.simulation.run_loop`) pays ~18 µs per iteration at B = 50, and a loop
+    inside it would pay that four times more. With autograd the stages stay unrolled too
+    (the recomputing partition of :data:`GRAD_OPTIONS` is made for unrolled chunks)."""
+    return chunk_for(dof) == 1 and not grad
+
+
 def _compiled(function: Callable):
     """The compiled :func:`~arnac_torch.simulation.run_steps` or
     :func:`~arnac_torch.simulation.run_loop` (handed in by ``simulate``: this module imports
@@ -529,6 +554,7 @@ class Runner:
     reason: str = "compile=True"  # why this rollout compiles (CompileRecord.reason)
     digest: str = ""  # code_digest of the controller and the robot
     rollouts_ahead: float = 0.0  # rollouts of this size the stage will still run (stage())
+    loop_stages: bool = False  # the compiled calls loop the RK4 stages (loops_stages())
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -689,7 +715,8 @@ class Runner:
         key = self.key
         parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
         periods = "loop" if self.loop is not None else f"chunk{self.compiled_chunk}"
-        return "|".join([*parts, periods, self.digest])
+        stages = ["stage-loop"] if self.loop_stages else []  # another graph, its own cost
+        return "|".join([*parts, periods, *stages, self.digest])
 
     def cost_name(self, kind: str | None = None) -> str:
         """The name of one graph of the configuration: :meth:`base_name`, the graph kind
@@ -702,6 +729,7 @@ class Runner:
         name = f"{key[0].__name__}/{key[2] or key[1].__name__}/{key[4]}" + (
             f"x{key[5]}" if key[5] > 1 else ""
         )
+        name += " stage-loop" if self.loop_stages else ""
         record = CompileRecord(
             name,
             kind,
@@ -821,9 +849,12 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
     loop = None if key in CACHE.loop_failed else loop
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
-    # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²).
-    periods = spec.substeps * (1 if loop else chunk)
-    scale = float(periods) * max(1.0, spec.robot.dof / 2) ** 2
+    # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²); a
+    # stage loop holds one RK4 stage of one substep, whatever their number.
+    stages = loops_stages(spec.robot.dof, grad) and spec.integrator == "rk4"
+    periods = 1 if loop else chunk
+    size = STAGE_LOOP_COMPILE_FACTOR if stages else spec.substeps
+    scale = float(periods) * size * max(1.0, spec.robot.dof / 2) ** 2
     if loop is not None:
         chunk = spec.steps  # the whole rollout per call
     ready = batch in CACHE.batch_sizes.get(key, ()) or (batch > 1 and key in CACHE.dynamic)
@@ -847,4 +878,5 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
         loop=loop,
         unrolled_chunk=unrolled,
         rollouts_ahead=ahead,
+        loop_stages=stages,
     )

@@ -42,24 +42,93 @@ PAPER_Q0 = paper.Q0  # Table 1
 
 
 # -- integrators: one step of the plant with τ held --------------------------------------------
+#: Classic RK4 as a tableau: stage i + 1 starts at x + RK4_NODES[i]·h·k_i, the step adds
+#: (h/6)·Σ RK4_WEIGHTS[i]·k_i, and stage i reads the disturbance row RK4_ROWS[i] (u at t, t + h/2,
+#: t + h). One statement of a stage (:func:`_rk4_stage`) serves the unrolled step and the loop.
+RK4_NODES = (0.5, 0.5, 1.0)
+RK4_WEIGHTS = (1.0, 2.0, 2.0, 1.0)
+RK4_ROWS = (0, 1, 1, 2)
+
+
+def _rk4_stage(accel, stage_q, stage_v, u, sum_v, sum_a, weight):
+    """One RK4 stage: k = (v_s, a(q_s, v_s, u)), added with its weight to the step's sums."""
+    a = accel(stage_q, stage_v, u)
+    return a, sum_v + weight * stage_v, sum_a + weight * a
+
+
 def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """Classic RK4 over one step with τ held; ``disturbance [3, n]`` is u at t, t+dt/2, t+dt."""
-    half = 0.5 * dt
 
     def accel(q_, qd_, u):
         return robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
 
-    a1 = accel(q, qd, disturbance[0])
-    v2 = qd + half * a1
-    a2 = accel(q + half * qd, v2, disturbance[1])
-    v3 = qd + half * a2
-    a3 = accel(q + half * v2, v3, disturbance[1])
-    v4 = qd + dt * a3
-    a4 = accel(q + dt * v3, v4, disturbance[2])
+    stage_v = qd
+    a = accel(q, qd, disturbance[RK4_ROWS[0]])
+    sum_v, sum_a = qd, a
+    for i in (1, 2, 3):
+        node_h = RK4_NODES[i - 1] * dt
+        stage_q, stage_v = q + node_h * stage_v, qd + node_h * a
+        u = disturbance[RK4_ROWS[i]]
+        a, sum_v, sum_a = _rk4_stage(accel, stage_q, stage_v, u, sum_v, sum_a, RK4_WEIGHTS[i])
     sixth = dt / 6.0
-    q_next = q + sixth * (qd + 2 * v2 + 2 * v3 + v4)
-    qd_next = qd + sixth * (a1 + 2 * a2 + 2 * a3 + a4)
-    return q_next, qd_next
+    return q + sixth * sum_v, qd + sixth * sum_a
+
+
+def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
+    """``substeps`` RK4 steps of dt/N, their 4·N stages as one ``torch.while_loop``: the form
+    the fast path compiles for a robot whose stage alone is a big graph (the forward dynamics
+    traced and compiled once, not 4·N times; :func:`~arnac_torch.compiled.loops_stages`).
+    ``disturbance [2N + 1, n]`` as in :func:`plant_step`. The same numbers as N unrolled
+    :func:`rk4_step` (to round-off: the step's sums start from zero); eagerly it is them."""
+    if not torch.compiler.is_compiling():
+        return plant_step("rk4", substeps)(robot, q, qd, tau, payload, disturbance, dt, friction)
+    from torch._higher_order_ops.while_loop import while_loop
+
+    h = dt / substeps
+
+    def table(values) -> Tensor:  # one entry per stage, indexed by the stage counter
+        return torch.tensor(values, dtype=q.dtype, device=q.device)
+
+    # tensors, not numbers, of h: the body may not capture a symbolic float (a dt or N that
+    # dynamo made dynamic)
+    node_h = table((*RK4_NODES, 0.0)) * h
+    sixth_h = table((1.0,)) * (h / 6.0)
+    weight = table(RK4_WEIGHTS)
+    rows = torch.tensor(RK4_ROWS, device=q.device)
+
+    def accel(q_, qd_, u):
+        return robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
+
+    def more(k, *carried):
+        return k < 4 * substeps
+
+    def stage(k, start_q, start_qd, stage_q, stage_v, sum_v, sum_a):
+        i = (k % 4).reshape(1)
+        u = disturbance.index_select(0, 2 * (k // 4).reshape(1) + rows.index_select(0, i))[0]
+        a, sum_v, sum_a = _rk4_stage(
+            accel, stage_q, stage_v, u, sum_v, sum_a, weight.index_select(0, i)
+        )
+        # after the 4th stage: the plant step's end, the next step's start, sums from zero
+        last = i == 3
+        end_q, end_qd = start_q + sixth_h * sum_v, start_qd + sixth_h * sum_a
+        c = node_h.index_select(0, i)
+        return (
+            k + 1,
+            torch.where(last, end_q, start_q),
+            torch.where(last, end_qd, start_qd),
+            torch.where(last, end_q, start_q + c * stage_v),
+            torch.where(last, end_qd, start_qd + c * a),
+            torch.where(last, 0.0, sum_v),
+            torch.where(last, 0.0, sum_a),
+        )
+
+    k = torch.zeros((), dtype=torch.int64, device=q.device)
+    zero = torch.zeros_like(q)
+    # fresh tensors: a loop's carried inputs may not alias what its body reads
+    out = while_loop(
+        more, stage, (k, q.clone(), qd.clone(), q.clone(), qd.clone(), zero, zero.clone())
+    )
+    return out[1], out[2]
 
 
 def semi_implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
@@ -161,11 +230,19 @@ def plant_stiffness(
 
 
 @functools.cache
-def plant_step(name: str, substeps: int = 1) -> Callable:
+def plant_step(name: str, substeps: int = 1, loop_stages: bool = False) -> Callable:
     """One control period of the plant: ``substeps`` steps of ``integrator(name)`` of dt/N with
     τ held (ZOH). The disturbance is ``[2N + 1, n]`` (u at t_k + j·dt/(2N)); plant step j
     reads rows 2j, 2j + 1, 2j + 2. N = 1 is the integrator itself (the same numbers); cached,
-    so the compiled path sees one function per (integrator, N)."""
+    so the compiled path sees one function per (integrator, N). ``loop_stages`` (RK4 only):
+    compiled, the 4·N stages run as one while loop (:func:`rk4_loop`); eagerly, unrolled."""
+    if loop_stages and name == "rk4":
+
+        def looped(robot, q, qd, tau, payload, disturbance, dt, friction):
+            return rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps)
+
+        looped.__name__ = f"rk4_loop_x{substeps}"
+        return looped
     step = integrator(name)
     if substeps == 1:
         return step
@@ -593,10 +670,13 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         diverged_at=torch.full((batch,), math.inf, dtype=spec.dtype, device=spec.device),
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
     )
-    integrate = plant_step(spec.integrator, spec.substeps)
     if spec.engine is not None:  # an external plant steps in its own code: eagerly
-        compile, integrate = False, spec.engine.integrator(spec, batch)
+        compile = False
     runner = compiled.runner(compile, controller, spec, batch, record, run_steps, run_loop)
+    if spec.engine is not None:
+        integrate = spec.engine.integrator(spec, batch)
+    else:
+        integrate = plant_step(spec.integrator, spec.substeps, runner.loop_stages)
     # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
     # the compiled calls do not (their graphs and guards are those of normal tensors).
     lean = INFERENCE_MODE and not compiled._needs_grad(controller, spec)

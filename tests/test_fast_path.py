@@ -537,8 +537,8 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
 
 
 def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
-    """Seven joints: one period per call, no loop (its compile took minutes and paid nothing);
-    the same numbers as the eager loop."""
+    """Seven joints: one period per call, no loop of periods (its compile took minutes and paid
+    nothing) but a loop of RK4 stages; the same numbers as the eager loop."""
     from arnac_torch import compiled
 
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
@@ -546,6 +546,31 @@ def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
     network = lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0)  # noqa: E731
     _assert_same(*_both(network, panda_spec, batch=2, record=False))
     assert [r.chunk for r in compiled.CACHE.log] == [1]
+    # ... and its RK4 stages one while loop (compiled.loops_stages)
+    assert [r.name for r in compiled.CACHE.log] == ["AdaptiveRBF/panda/rk4 stage-loop"]
+
+
+def test_seven_joints_loop_their_rk4_stages_without_autograd(panda_spec, monkeypatch):
+    """compiled.loops_stages: n >= 5 joints without autograd compile one RK4 stage in a while
+    loop (its cold compile weighs STAGE_LOOP_COMPILE_FACTOR of the unrolled period's, whatever
+    the substeps); the two-link arm and a graph with autograd keep the unrolled stages."""
+    from arnac_torch import compiled
+    from arnac_torch.simulation import run_loop, run_steps
+
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+
+    def runner(spec, grad=False):
+        pd = PD(torch.tensor(1.0, requires_grad=grad), 1.0)
+        with torch.enable_grad():
+            return compiled.runner(True, pd, spec, 8, False, run_steps, run_loop)
+
+    assert runner(panda_spec).loop_stages
+    assert not runner(panda_spec, grad=True).loop_stages
+    assert not runner(TWO_LINK).loop_stages
+    assert not runner(panda_spec.replace(integrator="implicit_euler")).loop_stages
+    scale = compiled.STAGE_LOOP_COMPILE_FACTOR * 3.5**2
+    for substeps in (1, 4):
+        assert runner(panda_spec.replace(substeps=substeps)).compile_scale == pytest.approx(scale)
 
 
 def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path):
@@ -645,4 +670,5 @@ def test_the_cold_prior_of_a_new_configuration_grows_with_its_joints(panda_spec,
         for name, spec in (("two_link", TWO_LINK), ("panda", panda_spec))
     }
     assert runners["two_link"].compile_scale == 1.0  # one recorded period
-    assert runners["panda"].compile_scale == pytest.approx(3.5**2)
+    # its RK4 stages looped: half an unrolled period's graph (compiled.loops_stages)
+    assert runners["panda"].compile_scale == pytest.approx(0.5 * 3.5**2)

@@ -151,6 +151,34 @@ def test_substeps_are_n_plant_steps_with_tau_held():
     assert torch.equal(got[0], a) and torch.equal(got[1], b)
 
 
+def test_the_stage_loop_is_the_unrolled_plant_step():
+    """plant_step(..., loop_stages=True): traced, the 4·N RK4 stages are one while loop (the
+    form compiled for 7-joint arms) with the numbers of N unrolled steps; eagerly it is them.
+    Several N in one process: dynamo then makes N and h symbolic, which the loop's body must
+    not capture as numbers."""
+    graphs = []
+
+    def backend(gm, example_inputs):  # keep the traced graph, run it as traced
+        graphs.append(gm)
+        return gm.forward
+
+    gen = torch.Generator().manual_seed(4)
+    for n in (1, 3, 4):
+        q, qd, tau = (torch.randn(3, 2, generator=gen, dtype=D64) for _ in range(3))
+        u = torch.randn(2 * n + 1, 2, generator=gen, dtype=D64)
+        args = (STIFF, q, qd, tau, 0.0, u, 1e-3, True)
+        unrolled = plant_step("rk4", n)(*args)
+        looped = plant_step("rk4", n, loop_stages=True)
+        for eager, want in zip(looped(*args), unrolled, strict=True):
+            assert torch.equal(eager, want)
+        traced = torch.compile(looped, backend=backend, fullgraph=True)(*args)
+        for got, want in zip(traced, unrolled, strict=True):
+            torch.testing.assert_close(got, want, rtol=0.0, atol=1e-14)
+        loops = [n for n in graphs[-1].graph.nodes if n.target is torch.ops.higher_order.while_loop]
+        assert len(loops) == 1
+    assert plant_step("euler", 2, loop_stages=True).__name__ == "semi_implicit_euler_step_x2"
+
+
 def test_a_stiff_arm_diverges_at_one_substep_and_converges_with_more():
     spec = RolloutSpec(robot=STIFF, T=0.05)
     auto = plant_stiffness(STIFF, spec.dt, "rk4").substeps
