@@ -376,25 +376,29 @@ def chunk_for(dof: int, record: bool = False) -> int:
     return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
-#: RK4 stages per plant step, run by one compiled stage graph when :func:`loops_stages`.
-#: A looped configuration's cold compile weighs this fraction of its unrolled period's: the
-#: Panda's one-period graphs (B = 500, warm C++ headers) PD 43.8 -> 18.5 s, CTC 60.8 -> 29.3 s,
-#: and at B = 50 PD 30.9 -> 20.2 s.
+#: A configuration whose RK4 stages are one loop (:func:`loops_stages`) is expected to compile
+#: in this fraction of its unrolled period's time. The Panda's new configurations (B = 500,
+#: static; the C++ headers warm), unrolled -> looped: PD 35.5 -> 17.4 s, CTC 57.5 -> 25.1 s,
+#: nnbc 40.2 -> 22.4 s; the benchmark's nnbc graphs, empty cache: static B = 50 34.9 -> 21.6 s,
+#: dynamic 37.3 -> 20.5 s.
 STAGE_LOOP_COMPILE_FACTOR = 0.5
 
 
-def loops_stages(dof: int, grad: bool) -> bool:
+def loops_stages(spec, grad: bool) -> bool:
     """Whether a compiled rollout runs its plant's RK4 stages (and substeps) as one while loop
-    (:func:`~arnac_torch.simulation.rk4_loop`): for an arm whose one control period is a graph
-    of its own (:func:`chunk_for` 1: n >= 5 joints) without autograd. Four forward dynamics of
-    a 7-joint arm are most of its graph, and the loop traces and compiles one: the Panda's
-    cold compile fell 2-2.4x (:data:`STAGE_LOOP_COMPILE_FACTOR`) at the same speed (B = 500:
-    0.8-1.05e5 molecule-steps/s either way; B = 50: 4.4-7.2e4 against 5.0-6.2e4). The
-    two-link arm keeps its four unrolled stages: its loop of control periods
-    (:func:`~arnac_torch.simulation.run_loop`) pays ~18 µs per iteration at B = 50, and a loop
-    inside it would pay that four times more. With autograd the stages stay unrolled too
-    (the recomputing partition of :data:`GRAD_OPTIONS` is made for unrolled chunks)."""
-    return chunk_for(dof) == 1 and not grad
+    (:func:`~arnac_torch.simulation.rk4_loop`): RK4, on an arm whose one control period is a
+    graph of its own (:func:`chunk_for` 1: n >= 5 joints), without autograd. Four forward
+    dynamics of a 7-joint arm are most of its graph, and the loop traces and compiles one: the
+    Panda's cold compiles took half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`), and the speed
+    moved within about ±10 % (side by side in one process, molecule-steps/s unrolled ->
+    looped: static B = 500 1.11-1.22e5 -> 1.26-1.28e5, B = 50 6.4-7.2e4 -> 7.4-8.1e4; dynamic
+    B = 240 1.20-1.25e5 -> 1.12-1.15e5, B = 500 1.14-1.26e5 -> 0.95-1.04e5, B = 507
+    1.20-1.29e5 -> 1.33-1.35e5). The two-link arm keeps its unrolled stages: its rollouts are
+    one loop of control periods (:func:`~arnac_torch.simulation.run_loop`) that pays ~18 µs
+    per iteration at B = 50, which a loop of stages would pay four times over. With autograd
+    the stages stay unrolled (the recomputing partition of :data:`GRAD_OPTIONS` is made for
+    unrolled chunks)."""
+    return spec.integrator == "rk4" and chunk_for(spec.robot.dof) == 1 and not grad
 
 
 def _compiled(function: Callable):
@@ -851,7 +855,7 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
     # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²); a
     # stage loop holds one RK4 stage of one substep, whatever their number.
-    stages = loops_stages(spec.robot.dof, grad) and spec.integrator == "rk4"
+    stages = loops_stages(spec, grad)
     periods = 1 if loop else chunk
     size = STAGE_LOOP_COMPILE_FACTOR if stages else spec.substeps
     scale = float(periods) * size * max(1.0, spec.robot.dof / 2) ** 2
