@@ -53,14 +53,15 @@ edit recompile instead of reusing a stale graph.
   prints each and the table at exit), and :func:`on_compile` listeners hear when one runs
   (train's progress bars say "compiling…").
 * Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
-  :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it, and
-  the number of substeps is part of a configuration's key. The graph grows with it, and so
-  does its compile: "auto" weighs a new compile as :func:`compile_cost` times the substeps
-  and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
-* An arm of n >= 5 joints (one period per call) without autograd runs its RK4 stages and
-  substeps as one ``torch.while_loop`` instead (:func:`loops_stages`,
+  :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it (but
+  see the next point), and the number of substeps is part of a configuration's key. The graph
+  grows with it, and so does its compile: "auto" weighs a new compile as :func:`compile_cost`
+  times the substeps and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
+* An RK4 plant on an arm of n >= 5 joints (one period per call) without autograd runs its
+  stages and substeps as one ``torch.while_loop`` instead (:func:`loops_stages`,
   :func:`~arnac_torch.simulation.rk4_loop`): the graph holds one forward dynamics, whatever
-  the substeps, and compiles in about half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`).
+  the substeps, and compiles in about half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`, in
+  place of the substeps). A loop that cannot be compiled falls back to the unrolled form.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
   once, with the reason, and runs the eager loop: same numbers, slower.
 """
@@ -97,7 +98,8 @@ import torch._functorch.config
 #: compile: ``COLD_COMPILE_SECONDS`` per unit of :attr:`Runner.compile_scale`.
 COMPILE_SECONDS = 5.0
 #: A cold compile of one control period of a two-joint arm (the unit of
-#: :attr:`Runner.compile_scale`: periods per call times plant substeps, times (n / 2)² for n > 2
+#: :attr:`Runner.compile_scale`: periods per call times plant substeps (or, for a loop of RK4
+#: stages, :data:`STAGE_LOOP_COMPILE_FACTOR`), times (n / 2)² for n > 2
 #: joints); measured on the 2-core machine (empty cache): two-link 4-10 s for a recorded
 #: deployment graph of one period, 10-13 s for ACROA's loop (one period), 44-52 s for the
 #: gradient graph of 4 periods with autograd (scale 8); the Panda's (n = 7) graphs of one
@@ -659,8 +661,8 @@ class Runner:
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
-            if self.loop is not None:  # e.g. a controller whose tensors alias one another
-                self._unroll(reason)
+            if self.loop is not None or self.loop_stages:  # e.g. a controller whose tensors
+                self._unroll(reason)  # alias one another: compile without while loops
                 return self.reference(*args)
             _warn_once(self.key, reason)
             self.backend = "eager"
@@ -681,8 +683,9 @@ class Runner:
         return out
 
     def _unroll(self, reason: str) -> None:
-        """The loop could not be compiled: the rest of this rollout runs eagerly, and later
-        rollouts of this configuration compile unrolled periods."""
+        """A while loop (of control periods, or of RK4 stages) could not be compiled: the rest
+        of this rollout runs eagerly, and later rollouts of this configuration compile unrolled
+        periods and stages."""
         if self.key not in CACHE.loop_failed:
             warnings.warn(
                 f"arnac_torch: no compiled while loop for this rollout ({reason}); compiling "
@@ -693,7 +696,7 @@ class Runner:
         CACHE.loop_failed[self.key] = reason
         CACHE.batch_sizes.get(self.key, set()).discard(self.batch)
         CACHE.dynamic.discard(self.key)
-        self.loop, self.backend = None, "eager"  # this rollout's rest: eagerly
+        self.loop, self.loop_stages, self.backend = None, False, "eager"  # the rest: eagerly
         self.chunk = self.compiled_chunk = self.unrolled_chunk
 
     def graph_kind(self) -> str:
@@ -719,7 +722,8 @@ class Runner:
         key = self.key
         parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
         periods = "loop" if self.loop is not None else f"chunk{self.compiled_chunk}"
-        stages = ["stage-loop"] if self.loop_stages else []  # another graph, its own cost
+        # the key is the same as an unrolled graph's (of an earlier release, or a fallback)
+        stages = ["stage-loop"] if self.loop_stages else []
         return "|".join([*parts, periods, *stages, self.digest])
 
     def cost_name(self, kind: str | None = None) -> str:
@@ -855,7 +859,7 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
     # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²); a
     # stage loop holds one RK4 stage of one substep, whatever their number.
-    stages = loops_stages(spec, grad)
+    stages = loops_stages(spec, grad) and key not in CACHE.loop_failed
     periods = 1 if loop else chunk
     size = STAGE_LOOP_COMPILE_FACTOR if stages else spec.substeps
     scale = float(periods) * size * max(1.0, spec.robot.dof / 2) ** 2

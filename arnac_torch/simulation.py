@@ -64,7 +64,7 @@ def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
 
     stage_v = qd
     a = accel(q, qd, disturbance[RK4_ROWS[0]])
-    sum_v, sum_a = qd, a
+    sum_v, sum_a = RK4_WEIGHTS[0] * qd, RK4_WEIGHTS[0] * a
     for i in (1, 2, 3):
         node_h = RK4_NODES[i - 1] * dt
         stage_q, stage_v = q + node_h * stage_v, qd + node_h * a
@@ -78,8 +78,9 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     """``substeps`` RK4 steps of dt/N, their 4·N stages as one ``torch.while_loop``: the form
     the fast path compiles for a robot whose stage alone is a big graph (the forward dynamics
     traced and compiled once, not 4·N times; :func:`~arnac_torch.compiled.loops_stages`).
-    ``disturbance [2N + 1, n]`` as in :func:`plant_step`. The same numbers as N unrolled
-    :func:`rk4_step` (to round-off: the step's sums start from zero); eagerly it is them."""
+    ``disturbance [2N + 1, n]`` as in :func:`plant_step`. Traced, the same numbers as N
+    unrolled :func:`rk4_step` to the bit (tested; the sums start from zero, and 0 + 1·x is
+    exact); inductor's code of the two forms may fuse differently. Eagerly it is them."""
     if not torch.compiler.is_compiling():
         return plant_step("rk4", substeps)(robot, q, qd, tau, payload, disturbance, dt, friction)
     from torch._higher_order_ops.while_loop import while_loop
@@ -124,7 +125,7 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
 
     k = torch.zeros((), dtype=torch.int64, device=q.device)
     zero = torch.zeros_like(q)
-    # fresh tensors: a loop's carried inputs may not alias what its body reads
+    # clones: a loop's carried inputs may not alias one another or the graph's inputs
     out = while_loop(
         more, stage, (k, q.clone(), qd.clone(), q.clone(), qd.clone(), zero, zero.clone())
     )
@@ -234,8 +235,9 @@ def plant_step(name: str, substeps: int = 1, loop_stages: bool = False) -> Calla
     """One control period of the plant: ``substeps`` steps of ``integrator(name)`` of dt/N with
     τ held (ZOH). The disturbance is ``[2N + 1, n]`` (u at t_k + j·dt/(2N)); plant step j
     reads rows 2j, 2j + 1, 2j + 2. N = 1 is the integrator itself (the same numbers); cached,
-    so the compiled path sees one function per (integrator, N). ``loop_stages`` (RK4 only):
-    compiled, the 4·N stages run as one while loop (:func:`rk4_loop`); eagerly, unrolled."""
+    so the compiled path sees one function per (integrator, N, loop_stages). ``loop_stages``
+    (RK4 only; ignored otherwise): compiled, the 4·N stages run as one while loop
+    (:func:`rk4_loop`); eagerly, unrolled."""
     if loop_stages and name == "rk4":
 
         def looped(robot, q, qd, tau, payload, disturbance, dt, friction):

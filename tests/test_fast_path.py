@@ -573,6 +573,36 @@ def test_seven_joints_loop_their_rk4_stages_without_autograd(panda_spec, monkeyp
         assert runner(panda_spec.replace(substeps=substeps)).compile_scale == pytest.approx(scale)
 
 
+def test_a_stage_loop_that_cannot_be_compiled_falls_back_to_unrolled_stages(
+    panda_spec, monkeypatch
+):
+    """The Panda's compiled rollout traces simulation.rk4_loop (the wiring); if that loop
+    cannot be compiled, the rollout goes on eagerly (the same numbers) with one warning, and
+    the configuration's later rollouts compile unrolled stages."""
+    from arnac_torch import compiled, simulation
+    from arnac_torch.simulation import run_loop, run_steps
+
+    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+    original = simulation.rk4_loop
+
+    def untraceable(*args):
+        if torch.compiler.is_compiling():
+            raise RuntimeError("this loop cannot be compiled")
+        return original(*args)
+
+    monkeypatch.setattr(simulation, "rk4_loop", untraceable)
+    pd = lambda: PD(200.0, 20.0)  # noqa: E731
+    with torch.no_grad():
+        eager = simulate(pd(), panda_spec, batch=2, record=False, compile=False)
+        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
+            fast = simulate(pd(), panda_spec, batch=2, record=False, compile=True)
+    _assert_same(eager, fast)
+    assert compiled.CACHE.log == [] and len(compiled.CACHE.loop_failed) == 1
+    later = compiled.runner(True, pd(), panda_spec, 2, False, run_steps, run_loop)
+    assert not later.loop_stages
+    assert later.compile_scale == pytest.approx(3.5**2)  # an unrolled period
+
+
 def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path):
     """Inductor's on-disk cache keeps graphs with a while loop (compiled.INDUCTOR_OPTIONS): an
     edited law inside the loop's body must be a cache miss, compiled anew, not loaded."""

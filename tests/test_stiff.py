@@ -163,17 +163,15 @@ def test_the_stage_loop_is_the_unrolled_plant_step():
         return gm.forward
 
     gen = torch.Generator().manual_seed(4)
-    for n in (1, 3, 4):
+    for n, dt in ((1, 1e-3), (3, 1e-3), (4, 7e-4)):
         q, qd, tau = (torch.randn(3, 2, generator=gen, dtype=D64) for _ in range(3))
         u = torch.randn(2 * n + 1, 2, generator=gen, dtype=D64)
-        args = (STIFF, q, qd, tau, 0.0, u, 1e-3, True)
+        args = (STIFF, q, qd, tau, 0.0, u, dt, True)
         unrolled = plant_step("rk4", n)(*args)
         looped = plant_step("rk4", n, loop_stages=True)
-        for eager, want in zip(looped(*args), unrolled, strict=True):
-            assert torch.equal(eager, want)
         traced = torch.compile(looped, backend=backend, fullgraph=True)(*args)
-        for got, want in zip(traced, unrolled, strict=True):
-            torch.testing.assert_close(got, want, rtol=0.0, atol=1e-14)
+        for eager, got, want in zip(looped(*args), traced, unrolled, strict=True):
+            assert torch.equal(eager, want) and torch.equal(got, want)
         loops = [n for n in graphs[-1].graph.nodes if n.target is torch.ops.higher_order.while_loop]
         assert len(loops) == 1
     assert plant_step("euler", 2, loop_stages=True).__name__ == "semi_implicit_euler_step_x2"
