@@ -44,16 +44,29 @@ PAPER_Q0 = paper.Q0  # Table 1
 # -- integrators: one step of the plant with τ held --------------------------------------------
 #: Classic RK4 as a tableau: stage i + 1 starts at x + RK4_NODES[i]·h·k_i, the step adds
 #: (h/6)·Σ RK4_WEIGHTS[i]·k_i, and stage i reads the disturbance row RK4_ROWS[i] (u at t, t + h/2,
-#: t + h). One statement of a stage (:func:`_rk4_stage`) serves the unrolled step and the loop.
+#: t + h). The unrolled step and the loop share the tableau and the statement of a stage's start
+#: (:func:`_rk4_start`).
 RK4_NODES = (0.5, 0.5, 1.0)
 RK4_WEIGHTS = (1.0, 2.0, 2.0, 1.0)
 RK4_ROWS = (0, 1, 1, 2)
 
 
-def _rk4_stage(accel, stage_q, stage_v, u, sum_v, sum_a, weight):
-    """One RK4 stage: k = (v_s, a(q_s, v_s, u)), added with its weight to the step's sums."""
-    a = accel(stage_q, stage_v, u)
-    return a, sum_v + weight * stage_v, sum_a + weight * a
+def _rk4_start(q, qd, v, a, node_h):
+    """The next stage's start from this stage's k = (v, a): (q + c h v, q̇ + c h a). The
+    velocity is formed first, the order of earlier releases' autograd graph: it fixes the
+    order in which a backward pass sums gradients, and with it the gradient's last bits."""
+    v_next = qd + node_h * a
+    return q + node_h * v, v_next
+
+
+def _rk4_sum(ks):
+    """Σ b_i k_i as k_1 + 2 k_2 + 2 k_3 + k_4, left to right (a weight of 1 multiplies nothing:
+    the graph of earlier releases, see :func:`_rk4_start`)."""
+    total = None
+    for weight, k in zip(RK4_WEIGHTS, ks, strict=True):
+        term = k if weight == 1.0 else weight * k
+        total = term if total is None else total + term
+    return total
 
 
 def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
@@ -62,16 +75,13 @@ def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     def accel(q_, qd_, u):
         return robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
 
-    stage_v = qd
-    a = accel(q, qd, disturbance[RK4_ROWS[0]])
-    sum_v, sum_a = RK4_WEIGHTS[0] * qd, RK4_WEIGHTS[0] * a
+    vs, accs = [qd], [accel(q, qd, disturbance[RK4_ROWS[0]])]
     for i in (1, 2, 3):
-        node_h = RK4_NODES[i - 1] * dt
-        stage_q, stage_v = q + node_h * stage_v, qd + node_h * a
-        u = disturbance[RK4_ROWS[i]]
-        a, sum_v, sum_a = _rk4_stage(accel, stage_q, stage_v, u, sum_v, sum_a, RK4_WEIGHTS[i])
+        stage_q, stage_v = _rk4_start(q, qd, vs[-1], accs[-1], RK4_NODES[i - 1] * dt)
+        vs.append(stage_v)
+        accs.append(accel(stage_q, stage_v, disturbance[RK4_ROWS[i]]))
     sixth = dt / 6.0
-    return q + sixth * sum_v, qd + sixth * sum_a
+    return q + sixth * _rk4_sum(vs), qd + sixth * _rk4_sum(accs)
 
 
 def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
@@ -106,19 +116,19 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     def stage(k, start_q, start_qd, stage_q, stage_v, sum_v, sum_a):
         i = (k % 4).reshape(1)
         u = disturbance.index_select(0, 2 * (k // 4).reshape(1) + rows.index_select(0, i))[0]
-        a, sum_v, sum_a = _rk4_stage(
-            accel, stage_q, stage_v, u, sum_v, sum_a, weight.index_select(0, i)
-        )
+        a = accel(stage_q, stage_v, u)
+        w = weight.index_select(0, i)
+        sum_v, sum_a = sum_v + w * stage_v, sum_a + w * a  # Σ b k, from zero: 0 + 1·k is exact
+        next_q, next_v = _rk4_start(start_q, start_qd, stage_v, a, node_h.index_select(0, i))
         # after the 4th stage: the plant step's end, the next step's start, sums from zero
         last = i == 3
         end_q, end_qd = start_q + sixth_h * sum_v, start_qd + sixth_h * sum_a
-        c = node_h.index_select(0, i)
         return (
             k + 1,
             torch.where(last, end_q, start_q),
             torch.where(last, end_qd, start_qd),
-            torch.where(last, end_q, start_q + c * stage_v),
-            torch.where(last, end_qd, start_qd + c * a),
+            torch.where(last, end_q, next_q),
+            torch.where(last, end_qd, next_v),
             torch.where(last, 0.0, sum_v),
             torch.where(last, 0.0, sum_a),
         )
