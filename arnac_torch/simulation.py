@@ -69,12 +69,14 @@ def _rk4_sum(ks):
     return total
 
 
+def _acceleration(robot, tau, payload, friction) -> Callable:
+    """q̈(q, q̇, u) with τ held: the function RK4's stages sample."""
+    return lambda q_, qd_, u: robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
+
+
 def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """Classic RK4 over one step with τ held; ``disturbance [3, n]`` is u at t, t+dt/2, t+dt."""
-
-    def accel(q_, qd_, u):
-        return robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
-
+    accel = _acceleration(robot, tau, payload, friction)
     vs, accs = [qd], [accel(q, qd, disturbance[RK4_ROWS[0]])]
     for i in (1, 2, 3):
         stage_q, stage_v = _rk4_start(q, qd, vs[-1], accs[-1], RK4_NODES[i - 1] * dt)
@@ -90,9 +92,8 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     traced and compiled once, not 4·N times; :func:`~arnac_torch.compiled.loops_stages`).
     ``disturbance [2N + 1, n]`` as in :func:`plant_step`. Traced, the same numbers as N
     unrolled :func:`rk4_step` to the bit (tested; the sums start from zero, and 0 + 1·x is
-    exact); inductor's code of the two forms may fuse differently. Eagerly it is them."""
-    if not torch.compiler.is_compiling():
-        return plant_step("rk4", substeps)(robot, q, qd, tau, payload, disturbance, dt, friction)
+    exact); inductor's code of the two forms may fuse differently. The rollouts call it only
+    when compiling (:func:`plant_step`); eagerly they run the unrolled steps."""
     from torch._higher_order_ops.while_loop import while_loop
 
     h = dt / substeps
@@ -106,9 +107,7 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     sixth_h = table((1.0,)) * (h / 6.0)
     weight = table(RK4_WEIGHTS)
     rows = torch.tensor(RK4_ROWS, device=q.device)
-
-    def accel(q_, qd_, u):
-        return robot.forward_dynamics(q_, qd_, tau, payload, u, friction)
+    accel = _acceleration(robot, tau, payload, friction)
 
     def more(k, *carried):
         return k < 4 * substeps
@@ -249,8 +248,11 @@ def plant_step(name: str, substeps: int = 1, loop_stages: bool = False) -> Calla
     (RK4 only; ignored otherwise): compiled, the 4·N stages run as one while loop
     (:func:`rk4_loop`); eagerly, unrolled."""
     if loop_stages and name == "rk4":
+        unrolled = plant_step(name, substeps)
 
         def looped(robot, q, qd, tau, payload, disturbance, dt, friction):
+            if not torch.compiler.is_compiling():
+                return unrolled(robot, q, qd, tau, payload, disturbance, dt, friction)
             return rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps)
 
         looped.__name__ = f"rk4_loop_x{substeps}"
@@ -682,13 +684,15 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         diverged_at=torch.full((batch,), math.inf, dtype=spec.dtype, device=spec.device),
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
     )
-    if spec.engine is not None:  # an external plant steps in its own code: eagerly
-        compile = False
-    runner = compiled.runner(compile, controller, spec, batch, record, run_steps, run_loop)
-    if spec.engine is not None:
-        integrate = spec.engine.integrator(spec, batch)
-    else:
-        integrate = plant_step(spec.integrator, spec.substeps, runner.loop_stages)
+    engine = spec.engine  # an external plant steps in its own code: eagerly
+    runner = compiled.runner(
+        compile if engine is None else False, controller, spec, batch, record, run_steps, run_loop
+    )
+    integrate = (
+        engine.integrator(spec, batch)
+        if engine is not None
+        else plant_step(spec.integrator, spec.substeps, runner.loop_stages)
+    )
     # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
     # the compiled calls do not (their graphs and guards are those of normal tensors).
     lean = INFERENCE_MODE and not compiled._needs_grad(controller, spec)
