@@ -156,6 +156,21 @@ INDUCTOR_OPTIONS = {
     "cpp.vec_isa_ok": True,
     "unsafe_marked_cacheable_functions": {"torch.ops.higher_order.while_loop": torch.__version__},
 }
+#: Inductor's options on top of :data:`INDUCTOR_OPTIONS` for a loop of control periods
+#: (:func:`~arnac_torch.simulation.run_loop`) of at most :data:`SMALL_LOOP_BATCH` robots:
+#: ``force_pointwise_cat``. On a CPU inductor makes every ``torch.stack``/``cat`` a buffer of
+#: its own (a ``ConcatKernel``), and in the while loop's body every buffer is allocated and
+#: freed in every control period: perf put ~45 % of a two-link B = 50 period in malloc/free
+#: and tensor handles, ~36 % in the kernel and libm. Pointwise, the stacks fuse into their
+#: consumers: the two-link nnbc loop's body went from 36 allocations and 23 loops per period to
+#: 28 and 12, with the same values to the bit; µs per period (dynamic graph, alternated
+#: processes) 21.5 -> 11.3 at B = 3, 26.5 -> 20.5 at B = 25, 35 -> 29.5 at B = 50, 50 -> 45 at
+#: B = 100, about the same at B = 150. Larger batches recompute the stacks' inputs in every
+#: consumer instead: ~15 % slower at B = 500 (161-199 against 186-286 µs), and paper.yaml's
+#: ACROA stage (populations of 227-251 robots) took 35.7 s against 30.2 s. The Panda (a loop
+#: of RK4 stages, not of periods) ran slower with it at B = 500 (6.3e4 against 9e4 /s).
+SMALL_LOOP_OPTIONS = {"force_pointwise_cat": True}
+SMALL_LOOP_BATCH = 64
 #: AOTAutograd's options for a graph with autograd: save only the chunk's inputs and recompute
 #: the chunk in the backward pass (``activation_memory_budget=0``, activation checkpointing of
 #: the compiled region). The default partition saved ~170 tiny tensors per chunk, and their
@@ -204,7 +219,7 @@ class JitCache:
     that a test or a long-lived process can start afresh with ``compiled.CACHE = JitCache()``.
     Every dict is keyed by a configuration (:func:`_key`)."""
 
-    compiled_fns: dict[Callable, Callable] = field(default_factory=dict)  # run_steps, run_loop
+    compiled_fns: dict[tuple, Callable] = field(default_factory=dict)  # (function, small_loop)
     batch_sizes: dict[tuple, set[int]] = field(default_factory=dict)  # sizes compiled for
     traced_code: dict[tuple, tuple] = field(default_factory=dict)  # code its graphs traced
     failed: dict[tuple, str] = field(default_factory=dict)  # could not compile, and why
@@ -403,19 +418,22 @@ def loops_stages(spec, grad: bool) -> bool:
     return spec.integrator == "rk4" and chunk_for(spec.robot.dof) == 1 and not grad
 
 
-def _compiled(function: Callable):
+def _compiled(function: Callable, small_loop: bool = False):
     """The compiled :func:`~arnac_torch.simulation.run_steps` or
     :func:`~arnac_torch.simulation.run_loop` (handed in by ``simulate``: this module imports
-    nothing of the simulation, so that there is no import cycle)."""
-    if function not in CACHE.compiled_fns:
+    nothing of the simulation, so that there is no import cycle); ``small_loop``: with
+    :data:`SMALL_LOOP_OPTIONS` (a separate compiled function: dynamo keeps the graphs of
+    each apart, as graphs of another backend)."""
+    if (function, small_loop) not in CACHE.compiled_fns:
         # One code object serves every configuration: allow more than dynamo's default 8.
         config = torch._dynamo.config
         config.cache_size_limit = max(config.cache_size_limit, 64)
         config.accumulated_cache_size_limit = max(config.accumulated_cache_size_limit, 512)
-        CACHE.compiled_fns[function] = torch.compile(
-            function, fullgraph=True, dynamic=None, options=INDUCTOR_OPTIONS
+        options = {**INDUCTOR_OPTIONS, **(SMALL_LOOP_OPTIONS if small_loop else {})}
+        CACHE.compiled_fns[function, small_loop] = torch.compile(
+            function, fullgraph=True, dynamic=None, options=options
         )
-    return CACHE.compiled_fns[function]
+    return CACHE.compiled_fns[function, small_loop]
 
 
 def _needs_grad(controller, spec) -> bool:
@@ -429,7 +447,11 @@ def _needs_grad(controller, spec) -> bool:
 
 
 def _key(controller, spec, batch, record, grad) -> tuple:
+    """A configuration: what its graphs are specialised on. The last entry says whether a
+    loop of control periods (unrecorded, no autograd, :func:`chunk_for` > 1) is a small batch
+    (:data:`SMALL_LOOP_BATCH`; compiled with :data:`SMALL_LOOP_OPTIONS`), None if no loop."""
     robot = spec.robot
+    loops = not (record or grad) and chunk_for(robot.dof) > 1
     return (
         type(controller),
         type(robot),
@@ -442,6 +464,7 @@ def _key(controller, spec, batch, record, grad) -> tuple:
         grad,
         spec.dtype,
         str(spec.device),
+        batch <= SMALL_LOOP_BATCH if loops else None,
     )
 
 
@@ -571,6 +594,14 @@ class Runner:
         """The function compiled: run_loop where it serves, else run_steps."""
         return self.loop or self.reference
 
+    @property
+    def small_loop(self) -> bool:
+        """Whether the compiled function is a loop of a small batch (:data:`SMALL_LOOP_OPTIONS`)."""
+        return self.loop is not None and bool(self.key and self.key[-1])
+
+    def _compiled(self) -> Callable:
+        return _compiled(self.target, self.small_loop)
+
     def takes(self, periods: int) -> bool:
         """Whether a call of ``periods`` control periods runs here (else: the eager steps)."""
         if self.backend == "compiled" and self.loop is not None and not self.settling:
@@ -597,7 +628,7 @@ class Runner:
             return self.reference(*args)
         if self.calls and not self.settling and self.backend == "compiled":
             self.calls += 1  # the steady state: compiled for this batch already
-            return _compiled(self.target)(*self._inputs(args))
+            return self._compiled()(*self._inputs(args))
         with LOCK:
             return self._decide(*args)
 
@@ -653,11 +684,11 @@ class Runner:
                 # faster per step.
                 mark_batch_dynamic(args[_CONTROLLER], args[_STATE])
                 with torch._dynamo.config.patch(force_parameter_static_shapes=False):
-                    out = _compiled(self.target)(*inputs)
+                    out = self._compiled()(*inputs)
                 CACHE.dynamic.add(self.key)
                 kind = "dynamic"
             else:
-                out = _compiled(self.target)(*inputs)
+                out = self._compiled()(*inputs)
                 kind = "static"
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"

@@ -536,6 +536,36 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
 
 
+def test_small_and_large_batches_loop_in_graphs_of_their_own(monkeypatch, tmp_path):
+    """A loop of control periods of at most SMALL_LOOP_BATCH robots is compiled with
+    SMALL_LOOP_OPTIONS (pointwise stacks), a larger one without: two configurations, two
+    compiled functions, both equal to the eager loop. An option inductor does not know fails
+    only the small batches' compile (so the options reach it), which then falls back."""
+    from arnac_torch import compiled, simulation
+
+    _fresh_jit(monkeypatch, tmp_path)
+    monkeypatch.setattr(compiled, "SMALL_LOOP_BATCH", 3)
+    factory = lambda batch: lambda: AdaptiveRBF(_network(2, batch))  # noqa: E731
+    for batch in (3, 5):
+        _assert_same(*_both(factory(batch), TWO_LINK, batch, False))
+    loops = sorted(small for fn, small in compiled.CACHE.compiled_fns if fn is simulation.run_loop)
+    assert loops == [False, True]
+    assert [r.batch for r in compiled.CACHE.log] == [3, 5]
+    names = list(compiled.CACHE.costs())
+    assert len(names) == 2 and names[0] != names[1]
+
+    _fresh_jit(monkeypatch, tmp_path / "unknown")
+    monkeypatch.setattr(compiled, "SMALL_LOOP_OPTIONS", {"no_such_inductor_option": True})
+    with torch.no_grad():
+        eager = simulate(factory(3)(), TWO_LINK, batch=3, record=False, compile=False)
+        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
+            fallback = simulate(factory(3)(), TWO_LINK, batch=3, record=False, compile=True)
+    _assert_same(eager, fallback)
+    assert [r.batch for r in compiled.CACHE.log] == []
+    _assert_same(*_both(factory(5), TWO_LINK, 5, False))  # the large batch's options are fine
+    assert [r.batch for r in compiled.CACHE.log] == [5]
+
+
 def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
     """Seven joints: one period per call, no loop of periods (its compile took minutes and paid
     nothing) but a loop of RK4 stages; the same numbers as the eager loop."""
