@@ -696,7 +696,7 @@ def test_no_compiled_call_runs_in_inference_mode_nor_gets_its_tensors(monkeypatc
     _fresh_jit(monkeypatch, tmp_path)
     calls = []
 
-    def checked(function):
+    def checked(function, *options):
         def call(*args):
             tensors = [a for a in torch.utils._pytree.tree_leaves(args) if torch.is_tensor(a)]
             calls.append(
