@@ -29,7 +29,9 @@ edit recompile instead of reusing a stale graph.
   control step is dozens of tiny loops, and an OpenMP barrier after each cost more than the
   second core gave back — measured 166 µs per step single-threaded against
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
-  rollouts in parallel (processes, Ray cells) to use more cores.
+  rollouts in parallel (processes, Ray cells) to use more cores. A loop of control periods of
+  a small batch adds :data:`SMALL_LOOP_OPTIONS` (stacks fused into their consumers instead of
+  a buffer allocated every period): its own configuration and graph.
 * Graphs per (controller and robot structure, chunk, dtype, device, grad mode, record): a
   static one for the first batch size (the fastest code), and when a second size comes (ACROA's
   populations change size every iteration) one with a dynamic batch dimension that serves every
