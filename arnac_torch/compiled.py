@@ -31,12 +31,13 @@ edit recompile instead of reusing a stale graph.
   6.7 ms with two threads at B = 240 when another process shared the machine. Run several
   rollouts in parallel (processes, Ray cells) to use more cores. A loop of control periods of
   a small batch adds :data:`SMALL_LOOP_OPTIONS` (stacks fused into their consumers instead of
-  a buffer allocated every period): its own configuration and graph.
-* Graphs per (controller and robot structure, chunk, dtype, device, grad mode, record): a
-  static one for the first batch size (the fastest code), and when a second size comes (ACROA's
-  populations change size every iteration) one with a dynamic batch dimension that serves every
-  size >= 2; inductor caches kernels on disk, so another process compiles the same
-  configuration in a few seconds.
+  a buffer allocated every period).
+* Graphs per (controller and robot structure, chunk, dtype, device, grad mode, record, and for
+  a loop of periods whether the batch is small, :data:`SMALL_LOOP_BATCH`): a static one for
+  the first batch size (the fastest code), and when a second size comes (ACROA's populations
+  change size every iteration) one with a dynamic batch dimension that serves every size >= 2
+  (of its half, for a loop: 2-64 and 65 up); inductor caches kernels on disk, so another
+  process compiles the same configuration in a few seconds.
 * With autograd (the gradient pretraining) the graph saves only each chunk's inputs and the
   backward pass recomputes the chunk (:data:`GRAD_OPTIONS`): cheaper than keeping ~170 tiny
   activations per chunk. The first steps of such a rollout run eagerly until the state's
@@ -449,9 +450,11 @@ def _needs_grad(controller, spec) -> bool:
 
 
 def _key(controller, spec, batch, record, grad) -> tuple:
-    """A configuration: what its graphs are specialised on. The last entry says whether a
-    loop of control periods (unrecorded, no autograd, :func:`chunk_for` > 1) is a small batch
-    (:data:`SMALL_LOOP_BATCH`; compiled with :data:`SMALL_LOOP_OPTIONS`), None if no loop."""
+    """A configuration: what its graphs are specialised on. The last entry says, for a rollout
+    that compiles a loop of control periods (unrecorded, no autograd, :func:`chunk_for` > 1),
+    whether its batch is small (:data:`SMALL_LOOP_BATCH`: compiled with
+    :data:`SMALL_LOOP_OPTIONS`; its unrolled fallback keeps the entry, not the options); None
+    for the others."""
     robot = spec.robot
     loops = not (record or grad) and chunk_for(robot.dof) > 1
     return (
@@ -586,6 +589,7 @@ class Runner:
     digest: str = ""  # code_digest of the controller and the robot
     rollouts_ahead: float = 0.0  # rollouts of this size the stage will still run (stage())
     loop_stages: bool = False  # the compiled calls loop the RK4 stages (loops_stages())
+    small_batch: bool = False  # a loop of periods would be a small one (the key's last entry)
 
     def __post_init__(self) -> None:
         if self.backend == "compiled" and self.grad:
@@ -599,7 +603,7 @@ class Runner:
     @property
     def small_loop(self) -> bool:
         """Whether the compiled function is a loop of a small batch (:data:`SMALL_LOOP_OPTIONS`)."""
-        return self.loop is not None and bool(self.key and self.key[-1])
+        return self.loop is not None and self.small_batch
 
     def _compiled(self) -> Callable:
         return _compiled(self.target, self.small_loop)
@@ -753,11 +757,16 @@ class Runner:
         """The configuration's name in :data:`COST_FILE`: its key, chunk and a digest of the
         traced code (the same in every process)."""
         key = self.key
-        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:])]
+        # The key's last entry (a small loop) is named by the loop's "small-<its options>"
+        # alone, so that the other configurations keep the names (and the measured costs) of
+        # earlier releases.
+        parts = [f"{key[0].__module__}.{key[0].__qualname__}", *map(str, key[1:-1])]
         periods = "loop" if self.loop is not None else f"chunk{self.compiled_chunk}"
+        options = repr(sorted(SMALL_LOOP_OPTIONS.items())).encode()
+        small = [f"small-{hashlib.sha1(options).hexdigest()[:8]}"] if self.small_loop else []
         # the key is the same as an unrolled graph's (of an earlier release, or a fallback)
         stages = ["stage-loop"] if self.loop_stages else []
-        return "|".join([*parts, periods, *stages, self.digest])
+        return "|".join([*parts, periods, *small, *stages, self.digest])
 
     def cost_name(self, kind: str | None = None) -> str:
         """The name of one graph of the configuration: :meth:`base_name`, the graph kind
@@ -920,4 +929,5 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
         unrolled_chunk=unrolled,
         rollouts_ahead=ahead,
         loop_stages=stages,
+        small_batch=bool(key[-1]),
     )

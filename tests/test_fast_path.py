@@ -301,6 +301,13 @@ class ProbedPD(PD):
     """A configuration of the probe's tests only."""
 
 
+#: ProbedPD's configuration key (compiled._key) on the two-link arm: B > 1, unrecorded, no
+#: autograd, a small loop of periods
+PROBED_KEY = (
+    ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu", True
+)  # fmt: skip
+
+
 class _Clock:
     """A fake ``time.perf_counter`` for the probe: each eager step takes ``step`` seconds."""
 
@@ -320,7 +327,7 @@ def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0
     monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
     monkeypatch.setattr(compiled.time, "perf_counter", clock)
     monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: cost)
-    key = (ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu")
+    key = PROBED_KEY
     monkeypatch.setitem(compiled.CACHE.eager_seconds, key, earlier)
 
     def reference(*args):
@@ -445,7 +452,7 @@ def test_the_first_graph_of_a_configuration_does_not_depend_on_earlier_runs(monk
 
     monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    key = (ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu")
+    key = PROBED_KEY
     runner = compiled.Runner("tiered", 1, key, 50, steps=3000, compiled_chunk=4)
     assert runner.graph_kind() == "static"
     compiled.CACHE.remember(runner.cost_name("dynamic"), 30.0, 4.0)
@@ -551,8 +558,8 @@ def test_small_and_large_batches_loop_in_graphs_of_their_own(monkeypatch, tmp_pa
     loops = sorted(small for fn, small in compiled.CACHE.compiled_fns if fn is simulation.run_loop)
     assert loops == [False, True]
     assert [r.batch for r in compiled.CACHE.log] == [3, 5]
-    names = list(compiled.CACHE.costs())
-    assert len(names) == 2 and names[0] != names[1]
+    names = list(compiled.CACHE.costs())  # the large loop keeps the name of earlier releases
+    assert len(names) == 2 and sum("|loop|small-" in name for name in names) == 1
 
     _fresh_jit(monkeypatch, tmp_path / "unknown")
     monkeypatch.setattr(compiled, "SMALL_LOOP_OPTIONS", {"no_such_inductor_option": True})
