@@ -396,6 +396,13 @@ def chunk_for(dof: int, record: bool = False) -> int:
     return max(1, min(RECORD_CHUNK if record else MAX_CHUNK, 8 // dof))
 
 
+def loops_periods(dof: int, record: bool, grad: bool) -> bool:
+    """Whether a compiled rollout runs its control periods as one while loop
+    (:func:`~arnac_torch.simulation.run_loop`): no trace to record, no autograd, and an arm
+    whose unrolled chunk holds more than one period (:func:`chunk_for`)."""
+    return not (record or grad) and chunk_for(dof) > 1
+
+
 #: A configuration whose RK4 stages are one loop (:func:`loops_stages`) is expected to compile
 #: in this fraction of its unrolled period's time. The Panda's new configurations (B = 500,
 #: static; the C++ headers warm), unrolled -> looped: PD 35.5 -> 17.4 s, CTC 57.5 -> 25.1 s,
@@ -451,12 +458,11 @@ def _needs_grad(controller, spec) -> bool:
 
 def _key(controller, spec, batch, record, grad) -> tuple:
     """A configuration: what its graphs are specialised on. The last entry says, for a rollout
-    that compiles a loop of control periods (unrecorded, no autograd, :func:`chunk_for` > 1),
-    whether its batch is small (:data:`SMALL_LOOP_BATCH`: compiled with
-    :data:`SMALL_LOOP_OPTIONS`; its unrolled fallback keeps the entry, not the options); None
-    for the others."""
+    that compiles a loop of control periods (:func:`loops_periods`), whether its batch is small
+    (:data:`SMALL_LOOP_BATCH`: compiled with :data:`SMALL_LOOP_OPTIONS`; its unrolled fallback
+    keeps the entry, not the options); None for the others."""
     robot = spec.robot
-    loops = not (record or grad) and chunk_for(robot.dof) > 1
+    loops = loops_periods(robot.dof, record, grad)
     return (
         type(controller),
         type(robot),
@@ -896,7 +902,7 @@ def _runner(compile, controller, spec, batch, record, reference, loop) -> Runner
     # in 350 s, against 31-125 s for its one-period graph, and ran at B = 500 no faster (1.1e5
     # against 1.2e5 molecule-steps/s).
     unrolled = chunk
-    loop = loop if not (record or grad) and chunk_for(spec.robot.dof) > 1 else None
+    loop = loop if loops_periods(spec.robot.dof, record, grad) else None
     loop = None if key in CACHE.loop_failed else loop
     # The graph's size: its periods, and its joints (a 7-joint arm's one-period graph compiled
     # cold in 31-62 s, the two-link arm's in 4-10 s: the cold prior grows with (n / 2)²); a
