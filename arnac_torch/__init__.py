@@ -5,7 +5,10 @@ The public surface is listed in ``__all__``; everything else is internal.
 
 from . import optim
 from ._version import __version__
-from .checkpoint import (
+from .controllers import PD, AdaptiveRBF, ComputedTorque, Controller, make_controller, registry
+from .controllers.rbfnn import RBFNN
+from .controllers.registry import register as register_controller
+from .deploy.checkpoint import (
     CheckpointError,
     checkpoint_info,
     load_controller,
@@ -13,16 +16,13 @@ from .checkpoint import (
     rollout_spec,
     save_controller,
 )
-from .config import ConfigError
-from .controllers import PD, AdaptiveRBF, ComputedTorque, Controller, make_controller, registry
-from .controllers.registry import register as register_controller
 from .paper import GAINS, Gains
-from .pretrain import PretrainProblem, pretrain
-from .rbfnn import RBFNN
+from .pipeline.config import ConfigError
+from .pipeline.pretrain import PretrainProblem, pretrain
 from .robots import RigidBodyRobot, RobotError, RobotModel, TwoLinkArm, load_robot
-from .scenario import Scenario
-from .simulation import Rollout, RolloutSpec, rmse, simulate
-from .trajectory import SineSum, auto_trajectory, paper_trajectory
+from .sim.scenario import Scenario
+from .sim.simulation import Rollout, RolloutSpec, rmse, simulate
+from .sim.trajectory import SineSum, auto_trajectory, paper_trajectory
 
 __all__ = [
     "__version__",
@@ -67,7 +67,7 @@ def __getattr__(name: str):
     # The exporter pulls in torch._inductor: imported on first use, not with the package (and
     # not before ``python -m arnac_torch.export`` runs it as __main__).
     if name == "export_controller":
-        from .export import export_controller
+        from .deploy.export import export_controller
 
         return export_controller
     raise AttributeError(f"module 'arnac_torch' has no attribute {name!r}")

@@ -1,4 +1,4 @@
-# The ablation of the adaptive law (arnac_torch/ablation.py): the paper's experiment
+# The ablation of the adaptive law (arnac_torch/pipeline/ablation.py): the paper's experiment
 # (configs/paper.yaml: scenario, gains, seeds and pretraining unchanged) with every step of the
 # ablation deployed besides the paper's controllers. Every step is eq. 20 at ARNAC's gains
 # (Λ = diag(10, 5), K = diag(55, 40)) with terms switched off:

@@ -1,5 +1,5 @@
 # The paper's full experiment (SPEC.md §1–§6). Every key and its default lives in
-# arnac_torch/config.py; this file spells out the values that define the experiment.
+# arnac_torch/pipeline/config.py; this file spells out the values that define the experiment.
 name: paper
 seed: 0
 device: cpu

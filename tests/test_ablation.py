@@ -1,4 +1,5 @@
-"""The ablation controllers (arnac_torch.ablation): the same law and gains as arnac, terms off.
+"""The ablation controllers (arnac_torch.pipeline.ablation): the same law and gains as arnac, terms
+off.
 
 linear = PD with K_p = KΛ, K_d = K; robust with k_σ = k_u = 0 = linear; a frozen network keeps
 Ŵ(0) through a whole rollout (compiled path included); on two_link and on the Panda; the
@@ -13,14 +14,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from arnac_torch import ablation, simulate
-from arnac_torch.config import ConfigError
+from arnac_torch import simulate
 from arnac_torch.controllers import PD, AdaptiveRBF, network_input
-from arnac_torch.experiment import Experiment
-from arnac_torch.experiment import load as load_config
+from arnac_torch.controllers.rbfnn import rbf_features
 from arnac_torch.paper import Gains
-from arnac_torch.rbfnn import rbf_features
-from arnac_torch.train import main
+from arnac_torch.pipeline import ablation
+from arnac_torch.pipeline.config import ConfigError
+from arnac_torch.pipeline.experiment import Experiment
+from arnac_torch.pipeline.experiment import load as load_config
+from arnac_torch.pipeline.train import main
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"

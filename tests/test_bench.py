@@ -4,12 +4,17 @@ gains the Panda row once had."""
 
 import dataclasses
 import json
+import sys
+from pathlib import Path
 
 import pytest
 import torch
 
-from arnac_torch import bench
 from arnac_torch.paper import GAINS
+
+# The benchmark is a script of the repository, not part of the installed package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench  # noqa: E402
 
 #: each row's configuration, briefly: 20 ms (the Panda on λ = 5, K = 20 left the envelope at
 #: 9-11 ms), 3 robots, eager (no compile)

@@ -12,8 +12,8 @@ import torch
 
 import arnac_torch
 from arnac_torch import RBFNN, CheckpointError, load_rbf
-from arnac_torch.checkpoint import load_checkpoint
-from arnac_torch.rbfnn import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
+from arnac_torch.controllers.rbfnn import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
+from arnac_torch.deploy.checkpoint import load_checkpoint
 
 D64 = torch.float64
 

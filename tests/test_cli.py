@@ -26,11 +26,12 @@ import torch
 import yaml
 
 import arnac_torch
-from arnac_torch import RBFNN, load_rbf, train
-from arnac_torch.checkpoint import load_checkpoint
-from arnac_torch.config import from_dict, load_config
+from arnac_torch import RBFNN, load_rbf
 from arnac_torch.controllers.registry import controller_name
-from arnac_torch.experiment import Experiment
+from arnac_torch.deploy.checkpoint import load_checkpoint
+from arnac_torch.pipeline import train
+from arnac_torch.pipeline.config import from_dict, load_config
+from arnac_torch.pipeline.experiment import Experiment
 from arnac_torch.report import tensorboard as reporting
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""Typed config (arnac_torch/config.py): SPEC defaults, YAML loading, --set overrides, round trips,
+"""Typed config (arnac_torch/pipeline/config.py): SPEC defaults, YAML loading, --set overrides, round trips,
 per-joint settings (a number or one entry per joint) and the objects a config builds
 (``experiment.build_robot``, ``build_trajectory``, ``initial_position``).
 
@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arnac_torch import SineSum, TwoLinkArm, paper_trajectory
-from arnac_torch.config import (
+from arnac_torch.pipeline.config import (
     Config,
     ConfigError,
     TrajectoryConfig,
@@ -28,8 +28,10 @@ from arnac_torch.config import (
     per_joint_keys,
     validate,
 )
-from arnac_torch.experiment import build_robot, build_trajectory, initial_position
-from arnac_torch.experiment import load as load_config  # the schema plus the checks of a run
+from arnac_torch.pipeline.experiment import build_robot, build_trajectory, initial_position
+from arnac_torch.pipeline.experiment import (
+    load as load_config,  # the schema plus the checks of a run
+)
 from arnac_torch.robots import RigidBodyRobot
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -35,9 +35,9 @@ from arnac_torch import (
     registry,
     save_controller,
 )
-from arnac_torch.checkpoint import CheckpointError
-from arnac_torch.experiment import Experiment, load
-from arnac_torch.simulation import rk4_step, time_series
+from arnac_torch.deploy.checkpoint import CheckpointError
+from arnac_torch.pipeline.experiment import Experiment, load
+from arnac_torch.sim.simulation import rk4_step, time_series
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"
@@ -235,7 +235,7 @@ def closed_loop(exp: Experiment, step, weights, T: float, dtype):
 
 
 def eager_step(controller, dt):
-    from arnac_torch.export import StepFunction
+    from arnac_torch.deploy.export import StepFunction
 
     module = StepFunction(controller, dt)
 
@@ -284,7 +284,7 @@ def exported(tmp_path_factory):
 def test_package_step_equals_the_eager_law_in_a_closed_loop(exported, robot, name, dtype):
     from torch._inductor.package import load_package
 
-    from arnac_torch.export import read_metadata
+    from arnac_torch.deploy.export import read_metadata
 
     exp, package, checkpoint = exported[robot, name, dtype]
     # 10 s for the laws with a state or a model (nnbc, ctc); 2 s for the other graphs and for
@@ -383,7 +383,7 @@ def pd_checkpoint(tmp_path):
     ids=["missing", "truncated", "foreign", "dtype", "exists", "no-folder", "suffix", "batch"],
 )  # fmt: skip
 def test_export_refuses_bad_input_in_one_line(tmp_path, pd_checkpoint, capsys, make_args, message):
-    from arnac_torch.export import main
+    from arnac_torch.deploy.export import main
 
     args = make_args(tmp_path, pd_checkpoint)
     before = sorted(p.name for p in tmp_path.iterdir())
@@ -395,7 +395,7 @@ def test_export_refuses_bad_input_in_one_line(tmp_path, pd_checkpoint, capsys, m
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
 def test_export_refuses_an_unwritable_directory(tmp_path, pd_checkpoint, capsys):
-    from arnac_torch.export import main
+    from arnac_torch.deploy.export import main
 
     folder = tmp_path / "ro"
     folder.mkdir(mode=0o500)
@@ -428,7 +428,7 @@ def test_a_plugin_controller_reaches_every_output(tmp_path, monkeypatch):
     TensorBoard show it, and its checkpoint loads."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from arnac_torch.train import main
+    from arnac_torch.pipeline.train import main
 
     monkeypatch.syspath_prepend(str(ROOT / "tests" / "plugins"))
     out = tmp_path / "run"

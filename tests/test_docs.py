@@ -9,7 +9,7 @@ import pytest
 import arnac_torch
 from arnac_torch import optim
 from arnac_torch.controllers.base import Controller
-from arnac_torch.trajectory import SineSum
+from arnac_torch.sim.trajectory import SineSum
 
 DOCUMENTED = {
     "load_robot": arnac_torch.load_robot,

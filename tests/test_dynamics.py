@@ -24,7 +24,7 @@ from arnac_torch import (
     auto_trajectory,
     paper_trajectory,
 )
-from arnac_torch.trajectory import CONTINUOUS_HALF_RANGE, TRAJECTORIES
+from arnac_torch.sim.trajectory import CONTINUOUS_HALF_RANGE, TRAJECTORIES
 
 D64 = torch.float64
 EPS64 = torch.finfo(D64).eps

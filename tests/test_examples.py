@@ -51,7 +51,7 @@ def test_the_example_runs_unchanged_on_any_robots_checkpoint(tmp_path, config, n
     """The same file on a two-link network checkpoint and on a Panda's CTC: the checkpoint
     carries the robot, the gains and the run's closed loop."""
     from arnac_torch import save_controller
-    from arnac_torch.experiment import Experiment, load
+    from arnac_torch.pipeline.experiment import Experiment, load
 
     exp = Experiment(load(ROOT / config, ["sim.T=0.05", "pretrain.horizon=0.05"]))
     network = exp.problem.network(exp.problem.sample(1, torch.Generator().manual_seed(0))[0])
@@ -65,7 +65,7 @@ def test_the_example_runs_unchanged_on_any_robots_checkpoint(tmp_path, config, n
 
 @pytest.mark.slow
 def test_the_example_runs_on_a_version_1_checkpoint(tmp_path):
-    from arnac_torch.config import Config
+    from arnac_torch.pipeline.config import Config
 
     path = tmp_path / "rbf_arnac.pt"
     net = RBFNN.random(generator=torch.Generator().manual_seed(0))
@@ -82,7 +82,7 @@ TRAIN_CONFIGS = sorted(p for p in (ROOT / "configs").glob("*.yaml") if "base:" n
 @pytest.mark.parametrize("path", TRAIN_CONFIGS, ids=lambda p: p.name)
 def test_every_shipped_train_config_loads(path):
     """Every config in configs/ resolves and fits its robot (as train checks before writing)."""
-    from arnac_torch.config import load_config
+    from arnac_torch.pipeline.config import load_config
 
     config = load_config(path)
     assert config.name == path.stem
@@ -95,7 +95,7 @@ def test_every_shipped_train_config_loads(path):
 )
 def test_every_shipped_sweep_file_resolves(path):
     pytest.importorskip("ray")
-    from arnac_torch.sweep import load_sweep
+    from arnac_torch.pipeline.sweep import load_sweep
 
     sweep = load_sweep(path)
     assert len(sweep.cells) >= 4

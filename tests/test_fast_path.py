@@ -1,4 +1,4 @@
-"""The compiled rollout (arnac_torch.compiled) is the eager reference loop, compiled.
+"""The compiled rollout (arnac_torch.sim.compiled) is the eager reference loop, compiled.
 
 Every test compares ``simulate(compile=True)`` with ``simulate(compile=False)`` on the same
 inputs: equal to 1e-10 (float64) for every controller, robot and integrator, and *following*
@@ -29,7 +29,7 @@ from arnac_torch import (
     simulate,
 )
 from arnac_torch.robots import RobotError, load_robot
-from arnac_torch.trajectory import auto_trajectory
+from arnac_torch.sim.trajectory import auto_trajectory
 
 pytestmark = pytest.mark.slow
 
@@ -72,7 +72,7 @@ TWO_LINK = RolloutSpec(scenario=EVENTS, T=0.05)
 
 def _fresh_jit(monkeypatch, cache_dir) -> None:
     """A new process, as far as the JIT knows: inductor's cache in ``cache_dir``, no graphs."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache_dir))
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
@@ -236,7 +236,7 @@ def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
     """Dynamo patches ``nn.Module.__init__`` on its first compile; that is no edited law, and
     must not drop the graphs just compiled (it did: every process compiled its first
     configuration twice)."""
-    from arnac_torch.compiled import code_fingerprint
+    from arnac_torch.sim.compiled import code_fingerprint
 
     controller, robot = AdaptiveRBF(_network(2, 2)), TwoLinkArm()
     before = code_fingerprint(controller, robot)
@@ -256,7 +256,7 @@ class TieredPD(PD):
 def test_auto_is_a_tiered_jit(monkeypatch):
     """ "auto" runs eagerly while its eager work is below the cost of a compile, and compiles
     mid-rollout once it is not; either way the numbers are the eager loop's."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     monkeypatch.setattr(compiled.CACHE, "eager_seconds", {})
     with torch.no_grad():
@@ -276,8 +276,8 @@ def test_the_runner_reads_run_steps_arguments_by_their_positions():
     positional arguments; a reordered signature must fail here, not silently there."""
     import inspect
 
-    from arnac_torch import compiled
-    from arnac_torch.simulation import run_steps
+    from arnac_torch.sim import compiled
+    from arnac_torch.sim.simulation import run_steps
 
     names = list(inspect.signature(run_steps).parameters)
     assert names[compiled._CONTROLLER] == "controller"
@@ -288,7 +288,7 @@ def test_the_runner_reads_run_steps_arguments_by_their_positions():
 def test_a_compile_must_pay_back():
     """Rent or buy with the numbers injected: what is left of this rollout plus as much again
     as the earlier rollouts took, less the compiled steps' own cost, against the compile."""
-    from arnac_torch.compiled import pays_back
+    from arnac_torch.sim.compiled import pays_back
 
     assert not pays_back(remaining=10.0, earlier=0.0, cost=25.0)  # one deploy, cold cache
     assert pays_back(remaining=10.0, earlier=0.0, cost=4.0)  # the same, warm cache
@@ -321,7 +321,7 @@ class _Clock:
 def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0, ahead=0.0):
     """A tiered Runner probed over a rollout of ``steps`` eager steps of 10 ms (fake clock),
     with a compile expected to cost ``cost`` s; returns the backend it chose."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     clock = _Clock(0.01)
     monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
@@ -367,7 +367,7 @@ def test_a_stage_ahead_pays_for_a_compile_at_its_first_rollout(monkeypatch, tmp_
     first rollout of a long stage compiles (10 s left here, 99 rollouts like it ahead, a 25-s
     compile), where the same rollout alone stays eager; stage() counts each rollout's robots
     and leaves the setting as it found it."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     assert _probed(monkeypatch, tmp_path / "a", steps=1000, cost=25.0) == "eager"
     assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=25.0, ahead=99) == "compiled"
@@ -384,7 +384,7 @@ def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
     ones are expected warm: COMPILE_SECONDS until measured, then the measured seconds. A
     configuration never compiled with this cache is expected cold (COLD_COMPILE_SECONDS per
     unit of scale), whatever other configurations cost."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     path = tmp_path / compiled.COST_FILE
     monkeypatch.setattr(compiled, "_cost_path", lambda: path)
@@ -411,7 +411,7 @@ def test_a_compile_records_whether_inductors_cache_hit(monkeypatch, tmp_path):
     cold cost again, no warm entry; the next process finds the graph — a warm cost."""
     import shutil
 
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     first, second = tmp_path / "a", tmp_path / "b"
 
@@ -434,7 +434,7 @@ class ListenedPD(PD):
 
 def test_listeners_hear_when_a_compile_runs():
     """train's progress bars say "compiling…" between the two calls."""
-    from arnac_torch.compiled import on_compile
+    from arnac_torch.sim.compiled import on_compile
 
     heard: list[bool] = []
     with torch.no_grad(), on_compile(heard.append):
@@ -448,7 +448,7 @@ def test_the_first_graph_of_a_configuration_does_not_depend_on_earlier_runs(monk
     """The same graphs in every run (so that a second run finds them in inductor's cache): a
     configuration's first batch size gets its static graph even after an earlier run with this
     cache compiled the dynamic one."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
@@ -465,7 +465,7 @@ def test_the_code_digest_is_the_same_in_another_process():
     (no object addresses), and another for an edited law."""
     script = (
         "from arnac_torch import AdaptiveRBF, RBFNN, TwoLinkArm; "
-        "from arnac_torch.compiled import code_digest; "
+        "from arnac_torch.sim.compiled import code_digest; "
         "print(code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()))"
     )
     runs = [
@@ -473,7 +473,7 @@ def test_the_code_digest_is_the_same_in_another_process():
         for _ in range(2)
     ]
     assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout.strip()) == 16
-    from arnac_torch.compiled import code_digest
+    from arnac_torch.sim.compiled import code_digest
 
     assert code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()) == runs[0].stdout.strip()
     assert code_digest(SaturatedPD(), TwoLinkArm()) != runs[0].stdout.strip()
@@ -481,8 +481,8 @@ def test_the_code_digest_is_the_same_in_another_process():
 
 def test_the_progress_bar_says_compiling():
     """train's tqdm bar: "compiling…" in its postfix while a compile runs, cleared after."""
-    from arnac_torch import compiled
-    from arnac_torch.train import Progress
+    from arnac_torch.pipeline.train import Progress
+    from arnac_torch.sim import compiled
 
     with Progress(quiet=False).bar(10, "simulate pd", "step") as bar:
         compiled._notify(True)
@@ -499,7 +499,7 @@ def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_p
     compiles or waits under compiled.LOCK): the same J as one batch, eager."""
     import threading
 
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     _fresh_jit(monkeypatch, tmp_path)
     spec = TWO_LINK.replace(T=0.04)
@@ -529,7 +529,7 @@ def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, t
     """record=False without autograd compiles simulation.run_loop: one graph (chunk 0 in the
     log) serves rollouts of other lengths, and a rollout that switched to it mid-way (the
     tiered JIT) as well as one compiled from step 0; it equals the eager loop."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     _fresh_jit(monkeypatch, tmp_path)
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
@@ -548,7 +548,7 @@ def test_small_and_large_batches_loop_in_graphs_of_their_own(monkeypatch, tmp_pa
     SMALL_LOOP_OPTIONS (pointwise stacks), a larger one without: two configurations, two
     compiled functions, both equal to the eager loop. An option inductor does not know fails
     only the small batches' compile (so the options reach it), which then falls back."""
-    from arnac_torch import compiled, simulation
+    from arnac_torch.sim import compiled, simulation
 
     _fresh_jit(monkeypatch, tmp_path)
     monkeypatch.setattr(compiled, "SMALL_LOOP_BATCH", 3)
@@ -576,7 +576,7 @@ def test_small_and_large_batches_loop_in_graphs_of_their_own(monkeypatch, tmp_pa
 def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
     """Seven joints: one period per call, no loop of periods (its compile took minutes and paid
     nothing) but a loop of RK4 stages; the same numbers as the eager loop."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
     robot = panda_spec.robot
@@ -591,8 +591,8 @@ def test_seven_joints_loop_their_rk4_stages_without_autograd(panda_spec, monkeyp
     """compiled.loops_stages: n >= 5 joints without autograd compile one RK4 stage in a while
     loop (its cold compile weighs STAGE_LOOP_COMPILE_FACTOR of the unrolled period's, whatever
     the substeps); the two-link arm and a graph with autograd keep the unrolled stages."""
-    from arnac_torch import compiled
-    from arnac_torch.simulation import run_loop, run_steps
+    from arnac_torch.sim import compiled
+    from arnac_torch.sim.simulation import run_loop, run_steps
 
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
 
@@ -616,8 +616,8 @@ def test_a_stage_loop_that_cannot_be_compiled_falls_back_to_unrolled_stages(
     """The Panda's compiled rollout traces simulation.rk4_loop (the wiring); if that loop
     cannot be compiled, the rollout goes on eagerly (the same numbers) with one warning, and
     the configuration's later rollouts compile unrolled stages."""
-    from arnac_torch import compiled, simulation
-    from arnac_torch.simulation import run_loop, run_steps
+    from arnac_torch.sim import compiled, simulation
+    from arnac_torch.sim.simulation import run_loop, run_steps
 
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
     original = simulation.rk4_loop
@@ -645,7 +645,7 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     edited law inside the loop's body must be a cache miss, compiled anew, not loaded."""
     from torch._dynamo.utils import counters
 
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     _fresh_jit(monkeypatch, tmp_path)
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
@@ -674,7 +674,7 @@ def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch
     """Gains that are views of one tensor alias each other, which a while loop refuses: one
     warning, this rollout's rest runs eagerly, later rollouts compile unrolled periods; the
     numbers are the eager loop's throughout."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     _fresh_jit(monkeypatch, tmp_path)
 
@@ -698,7 +698,7 @@ def test_no_compiled_call_runs_in_inference_mode_nor_gets_its_tensors(monkeypatc
     """simulation.INFERENCE_MODE covers the eager steps only: the tiered probe's steps run in
     inference mode, then every compiled call (here a stand-in that runs the same function and
     checks) gets normal tensors outside it, and so does what the rollout returns."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     _fresh_jit(monkeypatch, tmp_path)
     calls = []
@@ -728,8 +728,8 @@ def test_the_cold_prior_of_a_new_configuration_grows_with_its_joints(panda_spec,
     (n / 2)² for n > 2 joints: the Panda's compiled cold in 31-62 s against 4-10 s for the
     two-link arm's, and an estimate of n / 2 (17.5 s) once made panda_quick compile a 62-s
     graph it could not pay back."""
-    from arnac_torch import compiled
-    from arnac_torch.simulation import run_loop, run_steps
+    from arnac_torch.sim import compiled
+    from arnac_torch.sim.simulation import run_loop, run_steps
 
     monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
     runners = {

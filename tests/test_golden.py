@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from arnac_torch.train import main
+from arnac_torch.pipeline.train import main
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -73,7 +73,7 @@ def test_the_config_schema_imports_no_torch():
         "import sys, types\n"
         f"package = types.ModuleType('arnac_torch'); package.__path__ = [{str(PACKAGE)!r}]\n"
         "sys.modules['arnac_torch'] = package\n"
-        "import arnac_torch.config\n"
+        "import arnac_torch.pipeline.config\n"
         "print(sorted(m for m in ('torch', 'numpy') if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

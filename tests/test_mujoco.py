@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 import torch
 
-from arnac_torch.experiment import Experiment, load
+from arnac_torch.pipeline.experiment import Experiment, load
 from arnac_torch.plants import joint_limit_exits, saturation, urdf_efforts
 from arnac_torch.robots import TwoLinkArm, load_robot
-from arnac_torch.simulation import simulate
-from arnac_torch.trajectory import SineSum
+from arnac_torch.sim.simulation import simulate
+from arnac_torch.sim.trajectory import SineSum
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -140,7 +140,7 @@ def test_limits_far_above_the_torques_change_nothing():
 def test_the_loop_clips_the_torque_and_the_adaptive_update_is_the_commanded_steps():
     """Choice: the adaptive law (eq. 22) updates Ŵ from the tracking errors alone, so it sees
     the clipping only through the state it causes; no anti-windup term."""
-    from arnac_torch.simulation import closed_loop_step, integrator, time_series
+    from arnac_torch.sim.simulation import closed_loop_step, integrator, time_series
 
     exp = Experiment(load(TINY, ["sim.T=0.1"]))
     network = exp.random_networks([0, 1])
@@ -148,7 +148,7 @@ def test_the_loop_clips_the_torque_and_the_adaptive_update_is_the_commanded_step
     spec = exp.spec.replace(torque_limit=(1.0, 1.0))
     _, inputs = time_series(spec)
     now = inputs.at(0)
-    from arnac_torch.simulation import LoopState
+    from arnac_torch.sim.simulation import LoopState
 
     q = torch.tensor([spec.q0] * 2, dtype=torch.float64)
     state = LoopState(
@@ -209,7 +209,7 @@ def test_mujoco_enforces_the_joint_range_the_torch_engine_only_reports_it():
 
 # -- the run directory and bad input --------------------------------------------------------------
 def test_train_metrics_and_results_carry_the_plant(tmp_path):
-    from arnac_torch import train
+    from arnac_torch.pipeline import train
 
     out = tmp_path / "run"
     code = train.main(
@@ -252,7 +252,7 @@ def test_train_metrics_and_results_carry_the_plant(tmp_path):
     ],
 )
 def test_bad_plant_settings_are_one_line_exit_2_nothing_written(setting, message, tmp_path, capsys):
-    from arnac_torch import train
+    from arnac_torch.pipeline import train
 
     out = tmp_path / "run"
     assert train.main(["--config", str(TINY), "--set", setting, "--out", str(out)]) == 2
@@ -261,7 +261,7 @@ def test_bad_plant_settings_are_one_line_exit_2_nothing_written(setting, message
 
 
 def test_mujoco_missing_names_the_install_command(tmp_path, capsys, monkeypatch):
-    from arnac_torch import train
+    from arnac_torch.pipeline import train
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco raises ImportError
     out = tmp_path / "run"
@@ -274,7 +274,8 @@ def test_mujoco_missing_names_the_install_command(tmp_path, capsys, monkeypatch)
 
 
 def test_evaluate_deploys_saved_controllers_on_mujoco(tmp_path):
-    from arnac_torch import evaluate, save_controller
+    from arnac_torch import save_controller
+    from arnac_torch.pipeline import evaluate
 
     exp = Experiment(load(TINY))
     paths = []
@@ -299,7 +300,7 @@ def test_evaluate_deploys_saved_controllers_on_mujoco(tmp_path):
 
 
 def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
-    from arnac_torch import evaluate
+    from arnac_torch.pipeline import evaluate
 
     out = tmp_path / "eval"
     args = ["--config", str(TINY), "--checkpoint", str(tmp_path / "nope.pt"), "--out", str(out)]

@@ -23,7 +23,7 @@ from matplotlib.collections import PolyCollection
 from arnac_torch.report._plot_base import panel_label
 from arnac_torch.report.end_effector import planar_axes
 from arnac_torch.report.figures import build_figures, make_figures
-from arnac_torch.simulation import Rollout
+from arnac_torch.sim.simulation import Rollout
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DT = 0.01

@@ -13,8 +13,8 @@ import pytest
 import torch
 
 from arnac_torch import AdaptiveRBF, RolloutSpec, Scenario, TwoLinkArm, load_robot, simulate
-from arnac_torch.pretrain import PretrainProblem, PretrainResult, pretrain
-from arnac_torch.rbfnn import RBFNN
+from arnac_torch.controllers.rbfnn import RBFNN
+from arnac_torch.pipeline.pretrain import PretrainProblem, PretrainResult, pretrain
 
 D64 = torch.float64
 TEST_ARM = Path(__file__).resolve().parent / "assets" / "test_arm.urdf"

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from arnac_torch import RBFNN, CheckpointError, load_rbf
-from arnac_torch.rbfnn import WIDTH_FLOOR
+from arnac_torch.controllers.rbfnn import WIDTH_FLOOR
 
 D64 = torch.float64
 

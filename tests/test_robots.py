@@ -558,7 +558,7 @@ def test_forward_dynamics_algorithm_option():
 def test_aba_compiled_rollout_equals_eager():
     """simulate(compile=True) with ABA (fullgraph) equals the eager loop, and CRBA."""
     from arnac_torch import PD, RolloutSpec, Scenario, simulate
-    from arnac_torch.trajectory import auto_trajectory
+    from arnac_torch.sim.trajectory import auto_trajectory
 
     robot = load_robot("panda", forward_dynamics_algorithm="aba")
     trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
@@ -748,7 +748,7 @@ def test_error_example_robot_data_missing(monkeypatch, tmp_path):
 
 
 def test_velocity_limits_are_read_and_bound_the_auto_trajectory():
-    from arnac_torch.trajectory import auto_trajectory
+    from arnac_torch.sim.trajectory import auto_trajectory
 
     try:
         robot = load_robot("panda", "panda_link8")

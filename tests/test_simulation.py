@@ -29,7 +29,7 @@ from arnac_torch import (
     rmse,
     simulate,
 )
-from arnac_torch.simulation import (
+from arnac_torch.sim.simulation import (
     INTEGRATORS,
     LoopState,
     StepInput,
@@ -658,7 +658,7 @@ def test_eager_steps_without_autograd_run_in_inference_mode_with_the_same_number
     """simulation.INFERENCE_MODE: the eager steps of a rollout under no_grad run in inference
     mode (cheaper per operation), bit for bit the numbers of the normal mode, and what the
     rollout returns is normal tensors (usable by autograd and in place afterwards)."""
-    import arnac_torch.simulation as simulation
+    import arnac_torch.sim.simulation as simulation
 
     runs = {}
     for mode in (False, True):
@@ -708,7 +708,7 @@ def test_urdf_index_cache_built_in_inference_mode_serves_autograd_later(four_joi
 def test_the_eager_loop_gives_the_same_rollout_whatever_its_periods_per_call(monkeypatch):
     """compiled.EAGER_CHUNK: run_steps called for several periods at a time (7 here, and a short
     last call) rather than one: the same trace and metrics, bit for bit."""
-    from arnac_torch import compiled
+    from arnac_torch.sim import compiled
 
     runs = []
     for chunk in (1, 7):

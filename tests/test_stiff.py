@@ -14,12 +14,12 @@ import yaml
 from test_cli import run_main  # train.main in this process, SIGTERM handler restored
 
 from arnac_torch import PD, RolloutSpec, Scenario, TwoLinkArm, simulate
-from arnac_torch.config import ConfigError, from_dict
-from arnac_torch.experiment import Experiment
-from arnac_torch.experiment import load as load_config
+from arnac_torch.pipeline.config import ConfigError, from_dict
+from arnac_torch.pipeline.experiment import Experiment
+from arnac_torch.pipeline.experiment import load as load_config
 from arnac_torch.robots import load_robot
 from arnac_torch.robots.stiffness import closed_loop_rate, configurations, damping_rate
-from arnac_torch.simulation import (
+from arnac_torch.sim.simulation import (
     DAMPING_LIMITS,
     divergence_message,
     implicit_euler_step,

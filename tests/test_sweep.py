@@ -31,9 +31,9 @@ import yaml
 
 ray = pytest.importorskip("ray")
 
-from arnac_torch import sweep  # noqa: E402  (after the importorskip)
-from arnac_torch import sweep_report as report  # noqa: E402
-from arnac_torch.config import ConfigError, load_config  # noqa: E402
+from arnac_torch.pipeline import sweep  # noqa: E402  (after the importorskip)
+from arnac_torch.pipeline.config import ConfigError, load_config  # noqa: E402
+from arnac_torch.report import sweep_report as report  # noqa: E402
 from arnac_torch.report.stats import stats, t_quantile  # noqa: E402
 from arnac_torch.report.style import controller_title  # noqa: E402
 
@@ -145,7 +145,7 @@ def _killing_task(real_task, record: str):
     def task(cell_dir, base, overrides, num_threads):
         import os
 
-        from arnac_torch import train
+        from arnac_torch.pipeline import train
 
         real_run = train.run
 

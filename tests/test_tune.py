@@ -1,4 +1,5 @@
-"""Gain tuning (arnac_torch.tune): the box, the budget, lockstep seeds, never worse than the
+"""Gain tuning (arnac_torch.pipeline.tune): the box, the budget, lockstep seeds, never worse than
+the
 default, population gains == separate robots, the tuned checkpoint, and the CLI's refusals."""
 
 from __future__ import annotations
@@ -12,12 +13,12 @@ import pytest
 import torch
 
 from arnac_torch import PD, AdaptiveRBF, load_controller, simulate
-from arnac_torch.experiment import Experiment, load
+from arnac_torch.controllers.rbfnn import RBFNN
 from arnac_torch.paper import GAINS
-from arnac_torch.rbfnn import RBFNN
-from arnac_torch.simulation import RolloutSpec
-from arnac_torch.train import main
-from arnac_torch.tune import GainSpace, tune
+from arnac_torch.pipeline.experiment import Experiment, load
+from arnac_torch.pipeline.train import main
+from arnac_torch.pipeline.tune import GainSpace, tune
+from arnac_torch.sim.simulation import RolloutSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "configs" / "tiny.yaml"
@@ -265,7 +266,7 @@ def test_bad_tuning_input_is_one_line_exit_2_and_writes_nothing(
 
 def test_a_sweep_judges_the_tuned_arnac_among_the_tuned_rows():
     """summary.md: arnac against the defaults, arnac_tuned against the other tuned rows."""
-    from arnac_torch.sweep_report import OK, CellResult, ControllerResult, summary_markdown
+    from arnac_torch.report.sweep_report import OK, CellResult, ControllerResult, summary_markdown
 
     def cell(i: int, rmse: dict[str, list[float]]) -> CellResult:
         rows = {k: ControllerResult(v, 1, 0) for k, v in rmse.items()}

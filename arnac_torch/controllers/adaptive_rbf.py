@@ -6,8 +6,8 @@ import torch
 from torch import Tensor
 
 from ..paper import GAINS
-from ..rbfnn import RBFNN, rbf_features
 from .base import Controller, Gain, LinearPart, gain, scalar_gain, tracking_errors
+from .rbfnn import RBFNN, rbf_features
 
 
 def network_input(e: Tensor, ed: Tensor, reference: Tensor) -> Tensor:

@@ -39,8 +39,8 @@ import math
 import torch
 from torch import Tensor
 
-from ..sampling import in_box, uniform
 from .base import Optimizer, register
+from .sampling import in_box, uniform
 
 # Reaction ids: 0-1 monomolecular, 2-4 bimolecular.
 DECOMPOSITION, REDOX1, SYNTHESIS, DISPLACEMENT, REDOX2 = range(5)

@@ -32,8 +32,8 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
-from ..sampling import in_box
 from .options import OPTIONS, check_options
+from .sampling import in_box
 
 DTYPE = torch.float64
 

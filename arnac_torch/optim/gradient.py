@@ -13,7 +13,8 @@ Budget, counted honestly: one forward+backward pass over the S starts counts S e
 (``Result.evaluations``), and ``Result.backward_passes`` says how many such passes were made.
 The budget rule is the common one, so a run makes ``ceil(budget / starts)`` passes.
 
-``lr`` is in the box's own units (as ``arnac_torch.pretrain.pretrain_gradient``), not scaled
+``lr`` is in the box's own units (as ``arnac_torch.pipeline.pretrain.pretrain_gradient``), not
+scaled
 by the span.
 """
 

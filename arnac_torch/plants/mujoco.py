@@ -21,7 +21,8 @@ read, and why):
   friction, which can hold a joint at rest);
 * joint ranges are MuJoCo constraints when ``joint_limits`` is on, off otherwise.
 
-Stepping (:class:`MujocoEngine`): the closed loop (:func:`arnac_torch.simulation.closed_loop_step`)
+Stepping (:class:`MujocoEngine`): the closed loop
+(:func:`arnac_torch.sim.simulation.closed_loop_step`)
 stays the package's own; MuJoCo replaces only the integrator. Per control period and robot the
 state q, q̇ is written into that robot's ``MjData``, τ (already clipped by the loop) is held, and
 one ``mj_step`` of MuJoCo's RK4 (or Euler) at dt runs. τ − u − F (sgn) goes in as
@@ -187,8 +188,8 @@ class MujocoEngine:
     """MuJoCo in place of the package's integrator, for a batch of independent robots.
 
     ``engine.integrator(spec, batch)`` returns a callable with the signature of
-    :func:`arnac_torch.simulation.rk4_step`, which :func:`arnac_torch.simulate` calls when a
-    :class:`~arnac_torch.simulation.RolloutSpec` carries this engine.
+    :func:`arnac_torch.sim.simulation.rk4_step`, which :func:`arnac_torch.simulate` calls when a
+    :class:`~arnac_torch.sim.simulation.RolloutSpec` carries this engine.
     """
 
     def __init__(self, friction: str = "sgn", joint_limits: bool = False) -> None:

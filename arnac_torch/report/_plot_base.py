@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 
 from .. import paper
 from .._files import atomic_write_with
-from ..simulation import Rollout
+from ..sim.simulation import Rollout
 
 DPI = 120
 FIGURE_DIR = "figures"

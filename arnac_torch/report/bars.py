@@ -9,8 +9,8 @@ from collections.abc import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from .. import ablation
-from ..simulation import Rollout
+from ..pipeline import ablation
+from ..sim.simulation import Rollout
 from ._plot_base import (
     MAX_COLUMNS,
     _figure_legend,
@@ -187,7 +187,8 @@ def _rmse_bars_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
 
 
 def _ablation_figure(entries: Mapping[str, tuple], joint_names) -> Figure:
-    """The ablation (:mod:`arnac_torch.ablation`): per joint, one bar per step in order, top to
+    """The ablation (:mod:`arnac_torch.pipeline.ablation`): per joint, one bar per step in order,
+    top to
     bottom, with PD and CTC at their own gains as dashed reference lines."""
     steps = ablation.steps_present(entries)
     names = [step.name for step in steps]

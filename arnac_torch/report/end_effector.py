@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from ..simulation import Rollout
+from ..sim.simulation import Rollout
 from ._plot_base import (
     _COORDS,
     EndPositions,

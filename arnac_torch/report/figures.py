@@ -1,6 +1,6 @@
 """The paper's figure set (Figs. 6–15) and summary figures, from finished rollouts, n joints.
 
-Everything here works on recorded data only (:class:`~arnac_torch.simulation.Rollout` objects
+Everything here works on recorded data only (:class:`~arnac_torch.sim.simulation.Rollout` objects
 with ``q, tau, error [B, S, n]``, ``reference [S, 3, n]``, and plain dicts); nothing is drawn
 inside a simulation or training loop. The number of joints n is read from ``rollout.q``; every
 per-joint figure has one panel (or one stacked pair of panels) per joint, in a grid of at most
@@ -34,8 +34,8 @@ from typing import Any
 import torch
 from matplotlib.figure import Figure
 
-from .. import ablation
-from ..simulation import Rollout
+from ..pipeline import ablation
+from ..sim.simulation import Rollout
 from ._plot_base import (
     FIGURE_DIR,
     PAPER_EVENT_TIMES,
@@ -202,7 +202,8 @@ def make_figures(
       (optional), "seeds": [...] / "rmse_per_seed": [...] (optional)}}`` (the
       ``metrics.json`` "controllers" block) or, without a table, from the rollouts (mean ±
       sample std over the non-diverged elements of a batch);
-    * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.ablation`) is among
+    * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.pipeline.ablation`) is
+    among
       them: per joint, the RMSE of each ablation step in order, PD and CTC as references;
     * ``pretrain_convergence`` — best J so far against objective evaluations consumed and
       (if recorded) wall seconds, from ``pretrain_history = {method: history}`` where a

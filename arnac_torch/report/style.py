@@ -1,7 +1,7 @@
 """How a controller is named, coloured and ordered in every output (figures, tables,
 TensorBoard, the sweep summary): the only place that knows.
 
-Every lookup in :mod:`arnac_torch.report` and :mod:`arnac_torch.sweep_report` goes through
+Every lookup in :mod:`arnac_torch.report` and :mod:`arnac_torch.report.sweep_report` goes through
 :func:`controller_title`, :func:`controller_colour` and :func:`controller_order`, so that a
 controller has the same colour in every figure. They read the controller registry
 (:mod:`arnac_torch.controllers.registry`), where each controller is described once.

@@ -2,7 +2,7 @@
 pretraining and ablation tables, and the paper's claims answered from them.
 
 Any number of joints n, read from the ``rmse`` lists of ``metrics`` (the ``metrics.json``
-structure written by :mod:`arnac_torch.train`).
+structure written by :mod:`arnac_torch.pipeline.train`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .. import ablation
+from ..pipeline import ablation
 from .markdown import (
     _is_number,
     _linear_part_rows,
@@ -111,7 +111,7 @@ def _objective(value: Any) -> str:
 def plant_markdown(metrics: Mapping[str, Any]) -> list[str]:
     """The plant's stiffness and substeps, and a warning for every controller that diverged
     (above the tables, so that a "—" in them is never the only sign)."""
-    from ..simulation import divergence_message
+    from ..sim.simulation import divergence_message
 
     lines = []
     st = metrics.get("stiffness")
@@ -239,7 +239,7 @@ def _change(value: float | None, reference: float | None) -> str:
 
 
 def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
-    """The ablation (:mod:`arnac_torch.ablation`): RMSE per step, what each step changes,
+    """The ablation (:mod:`arnac_torch.pipeline.ablation`): RMSE per step, what each step changes,
     every controller's linear feedback side by side, and the PD comparison in those terms."""
     controllers = metrics["controllers"]
     headers = joint_headers(metrics)
@@ -266,7 +266,7 @@ def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
         "## Ablation — where the adaptive controller's tracking comes from",
         "",
         "Every step is eq. 20 (with the eq. 22 update) at the same gains as ARNAC, with terms "
-        "switched off (`arnac_torch.ablation`); the reference rows use their own gains.",
+        "switched off (`arnac_torch.pipeline.ablation`); the reference rows use their own gains.",
         "",
         *_markdown_table(["step", "controller", *headers, "what it adds"], rows),
         "",

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..simulation import Rollout
+from ..sim.simulation import Rollout
 from .markdown import _number
 from .style import joint_label
 

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..simulation import Rollout
+from ..sim.simulation import Rollout
 from ._plot_base import (
     ACTUAL_COLOR,
     ERROR_COLOR,

@@ -1,7 +1,7 @@
 """The gain tuning in words (results.md): default vs tuned per controller and joint, the ranking
 before and after, the gains tuning chose and whether the box decided them.
 
-Reads metrics.json's ``tune`` section (:func:`arnac_torch.train.tune_controllers`) and the
+Reads metrics.json's ``tune`` section (:func:`arnac_torch.pipeline.train.tune_controllers`) and the
 ``controllers`` entries of each ``<name>`` and ``<name>_tuned``.
 """
 

@@ -12,7 +12,7 @@ untouched.
 
 One maths: :func:`closed_loop_step` (controller law, integrator, robot dynamics, divergence
 mask) is the only statement of a control period. The eager loop calls it step by step; the fast
-path (:mod:`arnac_torch.compiled`) hands the same function, with the same controller and robot
+path (:mod:`arnac_torch.sim.compiled`) hands the same function, with the same controller and robot
 objects, to ``torch.compile``: a few periods unrolled per call (:func:`run_steps`), or for an
 unrecorded rollout as the body of one ``torch.while_loop`` (:func:`run_loop`). Edit a law or the
 dynamics in Python and both paths follow.
@@ -31,10 +31,10 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from . import paper
-from .controllers import Controller, State, tracking_errors
-from .robots import RobotModel, TwoLinkArm
-from .robots.rigid_body import _solve_spd as solve_spd
+from .. import paper
+from ..controllers import Controller, State, tracking_errors
+from ..robots import RobotModel, TwoLinkArm
+from ..robots.rigid_body import _solve_spd as solve_spd
 from .scenario import Scenario
 from .trajectory import Trajectory, paper_trajectory
 
@@ -89,7 +89,7 @@ def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
 def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     """``substeps`` RK4 steps of dt/N, their 4·N stages as one ``torch.while_loop``: the form
     the fast path compiles for a robot whose stage alone is a big graph (the forward dynamics
-    traced and compiled once, not 4·N times; :func:`~arnac_torch.compiled.loops_stages`).
+    traced and compiled once, not 4·N times; :func:`~arnac_torch.sim.compiled.loops_stages`).
     ``disturbance [2N + 1, n]`` as in :func:`plant_step`. Traced, the same numbers as N
     unrolled :func:`rk4_step` to the bit (tested; the sums start from zero, and 0 + 1·x is
     exact); inductor's code of the two forms may fuse differently. The rollouts call it only
@@ -218,7 +218,7 @@ def plant_stiffness(
     :func:`auto_substeps`, a number is kept. Raises ValueError, one line naming the joint, its
     rate and the step it needs, when the plant is unstable under τ = G(q) with that step
     (N > :data:`MAX_SUBSTEPS` for ``auto``)."""
-    from .robots.stiffness import damping_rate
+    from ..robots.stiffness import damping_rate
 
     integrator(name)
     found = damping_rate(robot) if friction else None
@@ -600,7 +600,7 @@ def simulate(
             (default): a tiered JIT — eager until the configuration's eager work (this
             rollout's, projected from its first steps, plus its earlier ones') reaches the
             expected cost of a compile, then compiled, mid-rollout if need be; a configuration
-            compiled already runs compiled at once (see :mod:`arnac_torch.compiled`).
+            compiled already runs compiled at once (see :mod:`arnac_torch.sim.compiled`).
             Gradients flow through either backend when the controller is differentiable or
             ``q0`` requires grad.
         progress: called with the number of samples done, every ``progress_every`` samples.

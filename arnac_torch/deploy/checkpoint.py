@@ -12,7 +12,8 @@ plain data and tensors, loaded weights-only (a checkpoint can never run code), h
 * ``network``: the RBFNN's shapes, width floor and ``state_dict`` (``None`` for a memory-less law);
 * ``metadata``: the method, seed, pretraining J and the run's resolved config.
 
-Version 1 files (``format: arnac_torch.rbfnn``: a network and the run's config) still load:
+Version 1 files (``format: arnac_torch.controllers.rbfnn``: a network and the run's config) still
+load:
 :func:`load_controller` rebuilds their controller from the config's gains.
 """
 
@@ -32,17 +33,17 @@ from typing import Any
 
 import torch
 
-from ._files import atomic_write_with
-from ._version import __version__
-from .config import ConfigError, from_dict
-from .controllers import AdaptiveRBF, ComputedTorque, Controller, registry
-from .experiment import Experiment, build_robot
-from .rbfnn import CHECKPOINT_FORMAT as LEGACY_FORMAT
-from .rbfnn import CHECKPOINT_VERSION as LEGACY_VERSION
-from .rbfnn import RBFNN
-from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
-from .robots.urdf import resolve_source
-from .simulation import RolloutSpec
+from .._files import atomic_write_with
+from .._version import __version__
+from ..controllers import AdaptiveRBF, ComputedTorque, Controller, registry
+from ..controllers.rbfnn import CHECKPOINT_FORMAT as LEGACY_FORMAT
+from ..controllers.rbfnn import CHECKPOINT_VERSION as LEGACY_VERSION
+from ..controllers.rbfnn import RBFNN
+from ..pipeline.config import ConfigError, from_dict
+from ..pipeline.experiment import Experiment, build_robot
+from ..robots import RobotError, RobotModel, TwoLinkArm, load_robot
+from ..robots.urdf import resolve_source
+from ..sim.simulation import RolloutSpec
 
 FORMAT = "arnac_torch.controller"
 VERSION = 2

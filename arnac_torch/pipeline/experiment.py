@@ -1,8 +1,9 @@
 """The experiment a config describes: the robot, scenario, trajectory, controllers, problem.
 
-Built once from a :class:`~arnac_torch.config.Config` by :class:`Experiment`; the builders
+Built once from a :class:`~arnac_torch.pipeline.config.Config` by :class:`Experiment`; the builders
 (:func:`build_robot`, :func:`build_trajectory`, :func:`initial_position`) also serve
-:func:`check`, which raises :class:`~arnac_torch.config.ConfigError` for everything a config can
+:func:`check`, which raises :class:`~arnac_torch.pipeline.config.ConfigError` for everything a
+config can
 only get wrong against its robot (a gain list of the wrong length, an unknown link, ...), so
 that ``train`` and ``sweep`` refuse such a config before they write anything.
 """
@@ -16,16 +17,16 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from . import optim
+from .. import optim
+from ..controllers import Controller, LinearPart, registry
+from ..controllers.rbfnn import RBFNN
+from ..optim.options import check_options
+from ..robots import RobotError, RobotModel, TwoLinkArm, load_robot
+from ..sim.scenario import Scenario
+from ..sim.simulation import INTEGRATORS, Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
+from ..sim.trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
 from .config import Config, ConfigError, check_choice, check_dof, check_plant, load_config
-from .controllers import Controller, LinearPart, registry
-from .optim.options import check_options
 from .pretrain import PretrainProblem
-from .rbfnn import RBFNN
-from .robots import RobotError, RobotModel, TwoLinkArm, load_robot
-from .scenario import Scenario
-from .simulation import INTEGRATORS, Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
-from .trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
 from .tune import GainSpace, TuneProblem
 
 #: Optimiser runs use seeds seed + 1000 + i (nnbc uses seed + i), so that no optimiser's first
@@ -80,7 +81,7 @@ class Experiment:
     def deploy_spec(self, engine: str | None = None) -> RolloutSpec:
         """The full scenario on the config's ``plant`` (``engine``: another of plant.compare):
         the engine and the torque limits. Pretraining keeps the package's unlimited model."""
-        from .plants import plant_spec
+        from ..plants import plant_spec
 
         return plant_spec(self.spec, self.config.plant, engine)
 
@@ -94,7 +95,8 @@ class Experiment:
     def tune_problem(
         self, name: str, networks: RBFNN | None = None, default_network: Tensor | None = None
     ) -> TuneProblem:
-        """The gain tuning of controller ``name`` (:mod:`arnac_torch.tune`): the pretraining
+        """The gain tuning of controller ``name`` (:mod:`arnac_torch.pipeline.tune`): the
+        pretraining
         rollout (design model, pretraining horizon) under the plant's torque limits, the
         gains ``tune.gains`` names (default: all the law reads) in ``tune.box``; ``networks``:
         the fixed initial networks of an adaptive law; with ``tune.joint``, ``default_network``
@@ -183,12 +185,12 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
 def gains_rule(config: Config, robot: RobotModel) -> None:
     """Fill ``config.gains`` (kc, kt, kp, kd, lam, k) from ``gains.rule`` on the loaded robot,
     in place, so that the run's config.yaml holds the numbers (none: leave them). The rule
-    (:class:`~arnac_torch.config.GainsRule`): m_i = M_ii at the middle of the joint ranges
+    (:class:`~arnac_torch.pipeline.config.GainsRule`): m_i = M_ii at the middle of the joint ranges
     (0 for a continuous joint: its limits are ±inf), ω² and 2ω scaled by m_i."""
     rule = config.gains.rule
     if rule is None:
         return
-    from .robots.stiffness import configurations
+    from ..robots.stiffness import configurations
 
     q_mid = configurations(robot, 0)[0].to(dtype=robot.dtype, device=robot.device)
     m = robot.mass_matrix(q_mid).diagonal().detach().double().cpu()
@@ -389,7 +391,7 @@ def check(config: Config) -> None:
 
 def check_plant_section(config: Config, robot: RobotModel) -> None:
     """The ``plant`` section against the robot and the installed packages."""
-    from .plants import mujoco_missing, torque_limits
+    from ..plants import mujoco_missing, torque_limits
 
     p = config.plant
     check_plant(p, robot.dof, robot.name)

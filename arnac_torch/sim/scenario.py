@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from . import paper
+from .. import paper
 
 #: k·dt is not exact in binary; an event at 3 s must still start at the step k = 3000.
 EVENT_TOLERANCE = 1e-9

@@ -1,4 +1,4 @@
-"""Benchmark of the closed loop: ``python -m arnac_torch.bench [--quick] [--cold] [--rows NAME ...]
+"""Benchmark of the closed loop: ``python benchmarks/bench.py [--quick] [--cold] [--rows NAME ...]
 [--json PATH] [--compare OLD.json]``.
 
 Paper scenario (dt = 1 ms), float64. Measures, each as a *row*:
@@ -17,7 +17,7 @@ Paper scenario (dt = 1 ms), float64. Measures, each as a *row*:
   (skipped with ``--quick``).
 
 Honest rollouts. Every rollout row is built from a config, as a run builds it
-(:class:`~arnac_torch.experiment.Experiment`): ``"paper"`` is the package's defaults (the
+(:class:`~arnac_torch.pipeline.experiment.Experiment`): ``"paper"`` is the package's defaults (the
 paper's two-link experiment, ``paper.GAINS``), a file name is one of configs/ (configs/panda.yaml:
 the gains of its ``gains.rule`` on the loaded robot). So each robot is timed with gains that
 track it; each variant records ``diverged``, the robots that left the envelope (their state is
@@ -66,14 +66,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from .controllers import AdaptiveRBF
-from .paper import GAINS
-from .paper import Q0 as PAPER_Q0
-from .rbfnn import RBFNN
-from .robots import TwoLinkArm
-from .scenario import Scenario
-from .simulation import RolloutSpec, simulate
-from .trajectory import paper_trajectory
+from arnac_torch.controllers import AdaptiveRBF
+from arnac_torch.controllers.rbfnn import RBFNN
+from arnac_torch.paper import GAINS
+from arnac_torch.paper import Q0 as PAPER_Q0
+from arnac_torch.robots import TwoLinkArm
+from arnac_torch.sim.scenario import Scenario
+from arnac_torch.sim.simulation import RolloutSpec, simulate
+from arnac_torch.sim.trajectory import paper_trajectory
 
 DT = 1e-3
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -275,13 +275,14 @@ class Unavailable(Exception):
 
 @functools.cache
 def experiment(config: str, overrides: tuple[str, ...] = ()):
-    """The :class:`~arnac_torch.experiment.Experiment` of ``config`` (``"paper"``: the package's
+    """The :class:`~arnac_torch.pipeline.experiment.Experiment` of ``config`` (``"paper"``: the
+    package's
     defaults; else a file of configs/) with ``overrides``, built once per process."""
-    from .config import ConfigError, apply_override, from_dict
-    from .experiment import Experiment, check, load
+    from arnac_torch.pipeline.config import ConfigError, apply_override, from_dict
+    from arnac_torch.pipeline.experiment import Experiment, check, load
 
     if any("{example_robot_data}" in item for item in overrides):
-        from .robots.urdf import _example_robot_data_dir
+        from arnac_torch.robots.urdf import _example_robot_data_dir
 
         try:
             folder = _example_robot_data_dir()
@@ -324,7 +325,7 @@ def case(row: RolloutRow, variant: str, batch: int | None = None, T: float | Non
     """The closed loop of ``row``'s ``variant`` (Unavailable if it cannot run here)."""
     v = row.variants[variant]
     if row.needs == "mujoco":
-        from .plants import mujoco_missing
+        from arnac_torch.plants import mujoco_missing
 
         if mujoco_missing():
             raise Unavailable(mujoco_missing())
@@ -453,9 +454,10 @@ def compile_seconds(kinds=("cold", "warm")) -> dict[str, dict]:
     """Seconds of the first compiled two_link nnbc rollout (B = 2) in a fresh process, imports
     included: "cold" with an empty inductor cache, "warm" with the cache the cold run left on
     disk (alone: the cache of this user, which the rows have filled)."""
+    here = str(Path(__file__).resolve().parent)
     code = (
-        "import json, time; t = time.perf_counter(); "
-        "from arnac_torch.bench import _compile_probe; d = _compile_probe(); "
+        f"import json, sys, time; t = time.perf_counter(); sys.path.insert(0, {here!r}); "
+        "from bench import _compile_probe; d = _compile_probe(); "
         "print(json.dumps({'value': time.perf_counter() - t, 'diverged': d}))"
     )
     out = {}
@@ -514,8 +516,8 @@ def controller_latency(repeats=3000, export=True) -> dict:
     eager ``AdaptiveRBF.step``, the exported ``.pt2`` step from Python, and from the C++ example
     (built here when cmake and a compiler exist); plus the seconds of the export itself, in a
     fresh process with an empty compile cache (``export=False``: the eager step only)."""
-    from .checkpoint import save_controller
-    from .export import StepFunction
+    from arnac_torch.deploy.checkpoint import save_controller
+    from arnac_torch.deploy.export import StepFunction
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -595,7 +597,7 @@ def grad_step(starts: int = 24, repeats: int = 2):
     horizon (3000 control periods) forward, and its backward pass (the paper config's
     3 seeds x 8 starts), after one warm-up step that pays the compile; and the peak-RSS growth
     (MB, compile included, so an upper bound); ``diverged``: starts whose J is not finite."""
-    from .pretrain import PretrainProblem
+    from arnac_torch.pipeline.pretrain import PretrainProblem
 
     # compiled, not "auto": the row times the compiled pass, whatever the JIT would choose
     # for three passes (a cold compile of the gradient graph takes longer than they do eagerly)
@@ -866,7 +868,7 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m arnac_torch.bench",
+        prog="python benchmarks/bench.py",
         description="Benchmark of the batched closed loop against a per-robot NumPy loop; "
         "exits 1 when a timed robot diverged.",
     )
@@ -1008,6 +1010,6 @@ def _main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from ._cli import exit_program
+    from arnac_torch._cli import exit_program
 
     exit_program(main())

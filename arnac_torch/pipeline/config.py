@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from . import paper
+from .. import paper
 
 Pair = tuple[float, float]
 #: A per-joint setting: one number for every joint, or a list with one entry per joint.
@@ -147,7 +147,7 @@ TUNE_BOX = (0.1, 10.0)
 @dataclass
 class TuneConfig:
     """Gain tuning (``tune``): every listed controller's gains found by one optimiser at one
-    budget, on the design model under the plant's torque limits (see arnac_torch.tune)."""
+    budget, on the design model under the plant's torque limits (see arnac_torch.pipeline.tune)."""
 
     controllers: list[str] = field(default_factory=list)  # empty: no tuning
     method: str = "cmaes"  # any optimiser of arnac_torch.optim
@@ -375,7 +375,8 @@ def from_dict(data: dict[str, Any]) -> Config:
 
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     """Read a YAML config, apply ``key.sub=value`` overrides (values parsed as YAML), validate
-    what the schema alone can tell. :func:`arnac_torch.experiment.load` adds the checks against
+    what the schema alone can tell. :func:`arnac_torch.pipeline.experiment.load` adds the checks
+    against
     the robot, the controller registry and the optimisers (what ``train`` and ``sweep`` use)."""
     path = Path(path)
     data = _read_config_file(path)

@@ -20,13 +20,14 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor, nn
 
-from . import compiled, optim, paper
-from .controllers import AdaptiveRBF
-from .paper import Gains
-from .rbfnn import RBFNN
-from .sampling import in_box
-from .scenario import Scenario
-from .simulation import RolloutSpec, simulate
+from .. import optim, paper
+from ..controllers import AdaptiveRBF
+from ..controllers.rbfnn import RBFNN
+from ..optim.sampling import in_box
+from ..paper import Gains
+from ..sim import compiled
+from ..sim.scenario import Scenario
+from ..sim.simulation import RolloutSpec, simulate
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class PretrainProblem:
     width_range: tuple[float, float] = paper.WIDTH_RANGE
     centre_range: tuple[float, float] = paper.CENTRE_RANGE
     weight_range: tuple[float, float] = paper.WEIGHT_RANGE
-    #: the rollouts' backend (:func:`~arnac_torch.simulation.simulate`'s ``compile``)
+    #: the rollouts' backend (:func:`~arnac_torch.sim.simulation.simulate`'s ``compile``)
     compile: bool | str = "auto"
 
     @property

@@ -1,7 +1,8 @@
 """The ablation of the adaptive law: which of its terms makes ARNAC's tracking.
 
 Every step is an ordinary controller (``baselines.controllers`` in a config, a controller of a
-sweep cell), built by :meth:`arnac_torch.experiment.Experiment.controller` from the *same* law
+sweep cell), built by :meth:`arnac_torch.pipeline.experiment.Experiment.controller` from the *same*
+law
 (eq. 20 with the eq. 22 update) and the *same* gains as ``arnac``, with terms switched off:
 
 ==============  ================================================================================
@@ -26,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from .controllers import registry
+from ..controllers import registry
 
 
 @dataclass(frozen=True)

@@ -13,12 +13,12 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ._files import atomic_write_with
-from ._version import __version__
-from .paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
-from .sampling import in_box
+from .._files import atomic_write_with
+from .._version import __version__
+from ..optim.sampling import in_box
+from ..paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
 
-CHECKPOINT_FORMAT = "arnac_torch.rbfnn"
+CHECKPOINT_FORMAT = "arnac_torch.controllers.rbfnn"
 CHECKPOINT_VERSION = 1
 
 
@@ -193,7 +193,8 @@ class RBFNN(nn.Module):
     # -- checkpoints ------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> None:
         """Write the network alone as a weights-only checkpoint, atomically (format
-        ``arnac_torch.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run writes
+        ``arnac_torch.controllers.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run
+        writes
         whole controllers instead (:func:`arnac_torch.save_controller`, version 2)."""
         try:  # JSON round trip: only plain data survives, so weights_only loading accepts it
             metadata = json.loads(json.dumps(metadata or {}))

@@ -33,12 +33,13 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from . import compiled, optim
-from .controllers import AdaptiveRBF, Controller, registry
-from .optim.base import check_budget
+from .. import optim
+from ..controllers import AdaptiveRBF, Controller, registry
+from ..controllers.rbfnn import RBFNN
+from ..optim.base import check_budget
+from ..sim import compiled
+from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
-from .rbfnn import RBFNN
-from .simulation import RolloutSpec, simulate
 
 #: Tuning runs use seeds seed + 2000 + i (pretraining uses seed + 1000 + i).
 TUNE_SEED_OFFSET = 2000

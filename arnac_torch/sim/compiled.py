@@ -1,7 +1,7 @@
 """The fast path of :func:`arnac_torch.simulate`: the reference loop, compiled.
 
-There is no second copy of any law here. :func:`arnac_torch.simulation.run_steps` — a few
-calls of :func:`~arnac_torch.simulation.closed_loop_step`, which calls the controller's
+There is no second copy of any law here. :func:`arnac_torch.sim.simulation.run_steps` — a few
+calls of :func:`~arnac_torch.sim.simulation.closed_loop_step`, which calls the controller's
 ``step`` and the robot's ``forward_dynamics`` — is handed to ``torch.compile`` (inductor: C++
 on the CPU, Triton on a GPU), with the controller and the robot as ordinary arguments. Dynamo
 traces whatever Python those objects run today, so an edited law, a user's ``Controller``
@@ -9,7 +9,7 @@ subclass or a URDF robot is compiled like the built-in ones; guards on the trace
 edit recompile instead of reusing a stale graph.
 
 * An unrecorded rollout without autograd (an optimiser's population, a benchmark) of an arm
-  with up to 4 joints compiles :func:`~arnac_torch.simulation.run_loop`: the control period
+  with up to 4 joints compiles :func:`~arnac_torch.sim.simulation.run_loop`: the control period
   in one ``torch.while_loop``, compiled once, and the rest of the rollout in one call (calls of
   ``progress_every`` periods when ``simulate`` reports progress), so no Python runs between
   steps (two-link nnbc, B = 240: 0.25 s per 3-s rollout against 0.44 s unrolled; its graph
@@ -56,13 +56,13 @@ edit recompile instead of reusing a stale graph.
   prints each and the table at exit), and :func:`on_compile` listeners hear when one runs
   (train's progress bars say "compiling…").
 * Plant substeps (``spec.substeps`` > 1) are a loop inside the integrator function handed to
-  :func:`run_steps` (:func:`~arnac_torch.simulation.plant_step`); the graph unrolls it (but
+  :func:`run_steps` (:func:`~arnac_torch.sim.simulation.plant_step`); the graph unrolls it (but
   see the next point), and the number of substeps is part of a configuration's key. The graph
   grows with it, and so does its compile: "auto" weighs a new compile as :func:`compile_cost`
   times the substeps and the periods per call (and :data:`GRAD_COMPILE_FACTOR` with autograd).
 * An RK4 plant on an arm of n >= 5 joints (one period per call) without autograd runs its
   stages and substeps as one ``torch.while_loop`` instead (:func:`loops_stages`,
-  :func:`~arnac_torch.simulation.rk4_loop`): the graph holds one forward dynamics, whatever
+  :func:`~arnac_torch.sim.simulation.rk4_loop`): the graph holds one forward dynamics, whatever
   the substeps, and compiles in about half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`, in
   place of the substeps). A loop that cannot be compiled falls back to the unrolled form.
 * A configuration that cannot be compiled (no C++ compiler, an untraceable controller) warns
@@ -147,7 +147,8 @@ RECORD_CHUNK = 1
 #: limit on the Panda's graphs (InductorError: RecursionError), and the 7-joint arm fell back to
 #: the eager loop.
 #: ``unsafe_marked_cacheable_functions``: let inductor's on-disk caches keep graphs with a
-#: ``torch.while_loop`` (:func:`~arnac_torch.simulation.run_loop`), which they bypass by default:
+#: ``torch.while_loop`` (:func:`~arnac_torch.sim.simulation.run_loop`), which they bypass by
+#: default:
 #: every process lowered ACROA's loop again (~5-6 s with a warm C++ cache, against ~2 s for a
 #: cached graph). The loop's body and condition are sub-GraphModules, and their code is part of
 #: the cache key (the key pickles the graph module with its submodules); a test edits a law
@@ -160,7 +161,7 @@ INDUCTOR_OPTIONS = {
     "unsafe_marked_cacheable_functions": {"torch.ops.higher_order.while_loop": torch.__version__},
 }
 #: Inductor's options on top of :data:`INDUCTOR_OPTIONS` for a loop of control periods
-#: (:func:`~arnac_torch.simulation.run_loop`) of at most :data:`SMALL_LOOP_BATCH` robots:
+#: (:func:`~arnac_torch.sim.simulation.run_loop`) of at most :data:`SMALL_LOOP_BATCH` robots:
 #: ``force_pointwise_cat``. On a CPU inductor makes every ``torch.stack``/``cat`` a buffer of
 #: its own (a ``ConcatKernel``), and in the while loop's body every buffer is allocated and
 #: freed in every control period: perf put ~45 % of a two-link B = 50 period in malloc/free
@@ -182,7 +183,7 @@ SMALL_LOOP_BATCH = 64
 GRAD_OPTIONS = {"activation_memory_budget": 0.0}
 
 #: Positions of the controller, the carried state and the step inputs in the arguments of
-#: :func:`~arnac_torch.simulation.run_steps`, which a :class:`Runner` is called with.
+#: :func:`~arnac_torch.sim.simulation.run_steps`, which a :class:`Runner` is called with.
 _CONTROLLER, _STATE, _SERIES = 0, 6, 7
 
 
@@ -398,7 +399,7 @@ def chunk_for(dof: int, record: bool = False) -> int:
 
 def loops_periods(dof: int, record: bool, grad: bool) -> bool:
     """Whether a compiled rollout runs its control periods as one while loop
-    (:func:`~arnac_torch.simulation.run_loop`): no trace to record, no autograd, and an arm
+    (:func:`~arnac_torch.sim.simulation.run_loop`): no trace to record, no autograd, and an arm
     whose unrolled chunk holds more than one period (:func:`chunk_for`)."""
     return not (record or grad) and chunk_for(dof) > 1
 
@@ -413,7 +414,7 @@ STAGE_LOOP_COMPILE_FACTOR = 0.5
 
 def loops_stages(spec, grad: bool) -> bool:
     """Whether a compiled rollout runs its plant's RK4 stages (and substeps) as one while loop
-    (:func:`~arnac_torch.simulation.rk4_loop`): RK4, on an arm whose one control period is a
+    (:func:`~arnac_torch.sim.simulation.rk4_loop`): RK4, on an arm whose one control period is a
     graph of its own (:func:`chunk_for` 1: n >= 5 joints), without autograd. Four forward
     dynamics of a 7-joint arm are most of its graph, and the loop traces and compiles one: the
     Panda's cold compiles took half the time (:data:`STAGE_LOOP_COMPILE_FACTOR`), and the speed
@@ -421,7 +422,7 @@ def loops_stages(spec, grad: bool) -> bool:
     looped: static B = 500 1.11-1.22e5 -> 1.26-1.28e5, B = 50 6.4-7.2e4 -> 7.4-8.1e4; dynamic
     B = 240 1.20-1.25e5 -> 1.12-1.15e5, B = 500 1.14-1.26e5 -> 0.95-1.04e5, B = 507
     1.20-1.29e5 -> 1.33-1.35e5). The two-link arm keeps its unrolled stages: its rollouts are
-    one loop of control periods (:func:`~arnac_torch.simulation.run_loop`) that pays ~18 µs
+    one loop of control periods (:func:`~arnac_torch.sim.simulation.run_loop`) that pays ~18 µs
     per iteration at B = 50, which a loop of stages would pay four times over. With autograd
     the stages stay unrolled (the recomputing partition of :data:`GRAD_OPTIONS` is made for
     unrolled chunks)."""
@@ -429,8 +430,8 @@ def loops_stages(spec, grad: bool) -> bool:
 
 
 def _compiled(function: Callable, small_loop: bool = False):
-    """The compiled :func:`~arnac_torch.simulation.run_steps` or
-    :func:`~arnac_torch.simulation.run_loop` (handed in by ``simulate``: this module imports
+    """The compiled :func:`~arnac_torch.sim.simulation.run_steps` or
+    :func:`~arnac_torch.sim.simulation.run_loop` (handed in by ``simulate``: this module imports
     nothing of the simulation, so that there is no import cycle); ``small_loop``: with
     :data:`SMALL_LOOP_OPTIONS` (a separate compiled function: dynamo keeps the graphs of
     each apart, as graphs of another backend)."""
@@ -872,8 +873,8 @@ def runner(
     compile, controller, spec, batch: int, record: bool, reference: Callable, loop=None
 ) -> Runner:
     """Pick the backend of one rollout (see :func:`arnac_torch.simulate`'s ``compile``).
-    ``reference``: :func:`~arnac_torch.simulation.run_steps`; ``loop``:
-    :func:`~arnac_torch.simulation.run_loop`, compiled instead for an unrecorded rollout
+    ``reference``: :func:`~arnac_torch.sim.simulation.run_steps`; ``loop``:
+    :func:`~arnac_torch.sim.simulation.run_loop`, compiled instead for an unrecorded rollout
     without autograd."""
     with LOCK:
         return _runner(compile, controller, spec, batch, record, reference, loop)

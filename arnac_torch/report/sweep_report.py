@@ -1,6 +1,7 @@
 """The reports of a sweep directory, rebuilt from its cell directories alone.
 
-A sweep directory (see :mod:`arnac_torch.sweep`) holds ``cells.json`` (cell id → overrides) and
+A sweep directory (see :mod:`arnac_torch.pipeline.sweep`) holds ``cells.json`` (cell id →
+overrides) and
 one run directory per cell under ``cells/<id>/``. Everything here reads only those, so the
 reports can be rebuilt at any time, by any process, after any interruption:
 
@@ -41,11 +42,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._files import atomic_write_text, atomic_write_with
-from .controllers.registry import TUNED_SUFFIX, tuned_name
-from .report.stats import distinct, stats
-from .report.style import controller_colour, controller_order, controller_title
-from .train import INCOMPLETE_MARKER
+from .._files import atomic_write_text, atomic_write_with
+from ..controllers.registry import TUNED_SUFFIX, tuned_name
+from ..pipeline.train import INCOMPLETE_MARKER
+from .stats import distinct, stats
+from .style import controller_colour, controller_order, controller_title
 
 CELLS_FILE = "cells.json"
 CELLS_DIR = "cells"

@@ -1,0 +1,1 @@
+"""A controller leaves the run: checkpoints and the AOTInductor export."""

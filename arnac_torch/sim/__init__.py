@@ -1,0 +1,2 @@
+"""The closed loop: trajectories, scenarios, the rollout (:mod:`.simulation`) and its compiled
+form."""
