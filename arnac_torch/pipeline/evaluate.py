@@ -15,7 +15,6 @@ seed) runs all its networks. Nothing is trained: the adaptive law adapts online 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -26,14 +25,14 @@ from ..report.tables import summary_table
 from ..report.tensorboard import TensorBoardLog
 from .config import Config, ConfigError
 from .experiment import Experiment
+from .results import CheckpointSource, RunMetrics
 from .train import (
     Progress,
     add_run_arguments,
-    deploy_row,
+    controller_result,
     execute,
-    json_safe,
+    new_metrics,
     other_engines,
-    run_metrics,
     write_outputs,
 )
 
@@ -49,20 +48,19 @@ def _name(info: dict[str, Any], taken: dict) -> str:
 
 def run(
     config: Config, run_dir: Path, checkpoints: list[Path], *, quiet: bool = False
-) -> dict[str, Any]:
+) -> RunMetrics:
     """Deploy each checkpoint's controller on ``config``'s scenario and plant into ``run_dir``."""
     exp = Experiment(config)
     progress = Progress(quiet)
     steps = round(config.sim.T / config.sim.dt) + 1
     tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
-    metrics = {**run_metrics(config, exp), "checkpoints": {}}
-    if other_engines(config):
-        metrics["compare"] = {e: {} for e in other_engines(config)}
+    metrics = new_metrics(config, exp)
+    metrics.checkpoints = {}
     rollouts = {}
     t0 = time.perf_counter()
     for path in checkpoints:
         info = checkpoint_info(path)
-        name = _name(info, metrics["controllers"])
+        name = _name(info, metrics.controllers)
         controller = load_controller(path, dtype=exp.dtype, device=exp.device)
         population = getattr(getattr(controller, "rbf", None), "population", None)
         meta = info.get("metadata") or {}
@@ -73,16 +71,19 @@ def run(
         if seeds is not None and len(seeds) != batch:
             seeds = None
         with progress.bar(steps, f"simulate {name}", "step") as bar:
-            rollout = rollouts[name] = deploy_row(exp, name, controller, batch, seeds, bar, metrics)
-        metrics["checkpoints"][name] = {"path": str(path), "dt": info.get("dt")}
+            rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
+        rollouts[name] = rollout
+        metrics.controllers[name] = controller_result(exp, rollout, seeds)
+        for other in other_engines(config):
+            deployed = exp.deploy(controller, batch, engine=other)
+            metrics.compare[other][name] = controller_result(exp, deployed, seeds, other)
+        metrics.checkpoints[name] = CheckpointSource(path=str(path), dt=info.get("dt"))
         if tb:
             tb.rollout(name, rollout)
-    metrics["timings"]["deploy"] = time.perf_counter() - t0
+    metrics.timings["deploy"] = time.perf_counter() - t0
     write_outputs(config, exp, run_dir, metrics, rollouts, {}, tb)
-    metrics["timings"]["total"] = time.perf_counter() - t0
-    atomic_write_text(
-        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
-    )
+    metrics.timings["total"] = time.perf_counter() - t0
+    atomic_write_text(run_dir / "metrics.json", metrics.to_json())
     return metrics
 
 
@@ -136,6 +137,5 @@ def main(argv: list[str] | None = None) -> int:
     if code:
         return code
     print(summary_table(metrics))
-    print(f"total {metrics['timings']['total']:.1f} s; results in {run_dir}")
+    print(f"total {metrics.timings['total']:.1f} s; results in {run_dir}")
     return 0
-

@@ -25,7 +25,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from pydantic import ConfigDict, TypeAdapter, with_config
+from pydantic import ConfigDict, TypeAdapter, ValidationError, with_config
 
 #: The version of the metrics.json layout; bump it when a field changes meaning or goes.
 SCHEMA_VERSION = "1.0.0"
@@ -33,6 +33,19 @@ SCHEMA_VERSION = "1.0.0"
 SCHEMA_ID = f"urn:arnac-torch:metrics-json:{SCHEMA_VERSION}"
 #: The generated schema, shipped in the package (pyproject package-data).
 SCHEMA_FILE = Path(__file__).with_name("metrics.schema.json")
+
+
+class MetricsError(ValueError):
+    """A metrics.json that does not fit :class:`RunMetrics`: one line, the first wrong field."""
+
+
+def _one_line(exc: ValidationError, where: str) -> MetricsError:
+    errors = exc.errors()
+    first = errors[0]
+    place = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return MetricsError(f"{where}: {place}: {first['msg']}{more}")
+
 
 _CONFIG = ConfigDict(use_attribute_docstrings=True, extra="forbid")
 
@@ -408,17 +421,24 @@ class RunMetrics:
 
     @classmethod
     def from_dict(cls, data: Any) -> RunMetrics:
-        """Validated against these classes; raises ``pydantic.ValidationError`` (a ValueError)
-        naming the first wrong field."""
-        return _adapter().validate_python(data)
+        """Validated against these classes; raises :class:`MetricsError` naming the first
+        wrong field."""
+        try:
+            return _adapter().validate_python(data)
+        except ValidationError as exc:
+            raise _one_line(exc, "metrics") from None
 
     @classmethod
     def from_json(cls, path: str | Path) -> RunMetrics:
-        """Read a run's metrics.json (or the run directory holding it)."""
+        """Read a run's metrics.json (or the run directory holding it); raises OSError or
+        :class:`MetricsError`."""
         path = Path(path)
         if path.is_dir():
             path = path / "metrics.json"
-        return _adapter().validate_json(path.read_bytes())
+        try:
+            return _adapter().validate_json(path.read_bytes())
+        except ValidationError as exc:
+            raise _one_line(exc, str(path)) from None
 
     # -- what the reports ask of a run
     @property

@@ -417,7 +417,7 @@ def run_cell(
     if not mine():
         return {"status": "failed", "error": "superseded by a later attempt at this cell"}
     marker.unlink()
-    return {"status": "ok", "seconds": metrics.get("timings", {}).get("total")}
+    return {"status": "ok", "seconds": metrics.timings.get("total")}
 
 
 def _cell_task(cell_dir: str, base: str, overrides: list[str], num_threads: int) -> dict[str, Any]:

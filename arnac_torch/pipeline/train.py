@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import shutil
 import signal
@@ -32,9 +31,24 @@ from ..report.tables import results_markdown, summary_table
 from ..report.tensorboard import TensorBoardLog
 from ..robots.stiffness import closed_loop_rate
 from ..sim.simulation import Rollout, divergence_message
+from . import results
 from .config import Config, ConfigError
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
 from .pretrain import pretrain
+from .results import (
+    ClosedLoopRates,
+    ControllerResult,
+    LinearPart,
+    OptimiserHistory,
+    PlantInfo,
+    RobotInfo,
+    RunMetrics,
+    ScenarioInfo,
+    SimInfo,
+    StiffnessInfo,
+    TuneResult,
+    Versions,
+)
 from .rundir import new_run_dir
 from .tune import TUNE_SEED_OFFSET, tune
 
@@ -46,33 +60,46 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
-def controller_metrics(rollout: Rollout, seeds: list[int] | None = None) -> dict[str, Any]:
-    """RMSE per joint; for several seeds the mean ± std over the seeds that did not diverge."""
+def controller_result(
+    exp: Experiment, rollout: Rollout, seeds: list[int] | None, engine: str | None = None
+) -> ControllerResult:
+    """One deployed controller's row of metrics.json: RMSE per joint (for several seeds the
+    mean ± std over the seeds that did not diverge), its plant, ``saturation``,
+    ``peak_torque`` (and ``joint_limit_exit`` with ``plant.joint_limits``)."""
+    plant = exp.config.plant
+    spec = exp.deploy_spec(engine)
     finite = ~rollout.diverged
-    diverged_at = [None if math.isinf(t) else round(t, 6) for t in rollout.diverged_at.tolist()]
-    entry: dict[str, Any] = {"diverged_at": diverged_at}
     ok = rollout.rmse[finite]
-    entry["rmse"] = ok.mean(0).tolist() if len(ok) else None
+    limits = limit_metrics(rollout, spec, plant.joint_limits)
+    result = ControllerResult(
+        diverged_at=[None if math.isinf(t) else round(t, 6) for t in rollout.diverged_at.tolist()],
+        rmse=ok.mean(0).tolist() if len(ok) else None,
+        plant=PlantInfo(**describe(spec, plant, engine)),
+        saturation=limits["saturation"],
+        peak_torque=limits["peak_torque"],
+        joint_limit_exit=limits.get("joint_limit_exit"),
+    )
     if seeds is not None:
-        entry["seeds"] = seeds
         std = sample_std(ok.double().cpu().numpy())
-        entry["rmse_std"] = None if std is None else std.tolist()
-        entry["rmse_per_seed"] = [
+        result.seeds = list(seeds)
+        result.rmse_std = None if std is None else std.tolist()
+        result.rmse_per_seed = [
             r if f else None for r, f in zip(rollout.rmse.tolist(), finite.tolist(), strict=True)
         ]
-    return entry
+    return result
 
 
-def closed_loop_rates(exp: Experiment) -> dict[str, float]:
-    """Per linear feedback (PD's K_p, K_d; CTC's and the adaptive law's linear parts) the
-    fastest |eigenvalue| of the linearised closed loop at the middle of the ranges, 1/s: what
-    the controller, sampled every dt, has to keep up with (substeps do not help there)."""
+def stiffness_info(exp: Experiment) -> StiffnessInfo:
+    """The plant's stiffness and, per linear feedback (PD's K_p, K_d; CTC's and the adaptive
+    law's linear parts), the fastest |eigenvalue| of the linearised closed loop at the middle
+    of the ranges, 1/s: what the controller, sampled every dt, has to keep up with (substeps
+    do not help there)."""
     rates = {}
     for name in ("ctc", "pd", "linear"):
         part = exp.linear_part(name)
         gains = (torch.tensor(x, dtype=torch.float64) for x in (part.stiffness, part.damping))
         rates[name] = closed_loop_rate(exp.robot, *gains)
-    return rates
+    return StiffnessInfo(**exp.stiffness.as_dict(), closed_loop_rate=ClosedLoopRates(**rates))
 
 
 def other_engines(config: Config) -> list[str]:
@@ -80,44 +107,28 @@ def other_engines(config: Config) -> list[str]:
     return [e for e in config.plant.compare if e != config.plant.engine]
 
 
-def deploy_entry(
-    exp: Experiment, controller, batch: int, seeds=None, bar=None, engine: str | None = None
-) -> tuple[Rollout, dict[str, Any]]:
-    """Deploy ``controller`` on the config's plant (or ``engine``) and its metrics.json entry:
-    RMSE (:func:`controller_metrics`), ``plant``, ``saturation``, ``peak_torque`` (and
-    ``joint_limit_exit`` with ``plant.joint_limits``)."""
-    plant = exp.config.plant
-    rollout = exp.deploy(controller, batch, progress=bar.update if bar else None, engine=engine)
-    spec = exp.deploy_spec(engine)
-    entry = controller_metrics(rollout, seeds)
-    entry["plant"] = describe(spec, plant, engine)
-    entry.update(limit_metrics(rollout, spec, plant.joint_limits))
-    return rollout, entry
-
-
-def deploy_row(
-    exp: Experiment, name: str, controller, batch: int, seeds, bar, metrics: dict[str, Any]
-) -> Rollout:
-    """Deploy ``controller`` as row ``name`` of ``metrics`` (train and evaluate): on the
-    config's plant (its rollout is returned) and on every engine of ``plant.compare``."""
-    rollout, metrics["controllers"][name] = deploy_entry(exp, controller, batch, seeds, bar)
-    for other in other_engines(exp.config):
-        metrics["compare"][other][name] = deploy_entry(exp, controller, batch, seeds, None, other)[
-            1
-        ]
-    return rollout
-
-
-def json_safe(value: Any) -> Any:
-    """Non-finite floats (a diverged J or RMSE) as null: JSON has no inf, and readers of
-    metrics.json find the divergence in ``diverged_at``."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
+def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
+    """A run's metrics before its stages (train and evaluate): no controllers yet, the robot,
+    the scenario, the plant's stiffness and the simulation settings."""
+    return RunMetrics(
+        controllers={},
+        pretrain={},
+        timings={},
+        robot=RobotInfo(
+            name=exp.robot.name,
+            urdf=config.robot.urdf,
+            end_link=exp.robot.end_link,
+            dof=exp.robot.dof,
+            joint_names=list(exp.robot.joint_names),
+        ),
+        scenario=ScenarioInfo(**dataclasses.asdict(config.scenario)),
+        stiffness=stiffness_info(exp),
+        compare={e: {} for e in other_engines(config)} or None,
+        sim=SimInfo(
+            T=config.sim.T, dt=config.sim.dt, integrator=config.sim.integrator, dtype=config.dtype
+        ),
+        versions=Versions(arnac_torch=__version__, torch=torch.__version__),
+    )
 
 
 class Progress:
@@ -149,9 +160,12 @@ class Progress:
         return opened()
 
 
-def optimiser_callbacks(bar, logs: list) -> list:
+def optimiser_callbacks(bar, logs: list, budget: int) -> list:
     """One callback per seed of a lockstep optimiser run: its TensorBoard log (or None) and the
-    shared progress bar, advanced by the rows each seed evaluated."""
+    shared progress bar, advanced by the rows each seed evaluated. The bar's total is
+    ``budget`` per seed; an optimiser evaluates whole populations, so its last one may pass
+    the budget (arnac_torch.optim's budget rule): the total then grows to the count and the
+    bar says so, instead of ending past its total."""
     done = [0] * len(logs)
 
     def report(run_index: int, status: dict) -> None:
@@ -159,205 +173,199 @@ def optimiser_callbacks(bar, logs: list) -> list:
             logs[run_index](status)
         if bar is not None:
             bar.update(status["evaluations"] - done[run_index])
+            if bar.n > bar.total:
+                bar.total = bar.n
+                bar.set_postfix_str(
+                    f"budget {budget}/seed; whole populations: the last one passes it",
+                    refresh=False,
+                )
         done[run_index] = status["evaluations"]
 
     return [lambda status, i=i: report(i, status) for i in range(len(logs))]
 
 
-def run_metrics(config: Config, exp: Experiment) -> dict[str, Any]:
-    """The head of a run's metrics.json (train and evaluate): empty controllers, pretrain and
-    timings, the robot and the scenario."""
-    return {
-        "controllers": {},
-        "pretrain": {},
-        "timings": {},
-        "robot": {
-            "name": exp.robot.name,
-            "urdf": config.robot.urdf,
-            "end_link": exp.robot.end_link,
-            "dof": exp.robot.dof,
-            "joint_names": list(exp.robot.joint_names),
-        },
-        "scenario": dataclasses.asdict(config.scenario),
-    }
+class TrainingRun:
+    """What the stages of one ``train`` run share: the experiment, the run directory, its
+    metrics so far, the recorded rollouts and the progress and TensorBoard outputs.
 
+    :func:`run` calls the stages in order; each returns its typed result and records it in
+    :attr:`metrics`: :meth:`baselines` (the controllers that need no pretraining),
+    :meth:`pretrain` (one method, with the controllers on its networks), :meth:`tune`, then
+    :func:`write_run` (metrics.json, figures, results.md, TensorBoard summary)."""
 
-def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]:
-    """Run the experiment into an existing, empty ``run_dir`` and return ``metrics``."""
-    exp = Experiment(config)
-    progress = Progress(quiet)
-    steps = round(config.sim.T / config.sim.dt) + 1
-    tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
-    early = None  # the figures drawn while the run goes on (FigureJob)
-    try:
-        rollouts: dict[str, Rollout] = {}
-        metrics = run_metrics(config, exp)
-        metrics["stiffness"] = {
-            **exp.stiffness.as_dict(),
-            "closed_loop_rate": closed_loop_rates(exp),
-        }
-        if exp.stiffness.substeps > 1:
-            st = exp.stiffness
-            print(
-                f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
-                f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
-                file=sys.stderr,
-            )
-        if other_engines(config):
-            metrics["compare"] = {e: {} for e in other_engines(config)}
-        timings = metrics["timings"]
-        histories: dict[str, list[float]] = {}
+    def __init__(self, config: Config, run_dir: Path, *, quiet: bool = False) -> None:
+        self.config = config
+        self.run_dir = run_dir
+        self.exp = Experiment(config)
+        self.progress = Progress(quiet)
+        self.steps = round(config.sim.T / config.sim.dt) + 1
+        self.tb = (
+            TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
+        )
+        self.metrics = new_metrics(config, self.exp)
+        self.rollouts: dict[str, Rollout] = {}
+        self.histories: dict[str, list] = {}  # per method, each seed's OptimiserHistory
+        #: per network source ("random" or a method): (the deployed population, the network a
+        #: checkpoint keeps, its seeds)
+        self.networks: dict[str, tuple] = {}
+        self.entries = [self.exp.entry(name) for name in config.baselines.controllers]
+        self.early: FigureJob | None = None  # the figures drawn while the run goes on
 
-        def deploy(name: str, controller: Controller, batch: int, seeds=None) -> None:
-            with progress.bar(steps, f"simulate {name}", "step") as bar:
-                rollout = rollouts[name] = deploy_row(
-                    exp, name, controller, batch, seeds, bar, metrics
-                )
-            part = exp.linear_part(name, controller=controller)
-            metrics["controllers"][name]["linear_part"] = part._asdict()
-            warning = divergence_message(name, rollout.diverged_at.tolist())
-            if warning:
-                print(f"warning: {warning}", file=sys.stderr)
-            if tb:
-                tb.rollout(name, rollout)
+    # -- deploying and saving one controller
+    def deploy(self, name: str, controller: Controller, batch: int, seeds=None) -> ControllerResult:
+        """Deploy ``controller`` as row ``name``: on the config's plant (its rollout is kept
+        for the figures) and on every engine of ``plant.compare``."""
+        exp = self.exp
+        with self.progress.bar(self.steps, f"simulate {name}", "step") as bar:
+            rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
+        self.rollouts[name] = rollout
+        result = controller_result(exp, rollout, seeds)
+        result.linear_part = LinearPart(**exp.linear_part(name, controller=controller)._asdict())
+        self.metrics.controllers[name] = result
+        for other in other_engines(self.config):
+            deployed = exp.deploy(controller, batch, engine=other)
+            self.metrics.compare[other][name] = controller_result(exp, deployed, seeds, other)
+        warning = divergence_message(name, rollout.diverged_at.tolist())
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
+        if self.tb:
+            self.tb.rollout(name, rollout)
+        return result
 
-        def save(name: str, controller: Controller, prefix: str, metadata: dict) -> None:
-            """The deployed controller as a checkpoint that load_controller rebuilds."""
-            save_controller(
-                run_dir / f"{prefix}_{name}.pt",
-                controller,
-                name=name,
-                dt=config.sim.dt,
-                robot=exp.robot,
-                dtype=exp.dtype,
-                metadata={**metadata, "config": config.to_dict()},
-            )
+    def save(self, name: str, controller: Controller, prefix: str, metadata: dict) -> str:
+        """The deployed controller as a checkpoint that load_controller rebuilds; its file
+        name."""
+        path = self.run_dir / f"{prefix}_{name}.pt"
+        save_controller(
+            path,
+            controller,
+            name=name,
+            dt=self.config.sim.dt,
+            robot=self.exp.robot,
+            dtype=self.exp.dtype,
+            metadata={**metadata, "config": self.config.to_dict()},
+        )
+        return path.name
 
+    # -- the stages
+    def baselines(self) -> dict[str, ControllerResult]:
+        """The memory-less and user controllers (one robot) and those on random networks (one
+        per seed: nnbc, and nnbc_frozen on the very same networks)."""
+        exp, config = self.exp, self.config
         t0 = time.perf_counter()
-        base = config.baselines
-        entries = [exp.entry(name) for name in base.controllers]
-        for entry in entries:  # memory-less and user controllers: one robot
+        out = {}
+        for entry in self.entries:
             if entry.network is None:
-                controller = exp.controller(entry.name)
-                deploy(entry.name, controller, 1)
-                save(entry.name, exp.controller(entry.name), "ctrl", {})
-        seeds = [config.seed + i for i in range(base.nnbc_seeds)]
+                out[entry.name] = self.deploy(entry.name, exp.controller(entry.name), 1)
+                self.save(entry.name, exp.controller(entry.name), "ctrl", {})
+        seeds = [config.seed + i for i in range(config.baselines.nnbc_seeds)]
         # drawn once: nnbc_frozen is the very networks of nnbc, X = 0 (and tuning keeps them)
         random_networks = exp.random_networks(seeds)
-        #: per network source: (the deployed population, the network a checkpoint keeps, seeds)
-        networks = {"random": (random_networks, random_networks, seeds)}
-        for entry in entries:
+        self.networks["random"] = (random_networks, random_networks, seeds)
+        for entry in self.entries:
             if entry.network == "random":
-                deploy(entry.name, exp.controller(entry.name, random_networks), len(seeds), seeds)
+                controller = exp.controller(entry.name, random_networks)
+                out[entry.name] = self.deploy(entry.name, controller, len(seeds), seeds)
                 # the population of networks, one per seed: load_controller gives all of them
-                save(
+                self.save(
                     entry.name, exp.controller(entry.name, random_networks), "rbf", {"seeds": seeds}
                 )
-        timings["baselines"] = time.perf_counter() - t0
-        # The baselines' own figures, drawn in a forked process on the other core while the
-        # pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
-        # the run fail meanwhile, the figures not started are dropped (the except below).
+        self.metrics.timings["baselines"] = time.perf_counter() - t0
+        return out
+
+    def start_figures(self) -> None:
+        """The baselines' own figures, drawn in a forked process on the other core while the
+        pretraining runs (it is single-threaded); the rest at the end, in write_outputs. Should
+        the run fail meanwhile, the figures not started are dropped (:func:`run`)."""
+        config = self.config
         if config.output.figures and (config.pretrain.methods or config.tune.controllers):
             from ..report.figures import controller_figures, start_figures  # matplotlib: lazily
 
-            early = start_figures(
-                dict(rollouts),
-                run_dir,
+            self.early = start_figures(
+                dict(self.rollouts),
+                self.run_dir,
                 processes=1,
-                keys=[key for name in rollouts for key in controller_figures(name)],
-                **figure_arguments(exp, metrics, histories),
+                keys=[key for name in self.rollouts for key in controller_figures(name)],
+                **figure_arguments(self.exp, self.metrics, self.histories),
             )
 
+    def pretrain(self, method: str) -> results.PretrainResult:
+        """One pretraining method over its seeds, the controllers on its networks deployed
+        (``arnac`` for ACROA, the ablation's rows on the same networks) and saved."""
+        exp, config, tb = self.exp, self.config, self.tb
         pc = config.pretrain
+        t = time.perf_counter()
         seeds = [config.seed + OPTIMISER_SEED_OFFSET + i for i in range(pc.seeds)]
-        for method in pc.methods:
-            t = time.perf_counter()
-            budget = pc.budgets.get(method, pc.evaluations)
-            logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
-            with progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
-                results = pretrain(
-                    exp.problem,
-                    method,
-                    seeds=seeds,
-                    evaluations=budget,
-                    callbacks=optimiser_callbacks(bar, logs),
-                    **pc.options.get(method, {}),
-                )
-            # The checkpoint is chosen by pretraining J (what a designer knows), not by
-            # deployed RMSE.
-            best = min(results, key=lambda r: r.objective)
-            histories[method] = [r.history for r in results]
-            metrics["pretrain"][method] = {
-                "best_objective": best.objective,
-                "evaluations": sum(r.evaluations for r in results),
-                "seconds": time.perf_counter() - t,
-                "objective_per_seed": [r.objective for r in results],
-                "evaluations_per_seed": [r.evaluations for r in results],
-                "backward_passes_per_seed": [r.backward_passes for r in results],
-                "budget_per_seed": budget,
-                "seeds": seeds,
-                "best_seed": best.seed,
-                "history_per_seed": [r.history for r in results],
-            }
-            name = controller_name(method)
-            population = exp.problem.network(torch.stack([r.x for r in results]))
-            deploy(name, exp.controller(name, population), len(seeds), seeds)
-            for entry in entries:  # the ablation: the same networks, X = 0
-                if entry.network == "pretrained" and entry.method == method:
-                    deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
-            metadata = {"method": method, "seed": best.seed, "objective": best.objective}
-            network = best.network(exp.problem)
-            networks[method] = (population, network, seeds)
-            finite = math.isfinite(best.objective)
-            metrics["pretrain"][method]["checkpoint"] = f"rbf_{name}.pt" if finite else None
-            if not finite:  # every candidate diverged: there is no network to keep
-                print(
-                    f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
-                    f"finite); rbf_{name}.pt not written",
-                    file=sys.stderr,
-                )
-            else:
-                save(name, exp.controller(name, network), "rbf", metadata)
-                for entry in entries:
-                    if entry.network == "pretrained" and entry.method == method:
-                        save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
-            timings[method] = time.perf_counter() - t
-
-        if config.tune.controllers:
-            t = time.perf_counter()
-            metrics["tune"] = tune_controllers(exp, networks, deploy, save, progress, tb)
-            timings["tune"] = time.perf_counter() - t
-
-        # the numbers first: a failure in the figures must not lose them
-        atomic_write_text(run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2) + "\n")
-        write_outputs(config, exp, run_dir, metrics, rollouts, histories, tb, early)
-        timings["total"] = time.perf_counter() - t0
-        atomic_write_text(
-            run_dir / "metrics.json",
-            json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n",
+        budget = pc.budgets.get(method, pc.evaluations)
+        logs = [tb.pretrain_callback(method, i) if tb else None for i in range(len(seeds))]
+        with self.progress.bar(budget * len(seeds), f"pretrain {method}", "eval") as bar:
+            runs = pretrain(
+                exp.problem,
+                method,
+                seeds=seeds,
+                evaluations=budget,
+                callbacks=optimiser_callbacks(bar, logs, budget),
+                **pc.options.get(method, {}),
+            )
+        # The checkpoint is chosen by pretraining J (what a designer knows), not by
+        # deployed RMSE.
+        best = min(runs, key=lambda r: r.objective)
+        histories = [OptimiserHistory(**r.history) for r in runs]
+        self.histories[method] = histories
+        result = results.PretrainResult(
+            best_objective=best.objective,
+            evaluations=sum(r.evaluations for r in runs),
+            seconds=time.perf_counter() - t,
+            objective_per_seed=[r.objective for r in runs],
+            evaluations_per_seed=[r.evaluations for r in runs],
+            backward_passes_per_seed=[r.backward_passes for r in runs],
+            budget_per_seed=budget,
+            seeds=seeds,
+            best_seed=best.seed,
+            history_per_seed=histories,
         )
-        return metrics
-    except BaseException:  # a failure or Ctrl-C: stop drawing, keep what was logged
-        if early is not None:
-            early.close()
-        if tb is not None:
-            tb.close()
-        raise
+        self.metrics.pretrain[method] = result
+        name = controller_name(method)
+        population = exp.problem.network(torch.stack([r.x for r in runs]))
+        on_these = [e for e in self.entries if e.network == "pretrained" and e.method == method]
+        self.deploy(name, exp.controller(name, population), len(seeds), seeds)
+        for entry in on_these:  # the ablation: the same networks, X = 0
+            self.deploy(entry.name, exp.controller(entry.name, population), len(seeds), seeds)
+        metadata = {"method": method, "seed": best.seed, "objective": best.objective}
+        network = best.network(exp.problem)
+        self.networks[method] = (population, network, seeds)
+        if not math.isfinite(best.objective):  # every candidate diverged: no network to keep
+            print(
+                f"error: pretrain {method}: best J = {best.objective} (no candidate stayed "
+                f"finite); rbf_{name}.pt not written",
+                file=sys.stderr,
+            )
+        else:
+            result.checkpoint = self.save(name, exp.controller(name, network), "rbf", metadata)
+            for entry in on_these:
+                self.save(entry.name, exp.controller(entry.name, network), "rbf", metadata)
+        self.metrics.timings[method] = time.perf_counter() - t
+        return result
 
+    def tune(self) -> dict[str, TuneResult]:
+        """Each controller of ``tune.controllers`` tuned by ``tune.method`` at its budget
+        (:mod:`arnac_torch.pipeline.tune`), deployed as ``<name>_tuned`` on the same networks
+        and seeds as its default, and saved."""
+        t = time.perf_counter()
+        self.metrics.tune = {}
+        for name in self.config.tune.controllers:
+            self.metrics.tune[name] = self.tune_one(name)
+        self.metrics.timings["tune"] = time.perf_counter() - t
+        return self.metrics.tune
 
-def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb) -> dict:
-    """The ``tune`` stage: each controller of ``tune.controllers`` tuned by ``tune.method`` at
-    its budget (:mod:`arnac_torch.pipeline.tune`), deployed as ``<name>_tuned`` on the same networks
-    and seeds as its default, and saved; returns metrics.json's ``tune`` section."""
-    config = exp.config
-    tc = config.tune
-    seeds = [config.seed + TUNE_SEED_OFFSET + i for i in range(tc.seeds)]
-    out: dict[str, Any] = {}
-    for name in tc.controllers:
+    def tune_one(self, name: str) -> TuneResult:
+        exp, config, tb = self.exp, self.config, self.tb
+        tc = config.tune
+        seeds = [config.seed + TUNE_SEED_OFFSET + i for i in range(tc.seeds)]
         start = time.perf_counter()
         entry = exp.entry(name)
         source = entry.method if entry.network == "pretrained" else entry.network
-        deployed, kept, net_seeds = networks.get(source, (None, None, None))
+        deployed, kept, net_seeds = self.networks.get(source, (None, None, None))
         problem = exp.tune_problem(
             name, deployed, kept.to_vector().detach() if kept is not None else None
         )
@@ -365,38 +373,39 @@ def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb
         logs = [
             tb.pretrain_callback(name, i, stage="tune") if tb else None for i in range(len(seeds))
         ]
-        with progress.bar(budget * len(seeds), f"tune {name}", "eval") as bar:
-            results = tune(
+        with self.progress.bar(budget * len(seeds), f"tune {name}", "eval") as bar:
+            runs = tune(
                 problem,
                 tc.method,
                 seeds=seeds,
                 evaluations=budget,
-                callbacks=optimiser_callbacks(bar, logs),
+                callbacks=optimiser_callbacks(bar, logs, budget),
                 **tc.options.get(tc.method, {}),
             )
-        best = min(results, key=lambda r: r.objective)
+        best = min(runs, key=lambda r: r.objective)
         space = problem.space
         gains = space.point(best.x)
-        out[name] = {
-            "method": tc.method,
-            "budget_per_seed": budget,
-            "seeds": seeds,
-            "evaluations_per_seed": [r.evaluations for r in results],
-            "objective_per_seed": [r.objective for r in results],
-            "default_objective": best.default_objective,
-            "kept_default_per_seed": [r.kept_default for r in results],
-            "best_seed": best.seed,
-            "best_objective": best.objective,
-            "gains": space.plain(best.x),
-            "default_gains": space.plain(torch.zeros(space.dimension, dtype=torch.float64)),
-            "box": {n: list(f) for n, f in zip(space.names, space.factors, strict=True)},
-            "on_edge": space.on_edge(best.x[: space.dimension]),
-            "torque_limits": problem.rollout.torque_limit,
-            "torque_rms_weight": tc.torque_rms_weight,
-            "horizon": problem.rollout.T,
-            "joint": problem.network is not None,
-            "history_per_seed": [r.history for r in results],
-        }
+        result = TuneResult(
+            method=tc.method,
+            budget_per_seed=budget,
+            seeds=seeds,
+            evaluations_per_seed=[r.evaluations for r in runs],
+            objective_per_seed=[r.objective for r in runs],
+            default_objective=best.default_objective,
+            kept_default_per_seed=[r.kept_default for r in runs],
+            best_seed=best.seed,
+            best_objective=best.objective,
+            gains=space.plain(best.x),
+            default_gains=space.plain(torch.zeros(space.dimension, dtype=torch.float64)),
+            box={n: list(f) for n, f in zip(space.names, space.factors, strict=True)},
+            on_edge=space.on_edge(best.x[: space.dimension]),
+            torque_limits=problem.rollout.torque_limit,
+            torque_rms_weight=tc.torque_rms_weight,
+            horizon=problem.rollout.T,
+            joint=problem.network is not None,
+            history_per_seed=[OptimiserHistory(**r.history) for r in runs],
+            seconds=math.nan,
+        )
         tuned = tuned_name(name)
         if not math.isfinite(best.objective):
             print(
@@ -404,50 +413,108 @@ def tune_controllers(exp: Experiment, networks: dict, deploy, save, progress, tb
                 "deployed",
                 file=sys.stderr,
             )
-            out[name]["seconds"] = time.perf_counter() - start
-            continue
+            result.seconds = time.perf_counter() - start
+            return result
         batch, run_seeds = 1, None
         if problem.network is not None:  # joint: the tuned molecule is the network
             kept = deployed = exp.problem.network(best.x[space.dimension :])
         elif deployed is not None:
             batch, run_seeds = deployed.population or 1, net_seeds
-        deploy(tuned, entry.build(gains, exp.robot, deployed), batch, run_seeds)
+        self.deploy(tuned, entry.build(gains, exp.robot, deployed), batch, run_seeds)
         metadata = {
             "tuned_from": name,
             "method": tc.method,
             "seed": best.seed,
             "objective": best.objective,
-            "gains": out[name]["gains"],
+            "gains": result.gains,
         }
         prefix = "ctrl" if entry.network is None else "rbf"
-        save(tuned, entry.build(gains, exp.robot, kept), prefix, metadata)
-        out[name]["checkpoint"] = f"{prefix}_{tuned}.pt"
-        out[name]["seconds"] = time.perf_counter() - start
-    return out
+        result.checkpoint = self.save(tuned, entry.build(gains, exp.robot, kept), prefix, metadata)
+        result.seconds = time.perf_counter() - start
+        return result
+
+    def planned_rows(self) -> list[str]:
+        """The rows the stages will deploy, in their order."""
+        config, entries = self.config, self.entries
+        names = [e.name for e in entries if e.network is None]
+        names += [e.name for e in entries if e.network == "random"]
+        for method in config.pretrain.methods:
+            names.append(controller_name(method))
+            names += [e.name for e in entries if e.network == "pretrained" and e.method == method]
+        names += [tuned_name(name) for name in config.tune.controllers]
+        return list(dict.fromkeys(names))
+
+    def close(self) -> None:
+        """After a failure or Ctrl-C: stop drawing, keep what was logged."""
+        if self.early is not None:
+            self.early.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def run(config: Config, run_dir: Path, *, quiet: bool = False) -> RunMetrics:
+    """Run the experiment into an existing, empty ``run_dir`` and return its metrics: the
+    stages baselines → pretrain (each method) → tune → write."""
+    stages = TrainingRun(config, run_dir, quiet=quiet)
+    st = stages.exp.stiffness
+    if st.substeps > 1:
+        print(
+            f"plant: joint {st.joint} damps at {st.rate:.3g} 1/s; {st.integrator} with "
+            f"{st.substeps} substeps of {st.dt / st.substeps * 1e3:.3g} ms per control period",
+            file=sys.stderr,
+        )
+    try:
+        t0 = time.perf_counter()
+        if stages.tb:  # TensorBoard colours runs by creation: the controllers take the first
+            stages.tb.reserve(stages.planned_rows())
+        stages.baselines()
+        stages.start_figures()
+        for method in config.pretrain.methods:
+            stages.pretrain(method)
+        if config.tune.controllers:
+            stages.tune()
+        write_run(stages, t0)
+        return stages.metrics
+    except BaseException:
+        stages.close()
+        raise
+
+
+def write_run(stages: TrainingRun, t0: float) -> None:
+    """The last stage: metrics.json first (a failure in the figures must not lose the
+    numbers), then the figures, results.md and the TensorBoard summary, then metrics.json
+    again with the outputs' and the total time."""
+    metrics, run_dir = stages.metrics, stages.run_dir
+    atomic_write_text(run_dir / "metrics.json", metrics.to_json())
+    write_outputs(
+        stages.config,
+        stages.exp,
+        run_dir,
+        metrics,
+        stages.rollouts,
+        stages.histories,
+        stages.tb,
+        stages.early,
+    )
+    metrics.timings["total"] = time.perf_counter() - t0
+    atomic_write_text(run_dir / "metrics.json", metrics.to_json())
 
 
 def write_outputs(
     config: Config,
     exp: Experiment,
     run_dir: Path,
-    metrics: dict[str, Any],
+    metrics: RunMetrics,
     rollouts: dict[str, Rollout],
-    histories: dict[str, list[float]],
+    histories: dict[str, list],
     tb: TensorBoardLog | None,
     early: FigureJob | None = None,
 ) -> None:
-    """sim/versions into ``metrics``, the figures, results.md and the TensorBoard summary
-    (what ``train`` and ``evaluate`` write after their rollouts; metrics.json is the caller's).
-    ``early``: figures started before (:func:`~arnac_torch.report.figures.start_figures`),
-    waited for here; the others are drawn here."""
+    """The figures, results.md and the TensorBoard summary (what ``train`` and ``evaluate``
+    write after their rollouts; metrics.json is the caller's). ``early``: figures started
+    before (:func:`~arnac_torch.report.figures.start_figures`), waited for here; the others
+    are drawn here."""
     t = time.perf_counter()
-    metrics["sim"] = {
-        "T": config.sim.T,
-        "dt": config.sim.dt,
-        "integrator": config.sim.integrator,
-        "dtype": config.dtype,
-    }
-    metrics["versions"] = {"arnac_torch": __version__, "torch": torch.__version__}
     if config.output.figures:
         from ..report.figures import make_figures  # imported lazily: matplotlib
 
@@ -458,16 +525,15 @@ def write_outputs(
         figures = {**(early.result() if early else {}), **figures}
         if tb:
             tb.figures(figures)
-    results = results_markdown(metrics, run_dir.name)
-    atomic_write_text(run_dir / "results.md", results)
+    text = results_markdown(metrics, run_dir.name)
+    atomic_write_text(run_dir / "results.md", text)
     if tb:
-        tb.text("results", results)
-    if tb:
+        tb.text("results", text)
         final = {
-            f"rmse_{k}_joint{j + 1}": v["rmse"][j]
-            for k, v in metrics["controllers"].items()
-            if v["rmse"]
-            for j in range(len(v["rmse"]))
+            f"rmse_{k}_joint{j + 1}": v.rmse[j]
+            for k, v in metrics.controllers.items()
+            if v.rmse
+            for j in range(len(v.rmse))
         }
         hparams = {
             "seed": config.seed,
@@ -480,19 +546,19 @@ def write_outputs(
         }
         tb.hparams(hparams, final)
         tb.close()
-    metrics["timings"]["outputs"] = time.perf_counter() - t
+    metrics.timings["outputs"] = time.perf_counter() - t
 
 
-def figure_arguments(exp: Experiment, metrics: dict, histories: dict) -> dict[str, Any]:
+def figure_arguments(exp: Experiment, metrics: RunMetrics, histories: dict) -> dict[str, Any]:
     """What :func:`~arnac_torch.report.make_figures` needs of a run besides its rollouts."""
     sc = exp.config.scenario
     return dict(
         pretrain_history=histories,
-        rmse_table=metrics["controllers"],
+        rmse_table=metrics.controllers,
         event_times=tuple(t for t in (sc.payload_time, sc.disturbance_time) if t is not None),
         end_positions=lambda q: exp.robot.end_pose(q)[..., :3, 3],
-        seeds={k: v["seeds"] for k, v in metrics["controllers"].items() if "seeds" in v},
-        saved_seed={controller_name(m): p["best_seed"] for m, p in metrics["pretrain"].items()},
+        seeds={k: v.seeds for k, v in metrics.controllers.items() if v.seeds is not None},
+        saved_seed={controller_name(m): p.best_seed for m, p in metrics.pretrain.items()},
         joint_names=list(exp.robot.joint_names),
     )
 
@@ -582,7 +648,9 @@ def resolve(args: argparse.Namespace) -> tuple[Config, Path]:
     return config, run_dir
 
 
-def execute(args: argparse.Namespace, job, check=None) -> tuple[int, Path | None, dict | None]:
+def execute(
+    args: argparse.Namespace, job, check=None
+) -> tuple[int, Path | None, RunMetrics | None]:
     """The command-line frame of ``train`` and ``evaluate``: the config and run directory from
     ``args`` (and ``check(config)``, which may raise ConfigError) before anything is written,
     then ``job(config, run_dir, quiet=...)`` inside the INCOMPLETE marker. Returns (exit code,
@@ -627,11 +695,11 @@ def main(argv: list[str] | None = None) -> int:
     if code:
         return code
     print(summary_table(metrics))
-    for method, p in metrics["pretrain"].items():
+    for method, p in metrics.pretrain.items():
+        best = math.inf if p.best_objective is None else p.best_objective
         print(
-            f"pretrain {method}: best J = {p['best_objective']:.4e}, "
-            f"{p['evaluations']} evaluations, {p['seconds']:.1f} s"
+            f"pretrain {method}: best J = {best:.4e}, {p.evaluations} evaluations, "
+            f"{p.seconds:.1f} s"
         )
-    print(f"total {metrics['timings']['total']:.1f} s; results in {run_dir}")
+    print(f"total {metrics.timings['total']:.1f} s; results in {run_dir}")
     return 0
-

@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..pipeline import ablation
+from ..pipeline.results import ControllerResult
 from ..sim.simulation import Rollout
 from ._plot_base import (
     MAX_COLUMNS,
@@ -30,34 +31,32 @@ from .style import (
 
 
 def _rmse_entries(
-    rollouts: Mapping[str, Rollout], rmse_table: Mapping[str, Mapping] | None, joints: int | None
+    rollouts: Mapping[str, Rollout],
+    rmse_table: Mapping[str, ControllerResult] | None,
+    joints: int | None,
 ) -> dict[str, tuple[np.ndarray, np.ndarray | None, int | None]]:
     """{name: (rmse [n] (inf: diverged), sample std [n] or None, seed count or None)}."""
     entries: dict[str, tuple[np.ndarray, np.ndarray | None, int | None]] = {}
     if rmse_table is not None:
         n = joints
         for row in rmse_table.values():
-            if row.get("rmse") is not None:
-                n = len(row["rmse"])
+            if row.rmse is not None:
+                n = len(row.rmse)
         for name, row in rmse_table.items():
-            if "rmse" not in row:
-                raise ValueError(f"rmse_table[{name!r}] has no 'rmse' entry")
-            if row["rmse"] is None:  # every seed diverged
+            if row.rmse is None:  # every seed diverged
                 entries[name] = (np.full(n or 1, np.inf), None, None)
                 continue
-            value = _np([np.inf if v is None else v for v in row["rmse"]]).reshape(-1)
+            value = _np([np.inf if v is None else v for v in row.rmse]).reshape(-1)
             if value.size != n:
                 raise ValueError(
-                    f"rmse_table[{name!r}]['rmse'] has {value.size} entries, another row {n}"
+                    f"rmse_table[{name!r}].rmse has {value.size} entries, another row {n}"
                 )
-            std = row.get("rmse_std")
+            std = row.rmse_std
             std = None if std is None else _np([np.nan if v is None else v for v in std])
-            per_seed = row.get("rmse_per_seed")
-            seeds = row.get("seeds")
-            if per_seed is not None:
-                count = sum(r is not None for r in per_seed)
+            if row.rmse_per_seed is not None:
+                count = sum(r is not None for r in row.rmse_per_seed)
             else:
-                count = None if seeds is None else len(seeds)
+                count = None if row.seeds is None else len(row.seeds)
             entries[name] = (value, std, count)
         return entries
     for name, rollout in rollouts.items():

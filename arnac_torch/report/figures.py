@@ -35,6 +35,7 @@ import torch
 from matplotlib.figure import Figure
 
 from ..pipeline import ablation
+from ..pipeline.results import ControllerResult
 from ..sim.simulation import Rollout
 from ._plot_base import (
     FIGURE_DIR,
@@ -65,7 +66,7 @@ def _figures(
     rollouts: Mapping[str, Rollout],
     *,
     pretrain_history: Mapping[str, Any] | None = None,
-    rmse_table: Mapping[str, Mapping] | None = None,
+    rmse_table: Mapping[str, ControllerResult] | None = None,
     event_times=PAPER_EVENT_TIMES,
     end_positions: EndPositions | None = None,
     seeds: Mapping[str, Sequence[int]] | None = None,
@@ -97,7 +98,8 @@ def _figures(
     plan: list[tuple[str, Callable[[], Figure | None]]] = []
     for name in names:
         args = (name, rollouts[name], events, infos[name], joint_names)
-        limits = ((rmse_table or {}).get(name) or {}).get("plant", {}).get("torque_limits")
+        row = (rmse_table or {}).get(name)
+        limits = row.plant.torque_limits if row is not None else None
         tracking, torque = controller_figures(name)
         plan.append((tracking, lambda args=args: _tracking_figure(*args)))
         plan.append((torque, lambda args=args, limits=limits: _torque_rmse_figure(*args, limits)))
@@ -139,7 +141,7 @@ def build_figures(
     rollouts: Mapping[str, Rollout],
     *,
     pretrain_history: Mapping[str, Any] | None = None,
-    rmse_table: Mapping[str, Mapping] | None = None,
+    rmse_table: Mapping[str, ControllerResult] | None = None,
     event_times: Mapping[str, float] | Sequence[float] | None = PAPER_EVENT_TIMES,
     end_positions: EndPositions | None = None,
     seeds: Mapping[str, Sequence[int]] | None = None,
@@ -174,7 +176,7 @@ def make_figures(
     out_dir: str | Path,
     *,
     pretrain_history: Mapping[str, Any] | None = None,
-    rmse_table: Mapping[str, Mapping] | None = None,
+    rmse_table: Mapping[str, ControllerResult] | None = None,
     event_times: Mapping[str, float] | Sequence[float] | None = PAPER_EVENT_TIMES,
     end_positions: EndPositions | None = None,
     seeds: Mapping[str, Sequence[int]] | None = None,
@@ -198,10 +200,9 @@ def make_figures(
     * ``approximation_error`` — per joint, y − ŷ of every adaptive controller that recorded
       ``y_hat``/``y_true`` (Fig. 15);
     * ``rmse_bars`` — RMSE per joint and controller, from ``rmse_table`` =
-      ``{name: {"rmse": [r_1..r_n] or None (all seeds diverged), "rmse_std": [...]
-      (optional), "seeds": [...] / "rmse_per_seed": [...] (optional)}}`` (the
-      ``metrics.json`` "controllers" block) or, without a table, from the rollouts (mean ±
-      sample std over the non-diverged elements of a batch);
+      ``{name: ControllerResult}`` (:attr:`RunMetrics.controllers
+      <arnac_torch.pipeline.results.RunMetrics.controllers>`) or, without a table, from the
+      rollouts (mean ± sample std over the non-diverged elements of a batch);
     * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.pipeline.ablation`) is
     among
       them: per joint, the RMSE of each ablation step in order, PD and CTC as references;

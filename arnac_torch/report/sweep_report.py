@@ -44,6 +44,7 @@ from typing import Any
 
 from .._files import atomic_write_text, atomic_write_with
 from ..controllers.registry import TUNED_SUFFIX, tuned_name
+from ..pipeline.results import ControllerResult, RunMetrics
 from ..pipeline.train import INCOMPLETE_MARKER
 from .stats import distinct, stats
 from .style import controller_colour, controller_order, controller_title
@@ -91,17 +92,11 @@ def describe(overrides: dict[str, Any]) -> str:
 
 # -- reading the cells -------------------------------------------------------------------------
 @dataclass
-class ControllerResult:
-    rmse: list[float] | None  # one entry per joint; None when every run diverged
-    runs: int
-    diverged_runs: int
-
-
-@dataclass
 class CellResult:
     id: str
     overrides: dict[str, Any]
     status: str  # OK, FAILED or PENDING
+    #: the cell's controllers as its metrics.json has them (rmse, runs, diverged_runs, ...)
     controllers: dict[str, ControllerResult] = field(default_factory=dict)
     error: str | None = None  # why a failed cell failed
     seconds: float | None = None  # the run's own total time (metrics.json timings.total)
@@ -152,16 +147,10 @@ def collect(out_dir: Path, cells: dict[str, dict[str, Any]] | None = None) -> li
         result = CellResult(cell_id, dict(overrides), status, error=error)
         if status == OK:
             try:
-                metrics = json.loads((cell_dir / "metrics.json").read_text())
-                for name, entry in metrics["controllers"].items():
-                    diverged_at = entry.get("diverged_at") or []
-                    result.controllers[name] = ControllerResult(
-                        rmse=entry.get("rmse"),
-                        runs=len(diverged_at),
-                        diverged_runs=sum(t is not None for t in diverged_at),
-                    )
-                result.seconds = metrics.get("timings", {}).get("total")
-            except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+                metrics = RunMetrics.from_json(cell_dir / "metrics.json")
+                result.controllers = dict(metrics.controllers)
+                result.seconds = metrics.timings.get("total")
+            except (OSError, ValueError) as exc:  # MetricsError is a ValueError
                 result.status, result.error = FAILED, f"unreadable metrics.json: {exc}"
                 result.controllers = {}
         results.append(result)

@@ -1,8 +1,8 @@
 """What a run writes in words: the RMSE table (results.md and the stdout summary), the
 pretraining and ablation tables, and the paper's claims answered from them.
 
-Any number of joints n, read from the ``rmse`` lists of ``metrics`` (the ``metrics.json``
-structure written by :mod:`arnac_torch.pipeline.train`).
+Any number of joints n, read from a run's :class:`~arnac_torch.pipeline.results.RunMetrics`
+(what :mod:`arnac_torch.pipeline.train` writes as ``metrics.json``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,13 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..pipeline import ablation
+from ..pipeline.results import (
+    ControllerResult,
+    OptimiserHistory,
+    PlantInfo,
+    RunMetrics,
+    ScenarioInfo,
+)
 from .markdown import (
     _is_number,
     _linear_part_rows,
@@ -41,7 +48,7 @@ def _fmt(mean: float | None, std: float | None = None) -> str:
     return f"{mean:.5f}"
 
 
-def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
+def rmse_rows(metrics: RunMetrics) -> list[tuple[str, ...]]:
     """(controller, joint 1, ..., joint n, note) for every controller in ``metrics``.
 
     A cell is ``mean ± sample std`` over the non-diverged seeds for a multi-seed controller,
@@ -49,11 +56,11 @@ def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
     """
     n = joint_count(metrics)
     rows = []
-    for name, entry in metrics["controllers"].items():
-        rmse, std = entry.get("rmse"), entry.get("rmse_std")
+    for name, entry in metrics.controllers.items():
+        rmse, std = entry.rmse, entry.rmse_std
         cells = [_fmt(rmse[j] if rmse else None, std[j] if std else None) for j in range(n)]
-        seeds = entry.get("seeds") or []
-        diverged = [t for t in entry.get("diverged_at") or [] if t is not None]
+        seeds = entry.seeds or []
+        diverged = [t for t in entry.diverged_at if t is not None]
         kept = len(seeds) - len(diverged)
         notes = []
         if len(seeds) > 1 and rmse is not None:
@@ -65,39 +72,28 @@ def rmse_rows(metrics: Mapping[str, Any]) -> list[tuple[str, ...]]:
         elif len(seeds) == 1:
             notes.append(f"seed {seeds[0]}")
         if diverged:
-            total = len(entry.get("diverged_at") or [])
+            total = entry.runs
             every = "all " if len(diverged) == total and total > 1 else ""
             notes.append(f"{every}{len(diverged)} diverged (first at t = {min(diverged):.3f} s)")
         rows.append((controller_title(name, long=True), *cells, "; ".join(notes)))
     return rows
 
 
-def describe_scenario(scenario: Mapping[str, Any], horizon: float) -> str:
-    """One line on the perturbations that actually act within ``horizon``.
-
-    Reads the payload event (``payload_time``, ``payload_mass``, ``payload_link``: a point mass
-    added at a link, eq. 29 generalised) or the two-link form (``mass_change_time``,
-    ``m2_after``), and ``disturbance_time``.
-    """
-    parts = ["friction from 0 s" if scenario.get("friction", True) else "no friction"]
+def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
+    """One line on the perturbations that actually act within ``horizon``: the payload event
+    (a point mass added at a link, eq. 29 generalised) and the disturbance."""
+    parts = ["friction from 0 s" if scenario.friction else "no friction"]
 
     def active(t: float | None) -> bool:
         return t is not None and t < horizon  # an event at T never starts a step
 
-    if "payload_time" in scenario:
-        t_mass = scenario.get("payload_time")
-        link = scenario.get("payload_link") or "the end link"
-        if active(t_mass):
-            parts.append(f"+{scenario.get('payload_mass')} kg at {link} from {t_mass} s")
-        else:
-            parts.append("no payload change")
+    t_mass = scenario.payload_time
+    link = scenario.payload_link or "the end link"
+    if active(t_mass):
+        parts.append(f"+{scenario.payload_mass} kg at {link} from {t_mass} s")
     else:
-        t_mass = scenario.get("mass_change_time")
-        if active(t_mass):
-            parts.append(f"m2 → {scenario.get('m2_after')} kg at {t_mass} s")
-        else:
-            parts.append("no mass change")
-    t_dist = scenario.get("disturbance_time")
+        parts.append("no payload change")
+    t_dist = scenario.disturbance_time
     parts.append(f"disturbance from {t_dist} s" if active(t_dist) else "no disturbance")
     return ", ".join(parts)
 
@@ -108,43 +104,42 @@ def _objective(value: Any) -> str:
     return f"{value:.4e}" if math.isfinite(value) else "inf (diverged)"
 
 
-def plant_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def plant_markdown(metrics: RunMetrics) -> list[str]:
     """The plant's stiffness and substeps, and a warning for every controller that diverged
     (above the tables, so that a "—" in them is never the only sign)."""
     from ..sim.simulation import divergence_message
 
     lines = []
-    st = metrics.get("stiffness")
+    st = metrics.stiffness
     if st:
-        rate = f"{st['rate']:.3g} 1/s (joint {st['joint']})" if st["rate"] else "0 (no damping)"
-        step = st["stable_step"]
-        finite = _is_number(step) and math.isfinite(step)  # null in metrics.json: no limit
+        rate = f"{st.rate:.3g} 1/s (joint {st.joint})" if st.rate else "0 (no damping)"
+        step = st.stable_step
+        finite = step is not None and math.isfinite(step)  # null in metrics.json: no limit
         limit = f"< {step * 1e3:.3g} ms" if finite else "of any size"
         lines += [
-            f"Plant stiffness: fastest damped mode {rate}; {st['integrator']} is stable on it for "
-            f"plant steps {limit}; {st['substeps']} substep(s) of {st['plant_step'] * 1e3:.3g} ms "
+            f"Plant stiffness: fastest damped mode {rate}; {st.integrator} is stable on it for "
+            f"plant steps {limit}; {st.substeps} substep(s) of {st.plant_step * 1e3:.3g} ms "
             "per control period.",
             "",
         ]
-    for name, entry in metrics.get("controllers", {}).items():
-        warning = divergence_message(name, entry.get("diverged_at") or [])
+    for name, entry in metrics.controllers.items():
+        warning = divergence_message(name, entry.diverged_at)
         if warning:
             lines += [f"> **Warning:** {warning}.", ">"]
     return lines[:-1] + [""] if lines and lines[-1] == ">" else lines
 
 
-def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
+def results_markdown(metrics: RunMetrics, run_name: str) -> str:
     """The paper's Table 2 (which prints no numbers) for n joints, plus the pretraining table."""
-    sim = metrics["sim"]
-    robot = metrics.get("robot") or {}
+    sim = metrics.sim
     rows = rmse_rows(metrics)
     lines = [f"# Results — {run_name}", ""]
-    if robot.get("name"):
-        lines += [f"Robot: {robot['name']} ({joint_count(metrics)} joints).", ""]
+    if metrics.robot.name:
+        lines += [f"Robot: {metrics.robot.name} ({joint_count(metrics)} joints).", ""]
     lines += plant_markdown(metrics)
     lines += [
-        f"Full scenario: T = {sim['T']} s, dt = {sim['dt']} s, {sim['integrator']}, "
-        f"{sim['dtype']}; {describe_scenario(metrics.get('scenario', {}), sim['T'])}.",
+        f"Full scenario: T = {sim.T} s, dt = {sim.dt} s, {sim.integrator}, "
+        f"{sim.dtype}; {describe_scenario(metrics.scenario, sim.T)}.",
         "",
         *plant_lines(metrics),
         "## RMSE (eq. 31, rad) — the paper's Table 2",
@@ -156,46 +151,45 @@ def results_markdown(metrics: Mapping[str, Any], run_name: str) -> str:
         "seed of that controller diverged.",
     ]
     lines += limits_markdown(metrics) + compare_markdown(metrics)
-    if metrics.get("pretrain"):
+    if metrics.pretrain:
         lines += ["", *pretrain_markdown(metrics)]
-    if ablation.is_ablation(metrics["controllers"]):
+    if ablation.is_ablation(metrics.controllers):
         lines += ["", *ablation_markdown(metrics)]
-    if metrics.get("tune"):
+    if metrics.tune:
         lines += ["", *tuning_markdown(metrics)]
     lines += ["", *claims_markdown(metrics)]
     return "\n".join(lines) + "\n"
 
 
-def best_at(history: Mapping[str, Sequence[float]], key: str, limit: float) -> float | None:
-    """Best-so-far J of one run once ``history[key]`` (evaluations or seconds) reached at most
+def best_at(history: OptimiserHistory, key: str, limit: float) -> float | None:
+    """Best-so-far J of one run once ``history.<key>`` (evaluations or seconds) reached at most
     ``limit``; None if the run had evaluated nothing by then."""
     best = None
-    for x, j in zip(history.get(key, []), history.get("best", []), strict=False):
+    for x, j in zip(getattr(history, key) or [], history.best, strict=False):
         if x is None or x > limit * (1 + 1e-9):
             break
         best = j
     return best
 
 
-def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def pretrain_markdown(metrics: RunMetrics) -> list[str]:
     """The optimiser comparison: J over seeds at the budget and at equal wall time, with the
     deployed RMSE of each method's networks."""
-    pretrain = metrics["pretrain"]
+    pretrain = metrics.pretrain
     n = joint_count(metrics)
-    histories = {m: p.get("history_per_seed") or [] for m, p in pretrain.items()}
+    histories = {m: p.history_per_seed for m, p in pretrain.items()}
     # equal wall time: what every method had reached when the fastest run of all had finished
-    ends = [h["seconds"][-1] for hs in histories.values() for h in hs if h.get("seconds")]
+    ends = [h.seconds[-1] for hs in histories.values() for h in hs if h.seconds]
     t_equal = min(ends) if ends else None
     rows = []
     for method, p in pretrain.items():
-        mean, std = mean_std(p.get("objective_per_seed", []))
-        controller = method_controller(method)
-        rmse = (metrics.get("controllers", {}).get(controller) or {}).get("rmse") or [None] * n
+        mean, std = mean_std(p.objective_per_seed)
+        rmse = _rmse_of(metrics.controllers, method_controller(method), n)
         at_t = [best_at(h, "seconds", t_equal) for h in histories[method]] if t_equal else []
         mean_t, std_t = mean_std(at_t)
-        evals = p.get("evaluations_per_seed") or []
-        seconds = p.get("seconds")
-        per_seed = ", ".join(_objective(j) for j in p.get("objective_per_seed", []))
+        evals = p.evaluations_per_seed
+        seconds = p.seconds
+        per_seed = ", ".join(_objective(j) for j in p.objective_per_seed)
         rows.append(
             (
                 method,
@@ -207,7 +201,7 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
                 *(_number(r) for r in rmse),
             )
         )
-    several = any(len(p.get("objective_per_seed", [])) > 1 for p in pretrain.values())
+    several = any(len(p.objective_per_seed) > 1 for p in pretrain.values())
     header = [
         "method",
         "best J (mean ± std over seeds)" if several else "best J",
@@ -231,6 +225,12 @@ def pretrain_markdown(metrics: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _rmse_of(controllers: Mapping[str, ControllerResult], name: str, n: int) -> list:
+    """Controller ``name``'s RMSE per joint; n Nones when it is absent or every seed diverged."""
+    entry = controllers.get(name)
+    return list(entry.rmse) if entry is not None and entry.rmse else [None] * n
+
+
 def _change(value: float | None, reference: float | None) -> str:
     """The relative RMSE change from ``reference`` to ``value`` (−: ``value`` tracks better)."""
     if not (_is_number(value) and _is_number(reference)) or not reference:
@@ -238,22 +238,21 @@ def _change(value: float | None, reference: float | None) -> str:
     return f"{100.0 * (value / reference - 1.0):+.1f} %"
 
 
-def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def ablation_markdown(metrics: RunMetrics) -> list[str]:
     """The ablation (:mod:`arnac_torch.pipeline.ablation`): RMSE per step, what each step changes,
     every controller's linear feedback side by side, and the PD comparison in those terms."""
-    controllers = metrics["controllers"]
+    controllers = metrics.controllers
     headers = joint_headers(metrics)
     n = len(headers)
 
     def rmse(name: str) -> list[float | None]:
-        values = (controllers.get(name) or {}).get("rmse")
-        return list(values) if values else [None] * n
+        return _rmse_of(controllers, name, n)
 
     rows = []
     steps = ablation.steps_present(controllers)
     for i, step in enumerate(steps, 1):
         entry = controllers[step.name]
-        std = entry.get("rmse_std")
+        std = entry.rmse_std
         cells = [_fmt(rmse(step.name)[j], std[j] if std else None) for j in range(n)]
         rows.append((str(i), controller_title(step.name, long=True), *cells, step.adds))
     for name in ("pd", "ctc"):
@@ -308,11 +307,11 @@ def ablation_markdown(metrics: Mapping[str, Any]) -> list[str]:
 
 def _pd_comparison(metrics, headers, rmse) -> list[str]:
     """The paper's PD comparison read through the matched-gain PD, joint by joint."""
-    controllers = metrics["controllers"]
+    controllers = metrics.controllers
     if not all(name in controllers for name in ("pd", "pd_matched", "arnac")):
         return []
-    pd_part = controllers["pd"].get("linear_part") or {}
-    arnac_part = controllers["arnac"].get("linear_part") or {}
+    pd_part = controllers["pd"].linear_part
+    arnac_part = controllers["arnac"].linear_part
     lines = ["", "The PD comparison, joint by joint:", ""]
     for j, header in enumerate(headers):
         pd, matched, arnac = rmse("pd")[j], rmse("pd_matched")[j], rmse("arnac")[j]
@@ -320,9 +319,9 @@ def _pd_comparison(metrics, headers, rmse) -> list[str]:
             lines.append(f"- {header}: a controller diverged; no comparison.")
             continue
         ratio = ""
-        if pd_part.get("stiffness") and arnac_part.get("stiffness"):
-            k_pd, k_arnac = pd_part["stiffness"][j], arnac_part["stiffness"][j]
-            d_pd, d_arnac = pd_part["damping"][j], arnac_part["damping"][j]
+        if pd_part is not None and arnac_part is not None:
+            k_pd, k_arnac = pd_part.stiffness[j], arnac_part.stiffness[j]
+            d_pd, d_arnac = pd_part.damping[j], arnac_part.damping[j]
             ratio = (
                 f" PD's stiffness is {k_pd / k_arnac:.3g}× and its damping {d_pd / d_arnac:.3g}× "
                 "those of ARNAC's linear part."
@@ -352,18 +351,18 @@ def _objective_pm(mean: float | None, std: float | None) -> str:
     return f"{mean:.4e}" + (f" ± {std:.1e}" if std is not None else "")
 
 
-def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def claims_markdown(metrics: RunMetrics) -> list[str]:
     """The paper's claims, answered in words from the tables above (whatever the answer)."""
-    everything = metrics.get("controllers", {})
+    everything = metrics.controllers
     lines = ["## What the tables say", ""]
     lines += _beats(everything, "arnac", "ARNAC", tuned=False, headers=joint_headers(metrics))
     if "arnac_tuned" in everything:
         lines += _beats(
             everything, "arnac_tuned", "ARNAC tuned", tuned=True, headers=joint_headers(metrics)
         )
-    pretrain = metrics.get("pretrain", {})
+    pretrain = metrics.pretrain
     if len(pretrain) > 1 and "acroa" in pretrain:
-        means = {m: mean_std(p.get("objective_per_seed", []))[0] for m, p in pretrain.items()}
+        means = {m: mean_std(p.objective_per_seed)[0] for m, p in pretrain.items()}
         ranked = sorted((v, m) for m, v in means.items() if v is not None)
         if ranked:
             order = " < ".join(f"{m} ({v:.3e})" for v, m in ranked)
@@ -377,12 +376,17 @@ def claims_markdown(metrics: Mapping[str, Any]) -> list[str]:
 
 
 def _beats(
-    everything: Mapping[str, Any], name: str, shown: str, *, tuned: bool, headers: list[str]
+    everything: Mapping[str, ControllerResult],
+    name: str,
+    shown: str,
+    *,
+    tuned: bool,
+    headers: list[str],
 ) -> list[str]:
     """Per joint, which controllers ``name`` tracks better than: the defaults (``tuned``
     False) or the other tuned rows (every controller's gains tuned at the same budget)."""
     controllers = {k: v for k, v in everything.items() if k.endswith("_tuned") == tuned}
-    rmse = (controllers.get(name) or {}).get("rmse")
+    rmse = controllers[name].rmse if name in controllers else None
     if not rmse:
         return [f"- No {shown} row (not run, or every seed diverged)."]
     lines = []
@@ -390,7 +394,7 @@ def _beats(
     for j, header in enumerate(headers):
         beaten, not_beaten = [], []
         for other_name, entry in controllers.items():
-            other = entry.get("rmse")
+            other = entry.rmse
             if other_name == name:
                 continue
             if not other or other[j] is None:
@@ -414,7 +418,7 @@ def _aligned(rows: Sequence[Sequence[str]]) -> list[str]:
     return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
 
 
-def summary_table(metrics: Mapping[str, Any], width: int = 100) -> str:
+def summary_table(metrics: RunMetrics, width: int = 100) -> str:
     """The RMSE table as aligned plain text (stdout) in at most ``width`` columns, whatever
     the number of joints: one column per joint with the notes beside them when that fits,
     else the joints in blocks of columns that fit and the notes listed below."""
@@ -458,42 +462,42 @@ def summary_table(metrics: Mapping[str, Any], width: int = 100) -> str:
 
 
 # -- the plant (plant section of the config) ---------------------------------------------------
-def describe_plant(plant: Mapping[str, Any]) -> str:
+def describe_plant(plant: PlantInfo) -> str:
     """One phrase on a plant entry of metrics.json (engine, friction, limits)."""
-    engine = {"torch": "this package's model", "mujoco": "MuJoCo"}.get(plant["engine"], "?")
-    limits = plant.get("torque_limits")
+    engine = {"torch": "this package's model", "mujoco": "MuJoCo"}.get(plant.engine, "?")
+    limits = plant.torque_limits
     torque = (
         "no torque limits"
         if limits is None
         else "|τ| ≤ " + ", ".join("∞" if v is None else f"{v:g}" for v in limits) + " N·m"
     )
     return (
-        f"{engine} ({plant['engine']}, {plant.get('integrator', '?')}), "
-        f"{plant['friction']} friction, {torque}, joint limits {plant.get('joint_limits')}"
+        f"{engine} ({plant.engine}, {plant.integrator}), "
+        f"{plant.friction} friction, {torque}, joint limits {plant.joint_limits}"
     )
 
 
-def plant_lines(metrics: Mapping[str, Any]) -> list[str]:
+def plant_lines(metrics: RunMetrics) -> list[str]:
     """``Plant: ...`` (the first controller's; every controller of a run has the same)."""
-    plants = [e["plant"] for e in metrics.get("controllers", {}).values() if e.get("plant")]
+    plants = [e.plant for e in metrics.controllers.values()]
     return [f"Plant: {describe_plant(plants[0])}.", ""] if plants else []
 
 
-def limits_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def limits_markdown(metrics: RunMetrics) -> list[str]:
     """Peak |τ| and saturation per controller and joint (when the plant has torque limits),
     and the first joint-range exits (when plant.joint_limits is on)."""
-    entries = {k: v for k, v in metrics.get("controllers", {}).items() if v.get("peak_torque")}
+    entries = {k: v for k, v in metrics.controllers.items() if v.peak_torque}
     if not entries:
         return []
     headers = joint_headers(metrics)
-    limited = any(v.get("saturation") is not None for v in entries.values())
+    limited = any(v.saturation is not None for v in entries.values())
     lines = ["", "## Torques" + (" and saturation" if limited else ""), ""]
     rows = []
     for name, v in entries.items():
-        sat = v.get("saturation")
+        sat = v.saturation
         cells = [
             f"{peak:.4g}" + (f" ({100 * sat[j]:.3g} %)" if sat is not None else "")
-            for j, peak in enumerate(v["peak_torque"])
+            for j, peak in enumerate(v.peak_torque)
         ]
         rows.append((controller_title(name, long=True), *cells))
     lines += _markdown_table(["controller", *headers], rows)
@@ -502,7 +506,7 @@ def limits_markdown(metrics: Mapping[str, Any]) -> list[str]:
         "Peak |τ| applied (N·m) over every sample and seed"
         + (", with the fraction of samples at the torque limit." if limited else "."),
     ]
-    exits = {k: v["joint_limit_exit"] for k, v in entries.items() if "joint_limit_exit" in v}
+    exits = {k: v.joint_limit_exit for k, v in entries.items() if v.joint_limit_exit is not None}
     if exits:
         rows = [
             (controller_title(k, long=True), *("—" if t is None else f"{t:g} s" for t in ts))
@@ -513,22 +517,20 @@ def limits_markdown(metrics: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def compare_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def compare_markdown(metrics: RunMetrics) -> list[str]:
     """plant.compare: each controller's RMSE per joint on the run's engine and on every other
     engine, side by side, with the relative difference (other − this) / this."""
-    compare = metrics.get("compare") or {}
+    compare = metrics.compare or {}
     if not compare:
         return []
-    main = next(
-        (e["plant"]["engine"] for e in metrics["controllers"].values() if e.get("plant")), "?"
-    )
+    main = metrics.engine()
     headers = joint_headers(metrics)
     lines = []
     for engine, entries in compare.items():
         rows = []
-        for name, entry in metrics["controllers"].items():
-            other = entries.get(name, {})
-            a, b = entry.get("rmse"), other.get("rmse")
+        for name, entry in metrics.controllers.items():
+            other = entries.get(name)
+            a, b = entry.rmse, other.rmse if other is not None else None
             for j, header in enumerate(headers):
                 x = a[j] if a else None
                 y = b[j] if b else None
@@ -540,12 +542,12 @@ def compare_markdown(metrics: Mapping[str, Any]) -> list[str]:
             "",
             *_markdown_table(["controller", "joint", main, engine, "relative difference"], rows),
             "",
-            f"{main}: {describe_plant(_first_plant(metrics['controllers']))}; "
+            f"{main}: {describe_plant(_first_plant(metrics.controllers))}; "
             f"{engine}: {describe_plant(_first_plant(entries))}. The relative difference is "
             f"({engine} − {main}) / {main} of the (seed-mean) RMSE.",
         ]
     return lines
 
 
-def _first_plant(entries: Mapping[str, Any]) -> Mapping[str, Any]:
-    return next(e["plant"] for e in entries.values() if e.get("plant"))
+def _first_plant(entries: Mapping[str, ControllerResult]) -> PlantInfo:
+    return next(iter(entries.values())).plant

@@ -122,6 +122,20 @@ class TensorBoardLog:
             self._writers[run] = SummaryWriter(log_dir=str(self.root / run))
         return self._writers[run]
 
+    def reserve(self, names: Sequence[str]) -> None:
+        """Create the runs of controllers ``names`` now, in this order. TensorBoard lists runs
+        by the time of their first event (then by name) and colours them in that order from a
+        palette of 7 colours; created together, before the optimisers' runs (one per seed),
+        the controllers take consecutive colours: distinct for up to 7 controllers."""
+        for name in names:
+            self._check_controller(name)
+            self.writer(name)
+
+    def _check_controller(self, name: str) -> None:
+        _check_tag_part("controller name", name)
+        if name == SUMMARY_RUN or name.startswith(("pretrain_", "tune_")):
+            raise ValueError(f"controller name {name!r} is reserved for another TensorBoard run")
+
     # ------------------------------------------------------------------ scalars
 
     def rollout(self, name: str, rollout: Rollout, *, element: int = 0) -> None:
@@ -133,9 +147,7 @@ class TensorBoardLog:
         Steps are milliseconds of simulated time (samples closer than 1 ms: the first of each
         millisecond is logged).
         """
-        _check_tag_part("controller name", name)
-        if name == SUMMARY_RUN or name.startswith("pretrain_"):
-            raise ValueError(f"controller name {name!r} is reserved for another TensorBoard run")
+        self._check_controller(name)
         if rollout.error is None or rollout.tau is None:
             raise ValueError(f"rollout {name!r} has no recorded error/tau: simulate(record=True)")
         error = _np(rollout.error)  # [B, S, n]

@@ -1,17 +1,18 @@
 """The gain tuning in words (results.md): default vs tuned per controller and joint, the ranking
 before and after, the gains tuning chose and whether the box decided them.
 
-Reads metrics.json's ``tune`` section (:func:`arnac_torch.pipeline.train.tune_controllers`) and the
-``controllers`` entries of each ``<name>`` and ``<name>_tuned``.
+Reads a run's :class:`~arnac_torch.pipeline.results.RunMetrics`: its ``tune`` results
+(:meth:`arnac_torch.pipeline.train.TrainingRun.tune`) and the controllers ``<name>`` and
+``<name>_tuned``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 from ..controllers.registry import tuned_name
+from ..pipeline.results import ControllerResult, RunMetrics
 from .markdown import _linear_part_rows, _markdown_table, _number, joint_headers
 from .style import controller_title
 
@@ -28,9 +29,16 @@ def _change(new: float | None, old: float | None) -> str:
     return f"{100.0 * (new / old - 1.0):+.0f} %"
 
 
-def _ranking(controllers: Mapping[str, Any], names: Sequence[str]) -> list[tuple[str, float]]:
+def _rmse(controllers: Mapping[str, ControllerResult], name: str) -> list[float] | None:
+    entry = controllers.get(name)
+    return entry.rmse if entry is not None else None
+
+
+def _ranking(
+    controllers: Mapping[str, ControllerResult], names: Sequence[str]
+) -> list[tuple[str, float]]:
     """``names`` by their mean RMSE over the joints (diverged ones left out), best first."""
-    scored = [(n, _mean((controllers.get(n) or {}).get("rmse"))) for n in names]
+    scored = [(n, _mean(_rmse(controllers, n))) for n in names]
     return sorted(((n, s) for n, s in scored if s is not None), key=lambda p: p[1])
 
 
@@ -47,29 +55,29 @@ def _limits_phrase(limits) -> str:
     return f"**on**, |τ| ≤ [{shown}] N·m"
 
 
-def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
+def tuning_markdown(metrics: RunMetrics) -> list[str]:
     """The ``## Gain tuning`` section of results.md (empty without a ``tune`` section)."""
-    tune = metrics.get("tune") or {}
+    tune = metrics.tune or {}
     if not tune:
         return []
-    controllers = metrics.get("controllers", {})
+    controllers = metrics.controllers
     headers = joint_headers(metrics)
     first = next(iter(tune.values()))
-    weight = first.get("torque_rms_weight") or 0.0
+    weight = first.torque_rms_weight
     objective = "J = mean ‖ε‖²/2 on the design model" + (f" + {weight:g} · RMS τ" if weight else "")
     lines = [
         "## Gain tuning — every controller by the same optimiser at the same budget",
         "",
-        f"Each controller's gains were searched by **{first['method']}** with "
-        f"{first['budget_per_seed']} objective evaluations per seed (the default gains are the "
-        f"first of them) over {len(first['seeds'])} seeds, on {objective} over "
-        f"{first['horizon']:g} s (the pretraining objective). Torque limits during tuning "
-        f"and deployment: {_limits_phrase(first.get('torque_limits'))}. The search box is a "
+        f"Each controller's gains were searched by **{first.method}** with "
+        f"{first.budget_per_seed} objective evaluations per seed (the default gains are the "
+        f"first of them) over {len(first.seeds)} seeds, on {objective} over "
+        f"{first.horizon:g} s (the pretraining objective). Torque limits during tuning "
+        f"and deployment: {_limits_phrase(first.torque_limits)}. The search box is a "
         "factor per gain around its config value, log-uniform; an adaptive law keeps its "
         "deployed initial networks"
         + (
             " (tune.joint: its network was tuned with the gains, in one vector)"
-            if first.get("joint")
+            if first.joint
             else ""
         )
         + ". The tuned row is deployed on the full scenario like its default "
@@ -78,8 +86,8 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
     ]
     rows = []
     for name, t in tune.items():
-        default = (controllers.get(name) or {}).get("rmse")
-        tuned = (controllers.get(tuned_name(name)) or {}).get("rmse")
+        default = _rmse(controllers, name)
+        tuned = _rmse(controllers, tuned_name(name))
         cells = []
         for j in range(len(headers)):
             old = default[j] if default else None
@@ -88,9 +96,9 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
         rows.append(
             (
                 controller_title(name, long=True),
-                _number(t.get("default_objective")),
-                _number(t.get("best_objective")),
-                ", ".join(_number(j) for j in t.get("objective_per_seed", [])),
+                _number(t.default_objective),
+                _number(t.best_objective),
+                ", ".join(_number(j) for j in t.objective_per_seed),
                 *cells,
             )
         )
@@ -115,7 +123,7 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
         f"After tuning: {ranked(after)}.",
     ]
     for j, header in enumerate(headers):
-        best = [(n, (controllers.get(tuned_name(n)) or {}).get("rmse")) for n in tune]
+        best = [(n, _rmse(controllers, tuned_name(n))) for n in tune]
         best = [(n, r[j]) for n, r in best if r and r[j] is not None]
         if best:
             winner, value = min(best, key=lambda p: p[1])
@@ -145,18 +153,18 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
     rows = []
     edges = []
     for name, t in tune.items():
-        for gain, value in t["gains"].items():
-            default = t["default_gains"][gain]
+        for gain, value in t.gains.items():
+            default = t.default_gains[gain]
             values = value if isinstance(value, list) else [value]
             defaults = default if isinstance(default, list) else [default]
-            edge = t["on_edge"][gain]
+            edge = t.on_edge[gain]
             factors = ", ".join(
                 f"×{v / d:.3g}" + (" ⟂" if e else "")
                 for v, d, e in zip(values, defaults, edge, strict=True)
             )
             if any(edge):
                 edges.append(f"{controller_title(name)} {gain}")
-            low, high = t["box"][gain]
+            low, high = t.box[gain]
             rows.append(
                 (
                     controller_title(name),
@@ -177,7 +185,7 @@ def tuning_markdown(metrics: Mapping[str, Any]) -> list[str]:
         )
     else:
         lines.append("No tuned gain sits on the box edge: the objective, not the box, chose them.")
-    kept = [n for n, t in tune.items() if all(t.get("kept_default_per_seed") or [False])]
+    kept = [n for n, t in tune.items() if all(t.kept_default_per_seed or [False])]
     if kept:
         lines.append(
             "No seed found better gains than the default for: "
