@@ -259,18 +259,22 @@ def test_extends_merges_sections_and_keeps_its_own_name(tmp_path):
     ],
 )
 def test_pd_comparison_says_what_the_numbers_say(pd, matched, verdict):
+    from metrics_factory import complete
+
     from arnac_torch.report.tables import ablation_markdown
 
     def entry(rmse, stiffness, damping):
         return {"rmse": [rmse], "linear_part": {"stiffness": [stiffness], "damping": [damping]}}
 
-    metrics = {
-        "controllers": {
-            "pd": entry(pd, 800.0, 20.0),
-            "pd_matched": entry(matched, 200.0, 40.0),
-            "arnac": entry(0.03, 200.0, 40.0),
+    metrics = complete(
+        {
+            "controllers": {
+                "pd": entry(pd, 800.0, 20.0),
+                "pd_matched": entry(matched, 200.0, 40.0),
+                "arnac": entry(0.03, 200.0, 40.0),
+            }
         }
-    }
+    )
     lines = ablation_markdown(metrics)
     assert lines[-1] == (
         f"- joint 1: {verdict} PD's stiffness is 4× and its damping 0.5× those of ARNAC's "

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 from matplotlib.collections import PolyCollection
+from metrics_factory import table as controllers_table
 
 from arnac_torch.report._plot_base import panel_label
 from arnac_torch.report.end_effector import planar_axes
@@ -368,13 +369,15 @@ def test_the_torque_figure_draws_the_plants_limits():
     a limit far above the joint's torques is said in the panel instead of squashing the axis."""
     rollout = synthetic_rollout(2)
     rollout.tau[:, 0] = rollout.tau[:, 1]  # no spike: |τ| ≈ 20 N·m on both joints
-    table = {"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [25.0, None]}}}
+    table = controllers_table(
+        {"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [25.0, None]}}}
+    )
     fig = build_figures({"pd": rollout}, rmse_table=table, keys=["pd_torque_rmse"])
     first, second = [a for a in fig["pd_torque_rmse"].axes if "control torque" in a.get_title()]
     levels = sorted(line.get_ydata()[0] for line in first.lines if line.get_label() != "_child0")
     assert 25.0 in levels and -25.0 in levels
     assert not any(abs(line.get_ydata()[0]) == 25.0 for line in second.lines[1:])
-    far = {"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [1e4, 1e4]}}}
+    far = controllers_table({"pd": {"rmse": [0.1, 0.1], "plant": {"torque_limits": [1e4, 1e4]}}})
     fig = build_figures({"pd": rollout}, rmse_table=far, keys=["pd_torque_rmse"])
     assert any("limit ±10000 N·m (off the axis)" in t for t in texts_of(fig["pd_torque_rmse"]))
 
@@ -449,12 +452,13 @@ def test_rmse_bars_from_a_table_with_a_diverged_controller():
         "nnbc": {"rmse": [1e-3] * 7, "rmse_std": [2e-4] * 7, "seeds": [0, 1, 2]},
         "arnac": {"rmse": None, "seeds": [1000, 1001]},  # every seed diverged
     }
-    fig = build_figures({}, rmse_table=table)["rmse_bars"]
+    fig = build_figures({}, rmse_table=controllers_table(table))["rmse_bars"]
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.texts].count("diverged") == 7
     assert any("mean ± sample std over 3 seeds" in t for t in legend_texts(fig))
     with pytest.raises(ValueError, match="another row"):
-        build_figures({}, rmse_table={"a": {"rmse": [1.0, 2.0]}, "b": {"rmse": [1.0]}})
+        rows = controllers_table({"a": {"rmse": [1.0, 2.0]}, "b": {"rmse": [1.0]}})
+        build_figures({}, rmse_table=rows)
 
 
 @pytest.mark.parametrize("n", [2, 7])
@@ -466,7 +470,7 @@ def test_rmse_bars_say_1_seed_and_label_every_bar(n):
         "arnac": {"rmse": [9e-3] * n, "rmse_std": None, "seeds": [1000]},
         "grad": {"rmse": [8e-3] * n, "rmse_std": None, "rmse_per_seed": [[8e-3] * n]},
     }
-    fig = build_figures({}, rmse_table=table)["rmse_bars"]
+    fig = build_figures({}, rmse_table=controllers_table(table))["rmse_bars"]
     legend = legend_texts(fig)
     assert "ARNAC (1 seed)" in legend and "grad-pretrained (1 seed)" in legend
     assert "NNBC (mean ± sample std over 3 seeds)" in legend and "CTC" in legend

@@ -7,6 +7,7 @@ import re
 
 import pytest
 import torch
+from metrics_factory import complete
 from test_plots import synthetic_rollout
 
 from arnac_torch.report.tables import (
@@ -196,9 +197,9 @@ def test_rollouts_of_one_run_must_share_n(tmp_path):
             tb.rollout("summary", synthetic_rollout(2))
 
 
-def _metrics(n: int, names=None):
+def _metrics(n: int, names=None, robot=True):
     names = names or [f"panda_joint{j + 1}" for j in range(n)]
-    return {
+    data = {
         "controllers": {
             "ctc": {"rmse": [0.1 + j for j in range(n)], "diverged_at": [None]},
             "nnbc": {
@@ -219,9 +220,10 @@ def _metrics(n: int, names=None):
             }
         },
         "sim": {"T": 1.0, "dt": 0.001, "integrator": "rk4", "dtype": "float64"},
-        "scenario": {"friction": True, "mass_change_time": 3.0, "disturbance_time": 6.0},
-        "robot": {"name": "panda", "dof": n, "joint_names": names},
     }
+    if robot:
+        data["robot"] = {"name": "panda", "dof": n, "joint_names": names}
+    return complete(data)
 
 
 def _cells(line: str) -> list[str]:
@@ -251,10 +253,9 @@ def test_results_markdown_has_n_joint_columns_and_explains_the_std():
 
 
 def test_summary_table_and_rows_for_two_joints():
-    metrics = _metrics(2)
-    del metrics["robot"]  # the paper's arm, as metrics.json has it today
-    metrics["controllers"]["nnbc"]["diverged_at"] = [None] * 3  # shorter notes: one table
-    metrics["controllers"]["nnbc"]["rmse_per_seed"] = [[0.01] * 2] * 3
+    metrics = _metrics(2, robot=False)  # the paper's arm
+    metrics.controllers["nnbc"].diverged_at = [None] * 3  # shorter notes: one table
+    metrics.controllers["nnbc"].rmse_per_seed = [[0.01] * 2] * 3
     lines = summary_table(metrics).splitlines()
     assert lines[0].split() == ["controller", "RMSE", "joint", "1", "RMSE", "joint", "2", "note"]
     assert lines[2].endswith("mean ± sample std over 3 seeds")
@@ -279,21 +280,20 @@ def test_summary_table_fits_100_columns_for_any_number_of_joints(n):
 
 def test_joint_count():
     assert joint_count(_metrics(7)) == 7
-    everything_diverged = {"controllers": {"pd": {"rmse": None}}, "robot": {"dof": 6}}
+    everything_diverged = complete({"controllers": {"pd": {"rmse": None}}, "robot": {"dof": 6}})
     assert joint_count(everything_diverged) == 6
     with pytest.raises(ValueError, match="different lengths"):
-        joint_count({"controllers": {"pd": {"rmse": [1.0, 2.0], "rmse_std": [1.0]}}})
+        joint_count(complete({"controllers": {"pd": {"rmse": [1.0, 2.0], "rmse_std": [1.0]}}}))
 
 
-def test_describe_scenario_reads_the_payload_and_the_two_link_forms():
-    payload = {"friction": True, "payload_time": 3.0, "payload_mass": 0.5, "payload_link": None}
-    payload["disturbance_time"] = 6.0
+def test_describe_scenario_reads_the_payload_event():
+    payload = complete({"controllers": {}}).scenario
     assert describe_scenario(payload, 10.0) == (
         "friction from 0 s, +0.5 kg at the end link from 3.0 s, disturbance from 6.0 s"
     )
     assert "no payload change" in describe_scenario(payload, 3.0)  # an event at T never acts
-    two_link = {"friction": False, "mass_change_time": 0.1, "m2_after": 2.5}
-    assert describe_scenario(two_link, 1.0) == ("no friction, m2 → 2.5 kg at 0.1 s, no disturbance")
+    none = complete({"controllers": {}, "scenario": {"friction": False, "payload_time": None}})
+    assert describe_scenario(none.scenario, 1.0) == "no friction, no payload change, no disturbance"
 
 
 def test_joint_headers_skip_names_that_repeat_the_number():
@@ -332,7 +332,7 @@ def test_pretraining_table_drops_the_std_for_one_seed():
 
     metrics = _metrics(2)
     assert "best J (mean ± std over seeds)" in "\n".join(pretrain_markdown(metrics))
-    metrics["pretrain"]["acroa"]["objective_per_seed"] = [1.5e-3]
+    metrics.pretrain["acroa"].objective_per_seed = [1.5e-3]
     text = "\n".join(pretrain_markdown(metrics))
     assert "| method | best J | J per seed |" in text
     assert "±" not in text and STD_NOTE not in text
@@ -341,7 +341,7 @@ def test_pretraining_table_drops_the_std_for_one_seed():
 def test_results_markdown_explains_the_std_only_when_a_cell_has_one():
     metrics = _metrics(2)
     assert STD_NOTE in results_markdown(metrics, "x").split("## Pretraining")[0]
-    metrics["controllers"]["nnbc"]["rmse_std"] = None
-    metrics["pretrain"]["acroa"]["objective_per_seed"] = [1.5e-3]
+    metrics.controllers["nnbc"].rmse_std = None
+    metrics.pretrain["acroa"].objective_per_seed = [1.5e-3]
     text = results_markdown(metrics, "x")
     assert STD_NOTE not in text and "A diverged seed has no RMSE" in text

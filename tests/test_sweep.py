@@ -31,6 +31,8 @@ import yaml
 
 ray = pytest.importorskip("ray")
 
+from metrics_factory import complete  # noqa: E402
+
 from arnac_torch.pipeline import sweep  # noqa: E402  (after the importorskip)
 from arnac_torch.pipeline.config import ConfigError, load_config  # noqa: E402
 from arnac_torch.report import sweep_report as report  # noqa: E402
@@ -648,8 +650,8 @@ def fake_sweep(out: Path, cells: dict[str, tuple[dict, dict | str | None]]) -> N
         elif state is None:
             (cell_dir / "INCOMPLETE").write_text("run in progress\n")
         else:
-            metrics = {"controllers": state, "timings": {"total": 1.0}}
-            (cell_dir / "metrics.json").write_text(json.dumps(metrics))
+            metrics = complete({"controllers": state, "timings": {"total": 1.0}})
+            (cell_dir / "metrics.json").write_text(metrics.to_json())
 
 
 def entry(rmse, diverged=(None,)):

@@ -266,10 +266,12 @@ def test_bad_tuning_input_is_one_line_exit_2_and_writes_nothing(
 
 def test_a_sweep_judges_the_tuned_arnac_among_the_tuned_rows():
     """summary.md: arnac against the defaults, arnac_tuned against the other tuned rows."""
-    from arnac_torch.report.sweep_report import OK, CellResult, ControllerResult, summary_markdown
+    from metrics_factory import table
+
+    from arnac_torch.report.sweep_report import OK, CellResult, summary_markdown
 
     def cell(i: int, rmse: dict[str, list[float]]) -> CellResult:
-        rows = {k: ControllerResult(v, 1, 0) for k, v in rmse.items()}
+        rows = table({k: {"rmse": v} for k, v in rmse.items()})
         return CellResult(f"c{i}", {"seed": i}, OK, rows)
 
     cells = [

@@ -391,7 +391,7 @@ class RunMetrics:
     """Wall seconds per stage (``baselines``, each method, ``tune``, ``deploy``, ``outputs``)
     and ``total``."""
     robot: RobotInfo
-    """The robot."""
+    """The robot (name, URDF, end link, joints)."""
     scenario: ScenarioInfo
     """The full scenario's perturbations."""
     stiffness: StiffnessInfo | None = None
@@ -405,7 +405,7 @@ class RunMetrics:
     sim: SimInfo
     """The simulation settings."""
     versions: Versions
-    """The software that wrote the file."""
+    """The versions of arnac_torch and torch that wrote the file."""
 
     def omitted(self) -> set[str]:
         return _none_fields(self, ("stiffness", "tune", "compare", "checkpoints"))

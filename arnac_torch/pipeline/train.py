@@ -515,6 +515,9 @@ def write_outputs(
     before (:func:`~arnac_torch.report.figures.start_figures`), waited for here; the others
     are drawn here."""
     t = time.perf_counter()
+    timings = metrics.timings
+    # the reports read what metrics.json holds (inf as null), as a later reader of the file does
+    metrics = RunMetrics.from_dict(metrics.to_dict())
     if config.output.figures:
         from ..report.figures import make_figures  # imported lazily: matplotlib
 
@@ -546,7 +549,7 @@ def write_outputs(
         }
         tb.hparams(hparams, final)
         tb.close()
-    metrics.timings["outputs"] = time.perf_counter() - t
+    timings["outputs"] = time.perf_counter() - t
 
 
 def figure_arguments(exp: Experiment, metrics: RunMetrics, histories: dict) -> dict[str, Any]:

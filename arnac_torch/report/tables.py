@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import textwrap
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 from ..pipeline import ablation
 from ..pipeline.results import (
@@ -98,10 +97,11 @@ def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
     return ", ".join(parts)
 
 
-def _objective(value: Any) -> str:
-    if value is None or not _is_number(value):
-        return "— (diverged)"
-    return f"{value:.4e}" if math.isfinite(value) else "inf (diverged)"
+def _objective(value: float | None) -> str:
+    """A J; null in metrics.json (inf in the run): every candidate diverged."""
+    if value is None or not math.isfinite(value):
+        return "inf (diverged)"
+    return f"{value:.4e}"
 
 
 def plant_markdown(metrics: RunMetrics) -> list[str]:
