@@ -543,6 +543,47 @@ def test_tensorboard_has_rmse_and_pretraining_curves(full_run):
     assert best[-1] == pytest.approx(m["pretrain"]["acroa"]["best_objective"], rel=1e-6)
 
 
+def test_tensorboard_lists_the_controllers_first_in_deployment_order(full_run):
+    """TensorBoard (core plugin, data/runs) orders runs by their first event's time, then name,
+    and colours them in that order from a 7-colour palette: the controllers are created
+    together before the optimisers' runs, so up to 7 of them never share a colour."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    root = full_run["dir"] / "tb"
+    starts = {}
+    for run_dir in root.iterdir():
+        events = EventAccumulator(str(run_dir))
+        events.Reload()
+        starts[run_dir.name] = events.FirstEventTimestamp()
+    order = sorted(starts, key=lambda run: (starts[run], run))
+    assert order[: len(CONTROLLERS)] == ["ctc", "pd", "nnbc", "arnac", "grad"]
+    assert order[-1] == "summary"
+
+
+def test_every_metrics_json_validates_against_the_shipped_schema(full_run, tmp_path):
+    """train's and evaluate's metrics.json against arnac_torch/pipeline/metrics.schema.json
+    (jsonschema, not the dataclasses that generated it); evaluate writes train's stiffness."""
+    import jsonschema
+
+    from arnac_torch.pipeline import evaluate
+    from arnac_torch.pipeline.results import SCHEMA_FILE, RunMetrics
+
+    validator = jsonschema.Draft202012Validator(json.loads(SCHEMA_FILE.read_text("utf-8")))
+    trained = strict_json(full_run["dir"] / "metrics.json")
+    validator.validate(trained)
+    out = tmp_path / "eval"
+    checkpoints = [full_run["dir"] / name for name in ("rbf_arnac.pt", "ctrl_pd.pt")]
+    args = ["--config", TINY, "--checkpoint", *checkpoints, "--out", out, "--quiet", *NO_OUTPUTS]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert evaluate.main([str(a) for a in args]) == 0
+    evaluated = strict_json(out / "metrics.json")
+    validator.validate(evaluated)
+    assert evaluated["stiffness"] == trained["stiffness"]  # the same config: the same plant
+    assert evaluated["controllers"]["pd"]["rmse"] == trained["controllers"]["pd"]["rmse"]
+    for path in (full_run["dir"], out):  # what the reports read is the file, whole
+        assert RunMetrics.from_json(path).to_json() == (path / "metrics.json").read_text()
+
+
 # the other process loads the checkpoints and writes its outputs on the given batch
 _LOAD_ELSEWHERE = """
 import sys, torch, arnac_torch
