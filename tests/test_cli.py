@@ -852,3 +852,29 @@ def test_a_tool_exits_with_its_code_after_its_exit_handlers_and_output():
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert (done.returncode, done.stdout, done.stderr.strip()) == (3, "buffered", "handler ran")
+
+
+def test_the_optimiser_bar_ends_at_its_total_and_says_why_it_passed_the_budget():
+    """quick.yaml's ACROA (budget 60, reac_num 10) evaluates whole populations of 10–20 rows:
+    the last one starts below 60 and ends past it. The bar's total follows the count, and
+    its postfix names the budget and the reason, instead of "72/60"."""
+    from tqdm import tqdm
+
+    from arnac_torch import optim
+
+    budget, seeds = 60, [1000, 1001]
+    box = (-torch.ones(3, dtype=torch.float64), torch.ones(3, dtype=torch.float64))
+    with tqdm(total=budget * len(seeds), file=io.StringIO(), unit="eval") as bar:
+        runs = optim.minimize_many(
+            lambda x: (x**2).sum(1),
+            *box,
+            method="acroa",
+            evaluations=budget,
+            seeds=seeds,
+            callbacks=train.optimiser_callbacks(bar, [None, None], budget),
+            reac_num=10,
+        )
+        evaluated = sum(r.evaluations for r in runs)
+        assert evaluated > budget * len(seeds)  # the case of the report: the budget passed
+        assert bar.n == bar.total == evaluated
+        assert "budget 60/seed" in bar.postfix and "whole populations" in bar.postfix
