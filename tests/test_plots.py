@@ -2,7 +2,7 @@
 
 Each test inspects the matplotlib Figure objects (``build_figures``) or the PNG files
 (``make_figures``): panel counts per joint, unique panel labels, seed names in legends, the
-clipped torque axis, the seed band, the convergence axes and the end-effector projections.
+clipped torque axis, the seed band, the convergence axes and the end-effector panels.
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def _assert_png(path):
 def test_full_figure_set_is_written(n, tmp_path):
     # Rendering is the slow part (about a second per 14-panel figure): one plain and one
     # adaptive controller cover every kind of figure for n = 2, the adaptive one for n = 7
-    # (with the three-projection end-effector layout; the convergence plot does not depend on n).
+    # (with the projected end-effector layout; the convergence plot does not depend on n).
     keep = ("pd", "arnac") if n == 2 else ("arnac",)
     rollouts = {name: r for name, r in rollout_set(n).items() if name in keep}
     paths = make_figures(
@@ -419,21 +419,29 @@ def test_convergence_against_evaluations_and_seconds():
 
 
 def test_end_effector_figure_needs_the_callable_and_finds_the_plane(tmp_path):
+    """One small path panel per controller on shared axes (no pile of overlapping curves),
+    in the plane of a planar motion or, else, the widest projection; then the error."""
     rollouts = rollout_set(2)
     assert build_figures(rollouts, keys=["end_effector_path"]) == {}
     planar = build_figures(rollouts, end_positions=planar_end, keys=["end_effector_path"])
     planar = planar["end_effector_path"]
-    assert len(planar.axes) == 2  # the x–z plane and the error over time
-    assert planar.axes[0].get_xlabel() == "x [m]" and planar.axes[0].get_ylabel() == "z [m]"
-    assert "y = 0.3 m" in planar.axes[0].get_title()
+    *paths, error = planar.axes
+    assert len(paths) == len(rollouts)  # one panel per controller
+    titles = [ax.get_title() for ax in paths]
+    for title, name in zip(titles, ("CTC", "PD", "NNBC", "ARNAC"), strict=True):
+        assert name in title, (name, title)
+    for ax in paths:  # the controller's own path and the desired one, nothing else
+        drawn = [line for line in ax.lines if line.get_label() != "start"]
+        assert [line.get_label() for line in drawn] == ["desired path", "_path"]
+        assert ax.get_shared_x_axes().joined(ax, paths[0])
+        assert "RMS ‖p − p_d‖" in ax.get_title()
+    assert paths[0].get_ylabel() == "z [m]" and paths[-1].get_xlabel() == "x [m]"
+    assert "y = 0.3 m" in planar._suptitle.get_text()
+    assert "tracking error" in error.get_title()
     spatial = build_figures(rollouts, end_positions=spatial_end, keys=["end_effector_path"])
     spatial = spatial["end_effector_path"]
-    assert len(spatial.axes) == 4  # x–y, x–z, y–z projections and the error
-    assert [ax.get_xlabel() + ax.get_ylabel() for ax in spatial.axes[:3]] == [
-        "x [m]y [m]",
-        "x [m]z [m]",
-        "y [m]z [m]",
-    ]
+    assert len(spatial.axes) == len(rollouts) + 1
+    assert "projected on" in spatial._suptitle.get_text()
     with pytest.raises(ValueError, match="must return"):
         make_figures(rollouts, tmp_path / "bad", end_positions=lambda q: q)
     assert not list((tmp_path / "bad").rglob("*.png"))

@@ -58,6 +58,25 @@ def planar_axes(points: np.ndarray, tolerance: float = 1e-6) -> tuple[int, int] 
     return None
 
 
+#: Path panels per row (tall paths / wide paths): one small panel per controller, so that no
+#: path hides another.
+PANELS_PER_ROW = (6, 4)
+
+
+def path_axes(points: np.ndarray) -> tuple[tuple[int, int], bool]:
+    """The two coordinates the path panels show, and whether they hold the whole motion: the
+    plane of a planar motion (:func:`planar_axes`), else the two of widest range (a
+    projection)."""
+    plane = planar_axes(points)
+    if plane is not None:
+        return plane, True
+    flat = points.reshape(-1, 3)
+    flat = flat[np.isfinite(flat).all(1)]
+    ranges = np.ptp(flat, axis=0) if flat.size else np.ones(3)
+    keep = np.argsort(-ranges, kind="stable")[:2]
+    return tuple(sorted(int(k) for k in keep)), False
+
+
 def _end_effector_figure(
     rollouts: Mapping[str, Rollout],
     names: list[str],
@@ -65,6 +84,9 @@ def _end_effector_figure(
     infos: Mapping[str, _Seeds],
     end_positions: EndPositions,
 ) -> Figure:
+    """One small panel per controller (its path over the desired one, on shared axes: a
+    controller's deviation is read against the same dashed path every time), then the
+    Cartesian error of all of them over time."""
     desired: dict[str, np.ndarray] = {}
     actual: dict[str, np.ndarray] = {}
     for name in names:
@@ -75,84 +97,68 @@ def _end_effector_figure(
         actual[name] = _masked(_positions(end_positions, rollout.q[b], f"{name}.q[{b}]"), valid)
     first = names[0]
     times = _np(rollouts[first].times)
-    p_d = desired[first]
-    everything = np.concatenate([p_d, *actual.values()])
-    plane = planar_axes(everything)
-    planes = [plane] if plane is not None else [(0, 1), (0, 2), (1, 2)]
+    everything = np.concatenate([desired[first], *actual.values()])
+    (i, j), planar = path_axes(everything)
 
-    if plane is not None:
-        # The path panel as wide as the path (with the root origin) is, for its height: an
-        # equal-aspect panel much wider than the data would draw the path small in white space.
-        shown = np.concatenate([everything[:, list(plane)], np.zeros((1, 2))])
-        shown = shown[np.isfinite(shown).all(1)]
-        extent = np.ptp(shown, axis=0) if shown.size else np.ones(2)
-        aspect = float(extent[0] / max(extent[1], 1e-9))
-        fig = _new_figure(13.0, 5.8)
-        axes = list(fig.subplots(1, 2, width_ratios=(min(max(aspect, 0.45), 1.6) * 1.3, 1.25)))
-    else:
-        fig = _new_figure(13.0, 10.5)
-        axes = list(fig.subplots(2, 2).ravel())
-    path_axes, ax_err = axes[: len(planes)], axes[-1]
-    for k, (ax, (i, j)) in enumerate(zip(path_axes, planes, strict=True)):
+    shown = everything[:, [i, j]]
+    shown = shown[np.isfinite(shown).all(1)]
+    extent = np.ptp(shown, axis=0) if shown.size else np.ones(2)
+    aspect = float(np.clip(extent[0] / max(extent[1], 1e-9), 0.5, 2.0))  # width / height
+    columns = min(len(names), PANELS_PER_ROW[0] if aspect < 0.8 else PANELS_PER_ROW[1])
+    rows = math.ceil(len(names) / columns)
+    panel_height = min(3.6, 13.0 / columns / aspect)
+    fig = _new_figure(13.0, rows * panel_height + 4.2)
+    grid = fig.add_gridspec(rows + 1, columns, height_ratios=[panel_height] * rows + [3.2])
+    panels = []
+    for k, name in enumerate(names):
+        share = panels[0] if panels else None
+        ax = fig.add_subplot(grid[k // columns, k % columns], sharex=share, sharey=share)
+        panels.append(ax)
+        p, p_d = actual[name], desired[name]
+        color = controller_colour(name, names)
         ax.plot(
             p_d[:, i],
             p_d[:, j],
             color="black",
             linestyle="--",
-            linewidth=1.6,
+            linewidth=1.0,
             label="desired path",
-            zorder=5,
+            zorder=3,
         )
-        for name in names:
-            p = actual[name]
-            color = controller_colour(name, names)
-            label = (
-                controller_title(name)
-                + infos[name].shown_label()
-                + _status_short(rollouts[name], infos[name])
-            )
-            style = controller_linestyle(name)
-            ax.plot(p[:, i], p[:, j], color=color, linestyle=style, linewidth=1.1, label=label)
-        starts = np.array([actual[name][0, [i, j]] for name in names])
-        single = np.allclose(starts, starts[0], atol=1e-6 * max(np.ptp(everything), 1e-9))
-        if single:
-            # every controller starts at q(0): one marker, above every path
-            ax.plot(
-                *starts[0],
-                "o",
-                color="black",
-                markerfacecolor="white",
-                markersize=8,
-                markeredgewidth=1.8,
-                zorder=7,
-                label="start (every controller)",
-            )
-        else:
-            for name, start in zip(names, starts, strict=True):  # above every path
-                ax.plot(
-                    *start,
-                    "o",
-                    color=controller_colour(name, names),
-                    markersize=7,
-                    markeredgecolor="white",
-                    zorder=7,
-                    label="_start",
-                )
-        ax.plot(0.0, 0.0, "ks", markersize=6, label="root frame origin")
-        ax.set_aspect("equal", adjustable="box" if plane is not None else "datalim")
-        ax.set_xlabel(f"{_COORDS[i]} [m]")
-        ax.set_ylabel(f"{_COORDS[j]} [m]")
-        title = f"{panel_label(k)} {_COORDS[i]}–{_COORDS[j]} "
-        if plane is not None:
-            other = ({0, 1, 2} - {i, j}).pop()
-            title += (
-                f"plane of the motion ({_COORDS[other]} = {np.nanmean(everything[:, other]):.3g} m"
-                " throughout)"
-            )
-        else:
-            title += "projection"
-        ax.set_title(title + ("" if single else "; dots: start"), fontsize="medium")
+        ax.plot(
+            p[:, i],
+            p[:, j],
+            color=color,
+            linestyle=controller_linestyle(name),
+            linewidth=1.3,
+            label="_path",
+            zorder=4,
+        )
+        ax.plot(
+            *p[0, [i, j]],
+            "o",
+            color="black",
+            markerfacecolor="white",
+            markersize=6,
+            markeredgewidth=1.4,
+            zorder=5,
+            label="start",
+        )
+        error = np.linalg.norm(p - p_d, axis=-1)
+        error = error[np.isfinite(error)]
+        rms = f"RMS ‖p − p_d‖ = {1e3 * float(np.sqrt(np.mean(error**2))):.3g} mm"
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_title(
+            f"{panel_label(k)} {controller_title(name)}{infos[name].shown_label()}"
+            f"{_status_short(rollouts[name], infos[name])}\n{rms if error.size else ''}",
+            fontsize="small",
+        )
+        if k % columns == 0:
+            ax.set_ylabel(f"{_COORDS[j]} [m]")
+        if k // columns == rows - 1 or k + columns >= len(names):
+            ax.set_xlabel(f"{_COORDS[i]} [m]")
         ax.grid(alpha=0.3)
+    ax_err = fig.add_subplot(grid[rows, :])
     for name in names:
         distance = np.linalg.norm(actual[name] - desired[name], axis=-1)
         ax_err.plot(
@@ -161,7 +167,7 @@ def _end_effector_figure(
             color=controller_colour(name, names),
             linestyle=controller_linestyle(name),
             linewidth=1.0,
-            label=f"_{name}",
+            label=controller_title(name) + infos[name].shown_label(),
         )
     _draw_events(ax_err, events, times[0], times[-1])
     ax_err.set_ylim(bottom=0.0)
@@ -169,11 +175,19 @@ def _end_effector_figure(
     ax_err.set_xlabel("time [s]")
     ax_err.set_ylabel(r"$\|p - p_d\|$ [m]")
     ax_err.set_title(
-        f"{panel_label(len(planes))} Cartesian tracking error of the end link", fontsize="medium"
+        f"{panel_label(len(names))} Cartesian tracking error of the end link", fontsize="medium"
     )
     ax_err.grid(alpha=0.3)
-    fig.suptitle("End-effector path: origin of the end link in the root frame")
-    _figure_legend(fig, axes, events)
+    if planar:
+        other = ({0, 1, 2} - {i, j}).pop()
+        where = (
+            f"in the {_COORDS[i]}–{_COORDS[j]} plane of the motion "
+            f"({_COORDS[other]} = {np.nanmean(everything[:, other]):.3g} m throughout)"
+        )
+    else:
+        where = f"projected on {_COORDS[i]}–{_COORDS[j]} (its widest plane)"
+    fig.suptitle(f"End-effector path (origin of the end link, root frame) {where}")
+    _figure_legend(fig, [*panels, ax_err], events)
     return fig
 
 
