@@ -545,8 +545,9 @@ def test_tensorboard_has_rmse_and_pretraining_curves(full_run):
 
 def test_tensorboard_lists_the_controllers_first_in_deployment_order(full_run):
     """TensorBoard (core plugin, data/runs) orders runs by their first event's time, then name,
-    and colours them in that order from a 7-colour palette: the controllers are created
-    together before the optimisers' runs, so up to 7 of them never share a colour."""
+    and colours them in that order from a 7-colour palette: summary first, then the
+    controllers together before the optimisers' runs, so up to 6 of them never share a colour
+    with each other or with summary."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     root = full_run["dir"] / "tb"
@@ -556,8 +557,7 @@ def test_tensorboard_lists_the_controllers_first_in_deployment_order(full_run):
         events.Reload()
         starts[run_dir.name] = events.FirstEventTimestamp()
     order = sorted(starts, key=lambda run: (starts[run], run))
-    assert order[: len(CONTROLLERS)] == ["ctc", "pd", "nnbc", "arnac", "grad"]
-    assert order[-1] == "summary"
+    assert order[: 1 + len(CONTROLLERS)] == ["summary", "ctc", "pd", "nnbc", "arnac", "grad"]
 
 
 def test_every_metrics_json_validates_against_the_shipped_schema(full_run, tmp_path):

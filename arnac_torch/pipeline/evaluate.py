@@ -54,6 +54,8 @@ def run(
     progress = Progress(quiet)
     steps = round(config.sim.T / config.sim.dt) + 1
     tb = TensorBoardLog(run_dir, config.output.log_every) if config.output.tensorboard else None
+    if tb:  # TensorBoard colours runs by creation: summary first, then each controller's
+        tb.reserve()
     metrics = new_metrics(config, exp)
     metrics.checkpoints = {}
     rollouts = {}

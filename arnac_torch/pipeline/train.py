@@ -465,7 +465,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> RunMetrics:
         )
     try:
         t0 = time.perf_counter()
-        if stages.tb:  # TensorBoard colours runs by creation: the controllers take the first
+        if stages.tb:  # TensorBoard colours runs by creation: the controllers' come first
             stages.tb.reserve(stages.planned_rows())
         stages.baselines()
         stages.start_figures()

@@ -9,7 +9,10 @@ so a run directory gets (all under ``<run dir>/tb/``, :data:`TB_DIR`)::
     tb/summary/              figures (Images), results.md (Text), the custom-scalars layout
 
 ``tensorboard --logdir <run dir>`` (or a folder of runs) then overlays the controllers on the
-Scalars / Time Series pages with a legend, one card per tag. Steps:
+Scalars / Time Series pages with a legend, one card per tag. TensorBoard colours runs in the
+order of their first event from a palette of 7, so ``summary`` and then the controllers'
+runs are created first (:meth:`TensorBoardLog.reserve`): up to six controllers get six
+distinct colours. Steps:
 
 * controller tags: **milliseconds of simulated time** (step = round(1000·t)); ``rmse`` is the
   running RMSE (eq. 31 over the samples so far), mean over the seeds still inside the
@@ -122,11 +125,13 @@ class TensorBoardLog:
             self._writers[run] = SummaryWriter(log_dir=str(self.root / run))
         return self._writers[run]
 
-    def reserve(self, names: Sequence[str]) -> None:
-        """Create the runs of controllers ``names`` now, in this order. TensorBoard lists runs
-        by the time of their first event (then by name) and colours them in that order from a
-        palette of 7 colours; created together, before the optimisers' runs (one per seed),
-        the controllers take consecutive colours: distinct for up to 7 controllers."""
+    def reserve(self, names: Sequence[str] = ()) -> None:
+        """Create run ``summary``, then the runs of controllers ``names``, now and in this
+        order. TensorBoard lists runs by the time of their first event (then by name) and
+        colours them in that order from a palette of 7: created first, ``summary`` (no
+        curves) takes the first colour and the controllers the next six, all distinct, ahead
+        of the optimisers' runs (one per seed, on charts of their own)."""
+        self.writer(SUMMARY_RUN)
         for name in names:
             self._check_controller(name)
             self.writer(name)
