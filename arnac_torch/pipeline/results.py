@@ -293,8 +293,9 @@ class ScenarioInfo:
     """The link carrying it; null: the end link."""
     disturbance_time: float | None
     """When the sinusoidal disturbance torque starts, s; null: never."""
-    disturbance_amplitude: list[float]
-    """Its amplitude per joint, N·m."""
+    disturbance_amplitude: float | list[float]
+    """Its amplitude a_i per joint, N·m (one number: every joint), in u_i = a_i cos(w t) for
+    odd i and a_i sin(w t) for even i."""
     disturbance_frequency: float
     """Its angular frequency, rad/s."""
 
