@@ -584,6 +584,15 @@ def test_every_metrics_json_validates_against_the_shipped_schema(full_run, tmp_p
         assert RunMetrics.from_json(path).to_json() == (path / "metrics.json").read_text()
 
 
+def test_results_md_is_rendered_from_metrics_json_alone(full_run):
+    """The report a run writes is the one its metrics.json gives to any later reader."""
+    from arnac_torch.pipeline.results import RunMetrics
+    from arnac_torch.report.tables import results_markdown
+
+    d = full_run["dir"]
+    assert results_markdown(RunMetrics.from_json(d), d.name) == (d / "results.md").read_text()
+
+
 # the other process loads the checkpoints and writes its outputs on the given batch
 _LOAD_ELSEWHERE = """
 import sys, torch, arnac_torch
