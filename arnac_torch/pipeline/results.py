@@ -127,13 +127,13 @@ class ControllerResult:
     plant: PlantInfo
     """The plant it ran on."""
     saturation: list[float] | None
-    """Fraction (0–1) of the samples with |τ| at the torque limit, per joint (over every seed);
-    null: the plant has no torque limits."""
+    """Fraction (0–1) of the samples with |τ| at the torque limit, per joint, over every seed
+    (0 for an unlimited joint); null: the plant has no torque limits."""
     peak_torque: list[float]
     """Largest |τ| applied over every sample and seed, per joint, N·m."""
     joint_limit_exit: list[float | None] | None = None
-    """Per joint, the time of the first sample outside the URDF range, s (null: never); present
-    only with ``plant.joint_limits``."""
+    """Per joint, the time of the first sample outside the URDF range, earliest over the seeds,
+    s (null: never); present only with ``plant.joint_limits``."""
     linear_part: LinearPart | None = None
     """The law's linear feedback (train's rows on the run's plant only)."""
 
@@ -244,7 +244,7 @@ class TuneResult:
     torque_limits: list[float | None] | None
     """|τ| bound per joint during tuning, N·m (null entry: unbounded); null: none."""
     torque_rms_weight: float
-    """w of J + w · RMS τ, 1/(N·m) · rad² (0: the torque enters only through the limits)."""
+    """w of J + w · RMS τ, rad²/(N·m) (0: the torque enters only through the limits)."""
     horizon: float
     """Simulated time of each tuning rollout, s."""
     joint: bool
