@@ -7,7 +7,7 @@ module                     what it draws or writes
 :mod:`.time_series`        per-controller time histories (Figs. 6–14), approximation error
 :mod:`.bars`               the RMSE bars and the ablation bars
 :mod:`.pretraining`        the pretraining convergence figure
-:mod:`.end_effector`       the end-effector path
+:mod:`.end_effector`       the end-effector path, one panel per controller, and its error
 :mod:`._plot_base`         what the figures share (canvas, legends, seeds, the joint grid)
 :mod:`.tensorboard`        TensorBoard: one run per controller and pretraining method
 :mod:`.tables`             results.md, the stdout summary, the pretraining/ablation tables
