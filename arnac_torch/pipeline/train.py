@@ -1,7 +1,11 @@
 """The main job: ``python -m arnac_torch.train --config configs/paper.yaml``.
 
-In order: the baselines (ctc, pd, nnbc over several seeds), ACROA pretraining → arnac, gradient
-pretraining → grad, all deployed on the full scenario, then the run directory of SPEC §7.
+:func:`run` is a sequence of stages of a :class:`TrainingRun`, each returning its typed result
+(:mod:`arnac_torch.pipeline.results`): the baselines (ctc, pd, nnbc over several seeds:
+``ControllerResult`` per row), each pretraining method (ACROA → arnac, gradient → grad:
+``PretrainResult``), the gain tuning (``TuneResult`` per controller), every controller
+deployed on the full scenario; then the run directory of SPEC §7 (:func:`write_run`), whose
+metrics.json is the ``RunMetrics`` they filled.
 """
 
 from __future__ import annotations
