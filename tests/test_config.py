@@ -1,5 +1,5 @@
-"""Typed config (arnac_torch/pipeline/config.py): SPEC defaults, YAML loading, --set overrides, round trips,
-per-joint settings (a number or one entry per joint) and the objects a config builds
+"""Typed config (arnac_torch/pipeline/config.py): SPEC defaults, YAML loading, --set overrides,
+round trips, per-joint settings (a number or one entry per joint) and the objects a config builds
 (``experiment.build_robot``, ``build_trajectory``, ``initial_position``).
 
 The CLI side of bad input (exit code 2, one stderr line, nothing written) is in test_cli.py.
