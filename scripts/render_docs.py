@@ -1,0 +1,432 @@
+"""Render the documentation's generated parts from the committed result files.
+
+Every number of a results page, of the performance page and of the README's table is written
+by this script, never by hand. A page holds prose plus generated regions:
+
+    <!-- generated: KEY -->
+    ... written by this script ...
+    <!-- end generated: KEY -->
+
+KEY names a block (a function below) and its argument, e.g. ``rmse:paper`` is the RMSE table
+of ``docs/results/paper/metrics.json``. ``python scripts/render_docs.py`` rewrites every region
+of README.md and docs/**/*.md; ``--check`` writes nothing and exits 1 naming the pages that are
+out of date (tests/test_docs_site.py does the same in memory).
+
+Result files: ``docs/results/<name>/`` holds what one command wrote (``metrics.json``,
+``results.md``, ``config.yaml``; a sweep's ``summary.md`` and ``results.csv``) and
+``provenance.json`` (the command, the commit, the date, torch, the machine and its load).
+``python scripts/render_docs.py collect NAME RUN_DIR --command "..."`` copies a run's files
+there and writes its provenance. The bench JSON is ``docs/bench/*.json``.
+
+Standard library only: it reads JSON, YAML-free text and CSV, and imports nothing of the
+package, so the tables do not move when the code does — only when a result file does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import math
+import platform
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+RESULTS = DOCS / "results"
+BENCH = DOCS / "bench"
+
+REGION = re.compile(
+    r"(<!-- generated: (?P<key>[^ ]+?) -->\n)(?P<body>.*?)(<!-- end generated: (?P=key) -->)",
+    re.S,
+)
+
+#: How each controller is named in the tables (presentation only).
+LABELS = {
+    "ctc": "CTC (eq. 32, nominal model)",
+    "pd": "PD (eq. 34)",
+    "pd_matched": "PD with K_p = KΛ, K_d = K",
+    "linear": "linear Kδ",
+    "robust": "Kδ + (k_σ + k_u) sgn δ",
+    "nnbc": "NNBC (random init)",
+    "nnbc_frozen": "NNBC frozen (X = 0)",
+    "arnac": "ARNAC (ACROA init)",
+    "arnac_frozen": "ARNAC frozen (X = 0)",
+    "grad": "grad (gradient init)",
+    "grad_frozen": "grad frozen (X = 0)",
+    "cmaes": "CMA-ES init",
+    "de": "differential-evolution init",
+    "random": "random-search init",
+}
+METHODS = {
+    "acroa": "ACROA",
+    "cmaes": "CMA-ES (pycma)",
+    "de": "differential evolution (scipy)",
+    "random": "random search",
+    "grad": "gradient (Adam, BPTT)",
+}
+#: The method whose networks a controller deploys (ACROA's is ARNAC).
+METHOD_CONTROLLER = {"acroa": "arnac"}
+
+#: The ablation's steps, in the order that tells the story (arnac_torch.pipeline.ablation).
+ABLATION_STEPS = [
+    ("1", "linear", "Kδ = K(ε̇ + Λε) alone: the linear feedback every RBF controller shares"),
+    ("2", "robust", "+ the robust term (k_σ + k_u) sgn δ"),
+    ("3", "pd_matched", "the same linear law written as PD (a check: equals step 1)"),
+    ("4", "nnbc_frozen", "+ a random network Ŵᵀφ, never adapted"),
+    ("5", "arnac_frozen", "+ the ACROA network, never adapted"),
+    ("6", "nnbc", "random network + online adaptation (eq. 22): the paper's NNBC"),
+    ("7", "arnac", "ACROA network + online adaptation: the full method"),
+    ("8", "grad_frozen", "+ the gradient-pretrained network, never adapted"),
+    ("9", "grad", "gradient-pretrained network + online adaptation"),
+    ("ref.", "pd", "PD at the paper's gains"),
+    ("ref.", "ctc", "CTC at the paper's gains"),
+]
+
+
+# -- reading -------------------------------------------------------------------------------------
+def read_json(path: Path):
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def metrics(name: str) -> dict:
+    return read_json(RESULTS / name / "metrics.json")
+
+
+def provenance(name: str) -> dict:
+    return read_json(RESULTS / name / "provenance.json")
+
+
+def rel(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+# -- formatting ----------------------------------------------------------------------------------
+def num(x: float | None, digits: int = 5) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    return f"{x:.{digits}f}"
+
+
+def sci(x: float | None, digits: int = 3) -> str:
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{x:.{digits}e}"
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def rmse_cell(entry: dict, j: int, digits: int = 5) -> str:
+    """Mean RMSE of joint j, with ± the sample std over seeds when the controller has seeds."""
+    value = entry["rmse"][j]
+    std = entry.get("rmse_std")
+    if std is not None and value is not None and len(entry.get("seeds", [])) > 1:
+        return f"{num(value, digits)} ± {num(std[j], digits)}"
+    return num(value, digits)
+
+
+def seeds_note(entry: dict) -> str:
+    seeds = entry.get("seeds") or []
+    diverged = [s for s, t in zip(seeds, entry.get("diverged_at") or []) if t is not None]
+    note = f"{len(seeds)} seeds" if len(seeds) > 1 else ""
+    if diverged:
+        note += f"; diverged: seeds {', '.join(map(str, diverged))}"
+    return note
+
+
+def rel_change(new: float, old: float) -> str:
+    return f"{100 * (new - old) / old:+.1f} %"
+
+
+def bold_min(cells: list[str], values: list[float | None], j: int, best: float) -> str:
+    return f"**{cells[j]}**" if values[j] is not None and values[j] == best else cells[j]
+
+
+# -- blocks --------------------------------------------------------------------------------------
+def block_provenance(name: str) -> str:
+    """One paragraph: which command, commit, date, machine and load produced a result."""
+    p = provenance(name)
+    files = ", ".join(
+        f"[`{f}`]({name}/{f})" for f in p["files"] if (RESULTS / name / f).is_file()
+    )
+    wall = f"{p['wall_seconds']:.0f} s wall" if p.get("wall_seconds") is not None else ""
+    return (
+        f"Produced by `{p['command']}` at commit `{p['commit'][:10]}` on {p['date']} "
+        f"(torch {p['torch']}; {p['machine']}; {wall}, {p['load']}). "
+        f"Files: {files}.\n"
+    )
+
+
+def block_rmse(name: str, digits: str = "5", *only: str) -> str:
+    """The RMSE table (eq. 31, rad) of a run: one row per controller, one column per joint
+    (``rmse:NAME,DIGITS,ctrl,ctrl,...``: only those controllers, in that order)."""
+    m = metrics(name)
+    ctrls = m["controllers"]
+    digits = int(digits)
+    names = [c for c in (only or ctrls) if c in ctrls]
+    joints = m["robot"]["dof"]
+    header = ["controller"] + [f"joint {j + 1}" for j in range(joints)] + ["seeds"]
+    rows = []
+    for c in names:
+        e = ctrls[c]
+        rows.append([LABELS.get(c, c)] + [rmse_cell(e, j, digits) for j in range(joints)]
+                    + [seeds_note(e)])
+    return table(header, rows) + (
+        "\nRMSE in rad over the full scenario; ± is the sample standard deviation over the "
+        "seeds (n − 1); “—”: every seed diverged.\n"
+    )
+
+
+def block_rmse_wide(name: str, digits: str = "4") -> str:
+    """RMSE per joint of a many-joint robot, the lowest of each joint in bold."""
+    m = metrics(name)
+    digits = int(digits)
+    ctrls = m["controllers"]
+    n = m["robot"]["dof"]
+    best = [min(e["rmse"][j] for e in ctrls.values() if e["rmse"][j] is not None)
+            for j in range(n)]
+    rows = []
+    for c, e in ctrls.items():
+        cells = [num(e["rmse"][j], digits) for j in range(n)]
+        cells = [bold_min(cells, e["rmse"], j, best[j]) for j in range(n)]
+        rows.append([LABELS.get(c, c)] + cells + [seeds_note(e)])
+    header = ["controller"] + [f"j{j + 1}" for j in range(n)] + ["seeds"]
+    return table(header, rows) + (
+        f"\nRMSE in rad (mean over seeds), {m['robot']['name']} to `{m['robot']['end_link']}`; "
+        "bold: the lowest of each joint.\n"
+    )
+
+
+def block_pretrain(name: str) -> str:
+    """Each pretraining method: best J, evaluations, wall seconds, deployed RMSE."""
+    m = metrics(name)
+    rows = []
+    for method, p in m["pretrain"].items():
+        per_seed = p.get("objective_per_seed") or []
+        finite = [j for j in per_seed if j is not None and math.isfinite(j)]
+        mean = sum(finite) / len(finite) if finite else None
+        std = (
+            math.sqrt(sum((j - mean) ** 2 for j in finite) / (len(finite) - 1))
+            if len(finite) > 1 else None
+        )
+        ctrl = m["controllers"].get(METHOD_CONTROLLER.get(method, method), {})
+        deployed = [num(v, 5) for v in ctrl.get("rmse", [])]
+        evals = p.get("evaluations_per_seed") or []
+        rows.append([
+            METHODS.get(method, method),
+            sci(p["best_objective"]),
+            f"{sci(mean)} ± {sci(std, 1)}" if std is not None else sci(mean),
+            f"{min(evals)}–{max(evals)}" if evals and min(evals) != max(evals)
+            else (str(evals[0]) if evals else "—"),
+            f"{p['seconds']:.1f}",
+            " / ".join(deployed),
+        ])
+    header = ["method", "best J", "J over seeds (mean ± std)", "evaluations per seed",
+              "wall s (all seeds)", "deployed RMSE (rad, per joint)"]
+    return table(header, rows) + (
+        "\nJ = mean over the samples of ‖ε‖²/2 [rad²] on the design model over "
+        "`pretrain.horizon` (no payload change, no disturbance). The wall seconds are those of "
+        "the run above, on its machine and load (its provenance).\n"
+    )
+
+
+def block_paper_findings(name: str = "paper") -> str:
+    """The paper's claim joint by joint, computed from the RMSE table."""
+    c = metrics(name)["controllers"]
+    lines = []
+    for j in range(len(c["arnac"]["rmse"])):
+        a = c["arnac"]["rmse"][j]
+        beaten = [k for k in c if k != "arnac" and c[k]["rmse"][j] is not None
+                  and c[k]["rmse"][j] < a]
+        verdict = ("ARNAC has the lowest RMSE" if not beaten
+                   else f"ARNAC is beaten by {', '.join(LABELS.get(k, k) for k in beaten)}")
+        lines.append(
+            f"- joint {j + 1}: {verdict}; against NNBC {rel_change(a, c['nnbc']['rmse'][j])}, "
+            f"against PD {rel_change(a, c['pd']['rmse'][j])}, "
+            f"against CTC {rel_change(a, c['ctc']['rmse'][j])}."
+        )
+    return "\n".join(lines) + "\n"
+
+
+def block_ablation(name: str = "ablation") -> str:
+    m = metrics(name)
+    c = m["controllers"]
+    rows = [
+        [step, f"`{key}`", rmse_cell(c[key], 0), rmse_cell(c[key], 1), what]
+        for step, key, what in ABLATION_STEPS if key in c
+    ]
+    return table(["step", "controller", "joint 1", "joint 2", "what it adds"], rows) + (
+        "\nRMSE in rad; ± the sample standard deviation over seeds (nnbc: "
+        f"{len(c['nnbc']['seeds'])}, the pretrained ones: {len(c['arnac']['seeds'])}).\n"
+    )
+
+
+def block_ablation_changes(name: str = "ablation") -> str:
+    c = metrics(name)["controllers"]
+    pairs = [
+        ("robust", "linear", "the sgn term"),
+        ("nnbc_frozen", "robust", "a random network, never adapted"),
+        ("arnac_frozen", "robust", "the ACROA network, never adapted"),
+        ("nnbc", "nnbc_frozen", "adapting the random network"),
+        ("arnac", "arnac_frozen", "adapting the ACROA network"),
+        ("arnac", "nnbc", "ACROA pretraining over a random start"),
+        ("grad", "arnac", "gradient over ACROA pretraining"),
+        ("pd_matched", "pd", "PD at the adaptive law's linear gains instead of the paper's"),
+    ]
+    lines = [
+        f"- `{a}` vs `{b}` ({what}): joint 1 {rel_change(c[a]['rmse'][0], c[b]['rmse'][0])}, "
+        f"joint 2 {rel_change(c[a]['rmse'][1], c[b]['rmse'][1])}."
+        for a, b, what in pairs if a in c and b in c
+    ]
+    return "\n".join(lines) + "\n"
+
+
+#: The titles the command line prints (arnac_torch.report), for the first-run block.
+CONSOLE_LABELS = {
+    "ctc": "CTC (eq. 32)",
+    "pd": "PD (eq. 34)",
+    "nnbc": "NNBC (random init)",
+    "arnac": "ARNAC (ACROA init)",
+    "grad": "grad (gradient init)",
+}
+
+
+def block_console(name: str = "quick") -> str:
+    """The last lines a run prints (its RMSE table and pretraining lines), times as '…'."""
+    m = metrics(name)
+    n = m["robot"]["dof"]
+    rows = [("controller", *(f"RMSE joint {j + 1}" for j in range(n)), "note")]
+    for c, e in m["controllers"].items():
+        seeds = e.get("seeds") or []
+        note = (f"mean ± sample std over {len(seeds)} seeds" if len(seeds) > 1
+                else f"seed {seeds[0]}" if seeds else "")
+        cells = [rmse_cell(e, j) for j in range(n)]
+        rows.append((CONSOLE_LABELS.get(c, c), *cells, note))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    for method, p in m["pretrain"].items():
+        lines.append(
+            f"pretrain {method}: best J = {p['best_objective']:.4e}, "
+            f"{p['evaluations']} evaluations, … s"
+        )
+    lines.append(f"total … s; results in runs/{name}-<timestamp>")
+    return "```text\n" + "\n".join(lines) + "\n```\n"
+
+
+# -- the registry of blocks ----------------------------------------------------------------------
+BLOCKS = {
+    "provenance": block_provenance,
+    "console": block_console,
+    "rmse": block_rmse,
+    "rmse_wide": block_rmse_wide,
+    "pretrain": block_pretrain,
+    "paper_findings": block_paper_findings,
+    "ablation": block_ablation,
+    "ablation_changes": block_ablation_changes,
+}
+
+
+def render_block(key: str) -> str:
+    name, _, arg = key.partition(":")
+    if name not in BLOCKS:
+        raise KeyError(f"unknown generated block {key!r} (known: {', '.join(sorted(BLOCKS))})")
+    return BLOCKS[name](*arg.split(",")) if arg else BLOCKS[name]()
+
+
+def render_text(text: str) -> str:
+    """``text`` with every generated region rewritten."""
+    return REGION.sub(lambda m: m.group(1) + render_block(m.group("key")) + m.group(4), text)
+
+
+def pages() -> list[Path]:
+    return [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
+
+
+def render() -> dict[Path, str]:
+    """Every page with generated regions -> its text as rendered now (in memory)."""
+    out = {}
+    for path in pages():
+        text = path.read_text(encoding="utf-8")
+        if "<!-- generated: " in text:
+            out[path] = render_text(text)
+    return out
+
+
+def stale() -> list[Path]:
+    return [p for p, text in render().items() if p.read_text(encoding="utf-8") != text]
+
+
+# -- collecting a run ----------------------------------------------------------------------------
+RUN_FILES = ["metrics.json", "results.md", "config.yaml", "summary.md", "results.csv"]
+
+
+def collect(args: argparse.Namespace) -> None:
+    """Copy a run's result files into docs/results/NAME and write its provenance.json."""
+    src, dst = Path(args.run_dir), RESULTS / args.name
+    dst.mkdir(parents=True, exist_ok=True)
+    files = [f for f in RUN_FILES if (src / f).is_file()]
+    if not files:
+        sys.exit(f"error: {src} holds none of {', '.join(RUN_FILES)}")
+    for f in files:
+        shutil.copyfile(src / f, dst / f)
+    commit = args.commit or subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    torch_version = args.torch
+    if torch_version is None and (src / "metrics.json").is_file():
+        torch_version = read_json(src / "metrics.json").get("versions", {}).get("torch")
+    record = {
+        "command": args.command,
+        "commit": commit,
+        "date": args.date or datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"),
+        "torch": torch_version,
+        "machine": args.machine or f"{platform.machine()} CPU",
+        "load": args.load or "load not recorded",
+        "wall_seconds": args.wall_seconds,
+        "files": files + ["provenance.json"],
+    }
+    (dst / "provenance.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    print(f"{rel(dst)}: {', '.join(record['files'])}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="action")
+    parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if stale")
+    c = sub.add_parser("collect", help="copy a run's result files into docs/results/NAME")
+    c.add_argument("name")
+    c.add_argument("run_dir")
+    c.add_argument("--command", required=True, help="the command that produced the run")
+    c.add_argument("--commit", help="default: git rev-parse HEAD")
+    c.add_argument("--date")
+    c.add_argument("--torch")
+    c.add_argument("--machine")
+    c.add_argument("--load")
+    c.add_argument("--wall-seconds", type=float)
+    args = parser.parse_args(argv)
+    if args.action == "collect":
+        collect(args)
+        return 0
+    if args.check:
+        out = stale()
+        for p in out:
+            print(f"{rel(p)} is out of date: run python scripts/render_docs.py", file=sys.stderr)
+        return 1 if out else 0
+    for path, text in render().items():
+        if path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+            print(f"rendered {rel(path)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
