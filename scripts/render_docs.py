@@ -18,8 +18,9 @@ Result files: ``docs/results/<name>/`` holds what one command wrote (``metrics.j
 ``python scripts/render_docs.py collect NAME RUN_DIR --command "..."`` copies a run's files
 there and writes its provenance. The bench JSON is ``docs/bench/*.json``.
 
-Standard library only: it reads JSON, YAML-free text and CSV, and imports nothing of the
-package, so the tables do not move when the code does — only when a result file does.
+The result tables read files only (standard library: JSON, CSV), so they move when a result
+file does, not when the code does. One block lists the code's own registry of builtin robots
+(``arnac_torch.robots.urdf.BUILTIN_ROBOTS``), so that the docs name no robot the code lacks.
 """
 
 from __future__ import annotations
@@ -322,10 +323,142 @@ def block_console(name: str = "quick") -> str:
     return "```text\n" + "\n".join(lines) + "\n```\n"
 
 
+def block_builtin_robots() -> str:
+    """Every name ``load_robot`` and ``robot.urdf`` accept (the code's registry)."""
+    sys.path.insert(0, str(ROOT))
+    try:
+        from arnac_torch.robots.urdf import BUILTIN_ROBOTS
+    finally:
+        sys.path.remove(str(ROOT))
+    rows = [
+        [f"`{name}`", f"`{b.end_link}`", b.package, b.description]
+        for name, b in BUILTIN_ROBOTS.items()
+    ]
+    return table(["name", "default end link", "URDF from", "what"], rows)
+
+
+def block_tuned(name: str = "tuned", digits: str = "4") -> str:
+    """Default → tuned RMSE per controller and joint, and which tuned gains hit the box."""
+    m = metrics(name)
+    c, tune = m["controllers"], m.get("tune", {})
+    n, digits = m["robot"]["dof"], int(digits)
+    rows = []
+    for base, t in tune.items():
+        if base not in c or f"{base}_tuned" not in c:
+            continue
+        d, tuned = c[base]["rmse"], c[f"{base}_tuned"]["rmse"]
+        edge = [g for g, flags in t.get("on_edge", {}).items()
+                if (any(flags) if isinstance(flags, list) else flags)]
+        rows.append([LABELS.get(base, base)]
+                    + [f"{num(d[j], digits)} → {num(tuned[j], digits)}" for j in range(n)]
+                    + [sci(t["default_objective"], 2) + " → " + sci(t["best_objective"], 2),
+                       ", ".join(edge) or "none"])
+    first = next(iter(tune.values()), {})
+    limits = first.get("torque_limits")
+    return table(
+        ["controller"] + [f"joint {j + 1}" for j in range(n)]
+        + ["J default → tuned", "gains on the box edge"], rows
+    ) + (
+        f"\nRMSE in rad, default gains → tuned (adaptive laws: mean over their networks, the same "
+        f"networks as the default row). Tuned by `{first.get('method')}` at "
+        f"{first.get('budget_per_seed')} evaluations per seed × {len(first.get('seeds', []))} "
+        f"seeds on the design model over {first.get('horizon')} s; torque limits: "
+        f"{limits if limits is not None else 'none'}.\n"
+    )
+
+
+def block_tuned_findings(name: str = "tuned") -> str:
+    """Per joint: which tuned controller tracks best, and ARNAC's margin over the others."""
+    m = metrics(name)
+    c = m["controllers"]
+    tuned = {k[: -len("_tuned")]: v for k, v in c.items() if k.endswith("_tuned")}
+    lines = []
+    for j in range(m["robot"]["dof"]):
+        ranked = sorted(tuned, key=lambda k: tuned[k]["rmse"][j])
+        best = ranked[0]
+        a = tuned["arnac"]["rmse"][j] if "arnac" in tuned else None
+        others = ", ".join(
+            f"{k} {rel_change(tuned[k]['rmse'][j], a)}" for k in ranked if k != "arnac"
+        )
+        lines.append(
+            f"- joint {j + 1}: the best tuned controller is `{best}` "
+            f"({num(tuned[best]['rmse'][j], 4)} rad); the others relative to tuned ARNAC: "
+            f"{others}."
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _bench(name: str) -> dict:
+    return read_json(BENCH / f"{name}.json")
+
+
+def _value(x: float | None, unit: str = "") -> str:
+    return "—" if x is None else f"{x:.3g}"
+
+
+def block_bench(name: str = "quick_pointwise") -> str:
+    """Every row of one bench JSON: its variants' values, divergences, the NumPy ratio."""
+    d = _bench(name)
+    rows = []
+    for r in d["rows"]:
+        for variant, v in r.get("variants", {}).items():
+            extra = []
+            if v.get("vs_numpy") is not None:
+                extra.append(f"{v['vs_numpy']:.0f}× the NumPy loop")
+            if v.get("p99") is not None:
+                extra.append(f"p99 {v['p99']:.3g}")
+            if v.get("diverged"):
+                extra.append(f"{v['diverged']} diverged")
+            rows.append([f"`{r['row']}`", r.get("what", ""), variant,
+                         f"{_value(v.get('value'), r.get('unit', ''))} {r.get('unit', '')}",
+                         f"B = {r.get('batch')}, T = {r.get('T')} s", "; ".join(extra)])
+    load = d.get("load_average", {})
+    start = ", ".join(f"{x:.2f}" for x in load.get("start", []))
+    end = ", ".join(f"{x:.2f}" for x in load.get("end", []))
+    return table(["row", "what", "variant", "value", "size", "notes"], rows) + (
+        f"\nFrom [`docs/bench/{name}.json`](bench/{name}.json): torch {d.get('torch')}, "
+        f"{d.get('threads')} threads, {'--quick' if d.get('quick') else 'full'}; load average "
+        f"(1, 5, 15 min) {start} at the start and {end} at the end; "
+        f"{d.get('wall_seconds', 0):.0f} s wall for the whole benchmark.\n"
+    )
+
+
+def block_bench_history(*rows: str) -> str:
+    """Selected rows across the committed bench files, oldest first."""
+    prov = read_json(BENCH / "provenance.json")
+    files = [f["file"][: -len(".json")] for f in prov["files"]]
+    values: dict[str, dict[str, str]] = {row: {} for row in rows}
+    units: dict[str, str] = {}
+    for f in files:
+        d = _bench(f)
+        if "rows" not in d:  # the older layout: the compiled two-link rollouts only
+            for r in d.get("rollout", []):
+                key = f"two_link_nnbc_b{r['batch']}"
+                if key in values:
+                    values[key][f] = f"{r['molecule_steps_per_s']:.3g}"
+            continue
+        for r in d["rows"]:
+            if r["row"] in values:
+                variant = next(iter(r["variants"].values()))
+                values[r["row"]][f] = _value(variant.get("value"), r.get("unit", ""))
+                units[r["row"]] = r.get("unit", "")
+    body = [[f"`{row}`", units.get(row, "")] + [values[row].get(f, "—") for f in files]
+            for row in rows]
+    return table(["row", "unit", *files], body) + (
+        "\nEach column is one committed `--quick` run ([provenance](bench/provenance.json)); "
+        "the first variant of each row (the compiled one where a row has several).\n"
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
     "provenance": block_provenance,
     "console": block_console,
+    "builtin_robots": block_builtin_robots,
+    "tuned": block_tuned,
+    "bench": block_bench,
+    "bench_history": block_bench_history,
+    "tuned_findings": block_tuned_findings,
     "rmse": block_rmse,
     "rmse_wide": block_rmse_wide,
     "pretrain": block_pretrain,
