@@ -26,7 +26,6 @@ file does, not when the code does. One block lists the code's own registry of bu
 from __future__ import annotations
 
 import argparse
-import csv
 import datetime
 import json
 import math
@@ -137,7 +136,9 @@ def rmse_cell(entry: dict, j: int, digits: int = 5) -> str:
 
 def seeds_note(entry: dict) -> str:
     seeds = entry.get("seeds") or []
-    diverged = [s for s, t in zip(seeds, entry.get("diverged_at") or []) if t is not None]
+    diverged = [
+        s for s, t in zip(seeds, entry.get("diverged_at") or [], strict=False) if t is not None
+    ]
     note = f"{len(seeds)} seeds" if len(seeds) > 1 else ""
     if diverged:
         note += f"; diverged: seeds {', '.join(map(str, diverged))}"
@@ -156,9 +157,7 @@ def bold_min(cells: list[str], values: list[float | None], j: int, best: float) 
 def block_provenance(name: str) -> str:
     """One paragraph: which command, commit, date, machine and load produced a result."""
     p = provenance(name)
-    files = ", ".join(
-        f"[`{f}`]({name}/{f})" for f in p["files"] if (RESULTS / name / f).is_file()
-    )
+    files = ", ".join(f"[`{f}`]({name}/{f})" for f in p["files"] if (RESULTS / name / f).is_file())
     wall = f"{p['wall_seconds']:.0f} s wall" if p.get("wall_seconds") is not None else ""
     return (
         f"Produced by `{p['command']}` at commit `{p['commit'][:10]}` on {p['date']} "
@@ -179,8 +178,9 @@ def block_rmse(name: str, digits: str = "5", *only: str) -> str:
     rows = []
     for c in names:
         e = ctrls[c]
-        rows.append([LABELS.get(c, c)] + [rmse_cell(e, j, digits) for j in range(joints)]
-                    + [seeds_note(e)])
+        rows.append(
+            [LABELS.get(c, c)] + [rmse_cell(e, j, digits) for j in range(joints)] + [seeds_note(e)]
+        )
     return table(header, rows) + (
         "\nRMSE in rad over the full scenario; ± is the sample standard deviation over the "
         "seeds (n − 1); “—”: every seed diverged.\n"
@@ -193,8 +193,7 @@ def block_rmse_wide(name: str, digits: str = "4") -> str:
     digits = int(digits)
     ctrls = m["controllers"]
     n = m["robot"]["dof"]
-    best = [min(e["rmse"][j] for e in ctrls.values() if e["rmse"][j] is not None)
-            for j in range(n)]
+    best = [min(e["rmse"][j] for e in ctrls.values() if e["rmse"][j] is not None) for j in range(n)]
     rows = []
     for c, e in ctrls.items():
         cells = [num(e["rmse"][j], digits) for j in range(n)]
@@ -217,22 +216,32 @@ def block_pretrain(name: str) -> str:
         mean = sum(finite) / len(finite) if finite else None
         std = (
             math.sqrt(sum((j - mean) ** 2 for j in finite) / (len(finite) - 1))
-            if len(finite) > 1 else None
+            if len(finite) > 1
+            else None
         )
         ctrl = m["controllers"].get(METHOD_CONTROLLER.get(method, method), {})
         deployed = [num(v, 5) for v in ctrl.get("rmse", [])]
         evals = p.get("evaluations_per_seed") or []
-        rows.append([
-            METHODS.get(method, method),
-            sci(p["best_objective"]),
-            f"{sci(mean)} ± {sci(std, 1)}" if std is not None else sci(mean),
-            f"{min(evals)}–{max(evals)}" if evals and min(evals) != max(evals)
-            else (str(evals[0]) if evals else "—"),
-            f"{p['seconds']:.1f}",
-            " / ".join(deployed),
-        ])
-    header = ["method", "best J", "J over seeds (mean ± std)", "evaluations per seed",
-              "wall s (all seeds)", "deployed RMSE (rad, per joint)"]
+        rows.append(
+            [
+                METHODS.get(method, method),
+                sci(p["best_objective"]),
+                f"{sci(mean)} ± {sci(std, 1)}" if std is not None else sci(mean),
+                f"{min(evals)}–{max(evals)}"
+                if evals and min(evals) != max(evals)
+                else (str(evals[0]) if evals else "—"),
+                f"{p['seconds']:.1f}",
+                " / ".join(deployed),
+            ]
+        )
+    header = [
+        "method",
+        "best J",
+        "J over seeds (mean ± std)",
+        "evaluations per seed",
+        "wall s (all seeds)",
+        "deployed RMSE (rad, per joint)",
+    ]
     return table(header, rows) + (
         "\nJ = mean over the samples of ‖ε‖²/2 [rad²] on the design model over "
         "`pretrain.horizon` (no payload change, no disturbance). The wall seconds are those of "
@@ -246,10 +255,14 @@ def block_paper_findings(name: str = "paper") -> str:
     lines = []
     for j in range(len(c["arnac"]["rmse"])):
         a = c["arnac"]["rmse"][j]
-        beaten = [k for k in c if k != "arnac" and c[k]["rmse"][j] is not None
-                  and c[k]["rmse"][j] < a]
-        verdict = ("ARNAC has the lowest RMSE" if not beaten
-                   else f"ARNAC is beaten by {', '.join(LABELS.get(k, k) for k in beaten)}")
+        beaten = [
+            k for k in c if k != "arnac" and c[k]["rmse"][j] is not None and c[k]["rmse"][j] < a
+        ]
+        verdict = (
+            "ARNAC has the lowest RMSE"
+            if not beaten
+            else f"ARNAC is beaten by {', '.join(LABELS.get(k, k) for k in beaten)}"
+        )
         lines.append(
             f"- joint {j + 1}: {verdict}; against NNBC {rel_change(a, c['nnbc']['rmse'][j])}, "
             f"against PD {rel_change(a, c['pd']['rmse'][j])}, "
@@ -263,7 +276,8 @@ def block_ablation(name: str = "ablation") -> str:
     c = m["controllers"]
     rows = [
         [step, f"`{key}`", rmse_cell(c[key], 0), rmse_cell(c[key], 1), what]
-        for step, key, what in ABLATION_STEPS if key in c
+        for step, key, what in ABLATION_STEPS
+        if key in c
     ]
     return table(["step", "controller", "joint 1", "joint 2", "what it adds"], rows) + (
         "\nRMSE in rad; ± the sample standard deviation over seeds (nnbc: "
@@ -286,7 +300,8 @@ def block_ablation_changes(name: str = "ablation") -> str:
     lines = [
         f"- `{a}` vs `{b}` ({what}): joint 1 {rel_change(c[a]['rmse'][0], c[b]['rmse'][0])}, "
         f"joint 2 {rel_change(c[a]['rmse'][1], c[b]['rmse'][1])}."
-        for a, b, what in pairs if a in c and b in c
+        for a, b, what in pairs
+        if a in c and b in c
     ]
     return "\n".join(lines) + "\n"
 
@@ -308,12 +323,17 @@ def block_console(name: str = "quick") -> str:
     rows = [("controller", *(f"RMSE joint {j + 1}" for j in range(n)), "note")]
     for c, e in m["controllers"].items():
         seeds = e.get("seeds") or []
-        note = (f"mean ± sample std over {len(seeds)} seeds" if len(seeds) > 1
-                else f"seed {seeds[0]}" if seeds else "")
+        note = (
+            f"mean ± sample std over {len(seeds)} seeds"
+            if len(seeds) > 1
+            else f"seed {seeds[0]}"
+            if seeds
+            else ""
+        )
         cells = [rmse_cell(e, j) for j in range(n)]
         rows.append((CONSOLE_LABELS.get(c, c), *cells, note))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
     for method, p in m["pretrain"].items():
         lines.append(
             f"pretrain {method}: best J = {p['best_objective']:.4e}, "
@@ -347,17 +367,26 @@ def block_tuned(name: str = "tuned", digits: str = "4") -> str:
         if base not in c or f"{base}_tuned" not in c:
             continue
         d, tuned = c[base]["rmse"], c[f"{base}_tuned"]["rmse"]
-        edge = [g for g, flags in t.get("on_edge", {}).items()
-                if (any(flags) if isinstance(flags, list) else flags)]
-        rows.append([LABELS.get(base, base)]
-                    + [f"{num(d[j], digits)} → {num(tuned[j], digits)}" for j in range(n)]
-                    + [sci(t["default_objective"], 2) + " → " + sci(t["best_objective"], 2),
-                       ", ".join(edge) or "none"])
+        edge = [
+            g
+            for g, flags in t.get("on_edge", {}).items()
+            if (any(flags) if isinstance(flags, list) else flags)
+        ]
+        rows.append(
+            [LABELS.get(base, base)]
+            + [f"{num(d[j], digits)} → {num(tuned[j], digits)}" for j in range(n)]
+            + [
+                sci(t["default_objective"], 2) + " → " + sci(t["best_objective"], 2),
+                ", ".join(edge) or "none",
+            ]
+        )
     first = next(iter(tune.values()), {})
     limits = first.get("torque_limits")
     return table(
-        ["controller"] + [f"joint {j + 1}" for j in range(n)]
-        + ["J default → tuned", "gains on the box edge"], rows
+        ["controller"]
+        + [f"joint {j + 1}" for j in range(n)]
+        + ["J default → tuned", "gains on the box edge"],
+        rows,
     ) + (
         f"\nRMSE in rad, default gains → tuned (adaptive laws: mean over their networks, the same "
         f"networks as the default row). Tuned by `{first.get('method')}` at "
@@ -409,9 +438,16 @@ def block_bench(name: str = "quick_pointwise") -> str:
                 extra.append(f"p99 {v['p99']:.3g}")
             if v.get("diverged"):
                 extra.append(f"{v['diverged']} diverged")
-            rows.append([f"`{r['row']}`", r.get("what", ""), variant,
-                         f"{_value(v.get('value'), r.get('unit', ''))} {r.get('unit', '')}",
-                         f"B = {r.get('batch')}, T = {r.get('T')} s", "; ".join(extra)])
+            rows.append(
+                [
+                    f"`{r['row']}`",
+                    r.get("what", ""),
+                    variant,
+                    f"{_value(v.get('value'), r.get('unit', ''))} {r.get('unit', '')}",
+                    f"B = {r.get('batch')}, T = {r.get('T')} s",
+                    "; ".join(extra),
+                ]
+            )
     load = d.get("load_average", {})
     start = ", ".join(f"{x:.2f}" for x in load.get("start", []))
     end = ", ".join(f"{x:.2f}" for x in load.get("end", []))
@@ -442,12 +478,91 @@ def block_bench_history(*rows: str) -> str:
                 variant = next(iter(r["variants"].values()))
                 values[r["row"]][f] = _value(variant.get("value"), r.get("unit", ""))
                 units[r["row"]] = r.get("unit", "")
-    body = [[f"`{row}`", units.get(row, "")] + [values[row].get(f, "—") for f in files]
-            for row in rows]
+    body = [
+        [f"`{row}`", units.get(row, "")] + [values[row].get(f, "—") for f in files] for row in rows
+    ]
     return table(["row", "unit", *files], body) + (
         "\nEach column is one committed `--quick` run ([provenance](bench/provenance.json)); "
         "the first variant of each row (the compiled one where a row has several).\n"
     )
+
+
+def block_wins(name: str) -> str:
+    """How many joints each controller has the lowest RMSE on."""
+    m = metrics(name)
+    c, n = m["controllers"], m["robot"]["dof"]
+    wins = {k: 0 for k in c}
+    for j in range(n):
+        finite = {k: e["rmse"][j] for k, e in c.items() if e["rmse"][j] is not None}
+        wins[min(finite, key=finite.get)] += 1
+    ranked = sorted((k for k in wins if wins[k]), key=lambda k: -wins[k])
+    parts = [f"`{k}` on {wins[k]} of {n} joints" for k in ranked]
+    return "Lowest RMSE: " + ", ".join(parts) + ".\n"
+
+
+def block_optimiser_ranking(name: str) -> str:
+    """The methods ordered by mean best J, and by deployed RMSE (mean over the joints)."""
+    m = metrics(name)
+    pre, c = m["pretrain"], m["controllers"]
+
+    def mean_j(method: str) -> float:
+        js = [j for j in pre[method]["objective_per_seed"] if j is not None]
+        return sum(js) / len(js) if js else math.inf
+
+    def deployed(method: str) -> float:
+        rmse = c.get(METHOD_CONTROLLER.get(method, method), {}).get("rmse") or []
+        return sum(rmse) / len(rmse) if rmse and None not in rmse else math.inf
+
+    by_j = sorted(pre, key=mean_j)
+    by_rmse = sorted(pre, key=deployed)
+    return (
+        "- By mean best J (lower first): "
+        + " < ".join(f"{METHODS.get(k, k)} ({sci(mean_j(k))})" for k in by_j)
+        + ".\n- By deployed RMSE, mean over the joints: "
+        + " < ".join(f"{METHODS.get(k, k)} ({num(deployed(k), 5)})" for k in by_rmse)
+        + ".\n"
+    )
+
+
+def block_compare(name: str) -> str:
+    """RMSE per controller and joint on each engine of ``plant.compare``, and their relative
+    difference (the second engine against the first)."""
+    m = metrics(name)
+    engines = m["compare"]
+    first, *others = list(engines)
+    n = m["robot"]["dof"]
+    rows, worst = [], 0.0
+    for c, e in engines[first].items():
+        cells = [LABELS.get(c, c)]
+        for j in range(n):
+            a = e["rmse"][j]
+            cells.append(num(a, 5))
+            for other in others:
+                b = engines[other][c]["rmse"][j]
+                rel_diff = abs(b - a) / a if a and b is not None else math.inf
+                worst = max(worst, rel_diff)
+                cells += [num(b, 5), f"{rel_diff:.1e}"]
+        rows.append(cells)
+    header = ["controller"]
+    for j in range(n):
+        header.append(f"{first} j{j + 1}")
+        for other in others:
+            header += [f"{other} j{j + 1}", "relative difference"]
+    return table(header, rows) + (
+        f"\nRMSE in rad (mean over seeds); the largest relative difference between the engines "
+        f"over every controller and joint: {worst:.1e}.\n"
+    )
+
+
+def block_include(path: str) -> str:
+    """A committed result file's Markdown, without its title (e.g. a sweep's summary.md)."""
+    text = (RESULTS / path).read_text(encoding="utf-8")
+    lines = text.splitlines()
+    if lines and lines[0].startswith("# "):
+        lines = lines[1:]
+    body = "\n".join(lines).strip()
+    body = re.sub(r"^(#+) ", lambda h: "#" + h.group(1) + " ", body, flags=re.M)  # one level down
+    return body + "\n"
 
 
 # -- the registry of blocks ----------------------------------------------------------------------
@@ -456,6 +571,10 @@ BLOCKS = {
     "console": block_console,
     "builtin_robots": block_builtin_robots,
     "tuned": block_tuned,
+    "compare": block_compare,
+    "include": block_include,
+    "wins": block_wins,
+    "optimiser_ranking": block_optimiser_ranking,
     "bench": block_bench,
     "bench_history": block_bench_history,
     "tuned_findings": block_tuned_findings,
@@ -511,9 +630,12 @@ def collect(args: argparse.Namespace) -> None:
         sys.exit(f"error: {src} holds none of {', '.join(RUN_FILES)}")
     for f in files:
         shutil.copyfile(src / f, dst / f)
-    commit = args.commit or subprocess.run(
-        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout.strip()
+    commit = (
+        args.commit
+        or subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+    )
     torch_version = args.torch
     if torch_version is None and (src / "metrics.json").is_file():
         torch_version = read_json(src / "metrics.json").get("versions", {}).get("torch")

@@ -45,6 +45,18 @@ def _blocks(page: Path) -> list[tuple[str, str | None, str]]:
     return [(m["lang"], m["mark"], m["code"]) for m in FENCE.finditer(text)]
 
 
+def _skipped(mark: str | None) -> bool:
+    return (mark or "").startswith("skip (")
+
+
+def _shell_runs(lang: str, mark: str | None) -> bool:
+    return lang in SHELL and mark == "run"
+
+
+def _python_runs(lang: str, mark: str | None) -> bool:
+    return lang == "python" and not _skipped(mark)
+
+
 # -- generated tables ----------------------------------------------------------------------------
 def test_rendered_pages_are_current():
     render = _render_module()
@@ -84,7 +96,9 @@ def _config_fields(cls) -> list[str]:
 def test_the_gains_guide_lists_every_gain_key():
     from arnac_torch.pipeline import config
 
-    keys = set(re.findall(r"^\| `gains\.([a-z_.]+)` \|", (DOCS / "guides/gains.md").read_text(), re.M))
+    keys = set(
+        re.findall(r"^\| `gains\.([a-z_.]+)` \|", (DOCS / "guides/gains.md").read_text(), re.M)
+    )
     fields = set(_config_fields(config.GainsConfig))
     assert fields <= keys, f"gains keys the guide does not list: {sorted(fields - keys)}"
     listed = {k for k in keys if "." not in k}
@@ -108,12 +122,10 @@ def test_every_shell_block_of_the_guides_is_marked():
     unmarked = []
     for page in GUIDES:
         for lang, mark, code in _blocks(page):
-            ok = mark == "run" or (mark or "").startswith("skip (")
-            if lang in SHELL and not ok:
+            if lang in SHELL and not (mark == "run" or _skipped(mark)):
                 unmarked.append(f"{page.relative_to(ROOT)}: {code.splitlines()[0]}")
-    assert not unmarked, "shell blocks without <!-- test: run --> or <!-- test: skip (why) -->: " + (
-        "; ".join(unmarked)
-    )
+    marks = "<!-- test: run --> or <!-- test: skip (why) -->"
+    assert not unmarked, f"shell blocks without {marks}: " + "; ".join(unmarked)
 
 
 # -- the guides' code blocks run -----------------------------------------------------------------
@@ -144,10 +156,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], what: str) -> None:
 RUNNABLE = [
     page
     for page in GUIDES
-    if any(
-        (lang in SHELL and mark == "run") or (lang == "python" and not (mark or "").startswith("skip"))
-        for lang, mark, _ in _blocks(page)
-    )
+    if any(_shell_runs(lang, mark) or _python_runs(lang, mark) for lang, mark, _ in _blocks(page))
 ]
 
 
@@ -157,11 +166,26 @@ def test_the_code_blocks_of_a_guide_run(page, tmp_path):
     env = _scratch(tmp_path)
     blocks = _blocks(page)
     for lang, mark, code in blocks:
-        if lang in SHELL and mark == "run":
-            _run(["bash", "-e", "-o", "pipefail", "-c", code], tmp_path, env, f"bash block:\n{code}")
-    python = [code for lang, mark, code in blocks
-              if lang == "python" and not (mark or "").startswith("skip")]
+        if _shell_runs(lang, mark):
+            _run(["bash", "-eo", "pipefail", "-c", code], tmp_path, env, f"bash block:\n{code}")
+    python = [code for lang, mark, code in blocks if _python_runs(lang, mark)]
     if python:
         script = tmp_path / "page.py"
         script.write_text("\n".join(python), encoding="utf-8")
         _run(["python", str(script)], tmp_path, env, f"python blocks of {page.name}")
+
+
+def test_the_public_api_page_lists_every_public_name():
+    import arnac_torch
+
+    text = (DOCS / "reference/api/public.md").read_text(encoding="utf-8")
+    missing = [n for n in arnac_torch.__all__ if f"arnac_torch.{n}" not in text]
+    assert not missing, f"reference/api/public.md does not list: {missing}"
+
+
+def test_the_readme_links_resolve():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    broken = [link for link in links if "://" not in link and not (ROOT / link).exists()]
+    assert not broken, f"README.md links to missing files: {broken}"
+    assert len(text.splitlines()) <= 250, "the README is a newcomer's page: 250 lines at most"
