@@ -497,7 +497,11 @@ def block_wins(name: str) -> str:
         wins[min(finite, key=finite.get)] += 1
     ranked = sorted((k for k in wins if wins[k]), key=lambda k: -wins[k])
     parts = [f"`{k}` on {wins[k]} of {n} joints" for k in ranked]
-    return "Lowest RMSE: " + ", ".join(parts) + ".\n"
+    return (
+        f"**Lowest RMSE per joint** ({m['robot']['name']}, `{name}.yaml`): "
+        + ", ".join(parts)
+        + ".\n"
+    )
 
 
 def block_optimiser_ranking(name: str) -> str:
@@ -565,12 +569,57 @@ def block_include(path: str) -> str:
     return body + "\n"
 
 
+def block_headline_tuned(name: str = "tuned") -> str:
+    """One line: tuned ARNAC against the best other tuned controller, per joint."""
+    c = metrics(name)["controllers"]
+    tuned = {k[: -len("_tuned")]: v["rmse"] for k, v in c.items() if k.endswith("_tuned")}
+    parts = []
+    for j in range(len(tuned["arnac"])):
+        rival = min((k for k in tuned if k != "arnac"), key=lambda k: tuned[k][j])
+        parts.append(
+            f"joint {j + 1} {rel_change(tuned['arnac'][j], tuned[rival][j])} against tuned "
+            f"`{rival}`"
+        )
+    default = {k: c[k]["rmse"] for k in tuned}
+    gaps = [
+        rel_change(default["arnac"][j], default[k][j])
+        for j in range(len(default["arnac"]))
+        for k in ["pd"]
+        if k in default
+    ]
+    return (
+        "Tuned ARNAC against the best other tuned controller: "
+        + ", ".join(parts)
+        + (f" (with the paper's gains, against PD: {', '.join(gaps)})" if gaps else "")
+        + ".\n"
+    )
+
+
+def block_headline_compare(name: str = "sim2sim") -> str:
+    """One line: the largest relative RMSE difference between the engines of a comparison."""
+    m = metrics(name)
+    engines = m["compare"]
+    first, *others = list(engines)
+    worst = max(
+        abs(engines[o][c]["rmse"][j] - e["rmse"][j]) / e["rmse"][j]
+        for o in others
+        for c, e in engines[first].items()
+        for j in range(len(e["rmse"]))
+    )
+    return (
+        f"**Sim-to-sim** (`{name}.yaml`): the largest relative RMSE difference between {first} "
+        f"and {', '.join(others)}, over every controller and joint: {worst:.1e}.\n"
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
     "provenance": block_provenance,
     "console": block_console,
     "builtin_robots": block_builtin_robots,
     "tuned": block_tuned,
+    "headline_tuned": block_headline_tuned,
+    "headline_compare": block_headline_compare,
     "compare": block_compare,
     "include": block_include,
     "wins": block_wins,
