@@ -528,15 +528,23 @@ def block_optimiser_ranking(name: str) -> str:
     )
 
 
+def _engines(m: dict) -> dict[str, dict]:
+    """The run's own engine (its ``controllers``) first, then each of ``compare``."""
+    own = next(iter(m["controllers"].values()))["plant"]["engine"]
+    return {own: m["controllers"], **m["compare"]}
+
+
 def block_compare(name: str) -> str:
     """RMSE per controller and joint on each engine of ``plant.compare``, and their relative
-    difference (the second engine against the first)."""
+    difference (each other engine against the run's own)."""
     m = metrics(name)
-    engines = m["compare"]
+    engines = _engines(m)
     first, *others = list(engines)
     n = m["robot"]["dof"]
     rows, worst = [], 0.0
     for c, e in engines[first].items():
+        if not all(c in engines[o] for o in others):
+            continue
         cells = [LABELS.get(c, c)]
         for j in range(n):
             a = e["rmse"][j]
@@ -598,12 +606,13 @@ def block_headline_tuned(name: str = "tuned") -> str:
 def block_headline_compare(name: str = "sim2sim") -> str:
     """One line: the largest relative RMSE difference between the engines of a comparison."""
     m = metrics(name)
-    engines = m["compare"]
+    engines = _engines(m)
     first, *others = list(engines)
     worst = max(
         abs(engines[o][c]["rmse"][j] - e["rmse"][j]) / e["rmse"][j]
         for o in others
         for c, e in engines[first].items()
+        if c in engines[o]
         for j in range(len(e["rmse"]))
     )
     return (

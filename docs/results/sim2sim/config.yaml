@@ -1,0 +1,122 @@
+name: sim2sim
+seed: 0
+plugins: []
+device: cpu
+dtype: float64
+sim:
+  T: 10.0
+  dt: 0.001
+  integrator: rk4
+  substeps: auto
+  divergence_limit: 1000.0
+robot:
+  urdf: two_link
+  end_link: null
+  gravity:
+  - 0.0
+  - 0.0
+  - -9.81
+  q0:
+  - 0.6
+  - 0.4
+  viscous: null
+  coulomb: null
+  dynamics: auto
+scenario:
+  friction: true
+  payload_time: 3.0
+  payload_mass: 0.5
+  payload_link: null
+  disturbance_time: 6.0
+  disturbance_amplitude:
+  - 2.0
+  - 10.0
+  disturbance_frequency: 10.0
+trajectory:
+  kind: paper
+  amplitude: 0.5
+  frequencies:
+  - 1.0
+  - 2.0
+  margin: 0.1
+  q0_offset: null
+gains:
+  kc:
+  - 60.0
+  - 80.0
+  kt:
+  - 15.0
+  - 35.0
+  kp:
+  - 1400.0
+  - 800.0
+  kd:
+  - 35.0
+  - 20.0
+  lam:
+  - 10.0
+  - 5.0
+  k:
+  - 55.0
+  - 40.0
+  adaptation_rate: 20.0
+  k_sigma: 0.5
+  k_u: 0.5
+  rule: null
+network:
+  hidden: 10
+  width_floor: 0.001
+  width_range:
+  - -10.0
+  - 10.0
+  centre_range:
+  - -1.0
+  - 1.0
+  weight_range:
+  - -5.0
+  - 5.0
+baselines:
+  controllers:
+  - ctc
+  - pd
+  - nnbc
+  nnbc_seeds: 10
+pretrain:
+  horizon: 3.0
+  methods:
+  - acroa
+  - grad
+  seeds: 3
+  evaluations: 10000
+  budgets:
+    grad: 400
+  options:
+    acroa:
+      reac_num: 50
+      iterations: 100
+    grad:
+      starts: 8
+      lr: 0.05
+tune:
+  controllers: []
+  method: cmaes
+  evaluations: 200
+  budgets: {}
+  seeds: 3
+  box: {}
+  gains: {}
+  torque_rms_weight: 0.0
+  joint: false
+  options: {}
+output:
+  tensorboard: true
+  figures: true
+  log_every: 10
+plant:
+  engine: torch
+  friction: sgn
+  torque_limits: none
+  joint_limits: false
+  compare:
+  - torch
+  - mujoco
