@@ -596,7 +596,8 @@ def block_headline_tuned(name: str = "tuned") -> str:
         if k in default
     ]
     return (
-        "Tuned ARNAC against the best other tuned controller: "
+        f"**Tuned gains** (`{name}.yaml`): tuned ARNAC against the best other tuned "
+        "controller: "
         + ", ".join(parts)
         + (f" (with the paper's gains, against PD: {', '.join(gaps)})" if gaps else "")
         + ".\n"
@@ -676,7 +677,15 @@ def stale() -> list[Path]:
 
 
 # -- collecting a run ----------------------------------------------------------------------------
-RUN_FILES = ["metrics.json", "results.md", "config.yaml", "summary.md", "results.csv"]
+RUN_FILES = [  # what a train / evaluate run or a sweep writes that the pages read
+    "metrics.json",
+    "results.md",
+    "config.yaml",
+    "sweep.yaml",
+    "summary.md",
+    "results.csv",
+    "summary.png",
+]
 
 
 def collect(args: argparse.Namespace) -> None:
