@@ -25,6 +25,7 @@ validation:
 
 not_in_nav: |
   results/*/results.md
+  results/*/summary.md
 
 markdown_extensions:
   - admonition
