@@ -109,3 +109,4 @@ nav:
       - Docs tool: decisions/2026-12-24-docs-tool.md
       - ONNX left out: decisions/2026-12-24-onnx-left-out.md
       - "Speed: what did not pay": decisions/2026-12-24-speed-what-did-not-pay.md
+      - metrics.json schema: decisions/2026-12-24-metrics-schema.md
