@@ -1,6 +1,7 @@
 # ARNAC on a 7-joint arm: the Franka Panda of example-robot-data (pip install example-robot-data),
 # chain root -> panda_link8 (the fingers are locked and lumped into the hand). Nothing below
-# names a Panda link: another 7-joint arm runs by changing robot.urdf and robot.end_link only.
+# names a Panda link: another arm runs by changing robot.urdf only (a builtin
+# name, or a URDF path and robot.end_link).
 #
 # Gains, one rule for every controller (none tuned to win), computed from the loaded robot
 # (gains.rule): a critically damped joint of natural frequency w = 10 rad/s on the diagonal of
@@ -15,7 +16,7 @@ seed: 0
 
 robot:
   urdf: panda
-  end_link: panda_link8
+  end_link: null           # the builtin's own (panda_link8): --set robot.urdf=ur10 just works
   q0: null                 # q_d(0) + trajectory.q0_offset
 
 trajectory:

@@ -1,5 +1,5 @@
-"""Typed config (arnac_torch/pipeline/config.py): SPEC defaults, YAML loading, --set overrides, round trips,
-per-joint settings (a number or one entry per joint) and the objects a config builds
+"""Typed config (arnac_torch/pipeline/config.py): SPEC defaults, YAML loading, --set overrides,
+round trips, per-joint settings (a number or one entry per joint) and the objects a config builds
 (``experiment.build_robot``, ``build_trajectory``, ``initial_position``).
 
 The CLI side of bad input (exit code 2, one stderr line, nothing written) is in test_cli.py.
@@ -648,3 +648,37 @@ def test_round_trip_property(
     assert config.gains.k == (float(k) if not isinstance(k, tuple) else k)
     assert from_dict(config.to_dict()) == config
     assert from_dict(yaml.safe_load(dump_like_train(config))) == config
+
+
+# -- every arm of example-robot-data the docs list is a builtin name (issue 33, item 9) ---------
+#: (builtin name, end link, joints): the README's table of arms
+EXAMPLE_ROBOT_DATA_ARMS = [
+    ("panda", "panda_link8", 7),
+    ("ur3", "tool0", 6),
+    ("ur5", "tool0", 6),
+    ("ur10", "tool0", 6),
+    ("xarm7", "link_eef", 7),
+    ("kinova", "j2s6s200_end_effector", 6),
+    ("z1", "link06", 6),
+    ("so100", "jaw", 6),
+    ("so101", "moving_jaw_so101_v1_link", 6),
+    ("talos_arm", "arm_left_7_link", 6),
+]
+
+
+@pytest.mark.parametrize(("name", "end_link", "dof"), EXAMPLE_ROBOT_DATA_ARMS)
+def test_every_listed_arm_is_a_builtin_name(name, end_link, dof):
+    """``--set robot.urdf=<name>`` on panda.yaml loads the arm, and its model is Pinocchio's."""
+    pin = pytest.importorskip("pinocchio")
+    config = load_config(ROOT / "configs" / "panda.yaml", [f"robot.urdf={name}"])
+    robot = build_robot(config)
+    assert (robot.dof, robot.end_link, robot.urdf) == (dof, end_link, name)
+    full = pin.buildModelFromUrdf(str(robot.chain.path))
+    lock = [full.getJointId(j) for j in full.names[1:] if j not in robot.joint_names]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    assert tuple(model.names[1:]) == robot.joint_names
+    q = torch.rand(dof, dtype=D64, generator=torch.Generator().manual_seed(1)) - 0.5
+    x = pin.integrate(model, pin.neutral(model), q.numpy())
+    expected = pin.crba(model, model.createData(), x)
+    expected = torch.from_numpy(expected).triu() + torch.from_numpy(expected).triu(1).T
+    torch.testing.assert_close(robot.mass_matrix(q), expected, rtol=1e-9, atol=1e-12)

@@ -455,7 +455,7 @@ def test_metadata_to_and_builtins():
     assert robot.joint_limits.shape == (7, 2)
     assert torch.allclose(robot.viscous, torch.full((7,), 0.003, dtype=F64))
     assert torch.equal(robot.coulomb, torch.zeros(7, dtype=F64))
-    assert set(BUILTIN_ROBOTS) == {"two_link", "panda", "ur5"}
+    assert {"two_link", "panda", "ur5", "ur10", "xarm7"} <= set(BUILTIN_ROBOTS)
     ur5 = load_robot("ur5")
     assert ur5.dof == 6 and ur5.end_link == "tool0"
     f32 = load_robot(TEST_ARM, "flange").to(dtype=torch.float32)
@@ -623,7 +623,7 @@ def raises(fragment: str, *args, **kwargs) -> str:
 def test_error_missing_file(tmp_path):
     message = raises("URDF file not found", tmp_path / "nope.urdf")
     assert str(tmp_path / "nope.urdf") in message
-    raises("builtin robots: two_link, panda, ur5", "pandaa")
+    raises("builtin robots: two_link, panda, ur3, ur5, ur10, xarm7", "pandaa")
 
 
 def test_error_not_xml(tmp_path):

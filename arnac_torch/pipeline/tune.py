@@ -36,6 +36,7 @@ from torch import Tensor
 from .. import optim
 from ..controllers import AdaptiveRBF, Controller, registry
 from ..controllers.rbfnn import RBFNN
+from ..names import PER_JOINT_GAINS, TUNE_BOX
 from ..optim.base import check_budget
 from ..sim import compiled
 from ..sim.simulation import RolloutSpec, simulate
@@ -43,9 +44,6 @@ from .pretrain import PretrainProblem
 
 #: Tuning runs use seeds seed + 2000 + i (pretraining uses seed + 1000 + i).
 TUNE_SEED_OFFSET = 2000
-#: The gains with one entry per joint; the others (X, k_σ, k_u) are one number.
-PER_JOINT = ("kc", "kt", "kp", "kd", "lam", "k")
-DEFAULT_BOX = (0.1, 10.0)
 #: A tuned entry within this relative distance (in log-factor) of a bound "sits on the edge".
 EDGE_TOLERANCE = 0.01
 
@@ -63,8 +61,8 @@ class GainSpace:
     def of(cls, names, default, dof: int, box=None) -> GainSpace:
         box = box or {}
         names = tuple(names)
-        sizes = tuple(dof if n in PER_JOINT else 1 for n in names)
-        factors = tuple(tuple(box.get(n, DEFAULT_BOX)) for n in names)
+        sizes = tuple(dof if n in PER_JOINT_GAINS else 1 for n in names)
+        factors = tuple(tuple(box.get(n, TUNE_BOX)) for n in names)
         return cls(names, sizes, default, factors)
 
     @property
@@ -103,7 +101,7 @@ class GainSpace:
         """One point ``x [D]`` as config values: a list per joint, a number for X, k_σ, k_u."""
         out = {}
         for name, value in self.values(x).items():
-            out[name] = value.tolist() if name in PER_JOINT else float(value[0])
+            out[name] = value.tolist() if name in PER_JOINT_GAINS else float(value[0])
         return out
 
     def point(self, x: Tensor):

@@ -16,12 +16,11 @@ import xml.etree.ElementTree as ET
 import torch
 from torch import Tensor
 
+from .. import names
 from ..robots import RobotModel
 from ..robots.urdf import _check_xml, resolve_source
 
 INSTALL_HINT = 'pip install "arnac-torch[mujoco]"'
-ENGINES = ("torch", "mujoco")
-FRICTION_MODELS = ("sgn", "native")
 
 
 def mujoco_missing() -> str | None:
@@ -107,7 +106,7 @@ def engine(name: str, friction: str = "sgn", joint_limits: bool = False):
         from .mujoco import MujocoEngine
 
         return MujocoEngine(friction, joint_limits)
-    raise ValueError(f"unknown plant engine {name!r}; valid: {', '.join(ENGINES)}")
+    raise ValueError(f"unknown plant engine {name!r}; valid: {', '.join(names.ENGINES)}")
 
 
 def plant_spec(spec, plant, engine_name: str | None = None):

@@ -41,13 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..names import FRICTIONS, MUJOCO_INTEGRATORS
 from ..robots import RobotModel, TwoLinkArm
 from ..robots.urdf import _check_xml, resolve_source
 from . import INSTALL_HINT
 
 PAYLOAD_BODY = "arnac_payload"
 BOUND_INERTIA = 1e-12
-INTEGRATORS = ("rk4", "euler")
+INTEGRATORS = MUJOCO_INTEGRATORS
 
 
 def _mujoco():
@@ -121,7 +122,7 @@ def load_model(
     mujoco = _mujoco()
     if integrator not in INTEGRATORS:
         raise ValueError(f"the MuJoCo plant has no integrator {integrator!r} ({INTEGRATORS})")
-    if friction not in ("sgn", "native"):
+    if friction not in FRICTIONS:
         raise ValueError(f"plant.friction must be sgn or native, got {friction!r}")
     spec = mujoco.MjSpec.from_string(prepared_urdf(robot))
     spec.option.gravity = robot.gravity_vector.detach().cpu().numpy().astype(float)

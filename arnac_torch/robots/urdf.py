@@ -68,12 +68,35 @@ BUILTIN_ROBOTS = MappingProxyType(
             "panda_link8",
             "Franka Emika Panda, 7 DoF (hand and fingers locked and lumped into link 7)",
         ),
-        "ur5": BuiltinRobot(
-            "example-robot-data",
-            "ur_description/urdf/ur5_robot.urdf",
-            "tool0",
-            "Universal Robots UR5, 6 DoF",
-        ),
+        **{
+            name: BuiltinRobot("example-robot-data", path, end_link, description)
+            for name, path, end_link, description in (
+                ("ur3", "ur_description/urdf/ur3_robot.urdf", "tool0", "UR3, 6 DoF"),
+                ("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", "UR5, 6 DoF"),
+                ("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", "UR10, 6 DoF"),
+                ("xarm7", "xarm_description/urdf/xarm7.urdf", "link_eef", "UFACTORY xArm7, 7 DoF"),
+                (
+                    "kinova",
+                    "kinova_description/robots/kinova.urdf",
+                    "j2s6s200_end_effector",
+                    "Kinova Jaco2 j2s6s200, 6 DoF (fingers locked)",
+                ),
+                ("z1", "z1_description/urdf/z1.urdf", "link06", "Unitree Z1, 6 DoF"),
+                ("so100", "so_arm_description/urdf/so100.urdf", "jaw", "SO-ARM100, 6 DoF"),
+                (
+                    "so101",
+                    "so_arm_description/urdf/so101.urdf",
+                    "moving_jaw_so101_v1_link",
+                    "SO-ARM101, 6 DoF",
+                ),
+                (
+                    "talos_arm",
+                    "talos_data/robots/talos_left_arm.urdf",
+                    "arm_left_7_link",
+                    "PAL Talos, its left arm, 6 DoF",
+                ),
+            )
+        },
     }
 )
 
@@ -189,7 +212,8 @@ def _example_robot_data_dir() -> Path:
         if (folder / "robots" / "panda_description").is_dir():
             return folder / "robots"
     raise RobotError(
-        "the builtin robots panda and ur5 come from example-robot-data, which is not installed: "
+        "the builtin robots other than two_link come from example-robot-data, which is not "
+        "installed: "
         "pip install example-robot-data"
     )
 

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .. import paper
+from .. import names, paper
 from ..controllers import Controller, State, tracking_errors
 from ..robots import RobotModel, TwoLinkArm
 from ..robots.rigid_body import _solve_spd as solve_spd
@@ -164,11 +164,9 @@ def implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     return q + dt * qd_next, qd_next
 
 
-INTEGRATORS: dict[str, Callable] = {
-    "rk4": rk4_step,
-    "euler": semi_implicit_euler_step,
-    "implicit_euler": implicit_euler_step,
-}
+INTEGRATORS: dict[str, Callable] = dict(
+    zip(names.INTEGRATORS, (rk4_step, semi_implicit_euler_step, implicit_euler_step), strict=True)
+)
 #: The largest λ·h for which each integrator's step is stable on a damped mode q̈ = −λ q̇
 #: (RK4: the real root of |1 − z + z²/2 − z³/6 + z⁴/24| = 1; Euler: |1 − z| = 1).
 DAMPING_LIMITS: dict[str, float] = {

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .. import names
+
 Trajectory = Callable[[Tensor], Tensor]
 
 
@@ -117,4 +119,4 @@ def auto_trajectory(
     )
 
 
-TRAJECTORIES: tuple[str, ...] = ("paper", "auto")
+TRAJECTORIES: tuple[str, ...] = names.TRAJECTORIES
