@@ -26,7 +26,6 @@ from arnac_torch.pipeline.config import (
     check_dof,
     from_dict,
     per_joint_keys,
-    validate,
 )
 from arnac_torch.pipeline.experiment import build_robot, build_trajectory, initial_position
 from arnac_torch.pipeline.experiment import (
@@ -126,7 +125,7 @@ def test_defaults_equal_spec_values():
     assert p.options["grad"] == {"starts": 8, "lr": 0.05}
     assert (p.evaluations, p.budgets) == (10_000, {"grad": 400})
     assert c.output.tensorboard and c.output.figures
-    validate(c)  # the defaults are a valid config
+    assert from_dict(c.to_dict()) == c  # the defaults pass their own schema
 
 
 def test_default_robot_is_table_1():
@@ -342,7 +341,7 @@ def test_out_of_range_values_name_the_key(item, match):
         (
             "robot.urdff=x",
             r"unknown config key 'robot.urdff'; did you mean 'robot.urdf'\? \(valid keys in "
-            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics\)",
+            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics, algorithm\)",
         ),
         ("robot.mass=1", r"unknown config key 'robot.mass' \(valid keys in 'robot': urdf,"),
         # keys of the old layout: the plant section, the two-link mass change, acroa/grad

@@ -1,8 +1,15 @@
-"""The experiment's configuration: typed sections with their defaults in one place.
+"""The experiment's configuration: one schema, declared once, with its defaults and descriptions.
 
-Defaults are the paper's experiment (SPEC §1–§6). A YAML file overrides any subset; unknown keys,
-wrong types and out-of-range values raise :class:`ConfigError` with one readable line that names
-the key (and the closest valid key for a typo).
+Every section is a pydantic dataclass (``extra="forbid"``): the types, the ranges and the names a
+key admits are declared on the field, the checks that relate two keys on the section, and
+:func:`from_dict` turns pydantic's first error into one readable line (:class:`ConfigError`)
+that names the key (and the closest valid key for a typo). Defaults are the paper's experiment
+(SPEC §1–§6); a YAML file overrides any subset, ``--set key=value`` too, through the same schema.
+:func:`json_schema` is the schema as JSON Schema, every key with its description.
+
+What only the robot can tell (a list of the wrong length, an unknown link) and the names that
+plugins may add (controllers, optimisers) are checked by
+:func:`arnac_torch.pipeline.experiment.check`. The module imports no torch (a test checks).
 """
 
 from __future__ import annotations
@@ -11,128 +18,449 @@ import dataclasses
 import difflib
 import math
 import re
-import types
-import typing
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import yaml
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
+from pydantic.dataclasses import dataclass
 
-from .. import paper
-
-Pair = tuple[float, float]
-#: A per-joint setting: one number for every joint, or a list with one entry per joint.
-PerJoint = float | tuple[float, ...]
+from .. import names, paper
 
 
 class ConfigError(ValueError):
     """A configuration the experiment cannot run; the message is meant for the user."""
 
 
-@dataclass
+class _Rule(ValueError):
+    """A value a key does not admit: ``tail`` follows the key in the message (``" must be a
+    number, got 'x'"``); ``suffix`` names an element (``"[1]"``)."""
+
+    def __init__(self, tail: str, suffix: str = "") -> None:
+        super().__init__(tail)
+        self.tail, self.suffix = tail, suffix
+
+
+# -- the value types ---------------------------------------------------------------------------
+def _describe(text: str) -> Any:
+    return Field(description=text)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _shown(value: Any) -> Any:
+    """A value as the messages show it: numbers and lists as written, text quoted."""
+    if isinstance(value, tuple):
+        return list(value)
+    return value if _is_number(value) or isinstance(value, list) else repr(value)
+
+
+def _number(value: Any, suffix: str = "") -> float:
+    if not _is_number(value):
+        raise _Rule(f" must be a number, got {value!r}", suffix)
+    return float(value)
+
+
+def _number_list(value: Any, length: int | None = None) -> tuple[float, ...]:
+    if length is not None and (not isinstance(value, (list, tuple)) or len(value) != length):
+        raise _Rule(f" must be a list of {length} numbers, got {value!r}")
+    if not isinstance(value, (list, tuple)) or not value:
+        raise _Rule(f" must be a list of numbers, got {value!r}")
+    return tuple(_number(v, f"[{i}]") for i, v in enumerate(value))
+
+
+def _list_of(length: int | None = None) -> PlainValidator:
+    return PlainValidator(lambda v: _number_list(v, length), json_schema_input_type=list[float])
+
+
+def _per_joint(value: Any) -> float | tuple[float, ...]:
+    if isinstance(value, (list, tuple)):
+        return _number_list(value)
+    if not _is_number(value):
+        raise _Rule(f" must be a number or a list of numbers, got {value!r}")
+    return float(value)
+
+
+#: A number.
+Real = StrictFloat
+#: A whole number (not a bool, not 2.0).
+Integer = StrictInt
+#: A list of numbers (one per joint), as a tuple of floats.
+Numbers = Annotated[tuple[float, ...], _list_of()]
+#: Two numbers.
+Pair = Annotated[tuple[float, float], _list_of(2)]
+#: Three numbers.
+Triple = Annotated[tuple[float, float, float], _list_of(3)]
+#: A per-joint setting: one number for every joint, or a list with one entry per joint.
+PerJoint = Annotated[
+    float | tuple[float, ...],
+    PlainValidator(_per_joint, json_schema_input_type=float | list[float]),
+]
+
+
+def _positive(value: float | tuple[float, ...]) -> float | tuple[float, ...]:
+    if min(value if isinstance(value, tuple) else (value,)) <= 0:
+        raise _Rule(f" must be positive, got {_shown(value)}")
+    return value
+
+
+#: A per-joint gain: every entry > 0.
+PositivePerJoint = Annotated[PerJoint, AfterValidator(_positive)]
+
+
+def choice_error(value: Any, valid) -> str:
+    """The tail of a message for a name not among ``valid`` (with the closest as a hint)."""
+    close = difflib.get_close_matches(str(value), list(valid), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f": unknown name {value!r}; {hint}valid: {', '.join(valid)}"
+
+
+def _one_of(valid: tuple[str, ...]):
+    def check(value: str) -> str:
+        if value not in valid:
+            raise _Rule(choice_error(value, valid))
+        return value
+
+    return AfterValidator(check)
+
+
+def OneOf(valid: tuple[str, ...]) -> Any:  # noqa: N802 - a type
+    """A name among ``valid`` (a str; a JSON Schema enum)."""
+    return Annotated[StrictStr, _one_of(valid), Field(json_schema_extra={"enum": list(valid)})]
+
+
+def _interval(low: float, high: float, *, open_low: bool, open_high: bool):
+    text = f"{'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
+
+    def check(value: float) -> float:
+        above = value > low if open_low else value >= low
+        below = value < high if open_high else value <= high
+        if not (above and below):
+            raise _Rule(f" must be in {text}, got {_shown(value)}")
+        return value
+
+    return AfterValidator(check)
+
+
+def _repeats(what: str = "a name"):
+    def check(value: list) -> list:
+        if len(set(value)) != len(value):
+            raise _Rule(f" repeats {what}")
+        return value
+
+    return AfterValidator(check)
+
+
+def _none_is_empty(value: Any) -> Any:
+    """A section (or mapping) whose settings are all commented out reads as empty."""
+    return {} if value is None else value
+
+
+def _options(value: Any) -> Any:
+    """Per-method option mappings: ``acroa:`` alone (null) is no option."""
+    if not isinstance(value, dict):
+        return value
+    for name, options in value.items():
+        if not isinstance(options, dict | None):
+            raise _Rule(" must be a mapping of options", f".{name}")
+    return {k: ({} if v is None else v) for k, v in value.items()}
+
+
+#: Method -> its options (checked against the optimiser's own: experiment.check).
+OptionsByMethod = Annotated[
+    dict[StrictStr, dict[StrictStr, Any]],
+    BeforeValidator(_options),
+    BeforeValidator(_none_is_empty),
+]
+
+
+def _section(cls):
+    """A config section: a pydantic dataclass that refuses unknown keys."""
+    return dataclass(config=ConfigDict(extra="forbid"))(cls)
+
+
+def _whole_steps(duration: float, dt: float) -> bool:
+    steps = round(duration / dt)
+    return math.isclose(steps * dt, duration, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+# -- the sections ------------------------------------------------------------------------------
+def _substeps(value: Any) -> int | str:
+    if value == "auto" or (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        return value
+    raise _Rule(f" must be auto or a whole number >= 1, got {value!r}")
+
+
+def _compile(value: Any) -> bool | str:
+    if value == "auto" or isinstance(value, bool):
+        return value
+    raise _Rule(f" must be auto, true or false, got {value!r}")
+
+
+@_section
 class SimConfig:
-    T: float = paper.T  # s, the paper's figures
-    dt: float = paper.DT  # s, control period (SPEC §2)
-    integrator: str = "rk4"  # rk4 | euler | implicit_euler (implicit in the joint damping)
-    # plant steps per control period (τ held, samples at dt); auto: the fewest that are stable
-    # with margin on the robot's damping (1 for the paper's arm)
-    substeps: int | str = "auto"
-    divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
+    T: Annotated[Real, Field(gt=0), _describe("s, the simulated time (the paper's figures)")] = (
+        paper.T
+    )
+    dt: Annotated[Real, Field(gt=0), _describe("s, the control period (SPEC §2)")] = paper.DT
+    integrator: Annotated[
+        OneOf(names.INTEGRATORS),
+        _describe("rk4 | euler | implicit_euler (implicit in the joint damping)"),
+    ] = "rk4"
+    substeps: Annotated[
+        int | Literal["auto"],
+        PlainValidator(_substeps, json_schema_input_type=int | Literal["auto"]),
+        _describe(
+            "plant steps per control period (τ held, samples at dt); auto: the fewest that are "
+            "stable with margin on the robot's damping (1 for the paper's arm)"
+        ),
+    ] = "auto"
+    divergence_limit: Annotated[
+        Real, Field(gt=0), _describe("rad, rad/s: |q| or |q̇| beyond this marks a robot diverged")
+    ] = 1e3
+    compile: Annotated[
+        bool | Literal["auto"],
+        PlainValidator(_compile, json_schema_input_type=bool | Literal["auto"]),
+        _describe("torch.compile the rollouts: auto (where it pays), true or false"),
+    ] = "auto"
+
+    @model_validator(mode="after")
+    def _steps(self) -> SimConfig:
+        _check(self.dt <= self.T, f"config key 'sim.T' must be >= sim.dt ({self.dt}), got {self.T}")
+        _check(
+            _whole_steps(self.T, self.dt),
+            f"config key 'sim.T' ({self.T}) must be a whole number of steps of sim.dt ({self.dt})",
+        )
+        return self
 
 
-@dataclass
+@_section
 class RobotConfig:
     """The plant. Defaults: the paper's two-link arm (Table 1) with q(0) = [0.6, 0.4]."""
 
-    # a builtin (two_link, panda, ur5) or a .urdf path (a relative one: from the config's folder)
-    urdf: str = "two_link"
-    end_link: str | None = None  # the chain is root -> end_link; null: the tip of a single chain
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # in the root link's frame
-    q0: tuple[float, ...] | None = paper.Q0  # null: q_d(0) + trajectory.q0_offset
-    viscous: PerJoint | None = None  # friction override (eq. 28 form); null: URDF damping
-    coulomb: PerJoint | None = None  # null: URDF friction
-    dynamics: str = "auto"  # auto: the closed form for two_link, rigid_body otherwise
+    urdf: Annotated[
+        StrictStr,
+        _describe(
+            "a builtin robot name (two_link, panda, ur5, ...: arnac_torch.robots.BUILTIN_ROBOTS) "
+            "or a .urdf path (a relative one: from the config's folder)"
+        ),
+    ] = "two_link"
+    end_link: Annotated[
+        StrictStr | None,
+        _describe("the chain is root -> end_link; null: the builtin's, or the tip of one chain"),
+    ] = None
+    gravity: Annotated[Triple, _describe("m/s², in the root link's frame")] = (0.0, 0.0, -9.81)
+    q0: Annotated[
+        Numbers | None, _describe("rad, q(0) per joint; null: q_d(0) + trajectory.q0_offset")
+    ] = paper.Q0
+    viscous: Annotated[
+        PerJoint | None, _describe("N·m·s/rad, friction override (eq. 28); null: URDF damping")
+    ] = None
+    coulomb: Annotated[
+        PerJoint | None, _describe("N·m, Coulomb friction override; null: URDF friction")
+    ] = None
+    dynamics: Annotated[
+        OneOf(names.DYNAMICS),
+        _describe("auto: the closed form for two_link, rigid_body otherwise; rigid_body: always"),
+    ] = "auto"
+    algorithm: Annotated[
+        OneOf(names.ALGORITHMS),
+        _describe(
+            "rigid-body forward dynamics: crba (the mass matrix) or aba (articulated bodies)"
+        ),
+    ] = "crba"
 
 
-@dataclass
-class ScenarioConfig:  # eqs. 28–30 generalised; null switches an event off
-    friction: bool = True
-    payload_time: float | None = paper.PAYLOAD_TIME  # eq. 29: a point mass at the payload link ...
-    payload_mass: float = paper.PAYLOAD_MASS  # ... of this many kg (two_link: m2 1 -> 1.5 kg)
-    payload_link: str | None = None  # null: the end link
-    disturbance_time: float | None = paper.DISTURBANCE_TIME  # eq. 30
-    # a_i: u_i = a_i cos(w t) (odd i) / sin (even i)
-    disturbance_amplitude: PerJoint = paper.DISTURBANCE_AMPLITUDE
-    disturbance_frequency: float = paper.DISTURBANCE_FREQUENCY  # w, rad/s
+@_section
+class ScenarioConfig:
+    """The events of eqs. 28–30 generalised; null switches an event off."""
+
+    friction: Annotated[StrictBool, _describe("the plant's joint friction on")] = True
+    payload_time: Annotated[
+        Real | None, _describe("s, when a point mass appears at the payload link (eq. 29)")
+    ] = paper.PAYLOAD_TIME
+    payload_mass: Annotated[
+        Real, Field(ge=0), _describe("kg, the payload (two_link: m2 1 -> 1.5 kg)")
+    ] = paper.PAYLOAD_MASS
+    payload_link: Annotated[
+        StrictStr | None, _describe("the link the payload sits at; null: the end link")
+    ] = None
+    disturbance_time: Annotated[
+        Real | None, _describe("s, when the disturbance u starts (eq. 30)")
+    ] = paper.DISTURBANCE_TIME
+    disturbance_amplitude: Annotated[
+        PerJoint, _describe("N·m, a_i of u_i = a_i cos(w t) (odd i) / sin(w t) (even i)")
+    ] = paper.DISTURBANCE_AMPLITUDE
+    disturbance_frequency: Annotated[Real, _describe("rad/s, w")] = paper.DISTURBANCE_FREQUENCY
 
 
-@dataclass
+@_section
 class TrajectoryConfig:
-    kind: str | None = None  # paper | auto; null: paper for two_link, auto for other robots
-    amplitude: float = 0.5  # auto: fraction of each joint's half-range
-    frequencies: Pair = (1.0, 2.0)  # auto: the two sines' rad/s (the paper's 1 and 2)
-    margin: float = 0.1  # auto: keep this fraction of the range / velocity limit free
-    q0_offset: PerJoint | None = None  # q(0) - q_d(0) when robot.q0 is null; null: +0.3, -0.3, ...
+    kind: Annotated[
+        OneOf(names.TRAJECTORIES) | None,
+        _describe("paper | auto; null: paper for two_link, auto for other robots"),
+    ] = None
+    amplitude: Annotated[
+        Real,
+        _interval(0, 1, open_low=True, open_high=False),
+        _describe("auto: the fraction of each joint's half-range"),
+    ] = 0.5
+    frequencies: Annotated[Pair, _describe("rad/s, auto: the two sines' (the paper's 1 and 2)")] = (
+        1.0,
+        2.0,
+    )
+    margin: Annotated[
+        Real,
+        _interval(0, 1, open_low=False, open_high=True),
+        _describe("auto: keep this fraction of the range / velocity limit free"),
+    ] = 0.1
+    q0_offset: Annotated[
+        PerJoint | None,
+        _describe("rad, q(0) - q_d(0) when robot.q0 is null; null: +0.3, -0.3, ..."),
+    ] = None
+
+    @model_validator(mode="after")
+    def _positive_frequencies(self) -> TrajectoryConfig:
+        _check(
+            min(self.frequencies) > 0,
+            f"config key 'trajectory.frequencies' must be positive, got {list(self.frequencies)}",
+        )
+        return self
 
 
 _G = paper.GAINS
 
 
-@dataclass
+@dataclass(config=ConfigDict(extra="forbid"), frozen=True)
 class GainsRule:
     """Gains from the loaded robot: critically damped joints of natural frequency ``omega`` on
     m_i = M_ii(q_mid) (q_mid: the middle of the joint ranges, 0 for a continuous joint):
     K_p = m_i ω², K_d = K = 2 m_i ω, K_c = ω², K_t = 2ω, Λ = ω/2."""
 
-    kind: str = "critically_damped"
-    omega: float = 10.0  # rad/s
+    kind: Annotated[OneOf(names.GAIN_RULES), _describe("the rule: critically_damped")] = (
+        "critically_damped"
+    )
+    omega: Annotated[Real, Field(gt=0), _describe("rad/s, the joints' natural frequency ω")] = 10.0
 
 
-@dataclass
-class GainsConfig:  # eqs. 33, 35, 36; each a number (every joint) or one entry per joint
-    """Every controller's gains: the fields of :class:`arnac_torch.paper.Gains`."""
+@_section
+class GainsConfig:
+    """Every controller's gains (eqs. 33, 35, 36): the fields of :class:`arnac_torch.paper.Gains`.
+    A per-joint gain is one number (every joint) or one entry per joint."""
 
-    kc: PerJoint = _G.kc
-    kt: PerJoint = _G.kt
-    kp: PerJoint = _G.kp
-    kd: PerJoint = _G.kd
-    lam: PerJoint = _G.lam
-    k: PerJoint = _G.k
-    adaptation_rate: float = _G.adaptation_rate  # X, a scalar (SPEC §3)
-    k_sigma: float = _G.k_sigma
-    k_u: float = _G.k_u
-    rule: GainsRule | None = None  # set: kc, kt, kp, kd, lam, k come from it (the loaded robot)
+    kc: Annotated[PositivePerJoint, _describe("CTC's K_c (eq. 33), 1/s²: the stiffness")] = _G.kc
+    kt: Annotated[PositivePerJoint, _describe("CTC's K_t (eq. 33), 1/s: the damping")] = _G.kt
+    kp: Annotated[PositivePerJoint, _describe("PD's K_p (eq. 35), N·m/rad")] = _G.kp
+    kd: Annotated[PositivePerJoint, _describe("PD's K_d (eq. 35), N·m·s/rad")] = _G.kd
+    lam: Annotated[
+        PositivePerJoint, _describe("Λ of the adaptive law (eq. 36), 1/s: δ = ε̇ + Λε")
+    ] = _G.lam
+    k: Annotated[
+        PositivePerJoint, _describe("K of the adaptive law (eq. 36), N·m·s/rad: τ ∋ Kδ")
+    ] = _G.k
+    adaptation_rate: Annotated[
+        Real, Field(ge=0), _describe("X, the network's adaptation rate (eq. 22; a scalar, SPEC §3)")
+    ] = _G.adaptation_rate
+    k_sigma: Annotated[
+        Real, Field(ge=0), _describe("k_σ, N·m: the robust term's bound on the network error")
+    ] = _G.k_sigma
+    k_u: Annotated[
+        Real, Field(ge=0), _describe("k_u, N·m: the robust term's bound on the disturbance")
+    ] = _G.k_u
+    rule: Annotated[
+        GainsRule | None,
+        _describe("set: kc, kt, kp, kd, lam and k are computed from the loaded robot"),
+    ] = None
 
 
-@dataclass
+@_section
 class NetworkConfig:
-    hidden: int = paper.HIDDEN  # r
-    width_floor: float = paper.WIDTH_FLOOR
-    width_range: Pair = paper.WIDTH_RANGE  # b (eq. 36 text)
-    centre_range: Pair = paper.CENTRE_RANGE  # Z
-    weight_range: Pair = paper.WEIGHT_RANGE  # W
+    hidden: Annotated[Integer, Field(ge=1), _describe("r, the RBF network's hidden nodes")] = (
+        paper.HIDDEN
+    )
+    width_floor: Annotated[Real, Field(gt=0), _describe("the smallest RBF width |b|")] = (
+        paper.WIDTH_FLOOR
+    )
+    width_range: Annotated[Pair, _describe("b's range (eq. 36 text)")] = paper.WIDTH_RANGE
+    centre_range: Annotated[Pair, _describe("Z, the centres' range")] = paper.CENTRE_RANGE
+    weight_range: Annotated[Pair, _describe("W, the output weights' range")] = paper.WEIGHT_RANGE
+
+    @model_validator(mode="after")
+    def _ranges(self) -> NetworkConfig:
+        for name in ("width_range", "centre_range", "weight_range"):
+            lo, hi = getattr(self, name)
+            _check(
+                lo < hi,
+                f"config key 'network.{name}': lower bound {lo} must be < upper bound {hi}",
+            )
+        return self
 
 
-@dataclass
+@_section
 class BaselinesConfig:
     """Controllers deployed besides each pretraining method's own (paper: ctc, pd, nnbc)."""
 
-    controllers: list[str] = field(default_factory=lambda: ["ctc", "pd", "nnbc"])
-    nnbc_seeds: int = 10  # nnbc is random: report mean ± std over this many draws
+    controllers: Annotated[
+        list[StrictStr],
+        _repeats(),
+        _describe("controller names (arnac_torch.controllers.registry), e.g. ctc, pd, nnbc"),
+    ] = field(default_factory=lambda: ["ctc", "pd", "nnbc"])
+    nnbc_seeds: Annotated[
+        Integer, Field(ge=1), _describe("nnbc is random: mean ± std over this many draws")
+    ] = 10
 
 
-@dataclass
+_Budget = Annotated[Integer, Field(ge=1)]
+
+
+@_section
 class PretrainConfig:
     """Which optimisers find the initial network, with what budget (paper §3.3)."""
 
-    horizon: float = paper.PRETRAIN_HORIZON  # s, the stage before the first change
-    methods: list[str] = field(default_factory=lambda: ["acroa", "grad"])  # arnac_torch.optim
-    seeds: int = 3  # independent runs per method (seeds seed + 1000 + i)
-    evaluations: int = 10_000  # objective rows per run: the same budget for every method ...
-    budgets: dict[str, int] = field(default_factory=lambda: {"grad": 400})  # ... unless set here
-    # per-method options (arnac_torch.optim); the paper: ReacNum = 50 for 100 iterations
-    options: dict[str, dict] = field(
+    horizon: Annotated[Real, _describe("s, the stage before the first change")] = (
+        paper.PRETRAIN_HORIZON
+    )
+    methods: Annotated[
+        list[StrictStr], _repeats(), _describe("optimisers of arnac_torch.optim")
+    ] = field(default_factory=lambda: ["acroa", "grad"])
+    seeds: Annotated[
+        Integer, Field(ge=1), _describe("independent runs per method (seeds seed + 1000 + i)")
+    ] = 3
+    evaluations: Annotated[
+        Integer,
+        Field(ge=1),
+        _describe("objective rows per run: the same budget for every method unless in budgets"),
+    ] = 10_000
+    budgets: Annotated[
+        dict[StrictStr, _Budget],
+        BeforeValidator(_none_is_empty),
+        _describe("method -> its own budget of objective rows"),
+    ] = field(default_factory=lambda: {"grad": 400})
+    options: Annotated[
+        OptionsByMethod,
+        _describe("method -> its options (arnac_torch.optim.options); the paper: ReacNum = 50"),
+    ] = field(
         default_factory=lambda: {
             "acroa": {"reac_num": 50, "iterations": 100},
             "grad": {"starts": 8, "lr": 0.05},
@@ -140,69 +468,172 @@ class PretrainConfig:
     )
 
 
-#: tune.box's default: each gain searched log-uniformly in [0.1, 10] x its config value.
-TUNE_BOX = (0.1, 10.0)
+def _box(value: Any) -> Any:
+    for name, (lo, hi) in value.items():
+        if not 0 < lo < hi:
+            raise _Rule(
+                f": factors [{lo}, {hi}] must satisfy 0 < low < high (an empty or inverted box)",
+                f".{name}",
+            )
+    return value
 
 
-@dataclass
+@_section
 class TuneConfig:
     """Gain tuning (``tune``): every listed controller's gains found by one optimiser at one
     budget, on the design model under the plant's torque limits (see arnac_torch.pipeline.tune)."""
 
-    controllers: list[str] = field(default_factory=list)  # empty: no tuning
-    method: str = "cmaes"  # any optimiser of arnac_torch.optim
-    evaluations: int = 200  # objective rows per seed and controller, the default included ...
-    budgets: dict[str, int] = field(default_factory=dict)  # ... unless set here per controller
-    seeds: int = 3  # independent runs per controller (seeds seed + 2000 + i)
-    # gain -> [low, high] factors of its config value, searched log-uniformly (default TUNE_BOX)
-    box: dict[str, Pair] = field(default_factory=dict)
-    # controller -> the gains to tune (default: every gain its law reads)
-    gains: dict[str, list[str]] = field(default_factory=dict)
-    torque_rms_weight: float = 0.0  # J + w * RMS torque [N m] (0: limits alone)
-    joint: bool = False  # adaptive laws: gains and the initial network in one vector
-    options: dict[str, dict] = field(default_factory=dict)  # per optimiser, as pretrain.options
+    controllers: Annotated[
+        list[StrictStr], _repeats(), _describe("the controllers to tune; empty: no tuning")
+    ] = field(default_factory=list)
+    method: Annotated[StrictStr, _describe("an optimiser of arnac_torch.optim")] = "cmaes"
+    evaluations: Annotated[
+        Integer, Field(ge=1), _describe("objective rows per seed and controller")
+    ] = 200
+    budgets: Annotated[
+        dict[StrictStr, _Budget],
+        BeforeValidator(_none_is_empty),
+        _describe("controller -> its own budget"),
+    ] = field(default_factory=dict)
+    seeds: Annotated[
+        Integer, Field(ge=1), _describe("independent runs per controller (seeds seed + 2000 + i)")
+    ] = 3
+    box: Annotated[
+        dict[StrictStr, Pair],
+        BeforeValidator(_none_is_empty),
+        AfterValidator(_box),
+        _describe(
+            "gain -> [low, high] factors of its config value, searched log-uniformly "
+            f"(default {list(names.TUNE_BOX)})"
+        ),
+    ] = field(default_factory=dict)
+    gains: Annotated[
+        dict[StrictStr, list[StrictStr]],
+        BeforeValidator(_none_is_empty),
+        _describe("controller -> the gains to tune (default: every gain its law reads)"),
+    ] = field(default_factory=dict)
+    torque_rms_weight: Annotated[
+        Real, Field(ge=0), _describe("1/(N·m): J + w · RMS torque (0: the limits alone)")
+    ] = 0.0
+    joint: Annotated[
+        StrictBool, _describe("adaptive laws: the gains and the initial network in one vector")
+    ] = False
+    options: Annotated[OptionsByMethod, _describe("per optimiser, as pretrain.options")] = field(
+        default_factory=dict
+    )
 
 
-@dataclass
+@_section
 class OutputConfig:
-    tensorboard: bool = True
-    figures: bool = True
-    log_every: int = 10  # simulation steps between TensorBoard points (10 ms at dt = 1 ms)
+    tensorboard: Annotated[StrictBool, _describe("write TensorBoard event files")] = True
+    figures: Annotated[StrictBool, _describe("draw the figures")] = True
+    log_every: Annotated[
+        Integer, Field(ge=1), _describe("simulation steps between TensorBoard points")
+    ] = 10
 
 
-@dataclass
+def _torque_limits(value: Any) -> str | float | tuple[float, ...] | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value not in names.TORQUE_LIMITS:
+            raise _Rule(choice_error(value, names.TORQUE_LIMITS))
+        return value
+    limits = _per_joint(value)
+    if min(limits if isinstance(limits, tuple) else (limits,)) < 0:
+        raise _Rule(f" must be >= 0, got {_shown(limits)}")
+    return limits
+
+
+@_section
 class PlantConfig:
     """What every deployed controller runs on (pretraining always uses the package's model)."""
 
-    engine: str = "torch"  # torch: the package's batched model; mujoco: MuJoCo (an extra)
-    friction: str = "sgn"  # sgn: viscous + Coulomb sgn as a torque; native: MuJoCo's own
-    # none | urdf (<limit effort>) | a number | one per joint; null: none for two_link, urdf
-    # for a URDF robot that declares efforts
-    torque_limits: str | PerJoint | None = None
-    joint_limits: bool = False  # mujoco: enforced; torch: first exit time per joint reported
-    compare: list[str] = field(default_factory=list)  # e.g. [torch, mujoco]: both RMSE tables
+    engine: Annotated[
+        OneOf(names.ENGINES),
+        _describe("torch: the package's batched model; mujoco: MuJoCo (an extra)"),
+    ] = "torch"
+    friction: Annotated[
+        OneOf(names.FRICTIONS),
+        _describe("sgn: viscous + Coulomb sgn as a torque; native: MuJoCo's own"),
+    ] = "sgn"
+    torque_limits: Annotated[
+        str | float | tuple[float, ...] | None,
+        PlainValidator(_torque_limits, json_schema_input_type=str | float | list[float] | None),
+        _describe(
+            "N·m: none | urdf (<limit effort>) | a number | one per joint; null: none for "
+            "two_link, urdf for a URDF robot that declares efforts"
+        ),
+    ] = None
+    joint_limits: Annotated[
+        StrictBool, _describe("mujoco: enforced; torch: the first exit time per joint reported")
+    ] = False
+    compare: Annotated[
+        list[OneOf(names.ENGINES)],
+        _repeats("an engine"),
+        _describe("e.g. [torch, mujoco]: an RMSE table per engine"),
+    ] = field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _native_needs_mujoco(self) -> PlantConfig:
+        _check(
+            self.friction != "native" or "mujoco" in (self.engine, *self.compare),
+            f"config key 'plant.friction': native (MuJoCo's damping + frictionloss) needs the "
+            f"mujoco engine; plant.engine is {self.engine!r}, whose friction is sgn only",
+        )
+        return self
 
 
-@dataclass
+def _device(value: str) -> str:
+    if value in ("cpu", "cuda") or re.fullmatch(r"cuda:\d+", value):
+        return value
+    raise _Rule(f": unknown device {value!r}; use cpu, cuda or cuda:N")
+
+
+def _sections(cls):
+    return Annotated[cls, BeforeValidator(_none_is_empty)]
+
+
+@_section
 class Config:
-    name: str = "paper"
-    seed: int = 0
-    #: Python modules imported before the config is checked: where a user's own controllers
-    #: (arnac_torch.controllers.register) or optimisers are registered.
-    plugins: list[str] = field(default_factory=list)
-    device: str = "cpu"
-    dtype: str = "float64"
-    sim: SimConfig = field(default_factory=SimConfig)
-    robot: RobotConfig = field(default_factory=RobotConfig)
-    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
-    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
-    gains: GainsConfig = field(default_factory=GainsConfig)
-    network: NetworkConfig = field(default_factory=NetworkConfig)
-    baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
-    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
-    tune: TuneConfig = field(default_factory=TuneConfig)
-    output: OutputConfig = field(default_factory=OutputConfig)
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    name: Annotated[StrictStr, _describe("the run's name (default: the config file's stem)")] = (
+        "paper"
+    )
+    seed: Annotated[Integer, _describe("the run's seed")] = 0
+    plugins: Annotated[
+        list[StrictStr],
+        _describe(
+            "Python modules imported before the config is checked: where a user's own "
+            "controllers (arnac_torch.controllers.register) or optimisers are registered"
+        ),
+    ] = field(default_factory=list)
+    device: Annotated[StrictStr, AfterValidator(_device), _describe("cpu, cuda or cuda:N")] = "cpu"
+    dtype: Annotated[OneOf(names.DTYPES), _describe("float64 | float32")] = "float64"
+    sim: _sections(SimConfig) = field(default_factory=SimConfig)
+    robot: _sections(RobotConfig) = field(default_factory=RobotConfig)
+    scenario: _sections(ScenarioConfig) = field(default_factory=ScenarioConfig)
+    trajectory: _sections(TrajectoryConfig) = field(default_factory=TrajectoryConfig)
+    gains: _sections(GainsConfig) = field(default_factory=GainsConfig)
+    network: _sections(NetworkConfig) = field(default_factory=NetworkConfig)
+    baselines: _sections(BaselinesConfig) = field(default_factory=BaselinesConfig)
+    pretrain: _sections(PretrainConfig) = field(default_factory=PretrainConfig)
+    tune: _sections(TuneConfig) = field(default_factory=TuneConfig)
+    output: _sections(OutputConfig) = field(default_factory=OutputConfig)
+    plant: _sections(PlantConfig) = field(default_factory=PlantConfig)
+
+    @model_validator(mode="after")
+    def _horizon(self) -> Config:
+        s, h = self.sim, self.pretrain.horizon
+        _check(
+            s.dt <= h <= s.T,
+            f"config key 'pretrain.horizon' must lie in [sim.dt, sim.T] = [{s.dt}, {s.T}], got {h}",
+        )
+        _check(
+            _whole_steps(h, s.dt),
+            f"config key 'pretrain.horizon' ({h}) must be a whole number of steps of sim.dt "
+            f"({s.dt})",
+        )
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(dataclasses.asdict(self))
@@ -214,6 +645,95 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     return value
+
+
+_SCHEMA = TypeAdapter(Config)
+
+
+def json_schema() -> dict[str, Any]:
+    """The configuration as JSON Schema (draft 2020-12): every key, its type and description."""
+    return _SCHEMA.json_schema()
+
+
+# -- pydantic's first error, as one line -------------------------------------------------------
+def _key(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def _fields_at(loc: tuple) -> list[str] | None:
+    """The keys of the section at ``loc`` (None if ``loc`` is not a section)."""
+    cls: Any = Config
+    for part in loc:
+        fields = getattr(cls, "__pydantic_fields__", None)
+        if fields is None or part not in fields:
+            return None
+        cls = _section_type(fields[part].annotation)
+    return list(cls.__pydantic_fields__) if hasattr(cls, "__pydantic_fields__") else None
+
+
+def _section_type(annotation: Any) -> Any:
+    for arg in (annotation, *getattr(annotation, "__args__", ())):
+        if hasattr(arg, "__pydantic_fields__"):
+            return arg
+    return None
+
+
+_TYPE_TEXT = {
+    "int_type": "an integer",
+    "int_from_float": "an integer",
+    "float_type": "a number",
+    "bool_type": "a bool",
+    "string_type": "a str",
+    "list_type": "a list",
+    "dict_type": "a mapping",
+    "dataclass_type": "a mapping of settings",
+}
+_BOUND_TEXT = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<"}
+_BOUND_TEXT["less_than_equal"] = "<="
+
+
+def _message(error: dict) -> str:
+    loc, kind, value = tuple(error["loc"]), error["type"], error.get("input")
+    # a union's branch names (a Literal, a section class) are no part of the key
+    loc = tuple(p for p in loc if isinstance(p, int) or not re.search(r"[\[\]'() ]", str(p)))
+    key = _key(loc)
+    cause = (error.get("ctx") or {}).get("error")
+    if isinstance(cause, ConfigError):
+        return str(cause)
+    if isinstance(cause, _Rule):
+        return f"config key '{key}{cause.suffix}'{cause.tail}"
+    if kind == "unexpected_keyword_argument":
+        prefix = _key(loc[:-1])
+        valid = _fields_at(loc[:-1]) or []
+        return _unknown_key(key, loc[-1], valid, prefix)
+    if kind in _BOUND_TEXT:
+        bound = next(iter(error["ctx"].values()))
+        if isinstance(bound, float) and _is_number(value):  # a number key: 0 reads 0.0
+            value = float(value)
+        return f"config key '{key}' must be {_BOUND_TEXT[kind]} {bound:g}, got {_shown(value)}"
+    if kind in _TYPE_TEXT:
+        return f"config key '{key}' must be {_TYPE_TEXT[kind]}, got {value!r}"
+    return f"config key '{key}': {error['msg']}, got {value!r}"  # a type this table lacks
+
+
+def _unknown_key(full: str, key: Any, names_: list[str], prefix: str) -> str:
+    close = difflib.get_close_matches(str(key), names_, n=1)
+    where = f" in '{prefix}'" if prefix else ""
+    hint = f"; did you mean '{(prefix + '.') if prefix else ''}{close[0]}'?" if close else ""
+    return f"unknown config key '{full}'{hint} (valid keys{where}: {', '.join(names_)})"
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """The config of a mapping of settings (a YAML file's data); ConfigError, one line."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"a config must be a mapping of settings, got {type(data).__name__}")
+    try:
+        return _SCHEMA.validate_python(data)
+    except ValidationError as exc:
+        raise ConfigError(_message(exc.errors()[0])) from None
 
 
 # -- parsing -----------------------------------------------------------------------------------
@@ -266,111 +786,6 @@ def read_yaml(path: Path):
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"YAML syntax error in {path}{where}: {problem}") from None
-
-
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
-
-
-def _coerce(value: Any, tp: Any, key: str) -> Any:
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        options = typing.get_args(tp)
-        if value is None and type(None) in options:
-            return None
-        inner = [t for t in options if t is not type(None)]
-        if str in inner and len(inner) > 1:  # a name or a number (plant.torque_limits)
-            if isinstance(value, str):
-                return value
-            inner = [t for t in inner if t is not str]
-        if len(inner) == 1:
-            return _coerce(value, inner[0], key)
-        # PerJoint: a number, or a list of numbers
-        if isinstance(value, (list, tuple)):
-            (listy,) = [t for t in inner if typing.get_origin(t) is tuple]
-            return _coerce(value, listy, key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(
-                f"config key '{key}' must be a number or a list of numbers, got {value!r}"
-            )
-        return float(value)
-    if dataclasses.is_dataclass(tp):
-        if value is None:  # a section whose settings are all commented out
-            value = {}
-        if not isinstance(value, dict):
-            raise ConfigError(f"config key '{key}' must be a mapping of settings, got {value!r}")
-        return _build(tp, value, key)
-    if origin is tuple and typing.get_args(tp)[-1] is Ellipsis:
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ConfigError(f"config key '{key}' must be a list of numbers, got {value!r}")
-        return tuple(_coerce(v, float, f"{key}[{i}]") for i, v in enumerate(value))
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(
-                f"config key '{key}' must be a list of {len(args)} numbers, got {value!r}"
-            )
-        return tuple(
-            _coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
-        )
-    if origin is dict:
-        _, inner = typing.get_args(tp)
-        if value is None:
-            value = {}
-        if not isinstance(value, dict):
-            raise ConfigError(f"config key '{key}' must be a mapping, got {value!r}")
-        if inner is dict:
-            bad = {k: v for k, v in value.items() if not isinstance(v, dict | None)}
-            if bad:
-                k = next(iter(bad))
-                raise ConfigError(f"config key '{key}.{k}' must be a mapping of options")
-            return {str(k): dict(v or {}) for k, v in value.items()}
-        return {str(k): _coerce(v, inner, f"{key}.{k}") for k, v in value.items()}
-    if origin is list:
-        (inner,) = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise ConfigError(f"config key '{key}' must be a list, got {value!r}")
-        return [_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"config key '{key}' must be a number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"config key '{key}' must be an integer, got {value!r}")
-        return value
-    if tp is bool or tp is str:
-        if not isinstance(value, tp):
-            raise ConfigError(f"config key '{key}' must be a {_type_name(tp)}, got {value!r}")
-        return value
-    raise TypeError(f"unsupported config type {tp!r} for {key}")  # internal: a new field type
-
-
-def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    kwargs = {}
-    for key, value in data.items():
-        full = f"{prefix}.{key}" if prefix else str(key)
-        if key not in hints:
-            raise ConfigError(_unknown_key(full, key, names, prefix))
-        kwargs[key] = _coerce(value, hints[key], full)
-    return cls(**kwargs)
-
-
-def _unknown_key(full: str, key: Any, names: list[str], prefix: str) -> str:
-    close = difflib.get_close_matches(str(key), names, n=1)
-    where = f" in '{prefix}'" if prefix else ""
-    hint = f"; did you mean '{(prefix + '.') if prefix else ''}{close[0]}'?" if close else ""
-    return f"unknown config key '{full}'{hint} (valid keys{where}: {', '.join(names)})"
-
-
-def from_dict(data: dict[str, Any]) -> Config:
-    if not isinstance(data, dict):
-        raise ConfigError(f"a config must be a mapping of settings, got {type(data).__name__}")
-    config = _build(Config, data)
-    validate(config)
-    return config
 
 
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
@@ -448,37 +863,15 @@ def apply_override(data: dict[str, Any], item: str) -> None:
     node[leaf] = value
 
 
-# -- validation --------------------------------------------------------------------------------
-def _check(ok: bool, message: str) -> None:
-    if not ok:
-        raise ConfigError(message)
-
-
+# -- what only the robot can tell (arnac_torch.pipeline.experiment.check) ----------------------
 def check_choice(key: str, value: str, valid) -> None:
-    """ConfigError unless ``value`` is one of ``valid`` (with the closest name as a hint)."""
-    if value in valid:
-        return
-    close = difflib.get_close_matches(str(value), list(valid), n=1)
-    hint = f"did you mean {close[0]!r}? " if close else ""
-    raise ConfigError(
-        f"config key '{key}': unknown name {value!r}; {hint}valid: {', '.join(valid)}"
-    )
+    """ConfigError unless ``value`` is one of ``valid`` (with the closest name as a hint): for
+    the names plugins may add (controllers, optimisers), which the schema cannot list."""
+    if value not in valid:
+        raise ConfigError(f"config key '{key}'{choice_error(value, valid)}")
 
 
-def _whole_steps(duration: float, dt: float) -> bool:
-    steps = round(duration / dt)
-    return math.isclose(steps * dt, duration, rel_tol=1e-9, abs_tol=1e-12)
-
-
-def _numbers(value: PerJoint) -> tuple[float, ...]:
-    return value if isinstance(value, tuple) else (value,)
-
-
-def _shown(value: PerJoint):
-    return list(value) if isinstance(value, tuple) else value
-
-
-def per_joint_keys(c: Config) -> dict[str, PerJoint | None]:
+def per_joint_keys(c: Config) -> dict[str, float | tuple[float, ...] | None]:
     """The settings whose lists must have one entry per joint of the robot."""
     return {
         "robot.q0": c.robot.q0,
@@ -486,7 +879,7 @@ def per_joint_keys(c: Config) -> dict[str, PerJoint | None]:
         "robot.coulomb": c.robot.coulomb,
         "trajectory.q0_offset": c.trajectory.q0_offset,
         "scenario.disturbance_amplitude": c.scenario.disturbance_amplitude,
-        **{f"gains.{k}": getattr(c.gains, k) for k in ("kc", "kt", "kp", "kd", "lam", "k")},
+        **{f"gains.{k}": getattr(c.gains, k) for k in names.PER_JOINT_GAINS},
     }
 
 
@@ -499,144 +892,6 @@ def check_dof(c: Config, dof: int, robot_name: str) -> None:
                 f"config key '{key}' has {len(value)} entries but robot {robot_name!r} has "
                 f"{dof} joints: give a number or a list of {dof}{hint}"
             )
-
-
-def validate(c: Config) -> None:
-    """Range checks the types alone cannot express."""
-    s = c.sim
-    _check(s.dt > 0, f"config key 'sim.dt' must be > 0, got {s.dt}")
-    _check(s.dt <= s.T, f"config key 'sim.T' must be >= sim.dt ({s.dt}), got {s.T}")
-    _check(
-        s.divergence_limit > 0,
-        f"config key 'sim.divergence_limit' must be > 0, got {s.divergence_limit}",
-    )
-    _check(
-        _whole_steps(s.T, s.dt),
-        f"config key 'sim.T' ({s.T}) must be a whole number of steps of sim.dt ({s.dt})",
-    )
-    _check(
-        s.substeps == "auto" or (isinstance(s.substeps, int) and s.substeps >= 1),
-        f"config key 'sim.substeps' must be auto or a whole number >= 1, got {s.substeps!r}",
-    )
-    if c.gains.rule is not None:
-        check_choice("gains.rule.kind", c.gains.rule.kind, ["critically_damped"])
-        _check(
-            c.gains.rule.omega > 0,
-            f"config key 'gains.rule.omega' must be > 0, got {c.gains.rule.omega}",
-        )
-    check_choice("dtype", c.dtype, ["float64", "float32"])
-    t = c.trajectory
-    _check(
-        0 < t.amplitude <= 1,
-        f"config key 'trajectory.amplitude' must be in (0, 1], got {t.amplitude}",
-    )
-    _check(0 <= t.margin < 1, f"config key 'trajectory.margin' must be in [0, 1), got {t.margin}")
-    _check(
-        min(t.frequencies) > 0,
-        f"config key 'trajectory.frequencies' must be positive, got {list(t.frequencies)}",
-    )
-    check_choice("robot.dynamics", c.robot.dynamics, ["auto", "rigid_body"])
-    _check(
-        c.device == "cpu" or c.device == "cuda" or re.fullmatch(r"cuda:\d+", c.device) is not None,
-        f"config key 'device': unknown device {c.device!r}; use cpu, cuda or cuda:N",
-    )
-    _check(
-        c.scenario.payload_mass >= 0,
-        f"config key 'scenario.payload_mass' must be >= 0, got {c.scenario.payload_mass}",
-    )
-    for name in ("kc", "kt", "kp", "kd", "lam", "k"):
-        value = getattr(c.gains, name)
-        _check(
-            min(_numbers(value)) > 0,
-            f"config key 'gains.{name}' must be positive, got {_shown(value)}",
-        )
-    for name in ("adaptation_rate", "k_sigma", "k_u"):
-        value = getattr(c.gains, name)
-        _check(value >= 0, f"config key 'gains.{name}' must be >= 0, got {value}")
-    n = c.network
-    _check(n.hidden >= 1, f"config key 'network.hidden' (r) must be >= 1, got {n.hidden}")
-    _check(n.width_floor > 0, f"config key 'network.width_floor' must be > 0, got {n.width_floor}")
-    for name in ("width_range", "centre_range", "weight_range"):
-        lo, hi = getattr(n, name)
-        _check(lo < hi, f"config key 'network.{name}': lower bound {lo} must be < upper bound {hi}")
-    _check(
-        len(set(c.baselines.controllers)) == len(c.baselines.controllers),
-        "config key 'baselines.controllers' repeats a name",
-    )
-    _check(
-        c.baselines.nnbc_seeds >= 1,
-        f"config key 'baselines.nnbc_seeds' must be >= 1, got {c.baselines.nnbc_seeds}",
-    )
-    h = c.pretrain.horizon
-    _check(
-        s.dt <= h <= s.T,
-        f"config key 'pretrain.horizon' must lie in [sim.dt, sim.T] = [{s.dt}, {s.T}], got {h}",
-    )
-    _check(
-        _whole_steps(h, s.dt),
-        f"config key 'pretrain.horizon' ({h}) must be a whole number of steps of sim.dt ({s.dt})",
-    )
-    p = c.pretrain
-    _check(len(set(p.methods)) == len(p.methods), "config key 'pretrain.methods' repeats a name")
-    _check(p.seeds >= 1, f"config key 'pretrain.seeds' must be >= 1, got {p.seeds}")
-    _check(
-        p.evaluations >= 1, f"config key 'pretrain.evaluations' must be >= 1, got {p.evaluations}"
-    )
-    for name, budget in p.budgets.items():
-        _check(budget >= 1, f"config key 'pretrain.budgets.{name}' must be >= 1, got {budget}")
-    validate_plant(c.plant)
-    validate_tune(c.tune)
-    _check(
-        c.output.log_every >= 1,
-        f"config key 'output.log_every' must be >= 1, got {c.output.log_every}",
-    )
-
-
-def validate_tune(t: TuneConfig) -> None:
-    """The ``tune`` section on its own (names against the registries: experiment.check)."""
-    _check(
-        len(set(t.controllers)) == len(t.controllers),
-        "config key 'tune.controllers' repeats a name",
-    )
-    _check(t.evaluations >= 1, f"config key 'tune.evaluations' must be >= 1, got {t.evaluations}")
-    for name, budget in t.budgets.items():
-        _check(budget >= 1, f"config key 'tune.budgets.{name}' must be >= 1, got {budget}")
-    _check(t.seeds >= 1, f"config key 'tune.seeds' must be >= 1, got {t.seeds}")
-    for name, (lo, hi) in t.box.items():
-        _check(
-            0 < lo < hi,
-            f"config key 'tune.box.{name}': factors [{lo}, {hi}] must satisfy 0 < low < high "
-            "(an empty or inverted box)",
-        )
-    _check(
-        t.torque_rms_weight >= 0,
-        f"config key 'tune.torque_rms_weight' must be >= 0, got {t.torque_rms_weight}",
-    )
-
-
-PLANT_ENGINES = ("torch", "mujoco")
-
-
-def validate_plant(p: PlantConfig) -> None:
-    """The ``plant`` section on its own (its lengths against the robot: :func:`check_plant`)."""
-    check_choice("plant.engine", p.engine, PLANT_ENGINES)
-    check_choice("plant.friction", p.friction, ["sgn", "native"])
-    for i, name in enumerate(p.compare):
-        check_choice(f"plant.compare[{i}]", name, PLANT_ENGINES)
-    _check(len(set(p.compare)) == len(p.compare), "config key 'plant.compare' repeats an engine")
-    _check(
-        p.friction != "native" or "mujoco" in (p.engine, *p.compare),
-        f"config key 'plant.friction': native (MuJoCo's damping + frictionloss) needs the "
-        f"mujoco engine; plant.engine is {p.engine!r}, whose friction is sgn only",
-    )
-    limits = p.torque_limits
-    if isinstance(limits, str):
-        check_choice("plant.torque_limits", limits, ["none", "urdf"])
-    elif limits is not None:
-        _check(
-            min(_numbers(limits)) >= 0,
-            f"config key 'plant.torque_limits' must be >= 0, got {_shown(limits)}",
-        )
 
 
 def check_plant(p: PlantConfig, dof: int, robot_name: str) -> None:

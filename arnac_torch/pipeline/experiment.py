@@ -23,8 +23,8 @@ from ..controllers.rbfnn import RBFNN
 from ..optim.options import check_options
 from ..robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from ..sim.scenario import Scenario
-from ..sim.simulation import INTEGRATORS, Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
-from ..sim.trajectory import TRAJECTORIES, Trajectory, auto_trajectory, paper_trajectory
+from ..sim.simulation import Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
+from ..sim.trajectory import Trajectory, auto_trajectory, paper_trajectory
 from .config import Config, ConfigError, check_choice, check_dof, check_plant, load_config
 from .pretrain import PretrainProblem
 from .tune import GainSpace, TuneProblem
@@ -268,12 +268,9 @@ def import_plugins(config: Config) -> None:
 
 
 def check_names(config: Config) -> None:
-    """The names a config gives: integrator, trajectory, optimisers and their options, and
-    controllers (against the registry, after the plugins are imported)."""
+    """The names plugins may add, which the schema cannot list: optimisers and their options,
+    and controllers (against the registry, after the plugins are imported)."""
     import_plugins(config)
-    check_choice("sim.integrator", config.sim.integrator, list(INTEGRATORS))
-    if config.trajectory.kind is not None:
-        check_choice("trajectory.kind", config.trajectory.kind, TRAJECTORIES)
     p = config.pretrain
     valid = optim.methods()
     for name in p.methods:
@@ -299,7 +296,7 @@ def check_names(config: Config) -> None:
                 f"{registry.method_of(name)!r}); list only other controllers here"
             )
         method = registry.method_of(name)
-        if name.endswith("_frozen") and method in valid:
+        if registry.Variant.parse(name).frozen and method in valid:
             raise ConfigError(
                 f"{key}: {name!r} deploys the network of pretraining method {method!r}, which "
                 f"is not in pretrain.methods {p.methods}"

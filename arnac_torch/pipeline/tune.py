@@ -28,7 +28,6 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from torch import Tensor
@@ -36,8 +35,10 @@ from torch import Tensor
 from .. import optim
 from ..controllers import AdaptiveRBF, Controller, registry
 from ..controllers.rbfnn import RBFNN
+from ..names import GAINS as GAIN_NAMES
 from ..names import PER_JOINT_GAINS, TUNE_BOX
 from ..optim.base import check_budget
+from ..paper import Gains
 from ..sim import compiled
 from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
@@ -54,13 +55,16 @@ class GainSpace:
 
     names: tuple[str, ...]
     sizes: tuple[int, ...]  # entries per gain: n for a per-joint gain, 1 for X, k_σ, k_u
-    default: Any  # the run's gains (any object with the fields of paper.Gains)
+    #: the run's gains as plain :class:`arnac_torch.paper.Gains` (a population of tensors goes
+    #: in where the config's validated numbers could not)
+    default: Gains
     factors: tuple[tuple[float, float], ...]  # (low, high) per gain
 
     @classmethod
     def of(cls, names, default, dof: int, box=None) -> GainSpace:
         box = box or {}
         names = tuple(names)
+        default = Gains(**{name: getattr(default, name) for name in GAIN_NAMES})
         sizes = tuple(dof if n in PER_JOINT_GAINS else 1 for n in names)
         factors = tuple(tuple(box.get(n, TUNE_BOX)) for n in names)
         return cls(names, sizes, default, factors)
