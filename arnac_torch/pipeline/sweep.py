@@ -82,10 +82,21 @@ import signal
 import sys
 import time
 import traceback
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import yaml
+from pydantic import (
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
+from pydantic.dataclasses import dataclass
 
 from .._files import atomic_write_text
 from .._version import __version__
@@ -96,11 +107,6 @@ from .experiment import load as load_config
 from .rundir import new_run_dir
 
 EXIT_OK, EXIT_FAILED_CELLS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-SWEEP_KEYS = ("name", "base", "grid", "random", "cell")
-RANDOM_KEYS = ("count", "seed", "ranges")
-CELL_KEYS = ("num_cpus", "retries")
-DEFAULT_NUM_CPUS = 1
-DEFAULT_RETRIES = 2
 RAY_MISSING = 'the sweep needs Ray: pip install "arnac-torch[ray]"'
 REPORT_EVERY_S = 5.0
 ID_LENGTH = 10
@@ -108,6 +114,233 @@ ID_LENGTH = 10
 
 class SweepError(ValueError):
     """A sweep that cannot run; the message is one line meant for the user."""
+
+
+# -- the sweep file's schema -------------------------------------------------------------------
+class _Refused(ValueError):
+    """A sweep file's value the schema refuses; the message follows the file's path."""
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def _set_key(what: str, key: Any) -> None:
+    if not isinstance(key, str) or not key.strip():
+        raise _Refused(f"{what} key {key!r} must be a --set key such as 'seed'")
+
+
+def _grid(raw: Any) -> dict[str, list[Any]]:
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise _Refused("'grid' must be a mapping of --set keys to lists of values")
+    for key, values in raw.items():
+        _set_key("grid", key)
+        if not isinstance(values, list):
+            raise _Refused(f"grid key '{key}' must be a list of values, got {values!r}")
+        if not values:
+            raise _Refused(f"grid key '{key}' has an empty list of values")
+        seen = set()
+        for value in values:
+            if _canonical(value) in seen:
+                raise _Refused(
+                    f"grid key '{key}' lists the value {report.format_value(value)} more than once"
+                )
+            seen.add(_canonical(value))
+    return raw
+
+
+def _range_pair(key: str, pair: Any) -> None:
+    if not (
+        isinstance(pair, list)
+        and len(pair) == 2
+        and all(_is_number(v) and math.isfinite(v) for v in pair)
+    ):
+        raise _Refused(
+            f"random range of '{key}' must be [lo, hi] (two finite numbers) or a list of such "
+            f"pairs, one per element, got {pair!r}"
+        )
+    lo, hi = pair
+    if not lo < hi:
+        raise _Refused(f"random range of '{key}': lower bound {lo} must be < {hi}")
+
+
+def _ranges(raw: Any) -> dict[str, list]:
+    if not isinstance(raw, dict) or not raw:
+        raise _Refused("'random.ranges' must be a non-empty mapping of --set keys to [lo, hi]")
+    for key, spec in raw.items():
+        _set_key("random", key)
+        per_element = isinstance(spec, list) and spec and all(isinstance(p, list) for p in spec)
+        for pair in spec if per_element else [spec]:
+            _range_pair(key, pair)
+    return raw
+
+
+def _whole(minimum: int | None, what: str):
+    rule = "an integer" if minimum is None else f"an integer >= {minimum}"
+
+    def check(value: Any) -> int:
+        whole = isinstance(value, int) and not isinstance(value, bool)
+        if not whole or (minimum is not None and value < minimum):
+            raise _Refused(f"'{what}' must be {rule}, got {value!r}")
+        return value
+
+    return PlainValidator(check, json_schema_input_type=int)
+
+
+def _positive_number(what: str):
+    def check(value: Any) -> float:
+        if not _is_number(value) or not value > 0:
+            raise _Refused(f"'{what}' must be a number > 0, got {value!r}")
+        return value
+
+    return PlainValidator(check, json_schema_input_type=float)
+
+
+def _sweep_name(value: Any) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip() or "/" in value or "\\" in value:
+        raise _Refused(f"'name' must be a non-empty string without '/', got {value!r}")
+    return value
+
+
+def _base(value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise _Refused(f"'base' must be the path of a train config, got {value!r}")
+    return value
+
+
+_FILE = ConfigDict(extra="forbid")
+
+
+@dataclass(config=_FILE, frozen=True)
+class RandomDraws:
+    """``random``: ``count`` draws of the ``ranges``, reproducible from ``seed``."""
+
+    count: Annotated[int, _whole(1, "random.count"), Field(description="how many draws")]
+    seed: Annotated[int, _whole(None, "random.seed"), Field(description="random.Random's seed")] = 0
+    ranges: Annotated[
+        dict[str, list],
+        PlainValidator(_ranges, json_schema_input_type=dict[str, list]),
+        Field(description="--set key -> [lo, hi], or one [lo, hi] per element"),
+    ] = field(default_factory=dict)
+
+
+@dataclass(config=_FILE, frozen=True)
+class CellOptions:
+    """``cell``: the Ray resources of one cell."""
+
+    num_cpus: Annotated[
+        float,
+        _positive_number("cell.num_cpus"),
+        Field(description="CPUs per cell (torch.set_num_threads inside the cell)"),
+    ] = 1
+    retries: Annotated[
+        int,
+        _whole(0, "cell.retries"),
+        Field(description="re-runs of a cell whose worker process died"),
+    ] = 2
+
+
+@dataclass(config=_FILE, frozen=True)
+class SweepFile:
+    """A sweep file as written: the base config and the overrides every cell applies to it
+    (each cell's overrides are then checked by the config's own schema)."""
+
+    base: Annotated[
+        str,
+        PlainValidator(_base, json_schema_input_type=str),
+        Field(description="the train config every cell starts from (relative to this file)"),
+    ]
+    name: Annotated[
+        str | None,
+        PlainValidator(_sweep_name, json_schema_input_type=str | None),
+        Field(description="the sweep's name; default: the file's stem"),
+    ] = None
+    grid: Annotated[
+        dict[str, list[Any]],
+        PlainValidator(_grid, json_schema_input_type=dict[str, list] | None),
+        Field(description="--set key -> its values; the cells are their product"),
+    ] = field(default_factory=dict)
+    random: Annotated[RandomDraws | None, Field(description="random draws on top of the grid")] = (
+        None
+    )
+    cell: Annotated[
+        CellOptions,
+        BeforeValidator(lambda v: {} if v is None else v),
+        Field(description="the Ray resources of one cell"),
+    ] = field(default_factory=CellOptions)
+
+    @model_validator(mode="after")
+    def _cells(self) -> SweepFile:
+        for key in self.random.ranges if self.random else ():
+            if key in self.grid:
+                raise _Refused(f"key '{key}' is in both 'grid' and 'random.ranges'")
+        if not self.grid and self.random is None:
+            raise _Refused("the sweep has no cells: give a 'grid' or a 'random' section")
+        return self
+
+
+_SWEEP_FILE = TypeAdapter(SweepFile)
+_SECTIONS = {(): SweepFile, ("random",): RandomDraws, ("cell",): CellOptions}
+
+
+def _unknown(key: Any, section: tuple) -> str:
+    valid = tuple(_SECTIONS[section].__pydantic_fields__)
+    if section == ():  # the file's keys in the order the module doc lists them
+        valid = ("name", "base", "grid", "random", "cell")
+    close = difflib.get_close_matches(str(key), valid, n=1)
+    what = f"{section[0]} key" if section else "sweep key"
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return f"unknown {what} '{key}'{hint} (valid keys: {', '.join(valid)})"
+
+
+def _sweep_message(error: dict) -> str:
+    loc, kind = tuple(error["loc"]), error["type"]
+    cause = (error.get("ctx") or {}).get("error")
+    if isinstance(cause, _Refused):
+        return str(cause)
+    if kind == "unexpected_keyword_argument":
+        return _unknown(loc[-1], loc[:-1])
+    if kind == "missing" and loc == ("base",):
+        return "missing key 'base' (the train config every cell starts from)"
+    if kind == "missing" and loc == ("random", "count"):
+        return "'random.count' must be an integer >= 1, got None"
+    if kind == "dataclass_type" and loc in _SECTIONS:
+        keys = ", ".join(_SECTIONS[loc].__pydantic_fields__)
+        return f"'{loc[0]}' must be a mapping with keys {keys}"
+    return f"'{'.'.join(map(str, loc))}': {error['msg']}"  # a case this table lacks
+
+
+def read_sweep_file(path: Path) -> SweepFile:
+    """The sweep file at ``path``, checked by its schema (SweepError, one line)."""
+    if not path.is_file():
+        raise SweepError(f"sweep file not found: {path}")
+    try:
+        data = read_yaml(path)  # the train configs' reader: YAML 1.2 floats, no duplicate keys
+    except DuplicateKeyError as dup:
+        raise SweepError(f"{path}: duplicate key '{dup.key}' at line {dup.line}") from None
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from None
+    if not isinstance(data, dict):
+        raise SweepError(
+            f"{path}: a sweep file must be a mapping with keys name, base, grid, random, cell"
+        )
+    try:
+        return _SWEEP_FILE.validate_python(data)
+    except ValidationError as exc:
+        raise SweepError(f"{path}: {_sweep_message(exc.errors()[0])}") from None
+
+
+def sweep_schema() -> dict[str, Any]:
+    """The sweep file as JSON Schema."""
+    return _SWEEP_FILE.json_schema()
 
 
 # -- the sweep file ----------------------------------------------------------------------------
@@ -134,7 +367,7 @@ class Sweep:
     name: str
     base: Path
     grid: dict[str, list[Any]]
-    random: dict[str, Any] | None
+    random: RandomDraws | None
     num_cpus: float
     retries: int
     cells: list[Cell]
@@ -147,7 +380,7 @@ class Sweep:
             "name": self.name,
             "base": str(self.base.resolve()),
             "grid": self.grid,
-            "random": self.random,
+            "random": None if self.random is None else dataclasses.asdict(self.random),
             "cell": {"num_cpus": self.num_cpus, "retries": self.retries},
         }
 
@@ -155,21 +388,6 @@ class Sweep:
 def cell_id(overrides: dict[str, Any]) -> str:
     canonical = json.dumps(overrides, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
     return hashlib.sha256(canonical.encode()).hexdigest()[:ID_LENGTH]
-
-
-def _canonical(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"))
-
-
-def _unknown(path: Path, section: str, key: Any, valid: tuple[str, ...]) -> SweepError:
-    close = difflib.get_close_matches(str(key), valid, n=1)
-    what = f"{section} key" if section else "sweep key"
-    hint = f"; did you mean '{close[0]}'?" if close else ""
-    return SweepError(f"{path}: unknown {what} '{key}'{hint} (valid keys: {', '.join(valid)})")
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _lookup(data: dict[str, Any], key: str) -> Any:
@@ -181,127 +399,17 @@ def _lookup(data: dict[str, Any], key: str) -> Any:
     return node
 
 
-def _read(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise SweepError(f"sweep file not found: {path}")
-    try:
-        data = read_yaml(path)  # the train configs' reader: YAML 1.2 floats, no duplicate keys
-    except DuplicateKeyError as dup:
-        raise SweepError(f"{path}: duplicate key '{dup.key}' at line {dup.line}") from None
-    except ConfigError as exc:
-        raise SweepError(str(exc)) from None
-    if not isinstance(data, dict):
-        raise SweepError(
-            f"{path}: a sweep file must be a mapping with keys {', '.join(SWEEP_KEYS)}"
-        )
-    for key in data:
-        if key not in SWEEP_KEYS:
-            raise _unknown(path, "", key, SWEEP_KEYS)
-    return data
-
-
-def _grid(path: Path, raw: Any) -> dict[str, list[Any]]:
-    if raw is None:
-        return {}
-    if not isinstance(raw, dict):
-        raise SweepError(f"{path}: 'grid' must be a mapping of --set keys to lists of values")
-    grid = {}
-    for key, values in raw.items():
-        if not isinstance(key, str) or not key.strip():
-            raise SweepError(f"{path}: grid key {key!r} must be a --set key such as 'seed'")
-        if not isinstance(values, list):
-            raise SweepError(f"{path}: grid key '{key}' must be a list of values, got {values!r}")
-        if not values:
-            raise SweepError(f"{path}: grid key '{key}' has an empty list of values")
-        seen = set()
-        for value in values:
-            if _canonical(value) in seen:
-                raise SweepError(
-                    f"{path}: grid key '{key}' lists the value {report.format_value(value)} "
-                    "more than once"
-                )
-            seen.add(_canonical(value))
-        grid[key] = values
-    return grid
-
-
-def _range_pair(path: Path, key: str, pair: Any) -> tuple[float, float]:
-    ok = (
-        isinstance(pair, list)
-        and len(pair) == 2
-        and all(_is_number(v) and math.isfinite(v) for v in pair)
-    )
-    if not ok:
-        raise SweepError(
-            f"{path}: random range of '{key}' must be [lo, hi] (two finite numbers) or a list "
-            f"of such pairs, one per element, got {pair!r}"
-        )
-    lo, hi = pair
-    if not lo < hi:
-        raise SweepError(f"{path}: random range of '{key}': lower bound {lo} must be < {hi}")
-    return float(lo), float(hi)
-
-
-def _random(path: Path, raw: Any, grid: dict[str, list[Any]]) -> dict[str, Any] | None:
-    if raw is None:
-        return None
-    if not isinstance(raw, dict):
-        raise SweepError(f"{path}: 'random' must be a mapping with keys {', '.join(RANDOM_KEYS)}")
-    for key in raw:
-        if key not in RANDOM_KEYS:
-            raise _unknown(path, "random", key, RANDOM_KEYS)
-    count = raw.get("count")
-    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise SweepError(f"{path}: 'random.count' must be an integer >= 1, got {count!r}")
-    seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise SweepError(f"{path}: 'random.seed' must be an integer, got {seed!r}")
-    ranges = raw.get("ranges")
-    if not isinstance(ranges, dict) or not ranges:
-        raise SweepError(
-            f"{path}: 'random.ranges' must be a non-empty mapping of --set keys to [lo, hi]"
-        )
-    for key, spec in ranges.items():
-        if not isinstance(key, str) or not key.strip():
-            raise SweepError(f"{path}: random key {key!r} must be a --set key such as 'seed'")
-        if key in grid:
-            raise SweepError(f"{path}: key '{key}' is in both 'grid' and 'random.ranges'")
-        if isinstance(spec, list) and spec and all(isinstance(p, list) for p in spec):
-            for pair in spec:
-                _range_pair(path, key, pair)
-        else:
-            _range_pair(path, key, spec)
-    return {"count": count, "seed": seed, "ranges": ranges}
-
-
-def _cell_options(path: Path, raw: Any) -> tuple[float, int]:
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise SweepError(f"{path}: 'cell' must be a mapping with keys {', '.join(CELL_KEYS)}")
-    for key in raw:
-        if key not in CELL_KEYS:
-            raise _unknown(path, "cell", key, CELL_KEYS)
-    num_cpus = raw.get("num_cpus", DEFAULT_NUM_CPUS)
-    if not _is_number(num_cpus) or not num_cpus > 0:
-        raise SweepError(f"{path}: 'cell.num_cpus' must be a number > 0, got {num_cpus!r}")
-    retries = raw.get("retries", DEFAULT_RETRIES)
-    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
-        raise SweepError(f"{path}: 'cell.retries' must be an integer >= 0, got {retries!r}")
-    return num_cpus, retries
-
-
 def _round(value: float) -> float:
     return float(f"{value:.6g}")
 
 
-def draws(spec: dict[str, Any], base: dict[str, Any]) -> list[dict[str, Any]]:
+def draws(spec: RandomDraws, base: dict[str, Any]) -> list[dict[str, Any]]:
     """The ``count`` random draws of a sweep's ``random`` section (rules in the module doc)."""
-    rng = random.Random(spec["seed"])
+    rng = random.Random(spec.seed)
     out = []
-    for _ in range(spec["count"]):
+    for _ in range(spec.count):
         draw: dict[str, Any] = {}
-        for key, ranges in spec["ranges"].items():
+        for key, ranges in spec.ranges.items():
             current = _lookup(base, key)
             per_element = all(isinstance(p, list) for p in ranges)
             if per_element:
@@ -324,27 +432,15 @@ def _draw(rng: random.Random, pair: list[float], current: Any) -> float | int:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and check a sweep file and resolve + validate every cell; raise SweepError."""
     path = Path(path)
-    data = _read(path)
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name.strip() or "/" in name or "\\" in name:
-        raise SweepError(f"{path}: 'name' must be a non-empty string without '/', got {name!r}")
-    if "base" not in data:
-        raise SweepError(f"{path}: missing key 'base' (the train config every cell starts from)")
-    if not isinstance(data["base"], str) or not data["base"].strip():
-        raise SweepError(f"{path}: 'base' must be the path of a train config, got {data['base']!r}")
-    base = path.parent / data["base"]
+    file = read_sweep_file(path)
+    base = path.parent / file.base
     if not base.is_file():
         raise SweepError(f"{path}: base config not found: {base}")
     try:
         base_config = load_config(base, [])
     except ConfigError as exc:
         raise SweepError(f"{path}: base config {base}: {exc}") from None
-    grid = _grid(path, data.get("grid"))
-    spec = _random(path, data.get("random"), grid)
-    num_cpus, retries = _cell_options(path, data.get("cell"))
-    if not grid and spec is None:
-        raise SweepError(f"{path}: the sweep has no cells: give a 'grid' or a 'random' section")
-
+    grid, spec = file.grid, file.random
     points = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
     random_draws = draws(spec, base_config.to_dict()) if spec else [{}]
     cells: list[Cell] = []
@@ -364,7 +460,8 @@ def load_sweep(path: str | Path) -> Sweep:
             except ConfigError as exc:
                 raise SweepError(f"{path}: cell {cell.describe()}: {exc}") from None
             cells.append(dataclasses.replace(cell, config=config))
-    return Sweep(path, name, base, grid, spec, num_cpus, retries, cells)
+    name = file.name or path.stem
+    return Sweep(path, name, base, grid, spec, file.cell.num_cpus, file.cell.retries, cells)
 
 
 # -- one cell ----------------------------------------------------------------------------------
@@ -806,4 +903,3 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     return outcome.exit_code
-
