@@ -24,6 +24,7 @@ from arnac_torch.optim import (
 )
 from arnac_torch.optim.base import finite_penalty
 from arnac_torch.optim.benchmarks import rastrigin, rosenbrock, sphere
+from arnac_torch.optim.options import defaults
 
 D64 = torch.float64
 ALL = ("acroa", "cmaes", "de", "grad", "random")
@@ -130,7 +131,7 @@ def test_check_options_builds_nothing_and_agrees_with_the_optimisers():
     # Every registered method declares its options, and its defaults are those declarations.
     assert set(OPTIONS) == set(methods())
     for name, cls in METHODS.items():
-        assert cls.defaults == {k: o.default for k, o in OPTIONS[name].items()}
+        assert cls.defaults == defaults(name)
         check_options(name, cls.defaults)
         check_options(name, {})
     check_options("acroa", {"reac_num": 50.0, "patience": None, "init": "sobol"})
@@ -140,12 +141,14 @@ def test_check_options_builds_nothing_and_agrees_with_the_optimisers():
     with pytest.raises(ValueError, match="unknown optimiser method 'pso'.*acroa, cmaes, de"):
         check_options("pso", {})
     # The declarations import neither torch nor an optimiser library (a config check is cheap).
-    path = Path(optim.__file__).with_name("options.py")
+    # (arnac_torch/__init__ and optim/__init__ import torch: the packages are bare here)
+    package = Path(optim.__file__).parents[1]
     code = (
-        "import importlib.util, sys\n"
-        f"spec = importlib.util.spec_from_file_location('options', {str(path)!r})\n"
-        "module = sys.modules['options'] = importlib.util.module_from_spec(spec)\n"
-        "spec.loader.exec_module(module)\n"
+        "import sys, types\n"
+        "for name, path in (('arnac_torch', ''), ('arnac_torch.optim', '/optim')):\n"
+        "    sys.modules[name] = types.ModuleType(name)\n"
+        f"    sys.modules[name].__path__ = [{str(package)!r} + path]\n"
+        "import arnac_torch.optim.options\n"
         "print(sorted({'torch', 'numpy', 'scipy', 'cma'} & set(sys.modules)))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -32,7 +32,7 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
-from .options import OPTIONS, check_options
+from .options import OPTIONS, check_options, defaults
 from .sampling import in_box
 
 DTYPE = torch.float64
@@ -173,7 +173,7 @@ class Optimizer(ABC):
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         if "defaults" not in cls.__dict__ and getattr(cls, "name", None) in OPTIONS:
-            cls.defaults = {k: option.default for k, option in OPTIONS[cls.name].items()}
+            cls.defaults = defaults(cls.name)
 
     def __init__(self, lower, upper, *, seed: int, budget: int, **options):
         self.lower, self.upper = as_box(lower, upper)

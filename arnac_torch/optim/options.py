@@ -1,69 +1,111 @@
-"""Every optimiser's options as plain data: name, default, type and range.
+"""Every optimiser's options, declared once: one pydantic dataclass per method.
 
 This module imports neither torch nor any optimiser library, so a configuration can be checked
 (:func:`check_options`) without building an optimiser. Each :class:`~.base.Optimizer` takes its
 ``defaults`` from :data:`OPTIONS` and checks its options with :func:`check_options` too, so the
-two can never disagree.
+two can never disagree. The configuration's schema (:mod:`arnac_torch.pipeline.config`) is
+declared the same way.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
-INT, REAL, CHOICE, REAL_OR_PAIR = "int", "real", "choice", "real or pair"
+from pydantic import ConfigDict, Field, PlainValidator, TypeAdapter, ValidationError
+from pydantic.dataclasses import dataclass
+
+from .. import names
 
 
-@dataclass(frozen=True)
-class Option:
-    """One option: its default, its kind and its admissible range.
+class _Refused(ValueError):
+    """An option's value outside its rule; the message is ``"<name> <rule>, got <value>"``."""
 
-    ``kind``: ``"int"`` (an integral number, not a bool), ``"real"`` (a finite number, not a
-    bool), ``"choice"`` (one of ``choices``), ``"real or pair"`` (a real, or a pair ``(min, max)``
-    of reals, each in the range). ``low``/``high`` bound the value (``None``: unbounded),
-    exclusive where ``open_low``/``open_high``. ``optional``: ``None`` is accepted. ``rule`` is
-    the error text after the option's name (``"must be >= 2"`` gives
-    ``"reac_num must be >= 2, got 1"``).
-    """
+    def __init__(self, rule: str, value: Any) -> None:
+        super().__init__(rule)
+        self.rule, self.value = rule, value
 
-    default: Any
-    kind: str
-    rule: str
-    low: float | None = None
-    high: float | None = None
-    open_low: bool = False
-    open_high: bool = False
-    choices: tuple = ()
-    optional: bool = False
 
-    def admits(self, value) -> bool:
+def _real(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _within(value: float, low, high, open_low: bool, open_high: bool) -> bool:
+    if low is not None and (value <= low if open_low else value < low):
+        return False
+    return high is None or (value < high if open_high else value <= high)
+
+
+def _whole(value: Any) -> bool:
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, float):
+        return value.is_integer()
+    try:
+        operator.index(value)  # ints, NumPy ints
+    except TypeError:
+        return False
+    return True
+
+
+def option(
+    description: str,
+    *,
+    kind: type,
+    rule: str,
+    low: float | None = None,
+    high: float | None = None,
+    open_low: bool = False,
+    open_high: bool = False,
+    choices: tuple[str, ...] = (),
+    optional: bool = False,
+    pair: bool = False,
+) -> Any:
+    """An option's admissible values: ``kind`` int (an integral number, not a bool), float (a
+    finite number, not a bool) or str (one of ``choices``); ``low``/``high`` bound it (exclusive
+    where ``open_low``/``open_high``); ``optional``: None is accepted; ``pair``: a pair
+    ``(min, max)`` of such numbers is accepted too. ``rule`` is the error text after the
+    option's name (``"must be >= 2"`` gives ``"reac_num must be >= 2, got 1"``)."""
+
+    def admits(value: Any) -> bool:
         if value is None:
-            return self.optional
-        if self.kind == CHOICE:
-            return isinstance(value, str) and value in self.choices
-        if self.kind == REAL_OR_PAIR and isinstance(value, (tuple, list)):
-            return len(value) == 2 and all(self._in_range(v) for v in value)
-        if self.kind == INT and not isinstance(value, bool):
-            if isinstance(value, float):
-                if not value.is_integer():
-                    return False
-            else:
-                try:
-                    value = operator.index(value)  # ints, NumPy ints
-                except TypeError:
-                    return False
-        return self._in_range(value)
+            return optional
+        if kind is str:
+            return isinstance(value, str) and value in choices
+        if pair and isinstance(value, (tuple, list)):
+            return len(value) == 2 and all(in_range(v) for v in value)
+        if kind is int:
+            if not _whole(value):
+                return False
+            value = value if isinstance(value, float) else operator.index(value)
+        return in_range(value)
 
-    def _in_range(self, value) -> bool:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return False
-        if not math.isfinite(value):
-            return False
-        if self.low is not None and (value <= self.low if self.open_low else value < self.low):
-            return False
-        return self.high is None or (value < self.high if self.open_high else value <= self.high)
+    def in_range(value: Any) -> bool:
+        return _real(value) and _within(value, low, high, open_low, open_high)
+
+    def check(value: Any) -> Any:
+        if not admits(value):
+            raise _Refused(rule, value)
+        return value
+
+    schema: Any = kind if not pair else kind | tuple[float, float]
+    if optional:
+        schema = schema | None
+    bounds = {"ge" if not open_low else "gt": low} if low is not None else {}
+    if high is not None:
+        bounds["le" if not open_high else "lt"] = high
+    extra = {"enum": list(choices)} if choices else None
+    return Annotated[
+        Any,
+        PlainValidator(check, json_schema_input_type=schema),
+        Field(description=description, json_schema_extra=extra),
+    ]
+
+
+def _options(cls):
+    return dataclass(config=ConfigDict(extra="forbid"), frozen=True)(cls)
 
 
 # Defaults: the paper's (ACROA, SPEC §5) or the library's own; the optim package docstring says
@@ -83,50 +125,121 @@ _STRATEGIES = (
     "best2bin",
 )
 
-OPTIONS: dict[str, dict[str, Option]] = {
-    "acroa": {
-        "reac_num": Option(50, INT, "must be >= 2", low=2),
-        "init": Option(
-            "uniform", CHOICE, "must be one of ('uniform', 'sobol')", choices=("uniform", "sobol")
-        ),
-        "sigma": Option(0.1, REAL, "must be > 0", low=0, open_low=True),
-        "chaos_c0": Option(
-            0.7, REAL, "must be in (0, 1)", low=0, high=1, open_low=True, open_high=True
-        ),
-        "patience": Option(None, INT, "must be >= 1 or None", low=1, optional=True),
-        "iterations": Option(None, INT, "must be an integer >= 1 or None", low=1, optional=True),
-    },
-    "cmaes": {
-        "popsize": Option(None, INT, "must be an integer >= 2 or None", low=2, optional=True),
-        "sigma0": Option(
-            0.3, REAL, "must be a positive number (a fraction of the span)", low=0, open_low=True
-        ),
-    },
-    "de": {
-        "popsize": Option(50, INT, "(rows) must be an integer >= 5", low=5),
-        "strategy": Option(
-            "best1bin", CHOICE, f"must be one of {', '.join(_STRATEGIES)}", choices=_STRATEGIES
-        ),
-        "mutation": Option(
-            (0.5, 1),
-            REAL_OR_PAIR,
-            "must be a number or a pair (min, max) in [0, 2)",
-            low=0,
-            high=2,
-            open_high=True,
-        ),
-        "recombination": Option(0.7, REAL, "must be a number in [0, 1]", low=0, high=1),
-        "tol": Option(0.01, REAL, "must be a number >= 0", low=0),
-        "atol": Option(0.0, REAL, "must be a number >= 0", low=0),
-    },
-    "grad": {
-        "starts": Option(8, INT, "must be an integer >= 1", low=1),
-        "lr": Option(0.05, REAL, "must be a positive number", low=0, open_low=True),
-    },
-    "random": {
-        "popsize": Option(50, INT, "must be an integer >= 1", low=1),
-    },
-}
+
+@_options
+class AcroaOptions:
+    reac_num: option("ReacNum: molecules per population", kind=int, rule="must be >= 2", low=2) = 50
+    init: option(
+        "the first population: uniform or a scrambled Sobol sequence",
+        kind=str,
+        rule="must be one of ('uniform', 'sobol')",
+        choices=("uniform", "sobol"),
+    ) = "uniform"
+    sigma: option(
+        "the reactions' step, a fraction of the box",
+        kind=float,
+        rule="must be > 0",
+        low=0,
+        open_low=True,
+    ) = 0.1
+    chaos_c0: option(
+        "c0 of the chaotic map",
+        kind=float,
+        rule="must be in (0, 1)",
+        low=0,
+        high=1,
+        open_low=True,
+        open_high=True,
+    ) = 0.7
+    patience: option(
+        "stop after this many iterations without a strict improvement (None: never)",
+        kind=int,
+        rule="must be >= 1 or None",
+        low=1,
+        optional=True,
+    ) = None
+    iterations: option(
+        "stop after this many iterations (None: the budget alone; the paper: 100)",
+        kind=int,
+        rule="must be an integer >= 1 or None",
+        low=1,
+        optional=True,
+    ) = None
+
+
+@_options
+class CmaesOptions:
+    popsize: option(
+        "rows per generation (None: pycma's default)",
+        kind=int,
+        rule="must be an integer >= 2 or None",
+        low=2,
+        optional=True,
+    ) = None
+    sigma0: option(
+        "the initial step, a fraction of the box's span",
+        kind=float,
+        rule="must be a positive number (a fraction of the span)",
+        low=0,
+        open_low=True,
+    ) = 0.3
+
+
+@_options
+class DeOptions:
+    popsize: option(
+        "rows per generation", kind=int, rule="(rows) must be an integer >= 5", low=5
+    ) = 50
+    strategy: option(
+        "scipy's differential_evolution strategy",
+        kind=str,
+        rule=f"must be one of {', '.join(_STRATEGIES)}",
+        choices=_STRATEGIES,
+    ) = "best1bin"
+    mutation: option(
+        "the differential weight, or (min, max) for dithering",
+        kind=float,
+        rule="must be a number or a pair (min, max) in [0, 2)",
+        low=0,
+        high=2,
+        open_high=True,
+        pair=True,
+    ) = (0.5, 1)
+    recombination: option(
+        "the crossover probability", kind=float, rule="must be a number in [0, 1]", low=0, high=1
+    ) = 0.7
+    tol: option("scipy's relative tolerance", kind=float, rule="must be a number >= 0", low=0) = (
+        0.01
+    )
+    atol: option("scipy's absolute tolerance", kind=float, rule="must be a number >= 0", low=0) = (
+        0.0
+    )
+
+
+@_options
+class GradOptions:
+    starts: option(
+        "independent Adam runs from random starts", kind=int, rule="must be an integer >= 1", low=1
+    ) = 8
+    lr: option(
+        "Adam's learning rate", kind=float, rule="must be a positive number", low=0, open_low=True
+    ) = 0.05
+
+
+@_options
+class RandomOptions:
+    popsize: option("rows per batch", kind=int, rule="must be an integer >= 1", low=1) = 50
+
+
+#: Method name -> the dataclass of its options.
+OPTIONS: dict[str, type] = dict(
+    zip(
+        names.METHODS,
+        (AcroaOptions, CmaesOptions, DeOptions, GradOptions, RandomOptions),
+        strict=True,
+    )
+)
+_ADAPTERS = {method: TypeAdapter(cls) for method, cls in OPTIONS.items()}
 
 
 def method_names() -> tuple[str, ...]:
@@ -136,7 +249,7 @@ def method_names() -> tuple[str, ...]:
 
 def defaults(method: str) -> dict[str, Any]:
     """Every option of ``method`` with its default."""
-    return {name: option.default for name, option in _spec(method).items()}
+    return {f.name: f.default for f in dataclasses.fields(_spec(method))}
 
 
 def check_options(method: str, options: dict) -> None:
@@ -146,19 +259,22 @@ def check_options(method: str, options: dict) -> None:
     naming the valid ones (as a wrong keyword argument would), a bad value ValueError
     (``"reac_num must be >= 2, got 1"``).
     """
-    spec = _spec(method)
-    unknown = sorted(set(options) - set(spec))
+    valid = list(defaults(method))
+    unknown = sorted(set(options) - set(valid))
     if unknown:
         raise TypeError(
             f"unknown option(s) {', '.join(map(repr, unknown))} for method {method!r}; "
-            f"valid options: {', '.join(spec) or 'none'}"
+            f"valid options: {', '.join(valid) or 'none'}"
         )
-    for name, value in options.items():
-        if not spec[name].admits(value):
-            raise ValueError(f"{name} {spec[name].rule}, got {value!r}")
+    try:
+        _ADAPTERS[method].validate_python(options)
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        refused = error["ctx"]["error"]
+        raise ValueError(f"{error['loc'][0]} {refused.rule}, got {refused.value!r}") from None
 
 
-def _spec(method: str) -> dict[str, Option]:
+def _spec(method: str) -> type:
     try:
         return OPTIONS[method]
     except (KeyError, TypeError):
