@@ -73,11 +73,11 @@ def test_every_name_maps_to_one_builder_and_its_law():
     exp = experiment(TINY)
     for name in names:
         entry = registry.lookup(name, METHODS)
-        assert entry.name == name and entry.label and entry.title
+        assert entry.name == name
         assert type(deployed(exp, name)) is LAWS[name], name
     # any optimiser's controller and its frozen twin are valid when the method runs
     entry = registry.lookup("cmaes_frozen", ("cmaes",))
-    assert entry.frozen and entry.method == "cmaes" and entry.network == "pretrained"
+    assert entry.variant.frozen and entry.method == "cmaes" and entry.network == "pretrained"
     with pytest.raises(ValueError, match=r"unknown controller 'lqr'; valid: ctc, pd, linear"):
         registry.lookup("lqr", METHODS)
     with pytest.raises(ValueError, match=r"'grad_frozen' deploys the network of pretraining"):
@@ -86,7 +86,7 @@ def test_every_name_maps_to_one_builder_and_its_law():
 
 def test_frozen_controllers_never_change_the_weights():
     exp = experiment(TINY)
-    frozen = [n for n in registry.names(METHODS) if registry.lookup(n, METHODS).frozen]
+    frozen = [n for n in registry.names(METHODS) if registry.lookup(n, METHODS).variant.frozen]
     assert frozen == ["nnbc_frozen", "arnac_frozen", "grad_frozen"]
     for name in frozen:
         controller = deployed(exp, name)
@@ -122,10 +122,10 @@ def test_make_controller_is_the_registry():
 
 
 def test_a_registered_controller_is_one_call_and_refuses_a_twin():
-    entry = registry.Entry("toy_pd", lambda g, robot, net: PD(g.kp, g.kd), label="toy")
+    entry = registry.Entry("toy_pd", lambda g, robot, net: PD(g.kp, g.kd), gains=("kp", "kd"))
     registry.register(entry)
     try:
-        assert registry.lookup("toy_pd").label == "toy"
+        assert registry.lookup("toy_pd").gains == ("kp", "kd")
         assert "toy_pd" in registry.names()
         with pytest.raises(ValueError, match="'toy_pd' is registered already"):
             registry.register(entry)

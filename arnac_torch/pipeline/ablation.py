@@ -16,10 +16,10 @@ law
 ``grad_frozen`` / ``grad``  the same pair for gradient pretraining
 ==============  ================================================================================
 
-:data:`STEPS` is that order with what each step adds and the comparisons that isolate it; the
-results table, the figure and the README read it from here; the steps themselves (what each adds,
-against what it is measured) are registered with their controllers
-(:mod:`arnac_torch.controllers.registry`).
+:data:`STEPS` is that order with what each step adds and the comparisons that isolate it: the
+results table, the figure and the docs read it from here (the controllers themselves are
+registered in :mod:`arnac_torch.controllers.registry`, their names and colours in
+:mod:`arnac_torch.report.style`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from ..controllers import registry
+from ..controllers.registry import Variant
 
 
 @dataclass(frozen=True)
@@ -40,14 +40,50 @@ class Step:
     against: tuple[tuple[str, str], ...] = ()
 
 
-#: The registered controllers that are ablation steps, in registration order.
-STEPS: tuple[Step, ...] = tuple(
-    Step(e.name, e.adds, e.against) for e in registry.entries() if e.adds is not None
+#: The ablation's steps, in its order.
+STEPS: tuple[Step, ...] = (
+    Step("linear", "Kδ = K(ε̇ + Λε) alone: the linear feedback every RBF controller shares"),
+    Step("robust", "+ the robust term (k_σ + k_u) sgn δ", (("linear", "the sgn term"),)),
+    Step(
+        "pd_matched",
+        "PD with K_p = KΛ, K_d = K: the linear law written as PD (a check: equals linear)",
+        (("linear", "nothing: the same law"),),
+    ),
+    Step(
+        "nnbc_frozen",
+        "+ a random network Ŵᵀφ, never adapted (X = 0)",
+        (("robust", "a random network"),),
+    ),
+    Step(
+        "arnac_frozen",
+        "+ the ACROA-pretrained network, never adapted (X = 0)",
+        (("robust", "the pretrained network"), ("nnbc_frozen", "ACROA over a random network")),
+    ),
+    Step(
+        "nnbc",
+        "random network + online adaptation (eq. 22): the paper's NNBC",
+        (("nnbc_frozen", "adaptation"), ("robust", "network + adaptation")),
+    ),
+    Step(
+        "arnac",
+        "ACROA network + online adaptation: the full method",
+        (("arnac_frozen", "adaptation"), ("nnbc", "ACROA pretraining")),
+    ),
+    Step(
+        "grad_frozen",
+        "+ the gradient-pretrained network, never adapted (X = 0)",
+        (("robust", "the pretrained network"), ("arnac_frozen", "gradient over ACROA")),
+    ),
+    Step(
+        "grad",
+        "gradient-pretrained network + online adaptation",
+        (("grad_frozen", "adaptation"), ("arnac", "gradient over ACROA pretraining")),
+    ),
 )
 ORDER: tuple[str, ...] = tuple(step.name for step in STEPS)
 #: Controllers that only the ablation deploys; a run with any of them gets the ablation report.
 ABLATION_ONLY = frozenset(
-    {"linear", "robust", "pd_matched", *(n for n in ORDER if n.endswith("_frozen"))}
+    {"linear", "robust", "pd_matched", *(n for n in ORDER if Variant.parse(n).frozen)}
 )
 
 

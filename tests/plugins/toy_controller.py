@@ -1,4 +1,4 @@
-"""A user's own controller, as a plugin module: one class and one registration.
+"""A user's own controller, as a plugin module: one class, its registration and its look.
 
 ``plugins: [toy_controller]`` in a config (with this folder on sys.path) makes ``toy`` a valid
 name in ``baselines.controllers``; the tests check that it reaches results.md, the figures,
@@ -7,6 +7,7 @@ TensorBoard and a loadable checkpoint.
 
 from arnac_torch import Controller, register_controller
 from arnac_torch.controllers import Entry, LinearPart, gain, tracking_errors
+from arnac_torch.report.style import register_look
 
 
 class HalfPD(Controller):
@@ -32,6 +33,7 @@ class HalfPD(Controller):
 
 
 register_controller(
-    Entry("toy", lambda g, robot, net: HalfPD(g.kp, g.kd), label="toy half-PD", colour="tab:cyan"),
+    Entry("toy", lambda g, robot, net: HalfPD(g.kp, g.kd), gains=("kp", "kd")),
     replace_existing=True,
 )
+register_look("toy", "toy half-PD", colour="tab:cyan")
