@@ -681,3 +681,64 @@ def test_every_listed_arm_is_a_builtin_name(name, end_link, dof):
     expected = pin.crba(model, model.createData(), x)
     expected = torch.from_numpy(expected).triu() + torch.from_numpy(expected).triu(1).T
     torch.testing.assert_close(robot.mass_matrix(q), expected, rtol=1e-9, atol=1e-12)
+
+
+# -- the schema: one declaration, with its names and descriptions -------------------------------
+def test_every_key_has_a_description_and_the_gains_are_named_once():
+    from arnac_torch import names, paper
+    from arnac_torch.pipeline.config import GainsConfig, json_schema
+
+    schema = json_schema()
+    for section, spec in schema["$defs"].items():
+        for key, prop in spec["properties"].items():
+            assert prop.get("description"), f"{section}.{key}"
+    gains = schema["$defs"]["GainsConfig"]["properties"]
+    assert tuple(gains) == (*names.GAINS, "rule")
+    assert tuple(f.name for f in dataclasses.fields(paper.Gains)) == names.GAINS
+    assert tuple(f.name for f in dataclasses.fields(GainsConfig))[:-1] == names.GAINS
+    engines = schema["$defs"]["PlantConfig"]["properties"]["engine"]
+    assert engines["enum"] == list(names.ENGINES)
+
+
+@pytest.mark.parametrize(
+    ("item", "expected"),
+    [
+        ("sim.compile=auto", "auto"),
+        ("sim.compile=true", True),
+        ("sim.compile=false", False),
+        ("robot.algorithm=aba", "aba"),
+        ("robot.algorithm=crba", "crba"),
+    ],
+)
+def test_compile_and_algorithm_keys(item, expected):
+    key, _ = item.split("=")
+    section, name = key.split(".")
+    assert getattr(getattr(tiny(item), section), name) == expected
+    assert (Config().sim.compile, Config().robot.algorithm) == ("auto", "crba")
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("sim.compile=yes please", "config key 'sim.compile' must be auto, true or false, got "),
+        (
+            "robot.algorithm=abba",
+            "config key 'robot.algorithm': unknown name 'abba'; did you mean 'aba'? valid: "
+            "crba, aba",
+        ),
+        (
+            "sim.integrator=rk5",
+            "config key 'sim.integrator': unknown name 'rk5'; did you mean 'rk4'? valid: rk4, "
+            "euler, implicit_euler",
+        ),
+        ("plant.compare=[torch, bulet]", "config key 'plant.compare[1]': unknown name 'bulet'"),
+        ("tune.box={kp: [2, 1]}", "config key 'tune.box.kp': factors [2.0, 1.0] must satisfy"),
+        ("sim.dt=0", "config key 'sim.dt' must be > 0, got 0.0"),
+        ("network.hidden=0", "config key 'network.hidden' must be >= 1, got 0"),
+    ],
+)
+def test_the_schema_says_one_line_naming_the_key(item, message):
+    """The schema alone (no robot, no registry) refuses these, in one line."""
+    with pytest.raises(ConfigError) as info:
+        tiny(item)
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)

@@ -467,3 +467,63 @@ def test_ctc_with_a_urdf_model_of_any_size():
     e, ed = ref[:, 0] - q, ref[:, 1] - qd
     expected = arm.inverse_dynamics(q, qd, ref[:, 2] + 20.0 * ed + 100.0 * e, friction=False)
     torch.testing.assert_close(tau, expected, rtol=1e-13, atol=1e-12)
+
+
+# -- the registry builds; names, colours and the ablation live elsewhere ---------------------------
+@pytest.mark.parametrize(
+    ("name", "base", "frozen", "tuned", "method"),
+    [
+        ("pd", "pd", False, False, "pd"),
+        ("pd_tuned", "pd", False, True, "pd"),
+        ("arnac_frozen", "arnac", True, False, "acroa"),
+        ("arnac_frozen_tuned", "arnac", True, True, "acroa"),
+        ("cmaes", "cmaes", False, False, "cmaes"),
+        ("pd_matched", "pd_matched", False, False, "pd_matched"),
+        ("_tuned", "_tuned", False, False, "_tuned"),
+    ],
+)
+def test_a_name_is_parsed_once_into_its_variant(name, base, frozen, tuned, method):
+    from arnac_torch.controllers.registry import Variant
+
+    variant = Variant.parse(name)
+    assert (variant.base, variant.frozen, variant.tuned, variant.method) == (
+        base,
+        frozen,
+        tuned,
+        method,
+    )
+    assert variant.name == name
+
+
+def test_an_entry_is_a_builder_a_network_source_and_gains():
+    import dataclasses
+
+    from arnac_torch.controllers import registry
+    from arnac_torch.report import style
+
+    fields = [f.name for f in dataclasses.fields(registry.Entry)]
+    assert fields == ["name", "build", "network", "method", "gains"]
+    tuned = registry.lookup("arnac_frozen_tuned", ("acroa",))
+    frozen = registry.lookup("arnac_frozen", ("acroa",))
+    assert (tuned.build, tuned.network, tuned.method, tuned.gains) == (
+        frozen.build,
+        frozen.network,
+        frozen.method,
+        frozen.gains,
+    )
+    # how each appears: its own look, or its law's for a variant of any pretraining method
+    assert style.controller_title("pd_tuned", long=True) == "PD (eq. 34), tuned gains"
+    assert style.controller_title("cmaes_frozen") == "cmaes frozen"
+    assert style.controller_title("cmaes", long=True) == "cmaes (cmaes init)"
+    assert style.controller_title("my_law", long=True) == "my_law"  # a name as it is
+    assert style.controller_colour("arnac_tuned") == style.controller_colour("arnac")
+    names = ["grad", "pd_tuned", "my_law", "arnac", "ctc", "linear", "pd"]
+    assert style.controller_order(names) == [
+        "ctc",
+        "pd",
+        "pd_tuned",
+        "linear",
+        "arnac",
+        "grad",
+        "my_law",
+    ]
