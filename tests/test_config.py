@@ -742,3 +742,26 @@ def test_the_schema_says_one_line_naming_the_key(item, message):
     with pytest.raises(ConfigError) as info:
         tiny(item)
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_the_published_json_schemas_agree_with_the_validators():
+    """Every shipped config (its extends resolved) and sweep file is valid by the JSON Schema
+    the package publishes, as by its validator; a typo is not."""
+    import jsonschema
+
+    from arnac_torch.pipeline.config import _read_config_file, json_schema
+    from arnac_torch.pipeline.sweep import read_sweep_file, sweep_schema
+
+    configs = jsonschema.Draft202012Validator(json_schema())
+    sweeps = jsonschema.Draft202012Validator(sweep_schema())
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        if "base" in yaml.safe_load(path.read_text()):  # a sweep file
+            assert not list(sweeps.iter_errors(yaml.safe_load(path.read_text()))), path.name
+            read_sweep_file(path)
+            continue
+        data = _read_config_file(path)
+        assert not list(configs.iter_errors(data)), path.name
+        from_dict(data)
+    assert list(configs.iter_errors({"robot": {"urdff": "x"}}))
+    assert list(configs.iter_errors({"plant": {"engine": "bullet"}}))
+    assert list(sweeps.iter_errors({"base": "quick.yaml", "gird": {}}))
