@@ -20,6 +20,7 @@ from torch import Tensor
 from .. import optim
 from ..controllers import Controller, LinearPart, registry
 from ..controllers.rbfnn import RBFNN
+from ..names import MUJOCO_INTEGRATORS
 from ..optim.options import check_options
 from ..robots import RobotError, RobotModel, TwoLinkArm, load_robot
 from ..sim.scenario import Scenario
@@ -397,7 +398,7 @@ def check_plant_section(config: Config, robot: RobotModel) -> None:
         if missing:
             raise ConfigError(missing)
         check_choice(
-            "sim.integrator (plant.engine: mujoco)", config.sim.integrator, ["rk4", "euler"]
+            "sim.integrator (plant.engine: mujoco)", config.sim.integrator, MUJOCO_INTEGRATORS
         )
         if config.sim.substeps not in ("auto", 1):
             raise ConfigError(
