@@ -71,23 +71,43 @@ BUILTIN_ROBOTS = MappingProxyType(
         **{
             name: BuiltinRobot("example-robot-data", path, end_link, description)
             for name, path, end_link, description in (
-                ("ur3", "ur_description/urdf/ur3_robot.urdf", "tool0", "UR3, 6 DoF"),
-                ("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", "UR5, 6 DoF"),
-                ("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", "UR10, 6 DoF"),
+                (
+                    "ur3",
+                    "ur_description/urdf/ur3_robot.urdf",
+                    "tool0",
+                    "Universal Robots UR3, 6 DoF",
+                ),
+                (
+                    "ur5",
+                    "ur_description/urdf/ur5_robot.urdf",
+                    "tool0",
+                    "Universal Robots UR5, 6 DoF",
+                ),
+                (
+                    "ur10",
+                    "ur_description/urdf/ur10_robot.urdf",
+                    "tool0",
+                    "Universal Robots UR10, 6 DoF",
+                ),
                 ("xarm7", "xarm_description/urdf/xarm7.urdf", "link_eef", "UFACTORY xArm7, 7 DoF"),
                 (
                     "kinova",
                     "kinova_description/robots/kinova.urdf",
                     "j2s6s200_end_effector",
-                    "Kinova Jaco2 j2s6s200, 6 DoF (fingers locked)",
+                    "Kinova Jaco2 j2s6s200, 6 DoF",
                 ),
                 ("z1", "z1_description/urdf/z1.urdf", "link06", "Unitree Z1, 6 DoF"),
-                ("so100", "so_arm_description/urdf/so100.urdf", "jaw", "SO-ARM100, 6 DoF"),
+                (
+                    "so100",
+                    "so_arm_description/urdf/so100.urdf",
+                    "jaw",
+                    "TheRobotStudio SO-ARM100, 6 DoF (the gripper is joint 6)",
+                ),
                 (
                     "so101",
                     "so_arm_description/urdf/so101.urdf",
                     "moving_jaw_so101_v1_link",
-                    "SO-ARM101, 6 DoF",
+                    "TheRobotStudio SO-ARM101, 6 DoF (the gripper is joint 6)",
                 ),
                 (
                     "talos_arm",
