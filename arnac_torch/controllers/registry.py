@@ -191,14 +191,6 @@ def entries() -> list[Entry]:
     return list(_REGISTRY.values())
 
 
-def known(name: str) -> Entry | None:
-    """The entry of a name seen in a finished run (any method), or None: for reports."""
-    try:
-        return lookup(name, (method_of(name),))
-    except ValueError:
-        return None
-
-
 def build(name: str, gains: Gains, robot: Any, network: Any = None, methods=()) -> Controller:
     """The controller ``name`` with a run's ``gains`` on ``robot`` (and ``network`` for the
     adaptive ones)."""
@@ -274,7 +266,6 @@ __all__ = [
     "build",
     "controller_name",
     "entries",
-    "known",
     "lookup",
     "method_of",
     "names",
