@@ -26,7 +26,6 @@ from arnac_torch.pipeline.config import (
     check_dof,
     from_dict,
     per_joint_keys,
-    validate,
 )
 from arnac_torch.pipeline.experiment import build_robot, build_trajectory, initial_position
 from arnac_torch.pipeline.experiment import (
@@ -126,7 +125,7 @@ def test_defaults_equal_spec_values():
     assert p.options["grad"] == {"starts": 8, "lr": 0.05}
     assert (p.evaluations, p.budgets) == (10_000, {"grad": 400})
     assert c.output.tensorboard and c.output.figures
-    validate(c)  # the defaults are a valid config
+    assert from_dict(c.to_dict()) == c  # the defaults pass their own schema
 
 
 def test_default_robot_is_table_1():
@@ -342,7 +341,7 @@ def test_out_of_range_values_name_the_key(item, match):
         (
             "robot.urdff=x",
             r"unknown config key 'robot.urdff'; did you mean 'robot.urdf'\? \(valid keys in "
-            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics\)",
+            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics, algorithm\)",
         ),
         ("robot.mass=1", r"unknown config key 'robot.mass' \(valid keys in 'robot': urdf,"),
         # keys of the old layout: the plant section, the two-link mass change, acroa/grad
@@ -648,3 +647,121 @@ def test_round_trip_property(
     assert config.gains.k == (float(k) if not isinstance(k, tuple) else k)
     assert from_dict(config.to_dict()) == config
     assert from_dict(yaml.safe_load(dump_like_train(config))) == config
+
+
+# -- every arm of example-robot-data the docs list is a builtin name (issue 33, item 9) ---------
+#: (builtin name, end link, joints): the README's table of arms
+EXAMPLE_ROBOT_DATA_ARMS = [
+    ("panda", "panda_link8", 7),
+    ("ur3", "tool0", 6),
+    ("ur5", "tool0", 6),
+    ("ur10", "tool0", 6),
+    ("xarm7", "link_eef", 7),
+    ("kinova", "j2s6s200_end_effector", 6),
+    ("z1", "link06", 6),
+    ("so100", "jaw", 6),
+    ("so101", "moving_jaw_so101_v1_link", 6),
+    ("talos_arm", "arm_left_7_link", 6),
+]
+
+
+@pytest.mark.parametrize(("name", "end_link", "dof"), EXAMPLE_ROBOT_DATA_ARMS)
+def test_every_listed_arm_is_a_builtin_name(name, end_link, dof):
+    """``--set robot.urdf=<name>`` on panda.yaml loads the arm, and its model is Pinocchio's."""
+    pin = pytest.importorskip("pinocchio")
+    config = load_config(ROOT / "configs" / "panda.yaml", [f"robot.urdf={name}"])
+    robot = build_robot(config)
+    assert (robot.dof, robot.end_link, robot.urdf) == (dof, end_link, name)
+    full = pin.buildModelFromUrdf(str(robot.chain.path))
+    lock = [full.getJointId(j) for j in full.names[1:] if j not in robot.joint_names]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    assert tuple(model.names[1:]) == robot.joint_names
+    q = torch.rand(dof, dtype=D64, generator=torch.Generator().manual_seed(1)) - 0.5
+    x = pin.integrate(model, pin.neutral(model), q.numpy())
+    expected = pin.crba(model, model.createData(), x)
+    expected = torch.from_numpy(expected).triu() + torch.from_numpy(expected).triu(1).T
+    torch.testing.assert_close(robot.mass_matrix(q), expected, rtol=1e-9, atol=1e-12)
+
+
+# -- the schema: one declaration, with its names and descriptions -------------------------------
+def test_every_key_has_a_description_and_the_gains_are_named_once():
+    from arnac_torch import names, paper
+    from arnac_torch.pipeline.config import GainsConfig, json_schema
+
+    schema = json_schema()
+    for section, spec in schema["$defs"].items():
+        for key, prop in spec["properties"].items():
+            assert prop.get("description"), f"{section}.{key}"
+    gains = schema["$defs"]["GainsConfig"]["properties"]
+    assert tuple(gains) == (*names.GAINS, "rule")
+    assert tuple(f.name for f in dataclasses.fields(paper.Gains)) == names.GAINS
+    assert tuple(f.name for f in dataclasses.fields(GainsConfig))[:-1] == names.GAINS
+    engines = schema["$defs"]["PlantConfig"]["properties"]["engine"]
+    assert engines["enum"] == list(names.ENGINES)
+
+
+@pytest.mark.parametrize(
+    ("item", "expected"),
+    [
+        ("sim.compile=auto", "auto"),
+        ("sim.compile=true", True),
+        ("sim.compile=false", False),
+        ("robot.algorithm=aba", "aba"),
+        ("robot.algorithm=crba", "crba"),
+    ],
+)
+def test_compile_and_algorithm_keys(item, expected):
+    key, _ = item.split("=")
+    section, name = key.split(".")
+    assert getattr(getattr(tiny(item), section), name) == expected
+    assert (Config().sim.compile, Config().robot.algorithm) == ("auto", "crba")
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("sim.compile=yes please", "config key 'sim.compile' must be auto, true or false, got "),
+        (
+            "robot.algorithm=abba",
+            "config key 'robot.algorithm': unknown name 'abba'; did you mean 'aba'? valid: "
+            "crba, aba",
+        ),
+        (
+            "sim.integrator=rk5",
+            "config key 'sim.integrator': unknown name 'rk5'; did you mean 'rk4'? valid: rk4, "
+            "euler, implicit_euler",
+        ),
+        ("plant.compare=[torch, bulet]", "config key 'plant.compare[1]': unknown name 'bulet'"),
+        ("tune.box={kp: [2, 1]}", "config key 'tune.box.kp': factors [2.0, 1.0] must satisfy"),
+        ("sim.dt=0", "config key 'sim.dt' must be > 0, got 0.0"),
+        ("network.hidden=0", "config key 'network.hidden' must be >= 1, got 0"),
+    ],
+)
+def test_the_schema_says_one_line_naming_the_key(item, message):
+    """The schema alone (no robot, no registry) refuses these, in one line."""
+    with pytest.raises(ConfigError) as info:
+        tiny(item)
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_the_published_json_schemas_agree_with_the_validators():
+    """Every shipped config (its extends resolved) and sweep file is valid by the JSON Schema
+    the package publishes, as by its validator; a typo is not."""
+    import jsonschema
+
+    from arnac_torch.pipeline.config import _read_config_file, json_schema
+    from arnac_torch.pipeline.sweep import read_sweep_file, sweep_schema
+
+    configs = jsonschema.Draft202012Validator(json_schema())
+    sweeps = jsonschema.Draft202012Validator(sweep_schema())
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        if "base" in yaml.safe_load(path.read_text()):  # a sweep file
+            assert not list(sweeps.iter_errors(yaml.safe_load(path.read_text()))), path.name
+            read_sweep_file(path)
+            continue
+        data = _read_config_file(path)
+        assert not list(configs.iter_errors(data)), path.name
+        from_dict(data)
+    assert list(configs.iter_errors({"robot": {"urdff": "x"}}))
+    assert list(configs.iter_errors({"plant": {"engine": "bullet"}}))
+    assert list(sweeps.iter_errors({"base": "quick.yaml", "gird": {}}))

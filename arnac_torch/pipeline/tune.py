@@ -28,7 +28,6 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from torch import Tensor
@@ -36,16 +35,16 @@ from torch import Tensor
 from .. import optim
 from ..controllers import AdaptiveRBF, Controller, registry
 from ..controllers.rbfnn import RBFNN
+from ..names import GAINS as GAIN_NAMES
+from ..names import PER_JOINT_GAINS, TUNE_BOX
 from ..optim.base import check_budget
+from ..paper import Gains
 from ..sim import compiled
 from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
 
 #: Tuning runs use seeds seed + 2000 + i (pretraining uses seed + 1000 + i).
 TUNE_SEED_OFFSET = 2000
-#: The gains with one entry per joint; the others (X, k_σ, k_u) are one number.
-PER_JOINT = ("kc", "kt", "kp", "kd", "lam", "k")
-DEFAULT_BOX = (0.1, 10.0)
 #: A tuned entry within this relative distance (in log-factor) of a bound "sits on the edge".
 EDGE_TOLERANCE = 0.01
 
@@ -56,15 +55,18 @@ class GainSpace:
 
     names: tuple[str, ...]
     sizes: tuple[int, ...]  # entries per gain: n for a per-joint gain, 1 for X, k_σ, k_u
-    default: Any  # the run's gains (any object with the fields of paper.Gains)
+    #: the run's gains as plain :class:`arnac_torch.paper.Gains` (a population of tensors goes
+    #: in where the config's validated numbers could not)
+    default: Gains
     factors: tuple[tuple[float, float], ...]  # (low, high) per gain
 
     @classmethod
     def of(cls, names, default, dof: int, box=None) -> GainSpace:
         box = box or {}
         names = tuple(names)
-        sizes = tuple(dof if n in PER_JOINT else 1 for n in names)
-        factors = tuple(tuple(box.get(n, DEFAULT_BOX)) for n in names)
+        default = Gains(**{name: getattr(default, name) for name in GAIN_NAMES})
+        sizes = tuple(dof if n in PER_JOINT_GAINS else 1 for n in names)
+        factors = tuple(tuple(box.get(n, TUNE_BOX)) for n in names)
         return cls(names, sizes, default, factors)
 
     @property
@@ -103,7 +105,7 @@ class GainSpace:
         """One point ``x [D]`` as config values: a list per joint, a number for X, k_σ, k_u."""
         out = {}
         for name, value in self.values(x).items():
-            out[name] = value.tolist() if name in PER_JOINT else float(value[0])
+            out[name] = value.tolist() if name in PER_JOINT_GAINS else float(value[0])
         return out
 
     def point(self, x: Tensor):
