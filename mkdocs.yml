@@ -110,3 +110,4 @@ nav:
       - ONNX left out: decisions/2026-12-24-onnx-left-out.md
       - "Speed: what did not pay": decisions/2026-12-24-speed-what-did-not-pay.md
       - metrics.json schema: decisions/2026-12-24-metrics-schema.md
+      - Input schema: decisions/2026-12-24-input-schema.md
