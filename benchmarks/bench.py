@@ -210,8 +210,8 @@ _XARM7 = (
 )
 _ONE_THREAD_EAGER = {"options": {"compile": False}, "threads": 1}
 
-#: Every timed closed loop, in the order it runs (a configuration's first batch size >= 32
-#: gets a static graph, later ones the dynamic-batch graph: compiled.py).
+#: Every timed closed loop, in the order it runs (B >= 2 share one graph with a dynamic batch
+#: dimension per configuration, B = 1 has its own: compiled.py).
 ROLLOUT_ROWS: tuple[RolloutRow, ...] = (
     RolloutRow("two_link_nnbc_b1", _TWO_LINK, batch=1, T=2.0),
     RolloutRow("two_link_nnbc_b50", _TWO_LINK, batch=50, T=2.0,
@@ -410,11 +410,9 @@ def measure_rollout(row: RolloutRow, quick: bool, graphs: dict[tuple, set[int]])
             continue
         if result["backend"] == "compiled":
             key = (row.config, row.overrides, v.overrides, v.engine, tuple(v.spec.items()))
-            sizes = graphs.setdefault(key, set())
-            # compiled.py: B = 1 and a first size >= 32 get a static graph, the rest share one
-            static = row.batch == 1 or (row.batch >= 32 and not sizes)
-            sizes.add(row.batch)
-            result["graph"] = "static" if static else "dynamic batch"
+            graphs.setdefault(key, set()).add(row.batch)
+            # compiled.py: the batch dimension is dynamic from the first compile (B = 1: static)
+            result["graph"] = "static" if row.batch == 1 else "dynamic batch"
         out["variants"][name] = result
         shown = "untimed" if result["value"] is None else f"{result['value']:.3e} {row.unit}"
         progress(f"{row.row} [{name}]: {shown}, diverged {result['diverged']} of {row.batch}")

@@ -83,7 +83,7 @@ def test_robust_without_robust_gains_is_linear_exactly():
     # and the paper's k_σ + k_u = 1 does change the torque: the term is there
     c = simulate(exp.controller("robust"), spec, compile=False)
     assert not torch.equal(a.tau, c.tau)
-    e, ed = c.reference[:, 0] - c.q, c.reference[:, 1] - c.qd
+    e, ed = c.reference[..., 0, :] - c.q, c.reference[..., 1, :] - c.qd
     delta = ed + torch.tensor(exp.config.gains.lam, dtype=D64) * e
     k = torch.tensor(exp.config.gains.k, dtype=D64)
     torch.testing.assert_close(c.tau, k * delta + torch.sign(delta), rtol=1e-13, atol=1e-12)
@@ -103,8 +103,8 @@ def test_frozen_network_keeps_its_weights_through_a_rollout(compile):
     if compile:
         assert run.backend == "compiled"
     # ŷ = Ŵ(0)ᵀφ(ϑ) at every recorded sample: the weights never moved
-    e, ed = run.error, run.reference[:, 1] - run.qd
-    theta = network_input(e, ed, run.reference.unsqueeze(0).expand(3, -1, -1, -1))
+    e, ed = run.error, run.reference[..., 1, :] - run.qd
+    theta = network_input(e, ed, run.reference)
     phi = rbf_features(
         theta,
         networks.centres.detach()[:, None],

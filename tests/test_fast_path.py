@@ -2,7 +2,9 @@
 
 Every test compares ``simulate(compile=True)`` with ``simulate(compile=False)`` on the same
 inputs: equal to 1e-10 (float64) for every controller, robot and integrator, and *following*
-an edit of a control law or of the dynamics made in Python after the first compile.
+an edit of a control law or of the dynamics made in Python after the first compile. The
+``auto`` rule is a function of the work alone (:func:`arnac_torch.sim.compiled.wants_compile`),
+tested as such; no test patches the module's internals.
 Compiling costs seconds per configuration, hence the ``slow`` marks; CI runs them.
 """
 
@@ -70,13 +72,11 @@ def _network(dof: int, batch: int, seed: int = 0) -> RBFNN:
 TWO_LINK = RolloutSpec(scenario=EVENTS, T=0.05)
 
 
-def _fresh_jit(monkeypatch, cache_dir) -> None:
-    """A new process, as far as the JIT knows: inductor's cache in ``cache_dir``, no graphs."""
-    from arnac_torch.sim import compiled
-
+def _fresh_process(monkeypatch, cache_dir) -> None:
+    """A new process, as far as torch.compile knows: inductor's cache in ``cache_dir``, no
+    graphs in memory."""
     monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache_dir))
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    torch._dynamo.reset()
+    torch.compiler.reset()
 
 
 @pytest.mark.parametrize(
@@ -249,259 +249,53 @@ def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
     assert code_fingerprint(controller, robot) == before
 
 
-class TieredPD(PD):
-    """PD under a class of its own: a configuration no other test has compiled."""
+def test_auto_is_a_rule_on_the_work_alone():
+    """compile="auto" compiles from AUTO_CALLS eager calls per two joints: the paper's 10-s
+    deployment and ACROA's 3-s populations compile, a 0.5-s pretraining rollout does not, a
+    7-joint arm needs 3.5 times the work; the same Work always gives the same plan."""
+    from arnac_torch.sim.compiled import Plan, Work, plan, wants_compile
+
+    deploy = Work(robots=1, steps=10_000, stages=4, joints=2, grad=False, record=True)
+    acroa = Work(robots=240, steps=3000, stages=4, joints=2, grad=False, record=False)
+    quick = Work(robots=20, steps=500, stages=4, joints=2, grad=False, record=False)
+    grad = Work(robots=8, steps=3000, stages=4, joints=2, grad=True, record=False)
+    grad_quick = Work(robots=4, steps=500, stages=4, joints=2, grad=True, record=False)
+    panda = Work(robots=1, steps=10_000, stages=4, joints=7, grad=False, record=True)
+    assert [wants_compile(w) for w in (deploy, acroa, quick, grad, grad_quick, panda)] == [
+        True, True, False, True, False, False,
+    ]  # fmt: skip
+    assert wants_compile(Work(1, 20_000, 4, 7, False, True))  # 80 000 calls >= 70 000
+    assert plan("auto", quick) == plan(False, quick) == Plan(False, 50)
+    # the compiled forms: a loop of periods (small batch: pointwise stacks), unrolled periods
+    # (recorded, or with a gradient), a loop of RK4 stages on 7 joints
+    assert plan(True, acroa) == Plan(True, 4, loop_periods=True)
+    assert plan(True, quick) == Plan(True, 4, loop_periods=True, small_loop=True)
+    assert plan(True, deploy) == Plan(True, 1)
+    assert plan(True, grad) == Plan(True, 4, grad=True)
+    assert plan(True, panda) == Plan(True, 1, loop_stages=True)
+    assert plan(True, Work(8, 100, 1, 7, False, False, "euler")) == Plan(True, 1)
+    with pytest.raises(ValueError, match="compile must be True, False or 'auto'"):
+        plan("yes", quick)
 
 
-def test_auto_is_a_tiered_jit(monkeypatch):
-    """ "auto" runs eagerly while its eager work is below the cost of a compile, and compiles
-    mid-rollout once it is not; either way the numbers are the eager loop's."""
-    from arnac_torch.sim import compiled
-
-    monkeypatch.setattr(compiled.CACHE, "eager_seconds", {})
-    with torch.no_grad():
-        eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
-        monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 1e9)
-        rented = simulate(TieredPD(), TWO_LINK, batch=3)
-        monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 0.0)
-        bought = simulate(TieredPD(), TWO_LINK, batch=3)  # switches after PROBE_STEPS steps
-        again = simulate(TieredPD(), TWO_LINK, batch=3)  # compiled now: no probe
-    assert (rented.backend, bought.backend, again.backend) == ("eager", "compiled", "compiled")
-    for run in (rented, bought, again):
-        _assert_same(eager, run)
+def test_one_graph_serves_every_batch_size_and_length(monkeypatch, tmp_path):
+    """The batch dimension is dynamic from the first compile, and a loop's length too: after
+    one compile, other batch sizes and horizons run under torch.compiler.set_stance
+    ("fail_on_recompile"), equal to the eager loop."""
+    _fresh_process(monkeypatch, tmp_path)
+    _assert_same(*_both(lambda: AdaptiveRBF(_network(2, 3)), TWO_LINK, 3, False))
+    with torch.compiler.set_stance("fail_on_recompile"):
+        for batch, T in ((5, 0.05), (8, 0.03), (2, 0.04)):
+            spec = TWO_LINK.replace(T=T)
+            _assert_same(*_both(lambda b=batch: AdaptiveRBF(_network(2, b)), spec, batch, False))
 
 
-def test_the_runner_reads_run_steps_arguments_by_their_positions():
-    """compiled.Runner picks the controller, the state and the series out of run_steps'
-    positional arguments; a reordered signature must fail here, not silently there."""
-    import inspect
-
-    from arnac_torch.sim import compiled
-    from arnac_torch.sim.simulation import run_steps
-
-    names = list(inspect.signature(run_steps).parameters)
-    assert names[compiled._CONTROLLER] == "controller"
-    assert names[compiled._STATE] == "state"
-    assert names[compiled._SERIES] == "series"
-
-
-def test_a_compile_must_pay_back():
-    """Rent or buy with the numbers injected: what is left of this rollout plus as much again
-    as the earlier rollouts took, less the compiled steps' own cost, against the compile."""
-    from arnac_torch.sim.compiled import pays_back
-
-    assert not pays_back(remaining=10.0, earlier=0.0, cost=25.0)  # one deploy, cold cache
-    assert pays_back(remaining=10.0, earlier=0.0, cost=4.0)  # the same, warm cache
-    assert pays_back(remaining=10.0, earlier=20.0, cost=25.0)  # the third of several
-    assert not pays_back(remaining=10.0, earlier=0.0, cost=9.5)  # 10 % is left to pay
-    assert pays_back(remaining=10.0, earlier=0.0, cost=9.5, fraction=0.0)
-
-
-class ProbedPD(PD):
-    """A configuration of the probe's tests only."""
-
-
-#: ProbedPD's configuration key (compiled._key) on the two-link arm: B > 1, unrecorded, no
-#: autograd, a small loop of periods
-PROBED_KEY = (
-    ProbedPD, TwoLinkArm, "two_link", 2, "rk4", 1, False, False, False, torch.float64, "cpu", True
-)  # fmt: skip
-
-
-class _Clock:
-    """A fake ``time.perf_counter`` for the probe: each eager step takes ``step`` seconds."""
-
-    def __init__(self, step: float) -> None:
-        self.now, self.step = 0.0, step
-
-    def __call__(self) -> float:
-        return self.now
-
-
-def _probed(monkeypatch, tmp_path, steps: int, cost: float, earlier: float = 0.0, ahead=0.0):
-    """A tiered Runner probed over a rollout of ``steps`` eager steps of 10 ms (fake clock),
-    with a compile expected to cost ``cost`` s; returns the backend it chose."""
-    from arnac_torch.sim import compiled
-
-    clock = _Clock(0.01)
-    monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
-    monkeypatch.setattr(compiled.time, "perf_counter", clock)
-    monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: cost)
-    key = PROBED_KEY
-    monkeypatch.setitem(compiled.CACHE.eager_seconds, key, earlier)
-
-    def reference(*args):
-        clock.now += clock.step * args[compiled._SERIES].time.shape[0]
-        return (args[compiled._STATE],)
-
-    series = type("Series", (), {"time": torch.zeros(1)})()
-    args = [None] * 9
-    args[compiled._SERIES] = series
-    runner = compiled.Runner(
-        "tiered",
-        1,
-        key,
-        3,
-        steps=steps,
-        compiled_chunk=4,
-        reference=reference,
-        rollouts_ahead=ahead,
-    )
-    for _ in range(min(steps, compiled.PROBE_STEPS)):
-        runner(*args)
-    return runner.backend
-
-
-def test_no_compile_late_in_a_rollout_that_cannot_pay_it_back(monkeypatch, tmp_path):
-    """The probe ends 16 steps in: a 17-step rollout has 10 ms left, which cannot pay back
-    a 0.1-s compile, though the whole rollout's eager cost (0.17 s) would (the old rule
-    compiled there); a long rollout, or earlier eager rollouts of the configuration, do."""
-    assert _probed(monkeypatch, tmp_path / "a", steps=17, cost=0.1) == "eager"
-    assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=0.1) == "compiled"
-    assert _probed(monkeypatch, tmp_path / "c", steps=17, cost=0.1, earlier=0.2) == "compiled"
-    assert _probed(monkeypatch, tmp_path / "d", steps=1000, cost=25.0) == "eager"  # 9.84 s
-
-
-def test_a_stage_ahead_pays_for_a_compile_at_its_first_rollout(monkeypatch, tmp_path):
-    """compiled.stage(rows): an optimiser's budget tells the JIT what is still to come, so the
-    first rollout of a long stage compiles (10 s left here, 99 rollouts like it ahead, a 25-s
-    compile), where the same rollout alone stays eager; stage() counts each rollout's robots
-    and leaves the setting as it found it."""
-    from arnac_torch.sim import compiled
-
-    assert _probed(monkeypatch, tmp_path / "a", steps=1000, cost=25.0) == "eager"
-    assert _probed(monkeypatch, tmp_path / "b", steps=1000, cost=25.0, ahead=99) == "compiled"
-    spec = RolloutSpec(T=0.01)
-    with compiled.stage(rows=30):
-        assert compiled.CACHE.rows_ahead == 30
-        runner = compiled.runner("auto", ProbedPD(), spec, 3, False, lambda *a: None)
-        assert runner.rollouts_ahead == 9 and compiled.CACHE.rows_ahead == 27
-    assert compiled.CACHE.rows_ahead is None
-
-
-def test_compile_costs_are_remembered_per_configuration(monkeypatch, tmp_path):
-    """The first compile of a configuration with an on-disk cache is its cold cost; later
-    ones are expected warm: COMPILE_SECONDS until measured, then the measured seconds. A
-    configuration never compiled with this cache is expected cold (COLD_COMPILE_SECONDS per
-    unit of scale), whatever other configurations cost."""
-    from arnac_torch.sim import compiled
-
-    path = tmp_path / compiled.COST_FILE
-    monkeypatch.setattr(compiled, "_cost_path", lambda: path)
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    assert compiled.expected_compile_seconds("a") == compiled.COLD_COMPILE_SECONDS
-    compiled.CACHE.remember("a", 30.0, 1.0)
-    compiled.CACHE.remember("b", 20.0, 2.0)  # e.g. with autograd: weighs two
-    assert compiled.expected_compile_seconds("a") == compiled.COMPILE_SECONDS
-    assert compiled.expected_compile_seconds("c", 2.0) == 2.0 * compiled.COLD_COMPILE_SECONDS
-    compiled.CACHE.remember("a", 3.5, 1.0)
-    assert compiled.expected_compile_seconds("a") == 3.5
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # another process
-    assert compiled.expected_compile_seconds("a") == 3.5
-    # a compile inductor's cache missed (its key changed: an option, an upgrade) is a cold
-    # cost, not a slow warm one that no later rollout would pay back
-    compiled.CACHE.remember("a", 45.0, 1.0, warm=False)
-    assert compiled.CACHE.costs()["a"] == {"cold": 45.0, "scale": 1.0, "warm": 3.5}
-    assert compiled.expected_compile_seconds("a") == 3.5
-
-
-def test_a_compile_records_whether_inductors_cache_hit(monkeypatch, tmp_path):
-    """Cold or warm as inductor's cache answered, not by the order of compiles: a cost table
-    that knows the configuration (its cold entry) meets an empty inductor cache — a miss, a
-    cold cost again, no warm entry; the next process finds the graph — a warm cost."""
-    import shutil
-
-    from arnac_torch.sim import compiled
-
-    first, second = tmp_path / "a", tmp_path / "b"
-
-    def compile_in(cache):
-        _fresh_jit(monkeypatch, cache)
-        _both(ListenedPD, TWO_LINK, batch=2)
-        (entry,) = [v for k, v in compiled.CACHE.costs().items() if "ListenedPD" in k]
-        return set(entry)
-
-    assert compile_in(first) == {"cold", "scale"}
-    second.mkdir()
-    shutil.copy(first / compiled.COST_FILE, second / compiled.COST_FILE)
-    assert compile_in(second) == {"cold", "scale"}  # the old rule called this one warm
-    assert compile_in(second) == {"cold", "scale", "warm"}
-
-
-class ListenedPD(PD):
-    """PD under a class of its own: its first compiled rollout compiles."""
-
-
-def test_listeners_hear_when_a_compile_runs():
-    """train's progress bars say "compiling…" between the two calls."""
-    from arnac_torch.sim.compiled import on_compile
-
-    heard: list[bool] = []
-    with torch.no_grad(), on_compile(heard.append):
-        simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)
-        assert heard == [True, False]
-        simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)  # compiled already: silent
-    assert heard == [True, False]
-
-
-def test_the_first_graph_of_a_configuration_does_not_depend_on_earlier_runs(monkeypatch, tmp_path):
-    """The same graphs in every run (so that a second run finds them in inductor's cache): a
-    configuration's first batch size gets its static graph even after an earlier run with this
-    cache compiled the dynamic one."""
-    from arnac_torch.sim import compiled
-
-    monkeypatch.setattr(compiled, "_cost_path", lambda: tmp_path / compiled.COST_FILE)
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    key = PROBED_KEY
-    runner = compiled.Runner("tiered", 1, key, 50, steps=3000, compiled_chunk=4)
-    assert runner.graph_kind() == "static"
-    compiled.CACHE.remember(runner.cost_name("dynamic"), 30.0, 4.0)
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())  # the next run
-    assert runner.graph_kind() == "static"
-
-
-def test_the_code_digest_is_the_same_in_another_process():
-    """COST_FILE names configurations by a digest of their code: the same in every process
-    (no object addresses), and another for an edited law."""
-    script = (
-        "from arnac_torch import AdaptiveRBF, RBFNN, TwoLinkArm; "
-        "from arnac_torch.sim.compiled import code_digest; "
-        "print(code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()))"
-    )
-    runs = [
-        subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-        for _ in range(2)
-    ]
-    assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout.strip()) == 16
-    from arnac_torch.sim.compiled import code_digest
-
-    assert code_digest(AdaptiveRBF(RBFNN.random()), TwoLinkArm()) == runs[0].stdout.strip()
-    assert code_digest(SaturatedPD(), TwoLinkArm()) != runs[0].stdout.strip()
-
-
-def test_the_progress_bar_says_compiling():
-    """train's tqdm bar: "compiling…" in its postfix while a compile runs, cleared after."""
-    from arnac_torch.pipeline.train import Progress
-    from arnac_torch.sim import compiled
-
-    with Progress(quiet=False).bar(10, "simulate pd", "step") as bar:
-        compiled._notify(True)
-        assert bar.postfix == "compiling…"
-        compiled._notify(False)
-        assert not bar.postfix
-    assert not compiled.LISTENERS
-    with Progress(quiet=True).bar(10, "simulate pd", "step") as bar:
-        assert bar is None and not compiled.LISTENERS
-
-
-def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_path):
+def test_rollouts_in_threads_equal_one_batch(monkeypatch, tmp_path):
     """Two threads roll out halves of a population at once, compiled (the first call of each
     compiles or waits under compiled.LOCK): the same J as one batch, eager."""
     import threading
 
-    from arnac_torch.sim import compiled
-
-    _fresh_jit(monkeypatch, tmp_path)
+    _fresh_process(monkeypatch, tmp_path)
     spec = TWO_LINK.replace(T=0.04)
     network = _network(2, 40, seed=3)
     with torch.no_grad():
@@ -522,136 +316,36 @@ def test_rollouts_in_threads_compile_once_and_equal_one_batch(monkeypatch, tmp_p
     assert [h.backend for h in halves] == ["compiled", "compiled"]
     joined = torch.cat([h.objective for h in halves])
     torch.testing.assert_close(joined, whole.objective, rtol=0, atol=TOL)
-    assert len(compiled.CACHE.log) == 1  # one graph, compiled by whichever thread came first
 
 
-def test_an_unrecorded_rollout_is_one_while_loop_for_every_length(monkeypatch, tmp_path):
-    """record=False without autograd compiles simulation.run_loop: one graph (chunk 0 in the
-    log) serves rollouts of other lengths, and a rollout that switched to it mid-way (the
-    tiered JIT) as well as one compiled from step 0; it equals the eager loop."""
-    from arnac_torch.sim import compiled
+def test_large_batches_loop_without_pointwise_stacks(monkeypatch, tmp_path):
+    """More than SMALL_LOOP_BATCH robots: the loop compiled without SMALL_LOOP_OPTIONS, equal
+    to the eager loop like the small one."""
+    from arnac_torch.sim.compiled import SMALL_LOOP_BATCH
 
-    _fresh_jit(monkeypatch, tmp_path)
-    factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
-    with torch.no_grad(), compiled.stage(rows=10_000):  # "auto" compiles at its probe's end
-        reference = simulate(factory(), TWO_LINK, batch=3, record=False, compile=False)
-        switched = simulate(factory(), TWO_LINK, batch=3, record=False)
-    assert switched.backend == "compiled"
-    _assert_same(reference, switched)  # 16 eager steps, then the loop from step 16
-    for T in (0.05, 0.03, 0.04):  # from step 0, other lengths: the same graph
-        _assert_same(*_both(factory, TWO_LINK.replace(T=T), 3, False))
-    assert [(r.chunk, r.record) for r in compiled.CACHE.log] == [(0, False)]
+    _fresh_process(monkeypatch, tmp_path)
+    batch = SMALL_LOOP_BATCH + 6
+    spec = TWO_LINK.replace(T=0.03)
+    _assert_same(*_both(lambda: AdaptiveRBF(_network(2, batch)), spec, batch, False))
 
 
-def test_small_and_large_batches_loop_in_graphs_of_their_own(monkeypatch, tmp_path):
-    """A loop of control periods of at most SMALL_LOOP_BATCH robots is compiled with
-    SMALL_LOOP_OPTIONS (pointwise stacks), a larger one without: two configurations, two
-    compiled functions, both equal to the eager loop. An option inductor does not know fails
-    only the small batches' compile (so the options reach it), which then falls back."""
-    from arnac_torch.sim import compiled, simulation
-
-    _fresh_jit(monkeypatch, tmp_path)
-    monkeypatch.setattr(compiled, "SMALL_LOOP_BATCH", 3)
-    factory = lambda batch: lambda: AdaptiveRBF(_network(2, batch))  # noqa: E731
-    for batch in (3, 5):
-        _assert_same(*_both(factory(batch), TWO_LINK, batch, False))
-    loops = sorted(small for fn, small in compiled.CACHE.compiled_fns if fn is simulation.run_loop)
-    assert loops == [False, True]
-    assert [r.batch for r in compiled.CACHE.log] == [3, 5]
-    names = list(compiled.CACHE.costs())  # the large loop keeps the name of earlier releases
-    assert len(names) == 2 and sum("|loop|small-" in name for name in names) == 1
-
-    _fresh_jit(monkeypatch, tmp_path / "unknown")
-    monkeypatch.setattr(compiled, "SMALL_LOOP_OPTIONS", {"no_such_inductor_option": True})
-    with torch.no_grad():
-        eager = simulate(factory(3)(), TWO_LINK, batch=3, record=False, compile=False)
-        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
-            fallback = simulate(factory(3)(), TWO_LINK, batch=3, record=False, compile=True)
-    _assert_same(eager, fallback)
-    assert [r.batch for r in compiled.CACHE.log] == []
-    _assert_same(*_both(factory(5), TWO_LINK, 5, False))  # the large batch's options are fine
-    assert [r.batch for r in compiled.CACHE.log] == [5]
-
-
-def test_panda_unrecorded_rollouts_stay_unrolled(panda_spec, monkeypatch):
-    """Seven joints: one period per call, no loop of periods (its compile took minutes and paid
-    nothing) but a loop of RK4 stages; the same numbers as the eager loop."""
-    from arnac_torch.sim import compiled
-
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
+def test_panda_loops_its_rk4_stages_and_equals_eager(panda_spec):
+    """Seven joints without autograd: one period per call, its RK4 stages one while loop
+    (simulation.rk4_loop, traced); the same numbers as the eager loop."""
     robot = panda_spec.robot
     network = lambda: AdaptiveRBF(_network(robot.dof, 2), lam=5.0, k=20.0)  # noqa: E731
     _assert_same(*_both(network, panda_spec, batch=2, record=False))
-    assert [r.chunk for r in compiled.CACHE.log] == [1]
-    # ... and its RK4 stages one while loop (compiled.loops_stages)
-    assert [r.name for r in compiled.CACHE.log] == ["AdaptiveRBF/panda/rk4 stage-loop"]
-
-
-def test_seven_joints_loop_their_rk4_stages_without_autograd(panda_spec, monkeypatch):
-    """compiled.loops_stages: n >= 5 joints without autograd compile one RK4 stage in a while
-    loop (its cold compile weighs STAGE_LOOP_COMPILE_FACTOR of the unrolled period's, whatever
-    the substeps); the two-link arm and a graph with autograd keep the unrolled stages."""
-    from arnac_torch.sim import compiled
-    from arnac_torch.sim.simulation import run_loop, run_steps
-
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-
-    def runner(spec, grad=False):
-        pd = PD(torch.tensor(1.0, requires_grad=grad), 1.0)
-        with torch.enable_grad():
-            return compiled.runner(True, pd, spec, 8, False, run_steps, run_loop)
-
-    assert runner(panda_spec).loop_stages
-    assert not runner(panda_spec, grad=True).loop_stages
-    assert not runner(TWO_LINK).loop_stages
-    assert not runner(panda_spec.replace(integrator="implicit_euler")).loop_stages
-    scale = compiled.STAGE_LOOP_COMPILE_FACTOR * 3.5**2
-    for substeps in (1, 4):
-        assert runner(panda_spec.replace(substeps=substeps)).compile_scale == pytest.approx(scale)
-
-
-def test_a_stage_loop_that_cannot_be_compiled_falls_back_to_unrolled_stages(
-    panda_spec, monkeypatch
-):
-    """The Panda's compiled rollout traces simulation.rk4_loop (the wiring); if that loop
-    cannot be compiled, the rollout goes on eagerly (the same numbers) with one warning, and
-    the configuration's later rollouts compile unrolled stages."""
-    from arnac_torch.sim import compiled, simulation
-    from arnac_torch.sim.simulation import run_loop, run_steps
-
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    original = simulation.rk4_loop
-
-    def untraceable(*args):
-        if torch.compiler.is_compiling():
-            raise RuntimeError("this loop cannot be compiled")
-        return original(*args)
-
-    monkeypatch.setattr(simulation, "rk4_loop", untraceable)
-    pd = lambda: PD(200.0, 20.0)  # noqa: E731
-    with torch.no_grad():
-        eager = simulate(pd(), panda_spec, batch=2, record=False, compile=False)
-        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
-            fast = simulate(pd(), panda_spec, batch=2, record=False, compile=True)
-    _assert_same(eager, fast)
-    assert compiled.CACHE.log == [] and len(compiled.CACHE.loop_failed) == 1
-    later = compiled.runner(True, pd(), panda_spec, 2, False, run_steps, run_loop)
-    assert not later.loop_stages
-    assert later.compile_scale == pytest.approx(3.5**2)  # an unrolled period
 
 
 def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path):
     """Inductor's on-disk cache keeps graphs with a while loop (compiled.INDUCTOR_OPTIONS): an
     edited law inside the loop's body must be a cache miss, compiled anew, not loaded."""
-    from torch._dynamo.utils import counters
+    from torch._dynamo.utils import counters  # torch's own counters: no public accessor
 
-    from arnac_torch.sim import compiled
-
-    _fresh_jit(monkeypatch, tmp_path)
+    _fresh_process(monkeypatch, tmp_path)
     factory = lambda: AdaptiveRBF(_network(2, 3))  # noqa: E731
     before = _both(factory, TWO_LINK, record=False)[1]
-    # the unedited law in a "new process": found in the cache (the loop is kept there)
-    _fresh_jit(monkeypatch, tmp_path)
+    _fresh_process(monkeypatch, tmp_path)  # the unedited law in a "new process": a cache hit
     hits = counters["inductor"]["fxgraph_cache_hit"]
     _both(factory, TWO_LINK, record=False)
     assert counters["inductor"]["fxgraph_cache_hit"] > hits
@@ -667,16 +361,12 @@ def test_an_edited_law_misses_the_cache_of_a_compiled_loop(monkeypatch, tmp_path
     _assert_same(eager, fast)
     assert (fast.rmse - before.rmse).abs().max() > 1e-6, "the compiled loop kept the old law"
     assert counters["inductor"]["fxgraph_cache_hit"] == hits
-    assert [r.chunk for r in compiled.CACHE.log] == [0, 0]  # the cached one, the edited one
 
 
-def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch, tmp_path):
+def test_a_compile_that_fails_warns_once_and_runs_eagerly(monkeypatch, tmp_path):
     """Gains that are views of one tensor alias each other, which a while loop refuses: one
-    warning, this rollout's rest runs eagerly, later rollouts compile unrolled periods; the
-    numbers are the eager loop's throughout."""
-    from arnac_torch.sim import compiled
-
-    _fresh_jit(monkeypatch, tmp_path)
+    warning, the eager loop (its numbers), for this rollout and the configuration's next."""
+    _fresh_process(monkeypatch, tmp_path)
 
     def aliased():
         both = torch.tensor([[5.0, 5.0, 40.0, 40.0]] * 3, dtype=torch.float64)
@@ -684,58 +374,43 @@ def test_a_loop_that_cannot_be_traced_falls_back_to_unrolled_periods(monkeypatch
         law.lam, law.k = both[:, :2], both[:, 2:]  # two views of one tensor
         return law
 
-    with torch.no_grad():
+    with torch.no_grad(), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         eager = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=False)
-        with pytest.warns(RuntimeWarning, match="no compiled while loop"):
-            first = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=True)
-    assert first.backend == "eager"
+        first = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=True)
+        again = simulate(aliased(), TWO_LINK, batch=3, record=False, compile=True)
+    notes = [str(w.message) for w in caught if "compiled rollout" in str(w.message)]
+    assert len(notes) == 1 and "running the eager loop" in notes[0]
+    assert first.backend == again.backend == "eager"
     _assert_same(eager, first)
-    _assert_same(*_both(aliased, TWO_LINK, record=False))  # compiled, unrolled
-    assert [r.chunk for r in compiled.CACHE.log] == [4]  # the unrolled graph, once
 
 
-def test_no_compiled_call_runs_in_inference_mode_nor_gets_its_tensors(monkeypatch, tmp_path):
-    """simulation.INFERENCE_MODE covers the eager steps only: the tiered probe's steps run in
-    inference mode, then every compiled call (here a stand-in that runs the same function and
-    checks) gets normal tensors outside it, and so does what the rollout returns."""
-    from arnac_torch.sim import compiled
+class ListenedPD(PD):
+    """PD under a class of its own: a configuration no other test has compiled."""
 
-    _fresh_jit(monkeypatch, tmp_path)
-    calls = []
 
-    def checked(function, *options):
-        def call(*args):
-            tensors = [a for a in torch.utils._pytree.tree_leaves(args) if torch.is_tensor(a)]
-            calls.append(
-                (torch.is_inference_mode_enabled(), any(t.is_inference() for t in tensors))
-            )
-            return function(*args)
+def test_listeners_hear_a_compile_and_the_bar_is_cleared():
+    """on_compile: True then False around a configuration's first compiled call, nothing on
+    its next; train's progress bar leaves no "compiling…" behind and no listener."""
+    from arnac_torch.pipeline.train import Progress
+    from arnac_torch.sim.compiled import LISTENERS, on_compile
 
-        return call
+    heard = []
+    with torch.no_grad(), on_compile(heard.append):
+        simulate(ListenedPD(), TWO_LINK, batch=2, compile=True)
+        simulate(ListenedPD(), TWO_LINK, batch=3, compile=True)
+    assert heard == [True, False]
+    with Progress(quiet=False).bar(10, "simulate pd", "step") as bar:
+        with torch.no_grad():
+            simulate(ListenedPD(), TWO_LINK.replace(T=0.02), batch=1, compile=True)
+        assert not bar.postfix
+    assert not LISTENERS
 
-    monkeypatch.setattr(compiled, "_compiled", checked)
-    monkeypatch.setattr(compiled, "expected_compile_seconds", lambda name, scale=1: 0.0)
+
+def test_no_compiled_rollout_returns_inference_tensors():
+    """simulation.INFERENCE_MODE covers the eager steps only: what a compiled rollout
+    returns is made of normal tensors."""
     with torch.no_grad():
-        eager = simulate(TieredPD(), TWO_LINK, batch=3, compile=False)
-        run = simulate(TieredPD(), TWO_LINK, batch=3)  # probes eagerly, then "compiles"
-    assert run.backend == "compiled" and calls and set(calls) == {(False, False)}
-    _assert_same(eager, run)
+        run = simulate(PD(), TWO_LINK.replace(T=0.051), batch=3, compile=True)
+    assert run.backend == "compiled"
     assert not any(getattr(run, f).is_inference() for f in ("q", "tau", "rmse", "diverged_at"))
-
-
-def test_the_cold_prior_of_a_new_configuration_grows_with_its_joints(panda_spec, monkeypatch):
-    """A graph never compiled is expected to cost COLD_COMPILE_SECONDS per period times
-    (n / 2)² for n > 2 joints: the Panda's compiled cold in 31-62 s against 4-10 s for the
-    two-link arm's, and an estimate of n / 2 (17.5 s) once made panda_quick compile a 62-s
-    graph it could not pay back."""
-    from arnac_torch.sim import compiled
-    from arnac_torch.sim.simulation import run_loop, run_steps
-
-    monkeypatch.setattr(compiled, "CACHE", compiled.JitCache())
-    runners = {
-        name: compiled.runner("auto", PD(1.0, 1.0), spec, 8, True, run_steps, run_loop)
-        for name, spec in (("two_link", TWO_LINK), ("panda", panda_spec))
-    }
-    assert runners["two_link"].compile_scale == 1.0  # one recorded period
-    # its RK4 stages looped: half an unrolled period's graph (compiled.loops_stages)
-    assert runners["panda"].compile_scale == pytest.approx(0.5 * 3.5**2)

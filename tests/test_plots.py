@@ -41,13 +41,13 @@ def synthetic_rollout(
     phase = torch.arange(n, dtype=torch.float64)
     t = times[:, None]
     q_d = 0.5 * torch.sin(t + phase)
-    reference = torch.stack((q_d, 0.5 * torch.cos(t + phase), -q_d), dim=1)  # [S, 3, n]
+    reference = torch.stack((q_d, 0.5 * torch.cos(t + phase), -q_d), dim=1)[None]  # [1, S, 3, n]
     common = 0.1 * torch.exp(-3 * t) * torch.cos(5 * t + phase)  # the shared error shape
     noise = spread * torch.randn(batch, 1, n, generator=g, dtype=torch.float64)
     error = common[None] * (1 + noise) + 1e-3 * torch.randn(
         batch, SAMPLES, n, generator=g, dtype=torch.float64
     )
-    q = reference[None, :, 0] - error
+    q = reference[:, :, 0] - error
     tau = 20 * torch.sin(3 * t + phase)[None].repeat(batch, 1, 1)
     tau = tau + torch.randn(batch, SAMPLES, n, generator=g, dtype=torch.float64)
     tau[:, 0] = SPIKE
@@ -56,7 +56,7 @@ def synthetic_rollout(
         rmse=error.square().mean(1).sqrt(),
         objective=0.5 * error.square().sum(-1).mean(1),
         diverged_at=torch.full((batch,), math.inf, dtype=torch.float64),
-        reference=reference,
+        reference=reference.expand(batch, -1, -1, -1),
         q=q,
         qd=torch.zeros_like(q),
         tau=tau,

@@ -31,6 +31,7 @@ from arnac_torch import (
 )
 from arnac_torch.sim.simulation import (
     INTEGRATORS,
+    ClosedLoop,
     LoopState,
     StepInput,
     closed_loop_step,
@@ -97,9 +98,11 @@ def test_rollout_shapes_metrics_and_recording(sim):
     assert r.rmse.shape == (B, 2) and r.objective.shape == (B,) and r.diverged_at.shape == (B,)
     assert r.y_hat is None and r.y_true is None
     torch.testing.assert_close(r.times, torch.arange(S, dtype=D64) * dt, rtol=0, atol=1e-15)
-    torch.testing.assert_close(r.reference, paper_trajectory()(r.times), rtol=0, atol=0)
+    assert r.reference.shape == (B, S, 3, 2)  # [B, S, ...] as every recorded series
+    for b in range(B):
+        torch.testing.assert_close(r.reference[b], paper_trajectory()(r.times), rtol=0, atol=0)
     assert torch.equal(r.q[:, 0], q0) and torch.equal(r.qd[:, 0], qd0)
-    assert torch.equal(r.error, r.reference[:, 0] - r.q)
+    assert torch.equal(r.error, r.reference[..., 0, :] - r.q)
     assert not r.diverged.any() and bool(torch.isinf(r.diverged_at).all())
     # eq. 31 over the recorded error and the SPEC §4 objective
     torch.testing.assert_close(r.rmse, rmse(r.error), rtol=1e-13, atol=0)
@@ -109,7 +112,7 @@ def test_rollout_shapes_metrics_and_recording(sim):
     torch.testing.assert_close(r.running_rmse()[:, -1], r.rmse, rtol=1e-13, atol=0)
     # the recorded torque is the law at the recorded sample (ZOH input of that step)
     for k in (0, 17, S - 1):
-        tau_k, _, _ = pd.step((), r.q[:, k], r.qd[:, k], r.reference[k : k + 1], dt)
+        tau_k, _, _ = pd.step((), r.q[:, k], r.qd[:, k], r.reference[:, k], dt)
         assert torch.equal(r.tau[:, k], tau_k)
     assert sum(calls) == S and calls[0] == 20
     # record=False keeps the accumulators, bit for bit
@@ -125,7 +128,7 @@ def test_adaptive_rollout_records_estimate_and_true_nonlinearity(sim):
     assert r.y_hat.shape == r.y_true.shape == (2, 21, 2)
     # y(ϑ) of eq. 12 at one sample, written out: M(q̈_d + Λε̇) + C(q̇_d + Λε) + G + F
     k = 11
-    q, qd, ref = r.q[:, k], r.qd[:, k], r.reference[k]
+    q, qd, ref = r.q[:, k], r.qd[:, k], r.reference[0, k]
     lam = torch.tensor([10.0, 5.0], dtype=D64)
     e, ed = ref[0] - q, ref[1] - qd
     expected = (
@@ -551,6 +554,7 @@ def test_closed_loop_step_and_run_steps_are_the_rollout(sim):
         )
 
     args = (ctrl, spec.robot, rk4_step, True, spec.divergence_limit, spec.dt)
+    loop = ClosedLoop(*args)
     state = initial()
     for k in range(spec.steps):
         state, tau, y_hat = closed_loop_step(*args, state, inputs.at(k))
@@ -561,12 +565,19 @@ def test_closed_loop_step_and_run_steps_are_the_rollout(sim):
     )
     # run_steps: the same periods in a row, with the trace of the samples they start from
     first = StepInput(*(x[:6] for x in inputs))
-    end, trace = run_steps(*args, initial(), first, True)
+    end, trace = run_steps(loop, initial(), first, True)
     assert torch.equal(end.q, r.q[:, 6])
     assert torch.equal(trace.q, r.q[:, :6]) and torch.equal(trace.tau, r.tau[:, :6])
     assert torch.equal(trace.y_hat, r.y_hat[:, :6])
-    lean_end, no_trace = run_steps(*args, initial(), first, False)
+    lean_end, no_trace = run_steps(loop, initial(), first, False)
     assert no_trace is None and torch.equal(lean_end.q, end.q)
+    # periods per call do not matter: calls of 7 periods (and a short last one) end where
+    # the rollout (calls of compiled.EAGER_CHUNK) ends, bit for bit
+    state = initial()
+    for start in range(0, spec.steps, 7):
+        chunk = StepInput(*(x[start : min(start + 7, spec.steps)] for x in inputs))
+        state, _ = run_steps(loop, state, chunk, False)
+    assert torch.equal(state.q, r.q[:, -1]) and torch.equal(state.qd, r.qd[:, -1])
 
 
 # -- gains and robots of other sizes --------------------------------------------------------------
@@ -705,15 +716,20 @@ def test_urdf_index_cache_built_in_inference_mode_serves_autograd_later(four_joi
     assert q0.grad is not None and torch.isfinite(q0.grad).all() and q0.grad.abs().sum() > 0
 
 
-def test_the_eager_loop_gives_the_same_rollout_whatever_its_periods_per_call(monkeypatch):
-    """compiled.EAGER_CHUNK: run_steps called for several periods at a time (7 here, and a short
-    last call) rather than one: the same trace and metrics, bit for bit."""
-    from arnac_torch.sim import compiled
+def test_the_compile_choice_and_the_algorithm_are_config_keys():
+    """sim.compile (auto | true | false) reaches every rollout of a run; robot.algorithm
+    (crba | aba) the rigid-body model; other values are refused with one line."""
+    from arnac_torch.pipeline.config import ConfigError, load_config
+    from arnac_torch.pipeline.experiment import Experiment, build_robot
 
-    runs = []
-    for chunk in (1, 7):
-        monkeypatch.setattr(compiled, "EAGER_CHUNK", chunk)
-        with torch.no_grad():
-            runs.append(simulate(AdaptiveRBF(population(4, 2)), T=0.05, batch=2, compile=False))
-    for name in ("q", "qd", "tau", "y_hat", "rmse", "objective"):
-        assert torch.equal(getattr(runs[0], name), getattr(runs[1], name)), name
+    tiny = Path(__file__).resolve().parent / "configs" / "tiny.yaml"
+    config = load_config(tiny, ["sim.compile=false", "robot.dynamics=rigid_body"])
+    assert config.sim.compile is False and config.robot.algorithm == "crba"
+    exp = Experiment(config)
+    assert exp.problem.compile is False and exp.tune_problem("pd").compile is False
+    aba = build_robot(load_config(tiny, ["robot.dynamics=rigid_body", "robot.algorithm=aba"]))
+    assert aba.algorithm == "aba"
+    with pytest.raises(ConfigError, match="config key 'sim.compile' must be auto, true or false"):
+        load_config(tiny, ["sim.compile=sometimes"])
+    with pytest.raises(ConfigError, match="robot.algorithm"):
+        load_config(tiny, ["robot.algorithm=lu"])

@@ -317,9 +317,10 @@ def _check_rollout(name: str, rollout: Rollout) -> int:
                 f"rollouts[{name!r}].{field} must have q's shape {tuple(q.shape)}, "
                 f"got {tuple(value.shape)}"
             )
-    if tuple(rollout.reference.shape) != (samples, 3, q.shape[-1]):
+    want = (q.shape[0], samples, 3, q.shape[-1])
+    if tuple(rollout.reference.shape) != want:
         raise ValueError(
-            f"rollouts[{name!r}].reference must be [S, 3, n] = {(samples, 3, q.shape[-1])}, "
+            f"rollouts[{name!r}].reference must be [B, S, 3, n] = {want}, "
             f"got {tuple(rollout.reference.shape)}"
         )
     return int(q.shape[-1])

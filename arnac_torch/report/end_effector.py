@@ -71,7 +71,7 @@ def _end_effector_figure(
         rollout, b = rollouts[name], infos[name].shown
         t = _np(rollout.times)
         valid = _valid_mask(t, float(_np(rollout.diverged_at).reshape(-1)[b]))
-        desired[name] = _positions(end_positions, rollout.reference[:, 0], "reference[:, 0]")
+        desired[name] = _positions(end_positions, rollout.reference[0, :, 0], "reference[0, :, 0]")
         actual[name] = _masked(_positions(end_positions, rollout.q[b], f"{name}.q[{b}]"), valid)
     first = names[0]
     times = _np(rollouts[first].times)

@@ -86,7 +86,7 @@ def _figures(
         if not callable(end_positions):
             raise TypeError("end_positions must be a callable q [..., n] -> [..., 3]")
         for name, rollout in rollouts.items():  # fail before any file is written
-            _positions(end_positions, rollout.reference[:2, 0], f"{name}.reference[:2, 0]")
+            _positions(end_positions, rollout.reference[0, :2, 0], f"{name}.reference[0, :2, 0]")
             break
     infos = {name: _seed_info(name, r, seeds, saved_seed) for name, r in rollouts.items()}
     events = _events(event_times)

@@ -50,7 +50,7 @@ def _tracking_figure(
     valid = np.stack([_valid_mask(times, d) for d in diverged_at])  # [B, S]
     b = info.shown
     q = _masked(_np(rollout.q[b]), valid[b])
-    q_d = _np(rollout.reference[:, 0])
+    q_d = _np(rollout.reference[0, :, 0])
     errors = np.stack([_masked(_np(rollout.error[k]), valid[k]) for k in range(len(valid))])
     n = q.shape[-1]
 

@@ -379,7 +379,7 @@ class Rollout:
     rmse: Tensor  # [B, n], eq. 31
     objective: Tensor  # [B], mean over samples of ‖ε‖²/2 (the pretraining J)
     diverged_at: Tensor  # [B]
-    reference: Tensor | None = None  # [S, 3, n]
+    reference: Tensor | None = None  # [B, S, 3, n] (q_d, q̇_d, q̈_d), one view for every robot
     q: Tensor | None = None
     qd: Tensor | None = None
     tau: Tensor | None = None
@@ -460,16 +460,20 @@ def closed_loop_step(
     return LoopState(q, qd, ctrl, alive, diverged_at, squared_error), tau, y_hat
 
 
+class ClosedLoop(NamedTuple):
+    """What a control period is made of, besides the carried state and the step inputs: the
+    interface between the rollout and its compiled form (:mod:`arnac_torch.sim.compiled`)."""
+
+    controller: Controller
+    robot: RobotModel
+    integrate: Callable  # one control period of the plant (plant_step)
+    friction: bool
+    limit: float  # divergence envelope
+    dt: float
+
+
 def run_steps(
-    controller: Controller,
-    robot: RobotModel,
-    integrate: Callable,
-    friction: bool,
-    limit: float,
-    dt: float,
-    state: LoopState,
-    series: StepInput,
-    record: bool,
+    loop: ClosedLoop, state: LoopState, series: StepInput, record: bool
 ) -> tuple[LoopState, Trace | None]:
     """``len(series.time)`` control periods in a row (the unit the fast path unrolls and
     compiles; :func:`run_loop` is its while-loop form for unrecorded rollouts)."""
@@ -477,8 +481,9 @@ def run_steps(
     for k in range(series.time.shape[0]):
         before = state
         state, tau, y_hat = closed_loop_step(
-            controller, robot, integrate, friction, limit, dt, state, series.at(k)
-        )
+            loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
+            state, series.at(k),
+        )  # fmt: skip
         if record:
             samples.append((before.q, before.qd, tau, y_hat))
     if not record:
@@ -488,25 +493,13 @@ def run_steps(
     return state, Trace(torch.stack(q, 1), torch.stack(qd, 1), torch.stack(tau, 1), y)
 
 
-def run_loop(
-    controller: Controller,
-    robot: RobotModel,
-    integrate: Callable,
-    friction: bool,
-    limit: float,
-    dt: float,
-    state: LoopState,
-    series: StepInput,
-    record: bool = False,
-) -> tuple[LoopState, None]:
+def run_loop(loop: ClosedLoop, state: LoopState, series: StepInput) -> tuple[LoopState, None]:
     """:func:`run_steps` without a trace, as one ``torch.while_loop`` over
     ``len(series.time)`` control periods: the form the fast path compiles for an unrecorded
     rollout. The body is :func:`closed_loop_step`, compiled once (not unrolled), and a whole
     rollout is one call, with no Python between its steps: ACROA's populations of 240 robots
     ran 1.76x faster than with 4 unrolled periods per call, and the graph compiles in less time.
     Only the compiled path calls it; the eager reference is :func:`run_steps`."""
-    if record:
-        raise ValueError("run_loop keeps no trace: use run_steps to record")
     from torch._higher_order_ops.while_loop import while_loop
 
     n = len(state.controller)
@@ -520,14 +513,35 @@ def run_loop(
         now = StepInput(*(x.index_select(0, k.reshape(1))[0] for x in series))
         carried = LoopState(q, qd, tuple(rest[:n]), *rest[n:])
         new, _, _ = closed_loop_step(
-            controller, robot, integrate, friction, limit, dt, carried, now
-        )
+            loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
+            carried, now,
+        )  # fmt: skip
         return (k + 1, new.q, new.qd, *new.controller, *new[3:])
 
     start = torch.zeros((), dtype=torch.int64, device=state.q.device)
     flat = (state.q, state.qd, *state.controller, state.alive, state.diverged_at)
     out = while_loop(more, step, (start, *flat, state.squared_error))
     return LoopState(out[1], out[2], tuple(out[3 : 3 + n]), *out[3 + n :]), None
+
+
+def needs_grad(controller, spec) -> bool:
+    """Whether autograd records a rollout of ``controller`` (parameters, buffers or q0)."""
+    if not torch.is_grad_enabled():
+        return False
+    if getattr(controller, "differentiable", False):
+        return True
+    if any(p.requires_grad for p in (*controller.parameters(), *controller.buffers())):
+        return True
+    return any(isinstance(v, torch.Tensor) and v.requires_grad for v in (spec.q0, spec.qd0))
+
+
+def rollout_work(controller, spec: RolloutSpec, batch: int, record: bool):
+    """What the compile layer's rule sees of a rollout (:class:`~arnac_torch.sim.compiled.Work`)."""
+    from .compiled import Work
+
+    stages = (4 if spec.integrator == "rk4" else 1) * spec.substeps  # forward dynamics per period
+    grad = needs_grad(controller, spec)
+    return Work(batch, spec.steps, stages, spec.robot.dof, grad, record, spec.integrator)
 
 
 def time_series(spec: RolloutSpec) -> tuple[Tensor, StepInput]:
@@ -597,12 +611,11 @@ def simulate(
         compile: the backend. ``False``: the eager reference loop. ``True``: the compiled loop
             (``torch.compile`` of :func:`run_steps` or :func:`run_loop`, the same functions),
             falling back to eager with one warning if it cannot be compiled. ``"auto"``
-            (default): a tiered JIT — eager until the configuration's eager work (this
-            rollout's, projected from its first steps, plus its earlier ones') reaches the
-            expected cost of a compile, then compiled, mid-rollout if need be; a configuration
-            compiled already runs compiled at once (see :mod:`arnac_torch.sim.compiled`).
-            Gradients flow through either backend when the controller is differentiable or
-            ``q0`` requires grad.
+            (default): compiled when the rollout's work (robots, steps, plant stages, joints,
+            gradient) reaches a fixed threshold, else eager — never by timing, so a
+            configuration takes the same path in every run
+            (:func:`arnac_torch.sim.compiled.wants_compile`). Gradients flow through either
+            backend when the controller is differentiable or ``q0`` requires grad.
         progress: called with the number of samples done, every ``progress_every`` samples.
 
     Returns:
@@ -685,17 +698,22 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
     )
     engine = spec.engine  # an external plant steps in its own code: eagerly
-    runner = compiled.runner(
-        compile if engine is None else False, controller, spec, batch, record, run_steps, run_loop
-    )
+    plan = compiled.plan(
+        compile if engine is None else False, rollout_work(controller, spec, batch, record),
+        spec.device,
+    )  # fmt: skip
     integrate = (
         engine.integrator(spec, batch)
         if engine is not None
-        else plant_step(spec.integrator, spec.substeps, runner.loop_stages)
+        else plant_step(spec.integrator, spec.substeps, plan.loop_stages)
     )
+    loop = ClosedLoop(
+        controller, robot, integrate, spec.scenario.friction, spec.divergence_limit, spec.dt
+    )
+    runner = compiled.Runner(plan, compiled.key(controller, spec, plan), run_steps, run_loop)
     # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
     # the compiled calls do not (their graphs and guards are those of normal tensors).
-    lean = INFERENCE_MODE and not compiled._needs_grad(controller, spec)
+    lean = INFERENCE_MODE and not needs_grad(controller, spec)
     traces: list[Trace] = []
     reported = 0
 
@@ -707,23 +725,11 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
 
     done = 0
     while done < steps:
-        k = min(runner.chunk, steps - done)
-        if progress is not None and runner.loop is not None:
-            k = min(k, progress_every)  # a compiled loop reports between its calls
-        run = runner if runner.takes(k) else run_steps  # e.g. a short last chunk: eagerly
-        inference = lean and (run is run_steps or runner.runs_eagerly)
+        k = runner.periods(steps - done, None if progress is None else progress_every)
+        inference = lean and not runner.takes(k)
         with torch.inference_mode() if inference else nullcontext():
-            state, trace = run(
-                controller,
-                robot,
-                integrate,
-                spec.scenario.friction,
-                spec.divergence_limit,
-                spec.dt,
-                state,
-                StepInput(*(x[done : done + k] for x in inputs)),
-                record,
-            )
+            series = StepInput(*(x[done : done + k] for x in inputs))
+            state, trace = runner(loop, state, series, record)
         if inference and (not runner.runs_eagerly or done + k >= steps):
             state = _normal_tensors(state)  # for the compiled calls, and what is returned
         if record:
@@ -754,11 +760,11 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if y_hat is not None:
             final = final._replace(y_hat=y_hat[:, None])
         traces.append(final)
-        result.reference = inputs.reference[:, 0]
+        result.reference = inputs.reference[None, :, 0].expand(batch, -1, -1, -1)
         result.q = torch.cat([t.q for t in traces], 1)
         result.qd = torch.cat([t.qd for t in traces], 1)
         result.tau = torch.cat([t.tau for t in traces], 1)
-        result.error = result.reference[:, 0] - result.q
+        result.error = result.reference[..., 0, :] - result.q
         if y_hat is not None:
             result.y_hat = torch.cat([t.y_hat for t in traces], 1)
             lam = controller.lam  # [n], or [B, n] for a population of gains: over [B, S, n]
