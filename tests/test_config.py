@@ -342,7 +342,7 @@ def test_out_of_range_values_name_the_key(item, match):
         (
             "robot.urdff=x",
             r"unknown config key 'robot.urdff'; did you mean 'robot.urdf'\? \(valid keys in "
-            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics\)",
+            r"'robot': urdf, end_link, gravity, q0, viscous, coulomb, dynamics, algorithm\)",
         ),
         ("robot.mass=1", r"unknown config key 'robot.mass' \(valid keys in 'robot': urdf,"),
         # keys of the old layout: the plant section, the two-link mass change, acroa/grad

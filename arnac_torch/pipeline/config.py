@@ -39,6 +39,8 @@ class SimConfig:
     # with margin on the robot's damping (1 for the paper's arm)
     substeps: int | str = "auto"
     divergence_limit: float = 1e3  # |q| or |q̇| beyond this marks a robot as diverged
+    # auto: compiled when a rollout's work reaches a fixed threshold (sim/compiled.py); true/false
+    compile: bool | str = "auto"
 
 
 @dataclass
@@ -53,6 +55,7 @@ class RobotConfig:
     viscous: PerJoint | None = None  # friction override (eq. 28 form); null: URDF damping
     coulomb: PerJoint | None = None  # null: URDF friction
     dynamics: str = "auto"  # auto: the closed form for two_link, rigid_body otherwise
+    algorithm: str = "crba"  # rigid_body forward dynamics: crba (+ Cholesky) | aba
 
 
 @dataclass
@@ -518,6 +521,11 @@ def validate(c: Config) -> None:
         s.substeps == "auto" or (isinstance(s.substeps, int) and s.substeps >= 1),
         f"config key 'sim.substeps' must be auto or a whole number >= 1, got {s.substeps!r}",
     )
+    _check(
+        s.compile in (True, False, "auto"),
+        f"config key 'sim.compile' must be auto, true or false, got {s.compile!r}",
+    )
+    check_choice("robot.algorithm", c.robot.algorithm, ["crba", "aba"])
     if c.gains.rule is not None:
         check_choice("gains.rule.kind", c.gains.rule.kind, ["critically_damped"])
         _check(

@@ -76,6 +76,7 @@ class Experiment:
             width_range=n.width_range,
             centre_range=n.centre_range,
             weight_range=n.weight_range,
+            compile=sim.compile,
         )
 
     def deploy_spec(self, engine: str | None = None) -> RolloutSpec:
@@ -90,7 +91,9 @@ class Experiment:
     ) -> Rollout:
         """Run a controller on the full scenario and the config's plant, recording everything."""
         with torch.no_grad():
-            return simulate(controller, self.deploy_spec(engine), batch=batch, progress=progress)
+            spec = self.deploy_spec(engine)
+            compile = self.config.sim.compile
+            return simulate(controller, spec, batch=batch, progress=progress, compile=compile)
 
     def tune_problem(
         self, name: str, networks: RBFNN | None = None, default_network: Tensor | None = None
@@ -114,6 +117,7 @@ class Experiment:
             network=self.problem if joint else None,
             default_network=default_network if joint else None,
             torque_rms_weight=t.torque_rms_weight,
+            compile=self.config.sim.compile,
         )
 
     def random_networks(self, seeds: list[int]) -> RBFNN:
@@ -172,6 +176,7 @@ def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel
                 dtype=dtype,
                 device=device,
                 payload_link=payload_link,
+                algorithm=r.algorithm,
             )
         except RobotError as exc:
             raise ConfigError(str(exc)) from None

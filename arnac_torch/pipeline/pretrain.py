@@ -25,7 +25,6 @@ from ..controllers import AdaptiveRBF
 from ..controllers.rbfnn import RBFNN
 from ..optim.sampling import in_box
 from ..paper import Gains
-from ..sim import compiled
 from ..sim.scenario import Scenario
 from ..sim.simulation import RolloutSpec, simulate
 
@@ -193,17 +192,16 @@ def pretrain(
     """
     lower, upper = problem.bounds()
     seeds = [int(s) for s in seeds]
-    with compiled.stage(rows=evaluations * len(seeds)):  # the JIT sees the whole stage ahead
-        results = optim.minimize_many(
-            problem,
-            lower,
-            upper,
-            method=method,
-            evaluations=evaluations,
-            seeds=seeds,
-            callbacks=callbacks,
-            **options,
-        )
+    results = optim.minimize_many(
+        problem,
+        lower,
+        upper,
+        method=method,
+        evaluations=evaluations,
+        seeds=seeds,
+        callbacks=callbacks,
+        **options,
+    )
     return [
         PretrainResult(
             method=method,

@@ -37,7 +37,6 @@ from .. import optim
 from ..controllers import AdaptiveRBF, Controller, registry
 from ..controllers.rbfnn import RBFNN
 from ..optim.base import check_budget
-from ..sim import compiled
 from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
 
@@ -132,13 +131,7 @@ class TuneProblem:
     network: PretrainProblem | None = None  # joint: molecules of this problem follow the gains
     default_network: Tensor | None = None  # joint: the molecule of the default point
     torque_rms_weight: float = 0.0
-
-    @property
-    def rows_per_candidate(self) -> int:
-        """Robots one candidate is rolled out on (one per fixed network)."""
-        if self.network is None and self.networks is not None:
-            return self.networks.population or 1
-        return 1
+    compile: bool | str = "auto"  # simulate's backend (config key sim.compile)
 
     @property
     def dimension(self) -> int:
@@ -203,7 +196,9 @@ class TuneProblem:
         controller, batch = self.controller(X if gradient else X.detach())
         record = self.torque_rms_weight > 0
         with torch.enable_grad() if gradient else torch.no_grad():
-            run = simulate(controller, self.rollout, batch=batch, record=record)
+            run = simulate(
+                controller, self.rollout, batch=batch, record=record, compile=self.compile
+            )
             J = run.objective
             if record:
                 J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
@@ -249,18 +244,16 @@ def tune(
     results = []
     if budget >= 1:
         lower, upper = problem.bounds()
-        stage = compiled.stage(rows=budget * len(seeds) * problem.rows_per_candidate)
-        with stage:  # the JIT sees the whole stage ahead
-            runs = optim.minimize_many(
-                problem,
-                lower,
-                upper,
-                method=method,
-                evaluations=budget,
-                seeds=seeds,
-                callbacks=callbacks,
-                **options,
-            )
+        runs = optim.minimize_many(
+            problem,
+            lower,
+            upper,
+            method=method,
+            evaluations=budget,
+            seeds=seeds,
+            callbacks=callbacks,
+            **options,
+        )
     else:
         runs = [None] * len(seeds)
     seconds = (time.perf_counter() - start) / len(seeds)
