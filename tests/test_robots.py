@@ -498,9 +498,9 @@ def test_torch_compile_fullgraph(mixed_arm):
 # -- forward dynamics algorithms: ABA (O(n)) against Pinocchio and CRBA -------
 @pytest.mark.parametrize("payload", [0.0, 0.7])
 def test_aba_matches_pinocchio(pin, robot, route, payload):
-    """Featherstone's ABA (``forward_dynamics_algorithm="aba"``) equals Pinocchio's ``aba``."""
-    aba = robot.with_forward_dynamics("aba")
-    assert aba.forward_dynamics_algorithm == "aba" and robot.forward_dynamics_algorithm == "auto"
+    """Featherstone's ABA (``algorithm="aba"``) equals Pinocchio's ``aba``."""
+    aba = robot.with_algorithm("aba")
+    assert aba.algorithm == "aba" and robot.algorithm == "crba"
     q, qd, qdd, tau = random_state(robot, seed=21)
     model = pin_model(pin, robot, payload=payload)
     ref = pin_quantities(pin, model, *(x.numpy() for x in (q, qd, qdd, tau)))["fd"]
@@ -518,18 +518,18 @@ def test_aba_equals_crba_with_friction_disturbance_and_payload(robot, route):
     friction = robot.with_friction(0.4, 0.3)
     u = torch.randn_like(tau)
     payload = torch.linspace(0.0, 1.5, 12, dtype=F64)
-    want = friction.with_forward_dynamics("crba").forward_dynamics(q, qd, tau, payload, u)
-    got = friction.with_forward_dynamics("aba").forward_dynamics(q, qd, tau, payload, u)
+    want = friction.with_algorithm("crba").forward_dynamics(q, qd, tau, payload, u)
+    got = friction.with_algorithm("aba").forward_dynamics(q, qd, tau, payload, u)
     assert rel_err(got, want) <= TOL
     for fric in (False, True):  # the flags as in the CRBA path
         args = (q[0], qd[0], tau[0], 0.2, u[0], fric)
-        a = friction.with_forward_dynamics("aba").forward_dynamics(*args)
-        b = friction.with_forward_dynamics("crba").forward_dynamics(*args)
+        a = friction.with_algorithm("aba").forward_dynamics(*args)
+        b = friction.with_algorithm("crba").forward_dynamics(*args)
         assert rel_err(a, b) <= TOL
 
 
 def test_aba_gradcheck_and_nonfinite(mixed_arm, route):
-    aba = mixed_arm.with_forward_dynamics("aba")
+    aba = mixed_arm.with_algorithm("aba")
     q, qd, _, tau = random_state(mixed_arm, batch=3, seed=23)
     inputs = tuple(x.clone().requires_grad_() for x in (q[:2], qd[:2], tau[:2]))
     assert torch.autograd.gradcheck(lambda a, b, c: aba.forward_dynamics(a, b, c, 0.3), inputs)
@@ -538,19 +538,15 @@ def test_aba_gradcheck_and_nonfinite(mixed_arm, route):
     assert torch.isnan(out[1]).all() and torch.isfinite(out[[0, 2]]).all()
 
 
-def test_forward_dynamics_algorithm_option():
-    arm = load_robot(TEST_ARM, "flange", forward_dynamics_algorithm="aba")
-    assert arm.forward_dynamics_algorithm == "aba"
-    assert arm.with_friction(0.1).forward_dynamics_algorithm == "aba"  # copies keep it
-    assert arm.to(dtype=torch.float32).forward_dynamics_algorithm == "aba"
-    for dof in (2, 6, 7):  # measured: CRBA wins every batch size and route up to 7 joints
-        for batch in (1, 500):
-            for compiling in (False, True):
-                assert rigid_body.auto_algorithm(dof, batch, compiling) == "crba"
-    assert rigid_body.auto_algorithm(14, 500, False) == "aba"  # long chains, large eager batches
-    assert rigid_body.auto_algorithm(28, 500, True) == "crba"
-    with pytest.raises(RobotError, match="forward_dynamics_algorithm must be one of"):
-        load_robot(TEST_ARM, "flange", forward_dynamics_algorithm="lu")
+def test_the_algorithm_is_the_models_choice():
+    """robot.algorithm: "crba" by default, "aba" on request, kept by copies; never chosen by
+    the batch size or the backend (both run what the model says)."""
+    arm = load_robot(TEST_ARM, "flange", algorithm="aba")
+    assert arm.algorithm == "aba" and load_robot(TEST_ARM, "flange").algorithm == "crba"
+    assert arm.with_friction(0.1).algorithm == "aba"  # copies keep it
+    assert arm.to(dtype=torch.float32).algorithm == "aba"
+    with pytest.raises(RobotError, match="algorithm must be one of crba, aba"):
+        load_robot(TEST_ARM, "flange", algorithm="lu")
 
 
 @pytest.mark.slow
@@ -560,7 +556,7 @@ def test_aba_compiled_rollout_equals_eager():
     from arnac_torch import PD, RolloutSpec, Scenario, simulate
     from arnac_torch.sim.trajectory import auto_trajectory
 
-    robot = load_robot("panda", forward_dynamics_algorithm="aba")
+    robot = load_robot("panda", algorithm="aba")
     trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
     q0 = trajectory(torch.zeros((), dtype=F64))[0] + 0.1
     scenario = Scenario(payload_time=0.01, disturbance_time=0.015, disturbance_amplitude=2.0)
@@ -570,7 +566,7 @@ def test_aba_compiled_rollout_equals_eager():
         runs = [simulate(PD(kp, kp / 5), spec, batch=2, compile=c) for c in (False, True)]
         crba = simulate(
             PD(kp, kp / 5),
-            spec.replace(robot=robot.with_forward_dynamics("crba")),
+            spec.replace(robot=robot.with_algorithm("crba")),
             batch=2,
             compile=False,
         )

@@ -13,10 +13,10 @@ is vectorised over the joints:
   with q̈ = 0 it is the bias C(q, q̇) q̇ + G(q);
 - CRBA, the composite-rigid-body algorithm (RBDA Table 6.2): Iᶜ_i = Σ_{k≥i} I_k,
   M_ij = S_jᵀ Iᶜ_i S_i for j ≤ i (world frame: no transforms in the inner loop);
-- forward dynamics (``forward_dynamics_algorithm``): "crba", Cholesky of M and two triangular
-  solves of M q̈ = τ − bias (RBDA §6.2; eager LAPACK, compiled an entry-by-entry unrolled
-  Cholesky that fuses into one loop over the batch); or "aba", the O(n) articulated-body
-  algorithm (RBDA Table 7.1) in the world frame; "auto" picks by :func:`auto_algorithm`.
+- forward dynamics (``algorithm``, the model's choice): "crba", Cholesky of M and two
+  triangular solves of M q̈ = τ − bias (RBDA §6.2; eager LAPACK, compiled an entry-by-entry
+  unrolled Cholesky that fuses into one loop over the batch); or "aba", the O(n)
+  articulated-body algorithm (RBDA Table 7.1) in the world frame.
 
 The two routes keep one set of formulas and differ in how they pack them into kernels:
 
@@ -221,37 +221,18 @@ def _pseudo_lift() -> np.ndarray:
     return out.reshape(16, 36)
 
 
-FORWARD_DYNAMICS_ALGORITHMS = ("auto", "crba", "aba")
+#: forward dynamics: RNEA bias + CRBA + Cholesky ("crba"), or the articulated-body algorithm
+#: ("aba"); a choice of the model (config key robot.algorithm), never of the batch size.
+#: Measured (2 shared cores; µs per eager forward_dynamics call, molecule-steps/s compiled,
+#: CRBA vs ABA): Panda B = 1 eager 167 vs 314 µs; n = 14 chain B = 1 189 vs 556 µs, B = 500
+#: 10.7 vs 8.5 ms; Panda B = 500 compiled 1.2e5 vs 5.5e4 /s: CRBA but for long chains in large
+#: eager batches.
+ALGORITHMS = ("crba", "aba")
 #: Eager calls of at most this many robots take the joint-major route (few kernels); larger
 #: batches the batch-major one (fewer flops). Measured on the Panda (Python path, µs per
 #: forward_dynamics, load 2.7): B = 1 joint-major 271 vs batch-major 628, B = 32 518 vs 897,
 #: B = 64 922 vs 1651, B = 128 1809 vs 1588, B = 500 6328 vs 4159.
 JOINT_MAJOR_MAX_BATCH = 64
-
-
-def auto_algorithm(dof: int, batch: int, compiling: bool) -> str:
-    """The forward-dynamics algorithm ``auto`` runs: "crba", except "aba" for long chains in
-    large eager batches. Measured (2 shared cores, load 3-4; µs per forward_dynamics call
-    eager, molecule-steps/s of the nnbc closed loop compiled, CRBA vs ABA):
-
-    ========================  ===================  ===================
-    case                      CRBA                 ABA
-    ========================  ===================  ===================
-    Panda n=7, B=1 eager      167 µs               314 µs
-    two-link URDF, B=1 eager  126 µs               147 µs
-    n=14 chain, B=1 eager     189 µs               556 µs
-    n=28 chain, B=1 eager     222 µs               1008 µs
-    Panda, B=500 eager        4.24 ms              4.11 ms
-    n=14 chain, B=500 eager   10.7 ms              8.5 ms
-    n=28 chain, B=500 eager   24.0 ms              21.2 ms
-    Panda, B=500 compiled     1.2e5 /s             5.5e4 /s
-    two-link URDF, B=500 c.   2.1e5 /s             2.3e5 /s (noise)
-    ========================  ===================  ===================
-
-    One Cholesky of n ≤ ~30 is cheap next to ABA's n sequential 6x6 updates (dense in the
-    world frame), so CRBA wins small batches (fewer kernels) and compiled code (fewer flops);
-    ABA's O(n) pays only in large eager batches of long chains."""
-    return "aba" if not compiling and dof >= 14 and batch >= 256 else "crba"
 
 
 def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.ndarray:
@@ -293,15 +274,14 @@ class RigidBodyRobot(RobotModel):
         device: torch.device | str = "cpu",
         viscous=None,
         coulomb=None,
-        forward_dynamics_algorithm: str = "auto",
+        algorithm: str = "crba",
     ) -> None:
-        if forward_dynamics_algorithm not in FORWARD_DYNAMICS_ALGORITHMS:
+        if algorithm not in ALGORITHMS:
             raise RobotError(
-                f"{chain.path}: forward_dynamics_algorithm must be one of "
-                f"{', '.join(FORWARD_DYNAMICS_ALGORITHMS)}, got {forward_dynamics_algorithm!r}"
+                f"{chain.path}: algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}"
             )
-        #: "crba" (RNEA bias + CRBA + Cholesky), "aba" (articulated-body algorithm) or "auto"
-        self.forward_dynamics_algorithm = forward_dynamics_algorithm
+        #: forward dynamics: "crba" (RNEA bias + CRBA + Cholesky) or "aba" (articulated body)
+        self.algorithm = algorithm
         self.chain = chain
         self.name = chain.name
         self.urdf = chain.source
@@ -486,7 +466,7 @@ class RigidBodyRobot(RobotModel):
             "device": self._device,
             "viscous": self._viscous_np,
             "coulomb": self._coulomb_np,
-            "forward_dynamics_algorithm": self.forward_dynamics_algorithm,
+            "algorithm": self.algorithm,
         }
         args.update(changes)
         return RigidBodyRobot(self.chain, **args)
@@ -494,9 +474,9 @@ class RigidBodyRobot(RobotModel):
     def to(self, dtype: torch.dtype | None = None, device=None) -> RigidBodyRobot:
         return self._copy(dtype=dtype or self._dtype, device=device or self._device)
 
-    def with_forward_dynamics(self, algorithm: str) -> RigidBodyRobot:
-        """A copy whose forward_dynamics uses ``algorithm``: "crba", "aba" or "auto"."""
-        return self._copy(forward_dynamics_algorithm=algorithm)
+    def with_algorithm(self, algorithm: str) -> RigidBodyRobot:
+        """A copy whose forward_dynamics uses ``algorithm``: "crba" or "aba"."""
+        return self._copy(algorithm=algorithm)
 
     def with_friction(self, viscous=None, coulomb=None) -> RigidBodyRobot:
         n, where = self.dof, self.chain.path
@@ -926,11 +906,11 @@ class RigidBodyRobot(RobotModel):
         friction: bool = True,
     ) -> Tensor:
         """q̈ = M⁻¹ (τ − C q̇ − G − F − u), one kinematics pass: RNEA bias + CRBA + SPD solve,
-        or the articulated-body algorithm (:attr:`forward_dynamics_algorithm`)."""
+        or the articulated-body algorithm (:attr:`algorithm`)."""
         extra = () if disturbance is None else (disturbance,)
         batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
         _, s, inert = self._state(qf, payload)
-        if self._use_aba(qf.shape[0]):
+        if self.algorithm == "aba":
             applied = net_torque(tauf, self._friction_flat(qdf) if friction else 0.0, *uf)
             qdd = self._aba(s, inert, qdf, applied)
         else:
@@ -939,13 +919,6 @@ class RigidBodyRobot(RobotModel):
                 bias = bias + self._friction_flat(qdf)
             qdd = _solve_spd(self._crba(s, inert), net_torque(tauf, bias, *uf))
         return qdd.reshape(*batch, self.dof)
-
-    def _use_aba(self, batch: int) -> bool:
-        """Whether forward_dynamics runs ABA (``auto``: :func:`auto_algorithm`)."""
-        algorithm = self.forward_dynamics_algorithm
-        if algorithm == "auto":
-            algorithm = auto_algorithm(self.dof, batch, _compiling())
-        return algorithm == "aba"
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """Kinetic ½ Σ vᵢᵀ Iᵢ vᵢ plus potential −Σ mᵢ gᵀ cᵢ: ``[...]``."""
@@ -989,7 +962,7 @@ def load_robot(
     dtype: torch.dtype = torch.float64,
     device: torch.device | str = "cpu",
     payload_link: str | None = None,
-    forward_dynamics_algorithm: str = "auto",
+    algorithm: str = "crba",
 ) -> RigidBodyRobot:
     """Load a serial arm from a URDF path or a builtin name (``BUILTIN_ROBOTS``).
 
@@ -997,6 +970,7 @@ def load_robot(
     form a single chain); joints off the path root → end_link are locked at 0 and their links
     lumped into the body they hang from. ``gravity`` is in the root link's frame.
     ``payload_link`` (default ``end_link``) is where a ``payload`` point mass attaches.
+    ``algorithm``: forward dynamics by "crba" (+ Cholesky) or "aba".
     Raises :class:`RobotError` (a ``ValueError``) with one readable line on any problem.
 
     >>> import torch
@@ -1013,7 +987,7 @@ def load_robot(
         gravity=gravity,
         dtype=dtype,
         device=device,
-        forward_dynamics_algorithm=forward_dynamics_algorithm,
+        algorithm=algorithm,
     )
 
 
