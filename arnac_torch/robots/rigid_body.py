@@ -31,6 +31,14 @@ The two routes keep one set of formulas and differ in how they pack them into ke
   sums over joints as ``mm`` with 0/1 matrices, cross products as ``mm`` of v ⊗ u with ±1
   tables.
 
+Why two layouts (and ~1 000 lines in one module): one layout with one arithmetic would cost the
+single eager robot its speed. Measured 2026-12-24 (Panda, forward_dynamics, B = 1, eager, one
+thread, 3 alternated rounds in one process, machine loaded): joint-major 641-1 123 µs,
+batch-major with the eager helpers 1 613-1 665 µs, batch-major with the compiled forms (the
+arithmetic the compiled path runs) 3 288-3 679 µs; at B = 500 the eager helpers 13.4-15.6 ms
+against 31-35 ms for the compiled forms. The two agree to 4e-14 (B = 1) and 6e-11 (B = 500,
+LAPACK against the unrolled Cholesky) relative.
+
 Tests run both routes against Pinocchio. No Python loop runs over the batch; the loops over
 joints are static (they unroll under ``torch.compile(fullgraph=True)``), with no data-dependent
 control flow and no ``.item()``.
