@@ -242,7 +242,9 @@ class SimConfig:
     compile: Annotated[
         bool | Literal["auto"],
         PlainValidator(_compile, json_schema_input_type=bool | Literal["auto"]),
-        _describe("torch.compile the rollouts: auto (where it pays), true or false"),
+        _describe(
+            "torch.compile the rollouts: true, false or auto (a rule on the work, sim/compiled.py)"
+        ),
     ] = "auto"
 
     @model_validator(mode="after")
