@@ -23,7 +23,9 @@ validation:
   unrecognized_links: warn
   anchors: warn
 
+# A decision record is a row of decisions/index.md, not a nav entry (tests/test_docs_site.py)
 not_in_nav: |
+  decisions/2*.md
   results/*/results.md
   results/*/summary.md
 
@@ -104,10 +106,4 @@ nav:
       - pipeline: reference/api/pipeline.md
       - deploy: reference/api/deploy.md
       - report: reference/api/report.md
-  - Decisions:
-      - Index: decisions/index.md
-      - Docs tool: decisions/2026-12-24-docs-tool.md
-      - ONNX left out: decisions/2026-12-24-onnx-left-out.md
-      - "Speed: what did not pay": decisions/2026-12-24-speed-what-did-not-pay.md
-      - metrics.json schema: decisions/2026-12-24-metrics-schema.md
-      - Input schema: decisions/2026-12-24-input-schema.md
+  - Decisions: decisions/index.md

@@ -189,3 +189,10 @@ def test_the_readme_links_resolve():
     broken = [link for link in links if "://" not in link and not (ROOT / link).exists()]
     assert not broken, f"README.md links to missing files: {broken}"
     assert len(text.splitlines()) <= 250, "the README is a newcomer's page: 250 lines at most"
+
+
+def test_every_decision_record_is_in_the_index():
+    decisions = ROOT / "docs" / "decisions"
+    index = (decisions / "index.md").read_text()
+    missing = [p.name for p in sorted(decisions.glob("2*.md")) if f"]({p.name})" not in index]
+    assert not missing, f"add a row to docs/decisions/index.md for {missing}"
