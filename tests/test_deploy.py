@@ -187,7 +187,8 @@ def test_ctc_checkpoint_carries_its_urdf(tmp_path):
         loaded.step((), q, qd, ref, 1e-3)[0], ctc.step((), q, qd, ref, 1e-3)[0], rtol=0, atol=0
     )
     info = checkpoint_info(tmp_path / "ctc.pt")
-    assert "urdf_text" not in info["robot"] and len(info["robot"]["urdf_sha256"]) == 64
+    text = (ROOT / "tests" / "assets" / "test_arm.urdf").read_text()
+    assert info["robot"]["urdf_text"] == text and len(info["robot"]["urdf_sha256"]) == 64
 
 
 def test_version_1_checkpoints_still_load(tmp_path):
@@ -227,7 +228,7 @@ def closed_loop(exp: Experiment, step, weights, T: float, dtype):
     taus, states = [], []
     for k in range(spec.steps):
         ref = series.reference[k]
-        tau, weights = step(q, qd, ref[:, 0], ref[:, 1], ref[:, 2], weights)
+        tau, weights = step(q, qd, ref[:, 0], ref[:, 1], ref[:, 2], weights)[:2]
         taus.append(tau)
         states.append(weights)
         q, qd = rk4_step(robot, q, qd, tau, series.payload[k], series.disturbance[k], spec.dt, True)
@@ -355,7 +356,7 @@ def test_cpp_example_is_bit_identical_to_the_package_in_python(exported, tmp_pat
         init, step = load_package(str(package), "init"), load_package(str(package), "step")
         weights, python = init(rows[0, 0]), []
         for k in range(S):
-            tau, weights = step(*rows[k].unbind(0), weights)
+            tau, weights, _ = step(*rows[k].unbind(0), weights)
             python.append(tau.flatten().numpy())
         assert np.array_equal(np.loadtxt(out).reshape(S, n), np.stack(python))
 

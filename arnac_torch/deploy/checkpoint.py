@@ -9,6 +9,10 @@ plain data and tensors, loaded weights-only (a checkpoint can never run code), h
 * ``robot``: name, source (builtin name or URDF path), end and payload links, dof, joint names,
   gravity, the plant's friction, and the URDF text itself with its sha256 (so that the file
   loads on a machine without the URDF; CTC rebuilds its nominal model from it);
+* ``plant``: the plant the controller was deployed on (:class:`DeployedPlant`: engine,
+  friction model, torque limits, joint limits, integrator, substeps), so that
+  :func:`rollout_spec` rebuilds the loop that ran (``None`` in files written before it was
+  recorded: the run's config then says it);
 * ``network``: the RBFNN's shapes, width floor and ``state_dict`` (``None`` for a memory-less law);
 * ``metadata``: the method, seed, pretraining J and the run's resolved config.
 
@@ -23,6 +27,7 @@ import dataclasses
 import hashlib
 import importlib
 import json
+import math
 import os
 import pickle
 import re
@@ -64,6 +69,58 @@ def _plain(value: Any, what: str) -> Any:
         return json.loads(json.dumps(value))
     except TypeError as exc:
         raise ValueError(f"checkpoint {what} must be plain JSON-like data: {exc}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployedPlant:
+    """The plant a controller was deployed on, besides the robot (what ``plant`` records)."""
+
+    engine: str  # torch (the package's model) or mujoco
+    friction: str  # sgn (viscous + Coulomb sgn as a torque) or native (MuJoCo's own)
+    torque_limits: tuple[float | None, ...] | None  # |τ| per joint (None: that joint unlimited)
+    joint_limits: bool  # MuJoCo enforces the URDF ranges
+    integrator: str
+    substeps: int
+
+    @classmethod
+    def of(cls, spec: RolloutSpec) -> DeployedPlant:
+        """The plant of a deployed rollout's spec (:meth:`Experiment.deploy_spec`)."""
+        engine = spec.engine
+        limits = spec.torque_limit
+        return cls(
+            engine="torch" if engine is None else "mujoco",
+            friction="sgn" if engine is None else engine.friction,
+            torque_limits=None
+            if limits is None
+            else tuple(None if math.isinf(v) else float(v) for v in limits),
+            joint_limits=False if engine is None else bool(engine.joint_limits),
+            integrator=spec.integrator,
+            substeps=int(spec.substeps),
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["torque_limits"] = None if self.torque_limits is None else list(self.torque_limits)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DeployedPlant:
+        limits = data["torque_limits"]
+        return cls(**{**data, "torque_limits": None if limits is None else tuple(limits)})
+
+    def apply(self, spec: RolloutSpec) -> RolloutSpec:
+        """``spec`` on this plant (the engine rebuilt, limits, integrator and substeps set)."""
+        from ..plants import engine
+
+        limits = self.torque_limits
+        return spec.replace(
+            engine=engine(self.engine, self.friction, self.joint_limits),
+            torque_limit=None
+            if limits is None
+            else tuple(math.inf if v is None else v for v in limits),
+            integrator=self.integrator,
+            substeps=self.substeps,
+        )
 
 
 # -- writing -----------------------------------------------------------------------------------
@@ -113,10 +170,12 @@ def save_controller(
     robot: RobotModel | None = None,
     dtype: torch.dtype = torch.float64,
     metadata: dict[str, Any] | None = None,
+    plant: DeployedPlant | None = None,
 ) -> None:
     """Write ``controller`` (registered as ``name``, deployed at control period ``dt`` on
-    ``robot``) as a version-2 checkpoint, atomically. CTC needs ``robot`` (its nominal model is
-    rebuilt from it); for the others it is recorded when given."""
+    ``robot`` and ``plant``) as a version-2 checkpoint, atomically. CTC needs ``robot`` (its
+    nominal model is rebuilt from it); for the others it is recorded when given, as is the
+    plant."""
     if isinstance(controller, ComputedTorque) and robot is None:
         raise ValueError("a CTC checkpoint needs the robot its nominal model comes from")
     law = type(controller)
@@ -133,6 +192,7 @@ def save_controller(
         "dt": float(dt),
         "dtype": str(dtype).removeprefix("torch."),
         "robot": None if robot is None else robot_info(robot),
+        "plant": None if plant is None else plant.as_dict(),
         "network": None if rbf is None else network_payload(rbf),
         "metadata": _plain(metadata or {}, "metadata"),
     }
@@ -223,15 +283,16 @@ def load_rbf(path: str | os.PathLike, map_location: str | torch.device | None = 
 
 def checkpoint_info(path: str | os.PathLike) -> dict[str, Any]:
     """A checkpoint's description without its tensors: format, controller (name, law,
-    settings), dt, dtype, robot (without the URDF text), network shapes and metadata."""
+    settings), dt, dtype, robot (the URDF text included: ``robot["urdf_text"]``), the deployed
+    plant (``plant``: engine, friction, torque and joint limits, integrator, substeps; None in
+    files written before it was recorded), network shapes and metadata."""
     payload = load_checkpoint(path)
     if payload["format"] == LEGACY_FORMAT:
         payload = _upgrade(path, payload)
     info = {k: v for k, v in payload.items() if k != "network"}
     network = payload.get("network")
     info["network"] = None if network is None else dict(network["shapes"])
-    if info.get("robot"):
-        info["robot"] = {k: v for k, v in info["robot"].items() if k != "urdf_text"}
+    info.setdefault("plant", None)
     return info
 
 
@@ -362,8 +423,10 @@ def rollout_spec(
     device: str | torch.device = "cpu",
 ) -> RolloutSpec:
     """The closed loop the controller at ``path`` was deployed in: the run's robot (with its
-    friction), scenario, trajectory, T, dt, integrator and q(0), from the config the checkpoint
-    carries (a moved URDF is taken from the checkpoint's own copy)."""
+    friction), scenario, trajectory, T, dt and q(0), from the config the checkpoint carries (a
+    moved URDF is taken from the checkpoint's own copy), on the recorded plant (engine,
+    friction model, torque limits, joint limits, integrator, substeps; a file without that
+    record: the config's ``plant`` section)."""
     payload = load_checkpoint(path)
     data = (payload.get("metadata") or {}).get("config")
     if not data:
@@ -379,11 +442,16 @@ def rollout_spec(
             )
         config = dataclasses.replace(config, dtype=str(dtype).removeprefix("torch."))
         config.device = str(device)
-        return Experiment(config).spec
+        exp = Experiment(config)
+        plant = payload.get("plant")
+        if plant is None:
+            return exp.deploy_spec()
+        return DeployedPlant.from_dict(plant).apply(exp.spec)
 
 
 __all__ = [
     "CheckpointError",
+    "DeployedPlant",
     "checkpoint_info",
     "load_checkpoint",
     "load_controller",

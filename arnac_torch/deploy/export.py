@@ -6,9 +6,20 @@ each loadable with ``torch._inductor.package.load_package(path, model_name)`` fr
 ``torch::inductor::AOTIModelPackageLoader(path, model_name)`` from C++:
 
 * ``init``: ``(q [B, n]) -> W0 [B, r, n]``, the controller state at reset (Ŵ(0) of eq. 22);
-* ``step``: ``(q, qd, q_d, qd_d, qdd_d [B, n] each, W [B, r, n]) -> (tau [B, n], W_next)``,
-  one control period of the law at the checkpoint's ``dt`` (eq. 20 and the Euler step of eq. 22
-  for the adaptive law).
+* ``step``: ``(q, qd, q_d, qd_d, qdd_d [B, n] each, W [B, r, n]) -> (tau [B, n], W_next,
+  status [B] int32)``, one control period of the law at the checkpoint's ``dt`` (eq. 20 and the
+  Euler step of eq. 22 for the adaptive law) inside the safety layer
+  (:mod:`arnac_torch.deploy.safety`: torque clip, fallback on bad input, ‖Ŵ‖ bound,
+  joint-range reflex; ``status`` says which acted). ``--safety off`` leaves the layer out
+  (``status`` is then always 0);
+* ``reference``: ``(t [1] float64) -> (q_d, qd_d, qdd_d [1, n])``, the run's desired
+  trajectory (a checkpoint that records its run's config; absent otherwise).
+
+The metadata's ``scenario`` is the rest of the closed loop the run deployed the controller in
+(friction coefficients, payload link/mass/time, disturbance amplitudes/frequency/time, q(0),
+T, dt, integrator, torque limits): with ``--mjcf FILE.xml`` (the robot's MJCF by
+:func:`arnac_torch.plants.mujoco.mjcf`, payload body included) it is everything
+``examples/cpp``'s ``arnac_closed_loop`` needs to rerun that loop without Python.
 
 Memory-less controllers (CTC, PD, linear, robust) carry an empty state: r = 0, so ``W`` is a
 ``[B, 0, n]`` tensor that ``step`` returns unchanged. CTC carries its nominal model inside the
@@ -28,27 +39,48 @@ import argparse
 import contextlib
 import hashlib
 import json
+import math
 import os
 import sys
 import tempfile
 import time
+import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
+from .._files import _umask, atomic_write_text
 from .._version import __version__
 from ..controllers import Controller
-from .checkpoint import DTYPES, CheckpointError, checkpoint_info, load_controller
+from ..plants import torque_limits as resolve_torque_limits
+from ..robots import RobotModel
+from ..sim.scenario import EVENT_TOLERANCE
+from ..sim.simulation import RolloutSpec
+from .checkpoint import (
+    DTYPES,
+    CheckpointError,
+    checkpoint_info,
+    load_controller,
+    robot_from_info,
+    rollout_spec,
+)
+from .safety import STATUS_BITS, SafeStep, SafetyRules, default_rules
 
 EXIT_USAGE = 2
-MODELS = ("init", "step")
+MODELS = ("init", "step", "reference")
 METADATA_PREFIX = "arnac_torch."
 
 
 class ExportError(ValueError):
     """An export that cannot be done; the message is meant for the user."""
+
+
+#: torch.export's own deprecation notice (pytree's LeafSpec), printed from inside torch on
+#: every export: not the user's to act on.
+_TORCH_NOISE = r"`isinstance\(treespec, LeafSpec\)` is deprecated"
 
 
 class InitFunction(nn.Module):
@@ -88,6 +120,66 @@ class StepFunction(nn.Module):
         return tau, next_weights.clone() if next_weights is weights else next_weights
 
 
+class UnguardedStep(nn.Module):
+    """``--safety off``: the law alone, with the status output of the guarded step (always 0)
+    so that a C++ loop reads one interface."""
+
+    def __init__(self, law: nn.Module) -> None:
+        super().__init__()
+        self.law = law
+
+    def forward(self, q, qd, q_d, qd_d, qdd_d, weights):
+        tau, next_weights = self.law(q, qd, q_d, qd_d, qdd_d, weights)
+        return tau, next_weights, torch.zeros(q.shape[0], dtype=torch.int32, device=q.device)
+
+
+class ReferenceFunction(nn.Module):
+    """``(t [1] float64) -> (q_d, qd_d, qdd_d [1, n])`` in the package's dtype: the run's
+    trajectory object itself, traced."""
+
+    def __init__(self, trajectory, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.trajectory = trajectory
+        self.dtype = dtype
+
+    def forward(self, t: Tensor):
+        stack = self.trajectory(t).to(self.dtype)  # [1, 3, n]
+        return tuple(stack[:, i].clone() for i in range(3))
+
+
+def scenario_metadata(spec: RolloutSpec) -> dict[str, Any]:
+    """The closed loop of ``spec`` besides the controller, the trajectory and the robot's
+    rigid bodies, as plain numbers (a C++ loop reads them; inf written as null)."""
+    robot, scenario, n = spec.robot, spec.scenario, spec.robot.dof
+    limits = spec.torque_limit
+    q0 = torch.as_tensor(spec.q0, dtype=torch.float64).reshape(-1, n)[0]
+    qd0 = torch.zeros(n) if spec.qd0 is None else torch.as_tensor(spec.qd0).reshape(-1, n)[0]
+    return {
+        "dt": float(spec.dt),
+        "T": float(spec.T),
+        "steps": spec.steps,
+        "q0": q0.double().tolist(),
+        "qd0": qd0.double().tolist(),
+        "integrator": spec.integrator,
+        "substeps": spec.substeps,
+        "engine": "torch" if spec.engine is None else "mujoco",
+        "friction": bool(scenario.friction),
+        "viscous": robot.viscous.double().cpu().tolist(),
+        "coulomb": robot.coulomb.double().cpu().tolist(),
+        "payload_link": robot.payload_link,
+        "payload_mass": float(scenario.payload_mass),
+        "payload_time": scenario.payload_time,
+        "disturbance_amplitude": list(scenario.amplitudes(n)),
+        "disturbance_frequency": float(scenario.disturbance_frequency),
+        "disturbance_time": scenario.disturbance_time,
+        "event_tolerance": EVENT_TOLERANCE,
+        "torque_limit": None
+        if limits is None
+        else [None if math.isinf(v) else float(v) for v in limits],
+        "divergence_limit": float(spec.divergence_limit),
+    }
+
+
 def example_inputs(controller: Controller, dof: int, batch: int, dtype: torch.dtype):
     """Inputs of the right shapes for tracing ``init`` and ``step`` (values do not matter)."""
     q = torch.linspace(-0.5, 0.5, batch * dof, dtype=dtype).reshape(batch, dof)
@@ -117,6 +209,47 @@ def read_metadata(path: str | os.PathLike, model: str = "step") -> dict[str, Any
     return out
 
 
+class ExportedPackage:
+    """An exported package loaded in Python, its inputs checked against its metadata: a wrong
+    shape or dtype is one clear ``ValueError`` (AOTInductor itself does not check: a wrong size
+    reads past the buffers). ``init(q)``, ``step(q, qd, q_d, qd_d, qdd_d, W)`` as the models
+    (module docstring)."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        from torch._inductor.package import load_package
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise ExportError(f"{self.path}: package not found")
+        self.metadata = read_metadata(self.path)
+        self.dtype = DTYPES[self.metadata["dtype"]]
+        self.batch, self.dof = self.metadata["batch"], self.metadata["dof"]
+        self.state_rows = self.metadata["state_rows"]
+        self._init = load_package(str(self.path), "init")
+        self._step = load_package(str(self.path), "step")
+
+    def _check(self, name: str, value: Tensor, shape: tuple[int, ...]) -> None:
+        if not isinstance(value, Tensor):
+            raise ValueError(f"{name} must be a torch tensor, got {type(value).__name__}")
+        if tuple(value.shape) != shape or value.dtype != self.dtype:
+            raise ValueError(
+                f"{name} must be {list(shape)} {str(self.dtype)[6:]} for {self.path.name}, got "
+                f"{list(value.shape)} {str(value.dtype)[6:]}"
+            )
+
+    def init(self, q: Tensor) -> Tensor:
+        self._check("q", q, (self.batch, self.dof))
+        return self._init(q)
+
+    def step(self, q, qd, q_d, qd_d, qdd_d, weights) -> tuple[Tensor, Tensor, Tensor]:
+        joints = (self.batch, self.dof)
+        names = ("q", "qd", "q_d", "qd_d", "qdd_d")
+        for name, value in zip(names, (q, qd, q_d, qd_d, qdd_d), strict=True):
+            self._check(name, value, joints)
+        self._check("W", weights, (self.batch, self.state_rows, self.dof))
+        return tuple(self._step(q, qd, q_d, qd_d, qdd_d, weights))
+
+
 def _check_target(path: Path, overwrite: bool) -> None:
     if path.suffix != ".pt2":
         raise ExportError(f"--out {path}: the package file name must end in .pt2")
@@ -141,15 +274,30 @@ def export_controller(
     overwrite: bool = False,
     name: str | None = None,
     joint_names: list[str] | None = None,
+    safety: bool = True,
+    torque_limits: str | Sequence[float] = "checkpoint",
+    weight_bound: float | None = None,
+    robot: RobotModel | None = None,
+    spec: RolloutSpec | None = None,
+    mjcf: str | os.PathLike | None = None,
 ) -> Path:
     """Export a controller (a checkpoint path, or a :class:`Controller`) to one AOTInductor
     package at ``path`` (``.pt2``) with the models ``init`` and ``step`` (module docstring).
 
     ``dt`` defaults to the checkpoint's control period (a controller object needs it);
     ``dtype`` is the dtype of every input and output; ``batch`` the number of robots B (a
-    population network needs B equal to its population). Writes atomically: on any error the
-    target is untouched. Raises :class:`ExportError` or
-    :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad input.
+    population network needs B equal to its population). ``safety``: the safety layer inside
+    ``step`` (:mod:`~arnac_torch.deploy.safety`) with ``torque_limits`` ``"checkpoint"`` (the
+    limits of the plant the checkpoint records; an older checkpoint: its URDF's efforts),
+    ``"urdf"``, ``"none"`` or n numbers, and ``weight_bound`` on ‖Ŵ‖ (default
+    :data:`~arnac_torch.deploy.safety.WEIGHT_FACTOR` · max(‖Ŵ(0)‖, 1)); ``robot``: the plant of
+    a controller object (its gravity model, ranges and efforts), else the checkpoint's;
+    ``spec``: the closed loop of a controller object (its trajectory becomes the ``reference``
+    model, the rest the ``scenario`` metadata), else :func:`~arnac_torch.rollout_spec` of the
+    checkpoint where it records its run. ``mjcf``: also write the robot's MJCF there. Writes
+    atomically, with the mode ``0o666 & ~umask``: on any error the target is untouched. Raises
+    :class:`ExportError` or :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad
+    input.
     """
     from torch._inductor import aot_compile
     from torch._inductor.package import package_aoti
@@ -172,10 +320,18 @@ def export_controller(
         name = name or info["controller"]["name"]
         joint_names = joint_names or (info.get("robot") or {}).get("joint_names")
         dt = info["dt"] if dt is None else dt
+        if robot is None and info.get("robot"):
+            robot = robot_from_info(info["robot"])
+        if spec is None and (info.get("metadata") or {}).get("config"):
+            spec = rollout_spec(source)
     if not dt > 0:
         raise ExportError(f"dt must be > 0, got {dt}")
+    if mjcf is not None:
+        mjcf = _mjcf_target(Path(mjcf), overwrite, spec)
     controller = controller.to(dtype=dtype).eval()
     dof = getattr(controller, "dof", None) or len(joint_names or ()) or _gain_length(controller)
+    if robot is not None and robot.dof != dof:
+        raise ExportError(f"the controller has {dof} joints but the robot {robot.dof}")
     population = getattr(getattr(controller, "rbf", None), "population", None)
     if population is not None and population != batch:
         raise ExportError(
@@ -183,6 +339,14 @@ def export_controller(
             f"--batch {population}"
         )
     init_args, step_args = example_inputs(controller, dof, batch, dtype)
+    law = StepFunction(controller, dt)
+    rules = None
+    if safety:
+        weights0 = step_args[-1]
+        rules = safety_rules(controller, robot, info, dof, torque_limits, weight_bound, weights0)
+        step_module: nn.Module = SafeStep(law, rules, weights0, robot, dtype)
+    else:
+        step_module = UnguardedStep(law)
     metadata = _metadata(
         {
             "controller": name or type(controller).__name__,
@@ -194,33 +358,112 @@ def export_controller(
             "dof": dof,
             "state_rows": int(step_args[-1].shape[-2]),
             "joint_names": list(joint_names) if joint_names else None,
+            "safety": None if rules is None else rules.as_dict(),
+            "status_bits": STATUS_BITS,
+            "scenario": None if spec is None else scenario_metadata(spec),
             "torch_version": torch.__version__,
             "version": __version__,
             "checkpoint_sha256": digest,
         }
     )
+    models = [("init", InitFunction(controller), init_args), ("step", step_module, step_args)]
+    if spec is not None:
+        time_input = (torch.zeros(1, dtype=torch.float64),)
+        models.append(("reference", ReferenceFunction(spec.trajectory, dtype), time_input))
     files: dict[str, list] = {}
-    with torch.no_grad():
-        for model, module, args in (
-            ("init", InitFunction(controller), init_args),
-            ("step", StepFunction(controller, dt), step_args),
-        ):
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
+        for model, module, args in models:
             program = torch.export.export(module, args)
-            files[model] = aot_compile(
-                program.module(),
-                args,
-                options={"aot_inductor.package": True, "aot_inductor.metadata": metadata},
-            )
+            options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
+            if model != "step":  # off the control path: the wrapper's build is most of an export
+                options["aot_inductor.compile_wrapper_opt_level"] = "O0"
+            files[model] = aot_compile(program.module(), args, options=options)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".pt2", dir=path.parent or ".")
     os.close(fd)
     try:
         package_aoti(tmp, files)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp made it 0o600
+        if mjcf is not None:
+            from ..plants.mujoco import mjcf as mjcf_text
+
+            joint_limits = bool(getattr(spec.engine, "joint_limits", False))
+            text = mjcf_text(spec.robot, joint_limits=joint_limits, dt=dt,
+                             integrator=spec.integrator)  # fmt: skip
+            atomic_write_text(mjcf, text)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
     return path
+
+
+def _mjcf_target(path: Path, overwrite: bool, spec: RolloutSpec | None) -> Path:
+    if spec is None:
+        raise ExportError(
+            f"--mjcf {path}: the checkpoint records no run config, so no closed loop to write "
+            "a plant for"
+        )
+    if spec.integrator not in ("rk4", "euler") or spec.substeps != 1:
+        raise ExportError(
+            f"--mjcf {path}: MuJoCo's plant steps once per control period with rk4 or euler; "
+            f"the run used {spec.integrator} with {spec.substeps} substeps"
+        )
+    if path.suffix != ".xml":
+        raise ExportError(f"--mjcf {path}: the MJCF file name must end in .xml")
+    if path.exists() and not overwrite:
+        raise ExportError(f"--mjcf {path} already exists; pass --overwrite to replace it")
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        raise ExportError(f"--mjcf {path}: directory {path.parent} does not exist")
+    return path
+
+
+def safety_rules(
+    controller: Controller,
+    robot: RobotModel | None,
+    info: dict[str, Any],
+    dof: int,
+    torque_limits: str | Sequence[float],
+    weight_bound: float | None,
+    initial_weights: Tensor,
+) -> SafetyRules:
+    """The safety layer's numbers for this export (:func:`~arnac_torch.deploy.safety.
+    default_rules`), the torque limits resolved as :func:`export_controller` says."""
+    if isinstance(torque_limits, str) and torque_limits == "checkpoint":
+        plant = info.get("plant")
+        if plant is not None:
+            recorded = plant["torque_limits"]
+            limits = None if recorded is None else [math.inf if v is None else v for v in recorded]
+        else:
+            limits = resolve_torque_limits(robot, "urdf") if robot is not None else None
+    elif isinstance(torque_limits, str) and torque_limits in ("urdf", "none"):
+        if torque_limits == "urdf" and robot is None:
+            raise ExportError("--torque-limits urdf needs a checkpoint that records its robot")
+        limits = resolve_torque_limits(robot, torque_limits) if robot is not None else None
+    else:
+        limits = [float(v) for v in torque_limits]
+        if len(limits) != dof or not all(v > 0 for v in limits):
+            raise ExportError(
+                f"--torque-limits needs {dof} numbers > 0 (one per joint), got {torque_limits!r}"
+            )
+    nominal_mass = None
+    if robot is not None:
+        ranges = robot.joint_limits.to(torch.float64)
+        middle = torch.where(torch.isfinite(ranges).all(-1), ranges.mean(-1), 0.0)
+        nominal_mass = robot.without_friction().mass_matrix(middle)
+    part = controller.linear_part(dof, nominal_mass)
+    if weight_bound is not None and not weight_bound > 0:
+        raise ExportError(f"--weight-bound must be > 0, got {weight_bound!r}")
+    return default_rules(
+        robot,
+        dof,
+        torque_limit=limits,
+        stiffness=part.stiffness,
+        damping=part.damping,
+        initial_weights=initial_weights,
+        weight_bound=weight_bound,
+    )
 
 
 def _gain_length(controller: Controller) -> int:
@@ -248,7 +491,52 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--dtype", default="float64", help="float64 (default) or float32")
     parser.add_argument("--batch", default="1", help="robots per call B (default 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    parser.add_argument(
+        "--mjcf",
+        default=None,
+        help="also write the robot's MJCF (FILE.xml, payload body included) for "
+        "examples/cpp's arnac_closed_loop",
+    )
+    parser.add_argument(
+        "--safety",
+        default="on",
+        choices=("on", "off"),
+        help="the safety layer inside step (default on): torque clip, fallback on bad input, "
+        "weight bound, joint-range reflex; off: the law alone",
+    )
+    parser.add_argument(
+        "--torque-limits",
+        default="checkpoint",
+        help="the safety layer's |tau| limits: checkpoint (default: the recorded plant's), "
+        "urdf (the URDF's efforts), none, or v1,v2,... (N m, one per joint)",
+    )
+    parser.add_argument(
+        "--weight-bound",
+        default=None,
+        help="bound on ||W|| (Frobenius; default 100 max(||W(0)||, 1)); beyond it W is "
+        "projected back onto the bound",
+    )
     return parser.parse_args(argv)
+
+
+def _torque_limits_arg(text: str) -> str | list[float]:
+    if text in ("checkpoint", "urdf", "none"):
+        return text
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ExportError(
+            f"--torque-limits must be checkpoint, urdf, none or numbers v1,v2,..., got {text!r}"
+        ) from None
+
+
+def _weight_bound_arg(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ExportError(f"--weight-bound must be a number > 0, got {text!r}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -267,6 +555,10 @@ def main(argv: list[str] | None = None) -> int:
             dtype=DTYPES[args.dtype],
             batch=batch,
             overwrite=args.overwrite,
+            safety=args.safety == "on",
+            torque_limits=_torque_limits_arg(args.torque_limits),
+            weight_bound=_weight_bound_arg(args.weight_bound),
+            mjcf=args.mjcf,
         )
     except (ExportError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -280,4 +572,3 @@ def main(argv: list[str] | None = None) -> int:
         f"dt {meta['dt']:g} s) to {path} in {time.perf_counter() - start:.1f} s"
     )
     return 0
-

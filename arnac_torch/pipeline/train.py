@@ -25,7 +25,7 @@ from .._files import atomic_write_text
 from .._version import __version__
 from ..controllers import Controller
 from ..controllers.registry import controller_name, tuned_name
-from ..deploy.checkpoint import save_controller
+from ..deploy.checkpoint import DeployedPlant, save_controller
 from ..plants import describe, limit_metrics
 from ..report.stats import sample_std
 from ..report.tables import results_markdown, summary_table
@@ -231,6 +231,7 @@ def run(config: Config, run_dir: Path, *, quiet: bool = False) -> dict[str, Any]
                 robot=exp.robot,
                 dtype=exp.dtype,
                 metadata={**metadata, "config": config.to_dict()},
+                plant=DeployedPlant.of(exp.deploy_spec()),
             )
 
         t0 = time.perf_counter()

@@ -109,20 +109,12 @@ class MujocoModel:
     joint_names: tuple[str, ...]
 
 
-def load_model(
-    robot: RobotModel,
-    *,
-    friction: str = "sgn",
-    joint_limits: bool = False,
-    dt: float = 1e-3,
-    integrator: str = "rk4",
-) -> MujocoModel:
-    """Build the MuJoCo model of ``robot`` from its URDF (module docstring: the recipe)."""
+def _spec(robot: RobotModel, dt: float, integrator: str):
+    """The MjSpec of the recipe (module docstring) before compiling: the prepared URDF, the
+    robot's gravity, dt, the integrator, and the welded payload body (mass 1 while compiling)."""
     mujoco = _mujoco()
     if integrator not in INTEGRATORS:
         raise ValueError(f"the MuJoCo plant has no integrator {integrator!r} ({INTEGRATORS})")
-    if friction not in ("sgn", "native"):
-        raise ValueError(f"plant.friction must be sgn or native, got {friction!r}")
     spec = mujoco.MjSpec.from_string(prepared_urdf(robot))
     spec.option.gravity = robot.gravity_vector.detach().cpu().numpy().astype(float)
     spec.option.timestep = dt
@@ -140,7 +132,22 @@ def load_model(
     payload.iquat = [1.0, 0.0, 0.0, 0.0]
     payload.mass = 1.0
     payload.inertia = [BOUND_INERTIA] * 3
-    model = spec.compile()
+    return spec
+
+
+def load_model(
+    robot: RobotModel,
+    *,
+    friction: str = "sgn",
+    joint_limits: bool = False,
+    dt: float = 1e-3,
+    integrator: str = "rk4",
+) -> MujocoModel:
+    """Build the MuJoCo model of ``robot`` from its URDF (module docstring: the recipe)."""
+    mujoco = _mujoco()
+    if friction not in ("sgn", "native"):
+        raise ValueError(f"plant.friction must be sgn or native, got {friction!r}")
+    model = _spec(robot, dt, integrator).compile()
     names = tuple(model.joint(j).name for j in range(model.njnt))
     if model.nv != robot.dof or names != tuple(robot.joint_names):
         raise ValueError(
@@ -164,6 +171,68 @@ def load_model(
     limits = robot.joint_limits.detach().cpu().numpy()
     model.jnt_limited[:] = np.isfinite(limits).all(-1) if joint_limits else 0
     return MujocoModel(model, model.body(PAYLOAD_BODY).id, names)
+
+
+def _numbers(values) -> str:
+    """Numbers as MJCF text, each exact (repr: the shortest string that reads back the same
+    double; MjSpec.to_xml keeps ~6 significant digits, 1e-7 off in M)."""
+    return " ".join(repr(float(v)) for v in np.atleast_1d(values))
+
+
+def mjcf(robot: RobotModel, *, joint_limits: bool = False, dt: float = 1e-3,
+         integrator: str = "rk4") -> str:  # fmt: skip
+    """The MJCF text of :func:`load_model`'s model with ``friction="sgn"`` (no MuJoCo damping
+    or frictionloss: the loop applies F(q̇) as a torque), every number exact: a C program that
+    loads it (``mj_loadXML``) compiles the same model. Two steps of the recipe are the
+    loader's to do after loading, as :func:`load_model` does them: the payload body
+    ``arnac_payload`` is written with mass 1 (MuJoCo refuses a massless body with inertia
+    while compiling): set its ``body_mass`` to the payload (0 before it appears) and its
+    ``body_inertia`` to 0 (a point mass)."""
+    spec = _spec(robot, dt, integrator)
+    limits = robot.joint_limits.detach().cpu().numpy()
+    spec.compile()  # the names and the element order to_xml writes
+    root = ET.fromstring(spec.to_xml())  # noqa: S314 - MuJoCo's own output
+    option = root.find("option")
+    if option is None:
+        option = ET.Element("option")
+        root.insert(1, option)
+    option.set("timestep", repr(float(dt)))
+    option.set("gravity", _numbers(spec.option.gravity))
+    option.set("integrator", "RK4" if integrator == "rk4" else "Euler")
+    for element in root.iter("body"):
+        body = spec.body(element.get("name"))
+        element.set("pos", _numbers(body.pos))
+        element.set("quat", _numbers(body.quat))
+        inertial = element.find("inertial")
+        if inertial is None:
+            continue
+        for key in ("quat", "diaginertia", "fullinertia"):
+            inertial.attrib.pop(key, None)
+        inertial.set("pos", _numbers(body.ipos))
+        inertial.set("mass", repr(float(body.mass)))
+        if np.isfinite(body.fullinertia).all() and element.get("name") != PAYLOAD_BODY:
+            inertial.set("fullinertia", _numbers(body.fullinertia))
+        else:
+            inertial.set("quat", _numbers(body.iquat))
+            inertial.set("diaginertia", _numbers(body.inertia))
+    index = {name: j for j, name in enumerate(robot.joint_names)}
+    for element in root.iter("joint"):
+        joint = spec.joint(element.get("name"))
+        element.set("pos", _numbers(joint.pos))
+        element.set("axis", _numbers(joint.axis))
+        j = index.get(element.get("name"))
+        bounded = j is not None and joint_limits and bool(np.isfinite(limits[j]).all())
+        element.set("limited", "true" if bounded else "false")
+        if bounded:
+            element.set("range", _numbers(limits[j]))
+        for key in ("damping", "frictionloss", "armature"):
+            element.set(key, "0")
+    ET.indent(root)
+    header = (
+        f"<!-- {robot.name} by arnac_torch.plants.mujoco.mjcf (exact numbers; set body "
+        f"{PAYLOAD_BODY}'s mass to the payload and its inertia to 0 after loading) -->\n"
+    )
+    return header + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def dynamics_terms(mj: MujocoModel, q, qd, payload: float = 0.0):
