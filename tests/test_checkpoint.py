@@ -359,3 +359,67 @@ def test_failing_first_write_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         random_net().save(tmp_path / "net.pt")
     assert list(tmp_path.iterdir()) == []
+
+
+# -- the deployed plant (version 2) ---------------------------------------------------------------
+@pytest.mark.slow
+def test_rollout_spec_rebuilds_the_panda_loop_under_its_urdf_limits(tmp_path):
+    """A Panda run that deployed under the URDF's 87/12 N·m: its checkpoint's rollout_spec has
+    those limits, the engine, integrator and substeps, and reruns the loop where they bind."""
+    from arnac_torch import load_controller, rollout_spec, save_controller, simulate
+    from arnac_torch.deploy.checkpoint import DeployedPlant
+    from arnac_torch.pipeline.experiment import Experiment, load
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    # 0.8 rad off at t = 0: PD passes 87 N·m
+    overrides = ["sim.T=0.03", "pretrain.horizon=0.03", "trajectory.q0_offset=0.8"]
+    exp = Experiment(load(root / "configs" / "panda.yaml", overrides))
+    pd = exp.controller("pd")
+    path = tmp_path / "ctrl_pd.pt"
+    arnac_torch.save_controller(
+        path, pd, name="pd", dt=exp.spec.dt, robot=exp.robot,
+        metadata={"config": exp.config.to_dict()}, plant=DeployedPlant.of(exp.deploy_spec()),
+    )  # fmt: skip
+    spec = rollout_spec(path)
+    assert spec.torque_limit == (87.0,) * 4 + (12.0,) * 3
+    assert spec.engine is None and spec.integrator == "rk4" and spec.substeps == 1
+    plant = arnac_torch.checkpoint_info(path)["plant"]
+    assert plant == {"engine": "torch", "friction": "sgn", "torque_limits": [87.0] * 4 + [12.0] * 3,
+                     "joint_limits": False, "integrator": "rk4", "substeps": 1}  # fmt: skip
+    with torch.no_grad():
+        deployed = exp.deploy(pd, 1)
+        again = simulate(load_controller(path), spec, compile=False)
+        unlimited = simulate(load_controller(path), spec.replace(torque_limit=None), compile=False)
+    limit = torch.tensor(spec.torque_limit, dtype=D64)
+    assert (deployed.tau.abs() == limit).any()  # the limits bind
+    torch.testing.assert_close(again.rmse, deployed.rmse, rtol=1e-12, atol=0)
+    assert not torch.allclose(unlimited.rmse, deployed.rmse, rtol=1e-6, atol=0)
+    # a MuJoCo plant's record: its engine, friction model and joint limits come back
+    mujoco = DeployedPlant("mujoco", "native", (87.0, None), True, "euler", 1)
+    path2 = tmp_path / "ctrl_pd2.pt"
+    save_controller(path2, pd, name="pd", dt=1e-3, metadata={"config": exp.config.to_dict()},
+                    plant=mujoco)  # fmt: skip
+    assert DeployedPlant.from_dict(arnac_torch.checkpoint_info(path2)["plant"]) == mujoco
+    spec2 = rollout_spec(path2)
+    assert spec2.engine.describe() == {"engine": "mujoco", "friction": "native",
+                                       "joint_limits": True}  # fmt: skip
+    assert spec2.torque_limit == (87.0, float("inf")) and spec2.integrator == "euler"
+
+
+def test_a_checkpoint_without_a_plant_record_takes_its_configs_plant(tmp_path):
+    """Files written before the plant was recorded: rollout_spec reads the config's plant
+    section (there, torque limits urdf for a URDF robot), not an unlimited loop."""
+    from arnac_torch import PD, rollout_spec, save_controller
+    from arnac_torch.pipeline.config import from_dict
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    config = from_dict({"robot": {"urdf": str(root / "tests" / "assets" / "test_arm.urdf"),
+                                  "end_link": "tool", "q0": None},
+                        "gains": {"kc": 50.0, "kt": 9.0, "kp": 9.0, "kd": 1.0, "lam": 1.0,
+                                  "k": 1.0},
+                        "scenario": {"disturbance_amplitude": 1.0},
+                        "plant": {"torque_limits": [5.0, 6.0, 7.0, 8.0]}})  # fmt: skip
+    save_controller(tmp_path / "pd.pt", PD(), name="pd", dt=1e-3,
+                    metadata={"config": config.to_dict()})  # fmt: skip
+    assert arnac_torch.checkpoint_info(tmp_path / "pd.pt")["plant"] is None
+    assert rollout_spec(tmp_path / "pd.pt").torque_limit == (5.0, 6.0, 7.0, 8.0)

@@ -13,6 +13,9 @@
 from __future__ import annotations
 
 import math
+import os
+import stat
+import warnings
 
 import pytest
 import torch
@@ -34,6 +37,7 @@ def packages(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("safety")
     made = {}
+    caught = []
     for robot, name, safety in (
         ("two_link", "nnbc", True),
         ("two_link", "nnbc", False),
@@ -47,9 +51,24 @@ def packages(tmp_path_factory):
             plant=plant,
         )  # fmt: skip
         package = folder / f"{robot}_{name}_{'on' if safety else 'off'}.pt2"
-        export_controller(checkpoint, package, safety=safety)
+        umask = os.umask(0o022 if safety else 0o027)
+        try:
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always")
+                export_controller(checkpoint, package, safety=safety)
+        finally:
+            os.umask(umask)
+        caught += [str(w.message) for w in seen if issubclass(w.category, FutureWarning)]
         made[robot, name, safety] = exp, ExportedPackage(package), checkpoint
+    made["warnings"] = caught
     return made
+
+
+def test_packages_follow_the_umask_and_no_torch_warning_shows(packages):
+    modes = {key[2]: stat.S_IMODE(entry[1].path.stat().st_mode) for key, entry in packages.items()
+             if key != "warnings" and key[0] == "two_link"}  # fmt: skip
+    assert modes == {True: 0o644, False: 0o640}
+    assert packages["warnings"] == []
 
 
 def test_status_zero_means_bit_identical_to_the_package_without_the_layer(packages):

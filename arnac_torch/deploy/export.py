@@ -280,6 +280,7 @@ def export_controller(
     robot: RobotModel | None = None,
     spec: RolloutSpec | None = None,
     mjcf: str | os.PathLike | None = None,
+    states: str | os.PathLike | None = None,
 ) -> Path:
     """Export a controller (a checkpoint path, or a :class:`Controller`) to one AOTInductor
     package at ``path`` (``.pt2``) with the models ``init`` and ``step`` (module docstring).
@@ -294,7 +295,9 @@ def export_controller(
     a controller object (its gravity model, ranges and efforts), else the checkpoint's;
     ``spec``: the closed loop of a controller object (its trajectory becomes the ``reference``
     model, the rest the ``scenario`` metadata), else :func:`~arnac_torch.rollout_spec` of the
-    checkpoint where it records its run. ``mjcf``: also write the robot's MJCF there. Writes
+    checkpoint where it records its run. ``mjcf``: also write the robot's MJCF there;
+    ``states``: also write the run's closed loop as ``arnac_step``'s input file
+    (:func:`write_states`). Writes
     atomically, with the mode ``0o666 & ~umask``: on any error the target is untouched. Raises
     :class:`ExportError` or :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad
     input.
@@ -328,6 +331,8 @@ def export_controller(
         raise ExportError(f"dt must be > 0, got {dt}")
     if mjcf is not None:
         mjcf = _mjcf_target(Path(mjcf), overwrite, spec)
+    if states is not None:
+        states = _states_target(Path(states), overwrite, spec)
     controller = controller.to(dtype=dtype).eval()
     dof = getattr(controller, "dof", None) or len(joint_names or ()) or _gain_length(controller)
     if robot is not None and robot.dof != dof:
@@ -375,7 +380,13 @@ def export_controller(
         warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
         for model, module, args in models:
             program = torch.export.export(module, args)
-            options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
+            options = {
+                "aot_inductor.package": True,
+                "aot_inductor.metadata": metadata,
+                # intermediates on the stack: 177 -> 31 heap allocations per update of the
+                # closed loop (two-link arnac), 8 -> 3 µs median
+                "aot_inductor.allow_stack_allocation": True,
+            }
             if model != "step":  # off the control path: the wrapper's build is most of an export
                 options["aot_inductor.compile_wrapper_opt_level"] = "O0"
             files[model] = aot_compile(program.module(), args, options=options)
@@ -391,11 +402,45 @@ def export_controller(
             text = mjcf_text(spec.robot, joint_limits=joint_limits, dt=dt,
                              integrator=spec.integrator)  # fmt: skip
             atomic_write_text(mjcf, text)
+        if states is not None:
+            write_states(controller, spec, states, batch)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    return path
+
+
+def write_states(
+    controller: Controller, spec: RolloutSpec, path: str | os.PathLike, batch: int = 1
+) -> None:
+    """The closed loop of ``spec`` under ``controller`` (the package's own simulator) as the
+    input file of ``examples/cpp``'s ``arnac_step``: a first line ``S B n`` (samples, robots,
+    joints), then one line per sample t = 0, dt, …, T of 5·B·n numbers, q, qd, q_d, qd_d,
+    qdd_d, each ``[B, n]`` row-major, written exactly (repr). ``arnac_step`` then writes the
+    torques of the package's ``step`` at those states: the run's τ."""
+    from ..sim.simulation import simulate
+
+    with torch.no_grad():
+        rollout = simulate(controller, spec, batch=batch, compile=False)
+    reference = rollout.reference.to(torch.float64)  # [S, 3, n]
+    samples, n = reference.shape[0], reference.shape[-1]
+    columns = [rollout.q, rollout.qd] + [reference[None, :, i].expand(batch, -1, -1)
+                                         for i in range(3)]  # fmt: skip
+    rows = torch.stack([c.double() for c in columns], 1)  # [B, 5, S, n]
+    rows = rows.permute(2, 1, 0, 3).reshape(samples, -1)  # per sample: q, qd, ... each [B, n]
+    lines = [f"{samples} {batch} {n}"] + [" ".join(map(repr, r)) for r in rows.tolist()]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _states_target(path: Path, overwrite: bool, spec: RolloutSpec | None) -> Path:
+    if spec is None:
+        raise ExportError(f"--states {path}: the checkpoint records no run config to replay")
+    if path.exists() and not overwrite:
+        raise ExportError(f"--states {path} already exists; pass --overwrite to replace it")
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        raise ExportError(f"--states {path}: directory {path.parent} does not exist")
     return path
 
 
@@ -498,6 +543,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "examples/cpp's arnac_closed_loop",
     )
     parser.add_argument(
+        "--states",
+        default=None,
+        help="also write the run's closed loop (q, qd, q_d, qd_d, qdd_d per sample) as "
+        "examples/cpp's arnac_step input file (FILE.txt)",
+    )
+    parser.add_argument(
         "--safety",
         default="on",
         choices=("on", "off"),
@@ -559,6 +610,7 @@ def main(argv: list[str] | None = None) -> int:
             torque_limits=_torque_limits_arg(args.torque_limits),
             weight_bound=_weight_bound_arg(args.weight_bound),
             mjcf=args.mjcf,
+            states=args.states,
         )
     except (ExportError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -17,7 +17,8 @@
 //
 // The last line of stdout is one JSON object: rmse (per joint, rad), steps, latency_us
 // {p50, p99, p999, max} of update(), allocations_per_step (heap allocations inside update(),
-// counted by the malloc hook below after a warm-up), deadline_misses (updates longer than dt),
+// counted by the malloc hook below after a warm-up), deadline_misses (updates longer than dt;
+// the simulated plant waits for them, so a loaded machine changes the count, not the RMSE),
 // status_counts {status: periods} and faults (one entry per --fault).
 //
 // Faults (the reading the controller gets at t, not the plant): nan_q, inf_qd, absurd_qd
@@ -301,7 +302,9 @@ int main(int argc, char** argv) {
     const int status = controller->status();
     ++status_counts[status];
     for (int j = 0; j < n; ++j) {
-      const double held = late ? previous[j] : tau[j];  // a late torque misses its period
+      // the stalled step's torque misses its period (a driver holds the last command); other
+      // late steps are only counted: the simulated plant waits for them
+      const double held = stall ? previous[j] : tau[j];
       applied[j] = std::clamp(held, -limit[j], limit[j]);  // the actuators' saturation
     }
     if (fault != nullptr) {

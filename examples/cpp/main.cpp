@@ -3,7 +3,9 @@
 //   arnac_step PACKAGE.pt2 INPUT.txt OUTPUT.txt
 //
 // INPUT.txt: a first line "S B n" (samples, robots, joints), then S lines of 5*B*n numbers:
-// q, qd, q_d, qd_d, qdd_d, each [B, n] row-major. The program runs the package's "init" model
+// q, qd, q_d, qd_d, qdd_d, each [B, n] row-major. `python -m arnac_torch.export CKPT --out
+// PACKAGE.pt2 --states INPUT.txt` writes the run's own closed loop in this form (then OUTPUT.txt
+// is the run's torques). The program runs the package's "init" model
 // on the first q (W0, the controller state at reset), then its "step" model once per line,
 // carrying W from step to step, and writes S lines of B*n torques (%.17g: exact for float64).
 // It prints the step latency (median and p99 over the samples) on stderr.
@@ -13,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <string>
@@ -22,6 +25,12 @@ int main(int argc, char** argv) {
   if (argc != 4) {
     std::cerr << "usage: arnac_step PACKAGE.pt2 INPUT.txt OUTPUT.txt\n";
     return 2;
+  }
+  for (const char* path : {argv[1], argv[2]}) {
+    if (!std::filesystem::is_regular_file(path)) {
+      std::cerr << "error: " << path << ": not found\n";
+      return 2;
+    }
   }
   torch::NoGradGuard no_grad;
   torch::set_num_threads(1);  // a 1 kHz loop owns one core; tiny kernels gain nothing from more
