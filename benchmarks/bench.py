@@ -592,6 +592,72 @@ def _cpp_latency(package: Path, inputs, folder: Path) -> dict[str, float] | None
     return {"median": float(found.group(1)), "p99": float(found.group(2))} if found else None
 
 
+# -- the closed loop's controller step in C++, with and without the safety layer ----------------
+def closed_loop_latency(steps: int = 1_000_000) -> dict[str, dict] | None:
+    """µs per ``arnac::Controller::update`` (the reference and the step models) of
+    ``examples/cpp``'s ``arnac_closed_loop`` over ``steps`` control periods of the two-link
+    arm's nnbc run (MuJoCo's C API as the plant), exported with the safety layer (``on``) and
+    without (``off``): median, p99, p99.9, max, heap allocations per update, deadline misses.
+    None where it cannot be built here (no cmake / compiler / mujoco)."""
+    import shutil
+
+    source = Path(__file__).resolve().parents[1] / "examples" / "cpp"
+    if not (source.is_dir() and shutil.which("cmake") and shutil.which("c++")):
+        return None
+    try:
+        import mujoco
+    except ImportError:
+        return None
+    from torch.utils import cmake_prefix_path
+
+    from arnac_torch.deploy.checkpoint import DeployedPlant, save_controller
+    from arnac_torch.deploy.export import export_controller
+
+    exp = experiment("paper", (f"sim.T={steps * DT:g}",))
+    net = RBFNN.random(generator=torch.Generator().manual_seed(0))
+    result: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        build = folder / "cpp"
+        subprocess.run(
+            ["cmake", "-S", str(source), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
+             f"-DCMAKE_PREFIX_PATH={cmake_prefix_path}",
+             f"-DMUJOCO_DIR={Path(mujoco.__file__).parent}"],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        subprocess.run(["cmake", "--build", str(build), "--target", "arnac_closed_loop"],
+                       check=True, capture_output=True)  # fmt: skip
+        checkpoint = folder / "rbf_nnbc.pt"
+        save_controller(checkpoint, exp.controller("nnbc", net), name="nnbc", dt=DT,
+                        robot=exp.robot, metadata={"config": exp.config.to_dict()},
+                        plant=DeployedPlant.of(exp.deploy_spec()))  # fmt: skip
+        for safety in ("on", "off"):
+            package, xml = folder / f"nnbc_{safety}.pt2", folder / "two_link.xml"
+            export_controller(checkpoint, package, safety=safety == "on", mjcf=xml,
+                              overwrite=True)  # fmt: skip
+            run = subprocess.run([str(build / "arnac_closed_loop"), str(package), str(xml)],
+                                 check=True, capture_output=True, text=True)  # fmt: skip
+            found = json.loads(run.stdout.strip().splitlines()[-1])
+            result[safety] = {**found["latency_us"], "steps": found["steps"],
+                              "allocations_per_step": found["allocations_per_step"],
+                              "deadline_misses": found["deadline_misses"]}  # fmt: skip
+    return result
+
+
+def closed_loop_rows(steps: int) -> list[dict]:
+    """The ``closed_loop_step_b1`` row: one variant per safety setting."""
+    found = closed_loop_latency(steps)
+    row = _row("closed_loop_step_b1", "us", f"median µs per controller update of the C++ "
+               f"closed loop (two-link nnbc, MuJoCo C API plant), {steps:g} periods",
+               batch=1)  # fmt: skip
+    for safety in ("on", "off"):
+        latency = None if found is None else found[safety]
+        row["variants"][f"safety_{safety}"] = (
+            {"value": latency["p50"], **latency} if latency
+            else {"value": None, "unavailable": "not built"})  # fmt: skip
+    return [row]
+
+
 def grad_step(starts: int = 24, repeats: int = 2):
     """Seconds per step of the gradient baseline: J of ``starts`` molecules on the 3-s design
     horizon (3000 control periods) forward, and its backward pass (the paper config's
@@ -902,7 +968,8 @@ def _main(argv=None) -> int:
             return 2
     names = [r.row for r in ROLLOUT_ROWS] + [
         "two_link_numpy_loop", "grad_step_24x3000", "compile_two_link_b2",
-        "controller_step_b1", "export_nnbc", "train_quick_yaml", "train_paper_yaml"]  # fmt: skip
+        "controller_step_b1", "export_nnbc", "closed_loop_step_b1", "train_quick_yaml",
+        "train_paper_yaml"]  # fmt: skip
     if args.rows:
         unknown = [p for p in args.rows if not any(n.startswith(p) for n in names)]
         if unknown:
@@ -976,6 +1043,9 @@ def _main(argv=None) -> int:
                              "controller, empty compile cache"))  # fmt: skip
             rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
         progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us")
+    if wanted("closed_loop_step_b1") and not args.quick:
+        progress("closed_loop_step_b1 (C++, safety on and off): start")
+        rows.extend(closed_loop_rows(1_000_000))
     rows.extend(train_rows(args.cold and wanted("train_quick_yaml"),
                            not args.quick and wanted("train_paper_yaml")))  # fmt: skip
 

@@ -15,13 +15,16 @@ on MuJoCo's C API), against the package's own runs.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
-from test_deploy import PANDA, ROOT, TINY, deployed, experiment
+from test_deploy import PANDA, ROOT, deployed, experiment
 
 from arnac_torch import load_controller, rollout_spec, save_controller, simulate
 from arnac_torch.deploy.checkpoint import DeployedPlant
@@ -43,22 +46,26 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(_missing() is not None, reaso
 CONTROLLERS = ("pd", "ctc", "arnac")
 
 
-def build(folder: Path) -> Path:
-    import mujoco
-    from torch.utils import cmake_prefix_path
+GUIDE = ROOT / "docs" / "guides" / "real_arm.md"
 
-    subprocess.run(
-        ["cmake", "-S", str(ROOT / "examples" / "cpp"), "-B", str(folder),
-         "-DCMAKE_BUILD_TYPE=Release", f"-DCMAKE_PREFIX_PATH={cmake_prefix_path}",
-         f"-DMUJOCO_DIR={Path(mujoco.__file__).parent}"],
-        check=True, capture_output=True,
-    )  # fmt: skip
-    subprocess.run(
-        ["cmake", "--build", str(folder), "--target", "arnac_closed_loop"],
-        check=True,
-        capture_output=True,
-    )
-    return folder / "arnac_closed_loop"
+
+def guide_commands() -> list[str]:
+    """The shell lines of the guide's first ``bash`` block (continuations joined)."""
+    block = GUIDE.read_text().split("```bash\n", 1)[1].split("```", 1)[0]
+    return [line for line in block.replace("\\\n", " ").splitlines() if line.strip()]
+
+
+def run_guide(folder: Path) -> None:
+    """The guide's commands verbatim in a fresh folder holding what a clone has (examples/,
+    tests/configs/), ``python`` the interpreter running the tests, this tree importable."""
+    shutil.copytree(ROOT / "examples", folder / "examples")
+    shutil.copytree(ROOT / "tests" / "configs", folder / "tests" / "configs")
+    env = {**os.environ, "PYTHONPATH": str(ROOT),
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}  # fmt: skip
+    for command in guide_commands():
+        done = subprocess.run(["bash", "-c", command], cwd=folder, env=env, capture_output=True,
+                              text=True)  # fmt: skip
+        assert done.returncode == 0, f"{command}: {done.stderr[-2000:]}"
 
 
 def run_loop(program: Path, package: Path, xml: Path, *args: str) -> dict:
@@ -70,14 +77,14 @@ def run_loop(program: Path, package: Path, xml: Path, *args: str) -> dict:
 
 @pytest.fixture(scope="module")
 def loops(tmp_path_factory):
-    """The program, and per (robot, controller): (package, mjcf, checkpoint, Python RMSE)."""
+    """The program, per (robot, controller) (package, mjcf, checkpoint, Python RMSE), and the
+    folder the guide's commands ran in."""
     from arnac_torch import export_controller
-    from arnac_torch.pipeline.train import main as train
 
     folder = tmp_path_factory.mktemp("closed_loop")
-    program = build(folder / "build")
-    run = folder / "run"
-    assert train(["--config", str(TINY), "--out", str(run), "--quiet"]) == 0
+    run_guide(folder)  # train tiny, export arnac with --mjcf/--states, build, run the programs
+    program = folder / "build" / "cpp" / "arnac_closed_loop"
+    run = folder / "runs" / "tiny"
     metrics = json.loads((run / "metrics.json").read_text())["controllers"]
     checkpoints = {("two_link", c): run / f"{'rbf' if c == 'arnac' else 'ctrl'}_{c}.pt"
                    for c in CONTROLLERS}  # fmt: skip
@@ -95,24 +102,42 @@ def loops(tmp_path_factory):
         with torch.no_grad():
             rollout = simulate(load_controller(path), rollout_spec(path), compile=False)
         expected["panda", name] = rollout.rmse[0].tolist()
-    made = {}
+    made = {("two_link", "arnac"): (folder / "arnac.pt2", folder / "arnac.xml")}  # the guide's
     for key, checkpoint in checkpoints.items():
-        package = folder / f"{key[0]}_{key[1]}.pt2"
-        xml = package.with_suffix(".xml")
-        export_controller(checkpoint, package, mjcf=xml)
-        made[key] = package, xml, checkpoint, expected[key]
-    return program, made
+        if key not in made:
+            package = folder / f"{key[0]}_{key[1]}.pt2"
+            export_controller(checkpoint, package, mjcf=package.with_suffix(".xml"))
+            made[key] = package, package.with_suffix(".xml")
+    made = {key: (*files, checkpoints[key], expected[key]) for key, files in made.items()}
+    return program, made, folder
+
+
+def test_the_guides_commands_ran_and_replay_the_runs_torques(loops):
+    """The guide's block ran verbatim (the fixture): its trajectory.csv is the run's samples,
+    and arnac_step's torques at the run's own states (export --states) are the run's τ."""
+    _, made, folder = loops
+    checkpoint = made["two_link", "arnac"][2]
+    with torch.no_grad():
+        rollout = simulate(load_controller(checkpoint), rollout_spec(checkpoint), compile=False)
+    torques = np.loadtxt(folder / "torques.txt")
+    assert torques.shape == (201, 2)
+    np.testing.assert_allclose(torques, rollout.tau[0].numpy(), rtol=0, atol=1e-9)
+    lines = (folder / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == "t,q1,q2,qd1,qd2,tau1,tau2,status" and len(lines) == 202
+    step = folder / "build" / "cpp" / "arnac_step"
+    missing = subprocess.run([str(step), str(folder / "arnac.pt2"), "states_x.txt", "o.txt"],
+                             capture_output=True, text=True)  # fmt: skip
+    assert missing.returncode == 2 and missing.stderr == "error: states_x.txt: not found\n"
 
 
 @pytest.mark.parametrize("robot", ["two_link", "panda"])
 def test_the_cpp_loop_reproduces_the_runs_rmse(loops, robot):
-    program, made = loops
+    program, made, _ = loops
     for name in CONTROLLERS:
         package, xml, _, python = made[robot, name]
         result = run_loop(program, package, xml)
-        torch.testing.assert_close(
-            torch.tensor(result["rmse"]), torch.tensor(python), rtol=1e-9, atol=0, msg=name
-        )
+        got, want = (torch.tensor(v, dtype=torch.float64) for v in (result["rmse"], python))
+        assert ((got - want).abs() <= 1e-9 * want.abs()).all(), (name, got, want)
         assert result["steps"] == (200 if robot == "two_link" else 300)
         latency = result["latency_us"]
         assert 0 < latency["p50"] <= latency["p99"] <= latency["p999"] <= latency["max"]
@@ -122,13 +147,14 @@ def test_the_cpp_loop_reproduces_the_runs_rmse(loops, robot):
 
 
 def test_the_cpp_loop_through_the_payload_and_the_disturbance(loops, tmp_path):
-    program, made = loops
+    program, made, _ = loops
     package, xml, checkpoint, _ = made["two_link", "arnac"]
     spec = rollout_spec(checkpoint).replace(T=6.5)
     with torch.no_grad():
         python = simulate(load_controller(checkpoint), spec, compile=False).rmse[0]
     result = run_loop(program, package, xml, "--T", "6.5", "--out", str(tmp_path / "t.csv"))
-    torch.testing.assert_close(torch.tensor(result["rmse"]), python, rtol=1e-9, atol=0)
+    got = torch.tensor(result["rmse"], dtype=torch.float64)
+    assert ((got - python).abs() <= 1e-9 * python.abs()).all(), (got, python)
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert lines[0] == "t,q1,q2,qd1,qd2,tau1,tau2,status" and len(lines) == 6502
 
@@ -139,7 +165,7 @@ FAULTS = ("nan_q@0.05", "inf_qd@0.06", "absurd_qd@0.07", "offset_q@0.08", "weigh
 
 @pytest.mark.parametrize(("robot", "name"), [("two_link", "arnac"), ("panda", "pd")])
 def test_faults_through_the_cpp_loop(loops, robot, name):
-    program, made = loops
+    program, made, _ = loops
     package, xml, _, _ = made[robot, name]
     args = [a for fault in FAULTS for a in ("--fault", fault)]
     result = run_loop(program, package, xml, *args)
@@ -161,7 +187,7 @@ def test_faults_through_the_cpp_loop(loops, robot, name):
 
 
 def test_a_package_and_an_mjcf_of_different_robots_is_one_clear_error(loops):
-    program, made = loops
+    program, made, _ = loops
     package = made["two_link", "pd"][0]
     xml = made["panda", "pd"][1]
     done = subprocess.run([str(program), str(package), str(xml)], capture_output=True, text=True)
