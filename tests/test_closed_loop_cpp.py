@@ -28,7 +28,7 @@ from test_deploy import PANDA, ROOT, deployed, experiment
 
 from arnac_torch import load_controller, rollout_spec, save_controller, simulate
 from arnac_torch.deploy.checkpoint import DeployedPlant
-from arnac_torch.deploy.safety import CLIPPED, FALLBACK, WEIGHT_BOUND
+from arnac_torch.deploy.safety import CLIPPED, FALLBACK, REFLEX, WEIGHT_BOUND
 
 
 def _missing() -> str | None:
@@ -175,8 +175,10 @@ def test_faults_through_the_cpp_loop(loops, robot, name):
         assert fault["finite"] and fault["within_limits"], fault
     for kind in ("nan_q", "inf_qd", "absurd_qd"):
         assert faults[kind]["status"] & FALLBACK, kind
-    # 2 rad off: beyond the Panda's efforts (clipped); the paper's arm has no limits
-    assert faults["offset_q"]["status"] == (CLIPPED if robot == "panda" else 0)
+    # 2 rad off: beyond the Panda's efforts (clipped, and a joint read past its range: the
+    # reflex too); the paper's arm has neither limits nor ranges
+    offset = faults["offset_q"]["status"]
+    assert offset == (CLIPPED | REFLEX if robot == "panda" else 0)
     if name == "arnac":
         assert faults["weights"]["status"] & WEIGHT_BOUND
     assert result["deadline_misses"] >= 1

@@ -338,7 +338,9 @@ def test_cpp_example_is_bit_identical_to_the_package_in_python(exported, tmp_pat
          "-DCMAKE_BUILD_TYPE=Release", f"-DCMAKE_PREFIX_PATH={cmake_prefix_path}"],
         check=True, capture_output=True,
     )  # fmt: skip
-    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True)
+    subprocess.run(
+        ["cmake", "--build", str(build), "--target", "arnac_step"], check=True, capture_output=True
+    )
     for key in (("two_link", "nnbc", torch.float64), ("panda", "ctc", torch.float64)):
         exp, package, _ = exported[key]
         n, S = exp.robot.dof, 300

@@ -84,6 +84,31 @@ def test_the_loader_locks_the_same_joints_and_keeps_the_payload_link():
     np.testing.assert_array_equal(native.jnt_range, robot.joint_limits.numpy())
 
 
+@pytest.mark.parametrize("name", ["two_link", "panda"])
+@pytest.mark.parametrize("joint_limits", [False, True])
+def test_the_mjcf_text_compiles_the_loaders_model_exactly(name, joint_limits):
+    """plants.mujoco.mjcf (what export --mjcf writes for a C program): loaded from the text and
+    given the payload's point mass, the model equals load_model's, field for field, bit for
+    bit (MjSpec.to_xml's 6 digits would move M by ~1e-7)."""
+    from arnac_torch.plants.mujoco import PAYLOAD_BODY, mjcf
+
+    robot = ROBOTS[name]()
+    expected = load_model(robot, joint_limits=joint_limits, dt=2e-3, integrator="euler").model
+    model = mujoco.MjModel.from_xml_string(
+        mjcf(robot, joint_limits=joint_limits, dt=2e-3, integrator="euler")
+    )
+    payload = model.body(PAYLOAD_BODY).id
+    assert payload == expected.body(PAYLOAD_BODY).id
+    model.body_mass[payload], model.body_inertia[payload] = 0.0, 0.0
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos",
+                  "body_quat", "body_parentid", "jnt_axis", "jnt_pos", "jnt_type", "jnt_range",
+                  "jnt_limited", "dof_damping", "dof_frictionloss", "dof_armature"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(model, field), getattr(expected, field), field)
+    assert model.opt.timestep == 2e-3 and model.opt.integrator == expected.opt.integrator
+    np.testing.assert_array_equal(model.opt.gravity, expected.opt.gravity)
+    assert bool(model.jnt_limited.any()) == (joint_limits and name == "panda")
+
+
 # -- the closed loop ------------------------------------------------------------------------------
 def _both(config, T, *overrides, names=("ctc", "pd", "nnbc")):
     exp = Experiment(load(config, [f"sim.T={T}", f"pretrain.horizon={T}", *overrides]))
