@@ -3,9 +3,9 @@
 :class:`SafeStep` wraps the law's one control period (:class:`~arnac_torch.deploy.export.
 StepFunction`, the controller's own ``step``) in tensor code with no data-dependent branch
 (``torch.where`` only), so the very same graph is exported and runs in Python and in C++.
-Per robot of the batch, in this order:
+Per robot of the batch, in this order (the projection of rule 4 is applied to the incoming Ŵ
+before the law runs, and to Ŵ_next after):
 
-0. (step 4's projection of the incoming Ŵ happens first.)
 1. **bad input → fallback** (bit 2). The inputs are bad if any of q, q̇, q_d, q̇_d, q̈_d or Ŵ
    holds a NaN or ±inf, or some |q̇_i| exceeds its velocity bound; the law's output is bad if
    τ or Ŵ_next is not finite. Then τ is the fallback law
