@@ -29,6 +29,7 @@ from test_deploy import PANDA, ROOT, deployed, experiment
 from arnac_torch import load_controller, rollout_spec, save_controller, simulate
 from arnac_torch.deploy.checkpoint import DeployedPlant
 from arnac_torch.deploy.safety import CLIPPED, FALLBACK, REFLEX, WEIGHT_BOUND
+from arnac_torch.plants.mujoco import MujocoEngine
 
 
 def _missing() -> str | None:
@@ -134,10 +135,15 @@ def test_the_guides_commands_ran_and_replay_the_runs_torques(loops):
 def test_the_cpp_loop_reproduces_the_runs_rmse(loops, robot):
     program, made, _ = loops
     for name in CONTROLLERS:
-        package, xml, _, python = made[robot, name]
+        package, xml, checkpoint, python = made[robot, name]
         result = run_loop(program, package, xml)
         got, want = (torch.tensor(v, dtype=torch.float64) for v in (result["rmse"], python))
         assert ((got - want).abs() <= 1e-9 * want.abs()).all(), (name, got, want)
+        # and the Python rollout on the package's MuJoCo plant (same modelling choices)
+        spec = rollout_spec(checkpoint).replace(engine=MujocoEngine())
+        with torch.no_grad():
+            on_mujoco = simulate(load_controller(checkpoint), spec, compile=False).rmse[0]
+        assert ((got - on_mujoco).abs() <= 1e-9 * on_mujoco.abs()).all(), (name, got, on_mujoco)
         assert result["steps"] == (200 if robot == "two_link" else 300)
         latency = result["latency_us"]
         assert 0 < latency["p50"] <= latency["p99"] <= latency["p999"] <= latency["max"]

@@ -218,6 +218,19 @@ def test_faults_on_the_panda_stay_within_the_urdf_efforts(packages):
     assert push[0, 5] < 0 and lower[5] < q[0, 5] < upper[5]
 
 
+def test_outputs_are_fresh_tensors_a_later_call_leaves_alone(packages):
+    """An output kept (a logged τ) or fed back (W_next as the next W) must not be a buffer the
+    next call overwrites (AOTInductor's stack allocation makes it one)."""
+    _, package, _ = packages["two_link", "nnbc", True]
+    q = torch.tensor([[0.1, 0.2]], dtype=D64)
+    zero = q * 0
+    first = package.step(q, zero, q, zero, zero, package.init(q))
+    kept = [x.clone() for x in first]
+    second = package.step(q + 0.3, zero, q, zero, zero, first[1])
+    assert all(torch.equal(a, b) for a, b in zip(first, kept, strict=True))
+    assert not torch.equal(first[0], second[0]) and first[1].data_ptr() != second[1].data_ptr()
+
+
 def test_a_wrong_input_size_is_one_clear_error(packages):
     _, package, _ = packages["two_link", "nnbc", True]
     q = torch.zeros(1, 3, dtype=D64)

@@ -380,13 +380,10 @@ def export_controller(
         warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
         for model, module, args in models:
             program = torch.export.export(module, args)
-            options = {
-                "aot_inductor.package": True,
-                "aot_inductor.metadata": metadata,
-                # intermediates on the stack: 177 -> 31 heap allocations per update of the
-                # closed loop (two-link arnac), 8 -> 3 µs median
-                "aot_inductor.allow_stack_allocation": True,
-            }
+            # not aot_inductor.allow_stack_allocation: 177 -> 31 heap allocations per update
+            # and 8 -> 3 µs (two-link arnac), but its outputs alias one buffer that the next
+            # call overwrites (a kept τ changes; W_next fed back is read and written at once)
+            options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
             if model != "step":  # off the control path: the wrapper's build is most of an export
                 options["aot_inductor.compile_wrapper_opt_level"] = "O0"
             files[model] = aot_compile(program.module(), args, options=options)
