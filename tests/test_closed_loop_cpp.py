@@ -181,6 +181,9 @@ def test_faults_through_the_cpp_loop(loops, robot, name):
         assert fault["finite"] and fault["within_limits"], fault
     for kind in ("nan_q", "inf_qd", "absurd_qd"):
         assert faults[kind]["status"] & FALLBACK, kind
+    # the fallback engages in the faulty period and lets go in the next one
+    counts = result["status_counts"]
+    assert sum(n for status, n in counts.items() if int(status) & FALLBACK) == 3, counts
     # 2 rad off: beyond the Panda's efforts (clipped, and a joint read past its range: the
     # reflex too); the paper's arm has neither limits nor ranges
     offset = faults["offset_q"]["status"]
