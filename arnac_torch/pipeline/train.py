@@ -28,7 +28,7 @@ from .._files import atomic_write_text
 from .._version import __version__
 from ..controllers import Controller
 from ..controllers.registry import controller_name, tuned_name
-from ..deploy.checkpoint import save_controller
+from ..deploy.checkpoint import DeployedPlant, save_controller
 from ..plants import describe, limit_metrics
 from ..report.stats import sample_std
 from ..report.tables import results_markdown, summary_table
@@ -248,6 +248,7 @@ class TrainingRun:
             robot=self.exp.robot,
             dtype=self.exp.dtype,
             metadata={**metadata, "config": self.config.to_dict()},
+            plant=DeployedPlant.of(self.exp.deploy_spec()),
         )
         return path.name
 
