@@ -77,7 +77,7 @@ nav:
       - Stiff robots and substeps: guides/stiff-robots.md
       - Changing gains: guides/gains.md
       - Checkpoints and your own loop: guides/checkpoints.md
-      - Deploy to C++: guides/deploy-cpp.md
+      - Deploy to C++ and a real arm: guides/deploy-cpp.md
       - MuJoCo and the robot's limits: guides/mujoco.md
       - Optimisers: guides/optimisers.md
       - Tuning every controller's gains: guides/tuning.md

@@ -622,8 +622,47 @@ def block_headline_compare(name: str = "sim2sim") -> str:
     )
 
 
+def _closed_loop() -> tuple[dict, dict]:
+    return read_json(RESULTS / "closed_loop" / "measured.json"), provenance("closed_loop")
+
+
+def _closed_loop_source(p: dict) -> str:
+    return (
+        f"From [`docs/results/closed_loop/measured.json`](../results/closed_loop/measured.json): "
+        f"{p['command']}; commit `{p['commit'][:10]}`, {p['date']}, torch {p['torch']}, "
+        f"{p['machine']}, {p['load']}.\n"
+    )
+
+
+def block_closed_loop_equality() -> str:
+    """The C++ closed loop against the Python run: per controller, robot and engine."""
+    d, p = _closed_loop()
+    e = d["equality"]
+    columns = ["two_link/torch", "two_link/mujoco", "panda/torch", "panda/mujoco"]
+    rows = [[name, *(sci(r[c], 1) for c in columns)] for name, r in e["rows"].items()]
+    header = ["controller", "two-link, torch", "two-link, MuJoCo", "Panda, torch", "Panda, MuJoCo"]
+    return (
+        table(header, rows)
+        + f"\n{e['what']}; two-link: {e['two_link']}; Panda: {e['panda']}. "
+        + _closed_loop_source(p)
+    )
+
+
+def block_closed_loop_latency() -> str:
+    """The controller update's latency tails and allocations, with and without the layer."""
+    d, p = _closed_loop()
+    lat = d["latency"]
+    keys = ["p50_us", "p99_us", "p999_us", "max_us", "allocations_per_step", "deadline_misses"]
+    rows = [[f"safety {r['safety']}", *(f"{r[k]:.3g}" for k in keys)] for r in lat["runs"]]
+    header = ["update", "median µs", "p99 µs", "p99.9 µs", "max µs", "allocations / update",
+              "deadline misses (> dt) of 1e6"]  # fmt: skip
+    return table(header, rows) + f"\n{lat['what']}. " + _closed_loop_source(p)
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
+    "closed_loop_equality": block_closed_loop_equality,
+    "closed_loop_latency": block_closed_loop_latency,
     "provenance": block_provenance,
     "console": block_console,
     "builtin_robots": block_builtin_robots,

@@ -47,7 +47,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(_missing() is not None, reaso
 CONTROLLERS = ("pd", "ctc", "arnac")
 
 
-GUIDE = ROOT / "docs" / "guides" / "real_arm.md"
+GUIDE = ROOT / "docs" / "guides" / "deploy-cpp.md"
 
 
 def guide_commands() -> list[str]:

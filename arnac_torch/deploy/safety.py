@@ -46,7 +46,7 @@ STATUS_BITS = {"clipped": CLIPPED, "fallback": FALLBACK, "weight_bound": WEIGHT_
 VELOCITY_FACTOR = 5.0
 DEFAULT_VELOCITY_BOUND = 50.0
 #: The default ‖Ŵ‖ bound: this many times max(‖Ŵ(0)‖_F, 1) (adaptation over the paper's
-#: 10-s runs grows ‖Ŵ‖ by well under this; measured in docs/guides/real_arm.md).
+#: 10-s runs grows ‖Ŵ‖ by well under this; measured in docs/guides/deploy-cpp.md).
 WEIGHT_FACTOR = 100.0
 
 
