@@ -250,9 +250,11 @@ def test_the_fingerprint_ignores_torchs_own_classes(monkeypatch):
 
 
 def test_auto_is_a_rule_on_the_work_alone():
-    """compile="auto" compiles from AUTO_CALLS eager calls per two joints: the paper's 10-s
-    deployment and ACROA's 3-s populations compile, a 0.5-s pretraining rollout does not, a
-    7-joint arm needs 3.5 times the work; the same Work always gives the same plan."""
+    """compile="auto" compiles from AUTO_CALLS eager calls per two joints, an unrecorded
+    rollout (an optimiser's objective) counting OBJECTIVE_REPEATS times: the paper's 10-s
+    deployment, ACROA's 3-s populations and its gradient passes compile, quick.yaml's 0.5-s
+    pretraining rollouts do not; a 7-joint arm needs 3.5 times the work (its 10-s deployment
+    stays eager, its ACROA populations over 2 s compile); the same Work, the same plan."""
     from arnac_torch.sim.compiled import Plan, Work, plan, wants_compile
 
     deploy = Work(robots=1, steps=10_000, stages=4, joints=2, grad=False, record=True)
@@ -261,9 +263,9 @@ def test_auto_is_a_rule_on_the_work_alone():
     grad = Work(robots=8, steps=3000, stages=4, joints=2, grad=True, record=False)
     grad_quick = Work(robots=4, steps=500, stages=4, joints=2, grad=True, record=False)
     panda = Work(robots=1, steps=10_000, stages=4, joints=7, grad=False, record=True)
-    assert [wants_compile(w) for w in (deploy, acroa, quick, grad, grad_quick, panda)] == [
-        True, True, False, True, False, False,
-    ]  # fmt: skip
+    panda_acroa = Work(robots=150, steps=2000, stages=4, joints=7, grad=False, record=False)
+    works = (deploy, acroa, quick, grad, grad_quick, panda, panda_acroa)
+    assert [wants_compile(w) for w in works] == [True, True, False, True, False, False, True]
     assert wants_compile(Work(1, 20_000, 4, 7, False, True))  # 80 000 calls >= 70 000
     assert plan("auto", quick) == plan(False, quick) == Plan(False, 50)
     # the compiled forms: a loop of periods (small batch: pointwise stacks), unrolled periods

@@ -9,13 +9,14 @@ dynamic from the first compile (dynamo specialises B = 1): ACROA's populations s
 **The rule of ``compile="auto"``** (:func:`wants_compile`) sees the work of one rollout alone
 (:class:`Work`): its eager cost in calls — control periods × force-dynamics evaluations per
 period (RK4: 4 per plant substep, Euler: 1) × (1 + robots / 64, the batch at which an eager step
-stops being bound by the number of its kernels) × 2 with a gradient (the backward pass) — and it
-compiles when that count reaches ``AUTO_CALLS`` (20 000) × joints / 2 (a graph's compile grows
-with its joints). So the paper's 10-s deployments (40 000 calls), ACROA's populations over 3-s
-horizons and the gradient passes over 3-s horizons compile, short rollouts (tests, quick.yaml's
-0.5-s pretraining) run eagerly, and a 7-joint arm compiles from 70 000 calls. No clock, load,
-cache content or earlier rollout enters it: a configuration takes the same path, and gives the
-same bits, in every run. ``sim.compile: true | false`` overrides it.
+stops being bound by the number of its kernels) × 2 with a gradient (the backward pass) × 4 when
+unrecorded (an objective's evaluation, which an optimiser repeats; a recorded deployment runs
+once) — and it compiles when that count reaches ``AUTO_CALLS`` (20 000) × joints / 2 (a graph's
+compile grows with its joints). So the paper's 10-s deployments (40 000 calls) and its ACROA and
+gradient passes over 3 s compile, short rollouts (tests, quick.yaml's 0.5-s pretraining) run
+eagerly, and a 7-joint arm compiles from 70 000 calls. No clock, load, cache content or earlier
+rollout enters it: a configuration takes the same path, and gives the same bits, in every run.
+``sim.compile: true | false`` overrides it.
 
 The compiled form is a fixed function of the work too (:func:`plan`). Warm starts are
 inductor's on-disk caches (``TORCHINDUCTOR_CACHE_DIR``); logs are torch's
@@ -38,6 +39,7 @@ import torch
 
 AUTO_CALLS = 20_000  # the auto rule's threshold, in eager calls per 2 joints
 EAGER_BATCH_KNEE = 64  # robots from which an eager period costs more than one robot's
+OBJECTIVE_REPEATS = 4  # an unrecorded rollout counts this many times (optimisers repeat it)
 EAGER_CHUNK = 50  # control periods per call of the eager loop
 MAX_CHUNK, RECORD_CHUNK = 4, 1  # unrolled periods per compiled call; recorded: 1
 #: cpp.threads=1: a step is dozens of tiny loops (an OpenMP barrier after each cost more than a
@@ -74,7 +76,8 @@ class Work:
     @property
     def eager_calls(self) -> float:
         batch = 1.0 + self.robots / EAGER_BATCH_KNEE
-        return self.steps * self.stages * batch * (2.0 if self.grad else 1.0)
+        repeats = 1.0 if self.record else OBJECTIVE_REPEATS
+        return self.steps * self.stages * batch * (2.0 if self.grad else 1.0) * repeats
 
 
 def wants_compile(work: Work) -> bool:
@@ -148,14 +151,11 @@ def compiled_function(function: Callable, small_loop: bool = False) -> Callable:
 
 def mark_batch_dynamic(loop, state) -> None:
     """Mark the batch dimension of the carried state and of the controller's per-robot tensors
-    (a population network ``[B, ...]``) dynamic: one graph for every batch size >= 2."""
-    batch = state.q.shape[0]
-    if batch < 2:  # size-1 dimensions are always specialised
-        return
-    module = loop.controller  # its [B, ...] tensors; an [n] gain is no population
+    (a population network ``[B, ...]``; an [n] gain is none) dynamic: one graph for B >= 2."""
+    batch, module = state.q.shape[0], loop.controller  # size 1 is always specialised
     per_robot = [t for t in (*module.parameters(), *module.buffers()) if t.dim() >= 2]
     for t in (*state[:2], *state.controller, *state[3:], *per_robot):
-        if t.shape[0] == batch:
+        if t.shape[0] == batch > 1:
             torch._dynamo.maybe_mark_dynamic(t, 0)
 
 
@@ -224,8 +224,7 @@ class Runner:
             mark_batch_dynamic(loop, state)  # per pass against 0.89-0.93 s dynamic (B = 24)
         self.function = compiled_function(self.function, self.plan.small_loop)
         listeners = [] if self.key in _SEEN else list(LISTENERS)  # a compile may run
-        # private configs, no public API: a population's parameters carry the batch dimension;
-        # the backward pass recomputes each chunk (GRAD_OPTIONS)
+        # private configs (no public API): populations' parameters are batched; GRAD_OPTIONS
         grad_options = torch._functorch.config.patch(**GRAD_OPTIONS)
         try:
             with (
