@@ -32,7 +32,7 @@ import shutil
 import threading
 import warnings
 from collections.abc import Callable
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
@@ -225,12 +225,10 @@ class Runner:
         self.function = compiled_function(self.function, self.plan.small_loop)
         listeners = [] if self.key in _SEEN else list(LISTENERS)  # a compile may run
         # private configs (no public API): populations' parameters are batched; GRAD_OPTIONS
-        grad_options = torch._functorch.config.patch(**GRAD_OPTIONS)
+        options = GRAD_OPTIONS if self.plan.grad else {}  # a gradient's batch stays static
+        dynamic = {} if self.plan.grad else {"force_parameter_static_shapes": False}
         try:
-            with (
-                torch._dynamo.config.patch(force_parameter_static_shapes=False),
-                grad_options if self.plan.grad else nullcontext(),
-            ):
+            with torch._functorch.config.patch(**options), torch._dynamo.config.patch(**dynamic):
                 [callback(True) for callback in listeners]
                 out = self._call(loop, state, series, record, first=True)
         except Exception as exc:  # noqa: BLE001 - any compile failure means: run eagerly
