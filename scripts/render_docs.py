@@ -659,8 +659,28 @@ def block_closed_loop_latency() -> str:
     return table(header, rows) + f"\n{lat['what']}. " + _closed_loop_source(p)
 
 
+def block_compile_rule(name: str = "compile_rule") -> str:
+    """Old against new code, alternated processes: end-to-end runs and bench rows."""
+    d = _bench(name)
+    rows = []
+    for what, r in d["summary"].items():
+        old, new = (", ".join(f"{x:.1f}" for x in r[k]) for k in ("old_s", "new_s"))
+        rows.append([f"`{what}` (s)", old, new, f"{r['new_over_old']:.2f}"])
+    for what, r in d["bench"].items():
+        rows.append([f"`{what}` (B = {r['batch']}, {r['unit']})", f"{r['old_median']:.3g}",
+                     f"{r['new_median']:.3g}", f"{r['median_pair_ratio']:.2f}"])  # fmt: skip
+    header = ["run", f"old ({d['commit_old']})", f"new ({d['commit_new']})", "new / old"]
+    return table(header, rows) + (
+        f"\nFrom [`docs/bench/{name}.json`](bench/{name}.json), {d['date_utc']} UTC: "
+        f"{d['machine']}; {d['load_note']}. End-to-end rows list every run (new / old: the "
+        "medians, wall seconds, lower is better); bench rows their medians (new / old: the "
+        "median of the per-pair ratios, higher is better).\n"
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
+    "compile_rule": block_compile_rule,
     "closed_loop_equality": block_closed_loop_equality,
     "closed_loop_latency": block_closed_loop_latency,
     "provenance": block_provenance,
