@@ -421,10 +421,9 @@ def write_states(
 
     with torch.no_grad():
         rollout = simulate(controller, spec, batch=batch, compile=False)
-    reference = rollout.reference.to(torch.float64)  # [S, 3, n]
-    samples, n = reference.shape[0], reference.shape[-1]
-    columns = [rollout.q, rollout.qd] + [reference[None, :, i].expand(batch, -1, -1)
-                                         for i in range(3)]  # fmt: skip
+    reference = rollout.reference.to(torch.float64)  # [B, S, 3, n]
+    samples, n = reference.shape[1], reference.shape[-1]
+    columns = [rollout.q, rollout.qd] + [reference[:, :, i] for i in range(3)]
     rows = torch.stack([c.double() for c in columns], 1)  # [B, 5, S, n]
     rows = rows.permute(2, 1, 0, 3).reshape(samples, -1)  # per sample: q, qd, ... each [B, n]
     lines = [f"{samples} {batch} {n}"] + [" ".join(map(repr, r)) for r in rows.tolist()]
