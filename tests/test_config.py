@@ -417,7 +417,9 @@ def test_per_joint_is_a_number_or_a_list(text, expected):
         assert value == expected, key
         assert type(value) is type(expected), key  # a float, or a tuple of floats
         assert all(type(v) is float for v in (value if isinstance(value, tuple) else [value]))
-    assert set(per_joint_keys(Config())) == {"robot.q0", *PER_JOINT}
+    sim2real = {"scenario.noise.q", "scenario.noise.qd", "scenario.quantisation.q"}
+    sim2real |= {f"plant.model_error.{k}" for k in ("mass", "com", "inertia", "viscous", "coulomb")}
+    assert set(per_joint_keys(Config())) == {"robot.q0", *PER_JOINT, *sim2real}
 
 
 def test_check_dof_names_the_key_and_the_robot():

@@ -124,6 +124,16 @@ def _positive(value: float | tuple[float, ...]) -> float | tuple[float, ...]:
 PositivePerJoint = Annotated[PerJoint, AfterValidator(_positive)]
 
 
+def _nonnegative(value: float | tuple[float, ...]) -> float | tuple[float, ...]:
+    if min(value if isinstance(value, tuple) else (value,)) < 0:
+        raise _Rule(f" must be >= 0, got {_shown(value)}")
+    return value
+
+
+#: A per-joint level (a noise σ, a resolution): every entry >= 0.
+NonNegativePerJoint = Annotated[PerJoint, AfterValidator(_nonnegative)]
+
+
 def choice_error(value: Any, valid) -> str:
     """The tail of a message for a name not among ``valid`` (with the closest as a hint)."""
     close = difflib.get_close_matches(str(value), list(valid), n=1)
@@ -295,6 +305,30 @@ class RobotConfig:
 
 
 @_section
+class NoiseConfig:
+    """White Gaussian measurement noise the controller reads (the RMSE stays on the true q)."""
+
+    q: Annotated[NonNegativePerJoint, _describe("rad, σ of the q noise (one per joint or one)")] = (
+        0.0
+    )
+    qd: Annotated[
+        NonNegativePerJoint, _describe("rad/s, σ of the q̇ noise (one per joint or one)")
+    ] = 0.0
+    seed: Annotated[
+        Integer, _describe("the noise series' seed (robot b of a batch: the stream (seed, b))")
+    ] = 0
+
+
+@_section
+class QuantisationConfig:
+    """Encoder quantisation of the q the controller reads: a pointwise round."""
+
+    q: Annotated[
+        NonNegativePerJoint, _describe("rad per count, the encoder resolution (0: none)")
+    ] = 0.0
+
+
+@_section
 class ScenarioConfig:
     """The events of eqs. 28–30 generalised; null switches an event off."""
 
@@ -315,6 +349,20 @@ class ScenarioConfig:
         PerJoint, _describe("N·m, a_i of u_i = a_i cos(w t) (odd i) / sin(w t) (even i)")
     ] = paper.DISTURBANCE_AMPLITUDE
     disturbance_frequency: Annotated[Real, _describe("rad/s, w")] = paper.DISTURBANCE_FREQUENCY
+    noise: Annotated[
+        _sections(NoiseConfig), _describe("measurement noise on q and q̇ (off: σ = 0)")
+    ] = field(default_factory=NoiseConfig)
+    quantisation: Annotated[
+        _sections(QuantisationConfig), _describe("encoder quantisation of q (off: 0)")
+    ] = field(default_factory=QuantisationConfig)
+    delay: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe(
+            "control periods, the actuation delay: τ computed at t_k acts over "
+            "[t_{k+d}, t_{k+d+1}), zero torque before the first arrives"
+        ),
+    ] = 0
 
 
 @_section
@@ -548,6 +596,23 @@ def _torque_limits(value: Any) -> str | float | tuple[float, ...] | None:
 
 
 @_section
+class ModelErrorConfig:
+    """The plant against the design model: factors per link / joint of the chain (1 = as
+    modelled; a number: every one). The controllers' models (CTC's, the pretraining's) stay
+    the design model; a payload event adds its mass on top of the scaled link."""
+
+    mass: Annotated[PositivePerJoint, _describe("factor of each link's mass")] = 1.0
+    com: Annotated[
+        PositivePerJoint, _describe("factor of each link's centre-of-mass offset (its frame)")
+    ] = 1.0
+    inertia: Annotated[
+        PositivePerJoint, _describe("factor of each link's rotational inertia about its COM")
+    ] = 1.0
+    viscous: Annotated[PositivePerJoint, _describe("factor of each joint's viscous friction")] = 1.0
+    coulomb: Annotated[PositivePerJoint, _describe("factor of each joint's Coulomb friction")] = 1.0
+
+
+@_section
 class PlantConfig:
     """What every deployed controller runs on (pretraining always uses the package's model)."""
 
@@ -575,6 +640,10 @@ class PlantConfig:
         _repeats("an engine"),
         _describe("e.g. [torch, mujoco]: an RMSE table per engine"),
     ] = field(default_factory=list)
+    model_error: Annotated[
+        _sections(ModelErrorConfig),
+        _describe("the plant's inertias and friction against the design model (1 = exact)"),
+    ] = field(default_factory=ModelErrorConfig)
 
     @model_validator(mode="after")
     def _native_needs_mujoco(self) -> PlantConfig:
@@ -881,6 +950,13 @@ def per_joint_keys(c: Config) -> dict[str, float | tuple[float, ...] | None]:
         "robot.coulomb": c.robot.coulomb,
         "trajectory.q0_offset": c.trajectory.q0_offset,
         "scenario.disturbance_amplitude": c.scenario.disturbance_amplitude,
+        "scenario.noise.q": c.scenario.noise.q,
+        "scenario.noise.qd": c.scenario.noise.qd,
+        "scenario.quantisation.q": c.scenario.quantisation.q,
+        **{
+            f"plant.model_error.{f.name}": getattr(c.plant.model_error, f.name)
+            for f in dataclasses.fields(ModelErrorConfig)
+        },
         **{f"gains.{k}": getattr(c.gains, k) for k in names.PER_JOINT_GAINS},
     }
 

@@ -11,6 +11,7 @@ that ``train`` and ``sweep`` refuse such a config before they write anything.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 from pathlib import Path
 
@@ -22,8 +23,9 @@ from ..controllers import Controller, LinearPart, registry
 from ..controllers.rbfnn import RBFNN
 from ..names import MUJOCO_INTEGRATORS
 from ..optim.options import check_options
-from ..robots import RobotError, RobotModel, TwoLinkArm, load_robot
+from ..robots import ModelError, RobotError, RobotModel, TwoLinkArm, load_robot, with_model_error
 from ..sim.scenario import Scenario
+from ..sim.sensors import Noise, Quantisation
 from ..sim.simulation import Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
 from ..sim.trajectory import Trajectory, auto_trajectory, paper_trajectory
 from .config import Config, ConfigError, check_choice, check_dof, check_plant, load_config
@@ -45,9 +47,7 @@ class Experiment:
         self.device = config.device
         self.robot = build_robot(config, self.dtype, self.device)
         self.trajectory = build_trajectory(config, self.robot)
-        # the scenario section minus payload_link (a property of the robot's model)
-        events = {f.name: getattr(config.scenario, f.name) for f in dataclasses.fields(Scenario)}
-        self.scenario = Scenario(**events)
+        self.scenario = build_scenario(config)
         sim = config.sim
         #: the plant's stiffness and the substeps it runs with (robot-dependent settings)
         self.stiffness = fit_to_robot(config, self.robot)
@@ -69,7 +69,7 @@ class Experiment:
         n = config.network
         self.problem = PretrainProblem(
             rollout=self.spec.replace(
-                scenario=self.scenario.without_events(), T=config.pretrain.horizon
+                scenario=self.scenario.without_events().perfect_loop(), T=config.pretrain.horizon
             ),
             gains=self.gains,
             hidden=n.hidden,
@@ -82,10 +82,17 @@ class Experiment:
 
     def deploy_spec(self, engine: str | None = None) -> RolloutSpec:
         """The full scenario on the config's ``plant`` (``engine``: another of plant.compare):
-        the engine and the torque limits. Pretraining keeps the package's unlimited model."""
+        the engine, the torque limits and the plant's model error. Pretraining keeps the
+        package's unlimited design model, sensing and actuation perfect."""
         from ..plants import plant_spec
 
-        return plant_spec(self.spec, self.config.plant, engine)
+        spec = plant_spec(self.spec, self.config.plant, engine)
+        return spec.replace(robot=self.plant_robot)
+
+    @functools.cached_property
+    def plant_robot(self) -> RobotModel:
+        """The deployed plant: the design model with ``plant.model_error`` applied."""
+        return plant_robot(self.config, self.robot)
 
     def deploy(
         self, controller: Controller, batch: int, progress=None, engine: str | None = None
@@ -148,6 +155,24 @@ class Experiment:
         q0 = torch.tensor(self.spec.q0, dtype=self.dtype, device=self.device)
         nominal_mass = self.robot.without_friction().mass_matrix(q0)
         return controller.linear_part(self.robot.dof, nominal_mass)
+
+
+def build_scenario(config: Config) -> Scenario:
+    """The scenario section as the simulator's :class:`Scenario` (payload_link is the robot's)."""
+    s = config.scenario
+    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(Scenario)}
+    fields["noise"] = Noise(**dataclasses.asdict(s.noise))
+    fields["quantisation"] = Quantisation(**dataclasses.asdict(s.quantisation))
+    return Scenario(**fields)
+
+
+def plant_robot(config: Config, robot: RobotModel) -> RobotModel:
+    """``robot`` with ``plant.model_error``; ConfigError, one line, where it cannot apply."""
+    error = ModelError(**dataclasses.asdict(config.plant.model_error))
+    try:
+        return with_model_error(robot, error)
+    except ValueError as exc:
+        raise ConfigError(f"config key 'plant.{exc}") from None
 
 
 def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:
@@ -390,6 +415,12 @@ def check(config: Config) -> None:
     except ValueError as exc:
         raise ConfigError(f"config key 'scenario.disturbance_amplitude': {exc}") from None
     check_plant_section(config, robot)
+    engines = (config.plant.engine, *config.plant.compare)
+    if plant_robot(config, robot) is not robot and "mujoco" in engines:
+        raise ConfigError(
+            "config key 'plant.model_error': the mujoco engine steps the URDF as written; "
+            "model error applies to the torch plant only (plant.engine: torch, no compare)"
+        )
 
 
 def check_plant_section(config: Config, robot: RobotModel) -> None:

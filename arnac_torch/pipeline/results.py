@@ -298,6 +298,74 @@ class ScenarioInfo:
     odd i and a_i sin(w t) for even i."""
     disturbance_frequency: float
     """Its angular frequency, rad/s."""
+    noise: NoiseInfo | None = None
+    """The measurement noise the controllers read; absent where the sensors are exact."""
+    quantisation: QuantisationInfo | None = None
+    """The encoder quantisation of q; absent where there is none."""
+    delay: int = 0
+    """The actuation delay, control periods (τ computed at t_k acts over [t_{k+d}, t_{k+d+1}),
+    zero torque before the first); 0: none."""
+
+    def omitted(self) -> set[str]:
+        found = _none_fields(self, ("noise", "quantisation"))
+        return found | ({"delay"} if self.delay == 0 else set())
+
+    @classmethod
+    def of(cls, section: Any) -> ScenarioInfo:
+        """From the config's ``scenario`` section (the sensors' keys only where they act)."""
+        fields = dataclasses.asdict(section)
+        noise, quantisation = fields.pop("noise"), fields.pop("quantisation")
+        on = any(_levels(noise[k]) for k in ("q", "qd"))
+        return cls(
+            **fields,
+            noise=NoiseInfo(**noise) if on else None,
+            quantisation=QuantisationInfo(**quantisation) if _levels(quantisation["q"]) else None,
+        )
+
+
+def _levels(value: float | list[float] | tuple[float, ...]) -> bool:
+    """Whether a per-joint level (a σ, a resolution) is on for any joint."""
+    return any(v != 0 for v in (value if isinstance(value, (list, tuple)) else (value,)))
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class NoiseInfo:
+    """White Gaussian noise on what the controller reads (the RMSE is on the true state)."""
+
+    q: float | list[float]
+    """σ of the joint-angle noise, rad (one number: every joint)."""
+    qd: float | list[float]
+    """σ of the joint-velocity noise, rad/s (one number: every joint)."""
+    seed: int
+    """The series' seed; robot b of a batch reads the stream (seed, b)."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class QuantisationInfo:
+    """The encoder quantisation of the q the controller reads."""
+
+    q: float | list[float]
+    """The resolution, rad per count (one number: every joint; 0: that joint exact)."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class ModelErrorInfo:
+    """The deployed plant against the design model (CTC's and the pretraining's model): scale
+    factors, 1 = as modelled (one number: every link / joint)."""
+
+    mass: float | list[float]
+    """Factor of each link's mass (a payload event adds on top)."""
+    com: float | list[float]
+    """Factor of each link's centre-of-mass offset in its frame."""
+    inertia: float | list[float]
+    """Factor of each link's rotational inertia about its centre of mass."""
+    viscous: float | list[float]
+    """Factor of each joint's viscous friction coefficient."""
+    coulomb: float | list[float]
+    """Factor of each joint's Coulomb friction coefficient."""
 
 
 @with_config(_CONFIG)
@@ -395,6 +463,8 @@ class RunMetrics:
     """The robot (name, URDF, end link, joints)."""
     scenario: ScenarioInfo
     """The full scenario's perturbations."""
+    model_error: ModelErrorInfo | None = None
+    """The plant's model error (``plant.model_error``); absent where the plant is the model."""
     stiffness: StiffnessInfo | None = None
     """The plant's stiffness and the substeps it ran with."""
     checkpoints: dict[str, CheckpointSource] | None = None
@@ -409,7 +479,7 @@ class RunMetrics:
     """The versions of arnac_torch and torch that wrote the file."""
 
     def omitted(self) -> set[str]:
-        return _none_fields(self, ("stiffness", "tune", "compare", "checkpoints"))
+        return _none_fields(self, ("stiffness", "tune", "compare", "checkpoints", "model_error"))
 
     # -- reading and writing
     def to_dict(self) -> dict[str, Any]:

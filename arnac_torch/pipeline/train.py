@@ -43,6 +43,7 @@ from .results import (
     ClosedLoopRates,
     ControllerResult,
     LinearPart,
+    ModelErrorInfo,
     OptimiserHistory,
     PlantInfo,
     RobotInfo,
@@ -111,6 +112,15 @@ def other_engines(config: Config) -> list[str]:
     return [e for e in config.plant.compare if e != config.plant.engine]
 
 
+def model_error_info(config: Config) -> ModelErrorInfo | None:
+    """``plant.model_error`` for metrics.json; None where every factor is 1."""
+    error = dataclasses.asdict(config.plant.model_error)
+    flat = [
+        v for value in error.values() for v in (value if isinstance(value, tuple) else (value,))
+    ]
+    return None if all(v == 1.0 for v in flat) else ModelErrorInfo(**error)
+
+
 def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
     """A run's metrics before its stages (train and evaluate): no controllers yet, the robot,
     the scenario, the plant's stiffness and the simulation settings."""
@@ -125,7 +135,8 @@ def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
             dof=exp.robot.dof,
             joint_names=list(exp.robot.joint_names),
         ),
-        scenario=ScenarioInfo(**dataclasses.asdict(config.scenario)),
+        scenario=ScenarioInfo.of(config.scenario),
+        model_error=model_error_info(config),
         stiffness=stiffness_info(exp),
         compare={e: {} for e in other_engines(config)} or None,
         sim=SimInfo(

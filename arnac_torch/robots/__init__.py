@@ -7,6 +7,7 @@ device="cpu", payload_link=None)`` reads a URDF path or a builtin name (``BUILTI
 """
 
 from .base import Mass, RobotModel
+from .model_error import ModelError, with_model_error
 from .rigid_body import RigidBodyRobot, load_robot
 from .two_link import TwoLinkArm
 from .urdf import BUILTIN_ROBOTS, BuiltinRobot, ChainData, RobotError, parse_chain
@@ -16,10 +17,12 @@ __all__ = [
     "BuiltinRobot",
     "ChainData",
     "Mass",
+    "ModelError",
     "RigidBodyRobot",
     "RobotError",
     "RobotModel",
     "TwoLinkArm",
     "load_robot",
     "parse_chain",
+    "with_model_error",
 ]

@@ -8,18 +8,27 @@ An event is on from the first control step whose start time t_k satisfies its co
   0.5 kg turns m2 = 1 into 1.5 kg.
 * Disturbance (eq. 30 generalised): u_i = a_i cos(ω t) for joints 1, 3, 5, … and
   a_i sin(ω t) for joints 2, 4, …; the paper's u = [2 cos 10t, 10 sin 10t].
+
+The gaps between a simulation and a real arm, each off by default (docs/guides/sim-to-real.md):
+
+* ``noise``, ``quantisation`` (:mod:`arnac_torch.sim.sensors`): the controller reads noisy,
+  quantised encoders; the RMSE is on the true state.
+* ``delay``: τ computed at t_k acts over [t_{k+d}, t_{k+d+1}); zero torque before the first.
+* The plant's model error is a property of the plant's robot, not of the scenario
+  (:func:`arnac_torch.robots.with_model_error`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
 from .. import paper
+from .sensors import Noise, Quantisation, active
 
 #: k·dt is not exact in binary; an event at 3 s must still start at the step k = 3000.
 EVENT_TOLERANCE = 1e-9
@@ -35,6 +44,25 @@ class Scenario:
     disturbance_time: float | None = paper.DISTURBANCE_TIME  # eq. 30
     disturbance_amplitude: float | Sequence[float] = paper.DISTURBANCE_AMPLITUDE
     disturbance_frequency: float = paper.DISTURBANCE_FREQUENCY
+    noise: Noise = field(default_factory=Noise)  # measurement noise on q, q̇
+    quantisation: Quantisation = field(default_factory=Quantisation)  # encoder resolution
+    delay: int = 0  # control periods between reading the state and applying its τ
+
+    def __post_init__(self) -> None:
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ValueError(
+                f"scenario.delay must be a whole number of periods >= 0, got {self.delay!r}"
+            )
+
+    @property
+    def sensing(self) -> bool:
+        """Whether the controller reads anything but the true state (noise or quantisation)."""
+        return active(self.noise, self.quantisation)
+
+    def perfect_loop(self) -> Scenario:
+        """This scenario with exact, instant sensing and actuation (no noise, no quantisation,
+        no delay): what the nominal design assumes."""
+        return dataclasses.replace(self, noise=Noise(), quantisation=Quantisation(), delay=0)
 
     @classmethod
     def design_model(cls, **overrides) -> Scenario:

@@ -36,6 +36,7 @@ from ..controllers import Controller, State, tracking_errors
 from ..robots import RobotModel, TwoLinkArm
 from ..robots.rigid_body import _solve_spd as solve_spd
 from .scenario import Scenario
+from .sensors import Sensors, measure, noise_series, sensors
 from .trajectory import Trajectory, paper_trajectory
 
 PAPER_Q0 = paper.Q0  # Table 1
@@ -341,6 +342,9 @@ class LoopState(NamedTuple):
     alive: Tensor  # [B] bool: not diverged
     diverged_at: Tensor  # [B], inf while alive
     squared_error: Tensor  # [B, n], Σ_k ε_k² so far (eq. 31)
+    #: [B, d, n] the torques computed but not yet applied (scenario.delay = d), oldest first;
+    #: None (or d = 0): τ_k acts at once
+    pending: Tensor | None = None
 
 
 class StepInput(NamedTuple):
@@ -351,6 +355,9 @@ class StepInput(NamedTuple):
     disturbance: Tensor  # [S, 2N + 1, n] u at t_k + j·dt/(2N) (N substeps; N = 1: t_k, +dt/2, +dt)
     time: Tensor  # [S] t_k
     torque_limit: Tensor  # [S, n] |τ| bound during step k (inf: none)
+    #: [S, B or 1, 2, n] the measurement noise of q (row 0) and q̇ (row 1) at t_k; zeros and
+    #: unread while the scenario's sensing is perfect
+    sensor_noise: Tensor
 
     def at(self, k) -> StepInput:
         return StepInput(*(x[k] for x in self))
@@ -363,6 +370,8 @@ class Trace(NamedTuple):
     qd: Tensor
     tau: Tensor
     y_hat: Tensor | None
+    q_measured: Tensor | None = None  # what the controller read (noisy sensors only)
+    qd_measured: Tensor | None = None
 
 
 @dataclass
@@ -384,6 +393,10 @@ class Rollout:
     error: Tensor | None = None
     y_hat: Tensor | None = None  # network estimate (adaptive controllers only)
     y_true: Tensor | None = None  # y(ϑ) of eq. 12 on the true plant (adaptive controllers only)
+    #: what the controller read, [B, S, n] (scenario.noise / quantisation on; else None): the
+    #: true ``q``, ``qd`` plus the drawn noise, q rounded to the encoder's resolution
+    q_measured: Tensor | None = None
+    qd_measured: Tensor | None = None
     backend: str = "eager"  # which path ran: "eager" or "compiled"
 
     @property
@@ -435,6 +448,7 @@ def closed_loop_step(
     dt: float,
     state: LoopState,
     now: StepInput,
+    sensors: Sensors | None = None,
 ) -> tuple[LoopState, Tensor, Tensor | None]:
     """One control period for the whole batch: τ = law(state), ZOH + integrator, divergence.
 
@@ -442,9 +456,21 @@ def closed_loop_step(
     None). τ is the commanded torque clipped to ±``now.torque_limit`` (the actuators'
     saturation), the one place the loop applies τ; the controller's own update (eq. 22 depends
     on the tracking errors only) sees the clipping through the state it causes.
+
+    ``sensors`` (None: the controller reads the true state): the law reads
+    :func:`~arnac_torch.sim.sensors.measure` of the state with ``now.sensor_noise``; the error
+    accumulated for the RMSE stays the true one. ``state.pending`` with d > 0 columns: the
+    plant gets the oldest pending torque and this period's τ joins the end (a delay of d
+    periods; the register starts at zero torque).
     """
-    tau, ctrl, y_hat = controller.step(state.controller, state.q, state.qd, now.reference, dt)
+    q_seen, qd_seen = state.q, state.qd
+    if sensors is not None:
+        q_seen, qd_seen = measure(state.q, state.qd, now.sensor_noise, sensors)
+    tau, ctrl, y_hat = controller.step(state.controller, q_seen, qd_seen, now.reference, dt)
     tau = torch.clamp(tau, -now.torque_limit, now.torque_limit)
+    pending = state.pending
+    if pending is not None and pending.shape[1] > 0:
+        tau, pending = pending[:, 0], torch.cat((pending[:, 1:], tau[:, None]), 1)
     e = now.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     q, qd = integrate(robot, state.q, state.qd, tau, now.payload, now.disturbance, dt, friction)
@@ -455,7 +481,9 @@ def closed_loop_step(
     q = torch.where(alive[:, None], q, 0.0)
     qd = torch.where(alive[:, None], qd, 0.0)
     ctrl = tuple(torch.where(alive.reshape(-1, *(1,) * (s.dim() - 1)), s, 0.0) for s in ctrl)
-    return LoopState(q, qd, ctrl, alive, diverged_at, squared_error), tau, y_hat
+    if pending is not None and pending.shape[1] > 0:
+        pending = torch.where(alive[:, None, None], pending, 0.0)
+    return LoopState(q, qd, ctrl, alive, diverged_at, squared_error, pending), tau, y_hat
 
 
 class ClosedLoop(NamedTuple):
@@ -468,6 +496,7 @@ class ClosedLoop(NamedTuple):
     friction: bool
     limit: float  # divergence envelope
     dt: float
+    sensors: Sensors | None = None  # the encoders' model (None: the true state is read)
 
 
 def run_steps(
@@ -477,18 +506,25 @@ def run_steps(
     compiles; :func:`run_loop` is its while-loop form for unrecorded rollouts)."""
     samples: list[tuple] = []
     for k in range(series.time.shape[0]):
-        before = state
+        before, now = state, series.at(k)
         state, tau, y_hat = closed_loop_step(
             loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
-            state, series.at(k),
+            state, now, loop.sensors,
         )  # fmt: skip
         if record:
-            samples.append((before.q, before.qd, tau, y_hat))
+            seen = (None, None)
+            if loop.sensors is not None:  # the same pointwise function the step read through
+                seen = measure(before.q, before.qd, now.sensor_noise, loop.sensors)
+            samples.append((before.q, before.qd, tau, y_hat, *seen))
     if not record:
         return state, None
-    q, qd, tau, y_hat = zip(*samples, strict=True)
-    y = None if y_hat[0] is None else torch.stack(y_hat, 1)
-    return state, Trace(torch.stack(q, 1), torch.stack(qd, 1), torch.stack(tau, 1), y)
+    q, qd, tau, y_hat, q_seen, qd_seen = zip(*samples, strict=True)
+
+    def stacked(values):
+        return None if values[0] is None else torch.stack(values, 1)
+
+    trace = Trace(torch.stack(q, 1), torch.stack(qd, 1), torch.stack(tau, 1), stacked(y_hat))
+    return state, trace._replace(q_measured=stacked(q_seen), qd_measured=stacked(qd_seen))
 
 
 def run_loop(loop: ClosedLoop, state: LoopState, series: StepInput) -> tuple[LoopState, None]:
@@ -506,20 +542,25 @@ def run_loop(loop: ClosedLoop, state: LoopState, series: StepInput) -> tuple[Loo
     def more(k, *carried):
         return k < periods
 
+    # no delay (pending None or [B, 0, n]): nothing to carry (a loop may not return an input)
+    delayed = state.pending is not None and state.pending.shape[1] > 0
+    fields = 7 if delayed else 6  # LoopState's fields carried, the controller's tuple as one
+
     def step(k, q, qd, *rest):
         # index_select, not series[k]: a tensor k as an index would be read as a number
         now = StepInput(*(x.index_select(0, k.reshape(1))[0] for x in series))
         carried = LoopState(q, qd, tuple(rest[:n]), *rest[n:])
         new, _, _ = closed_loop_step(
             loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
-            carried, now,
+            carried, now, loop.sensors,
         )  # fmt: skip
-        return (k + 1, new.q, new.qd, *new.controller, *new[3:])
+        return (k + 1, new.q, new.qd, *new.controller, *new[3:fields])
 
     start = torch.zeros((), dtype=torch.int64, device=state.q.device)
-    flat = (state.q, state.qd, *state.controller, state.alive, state.diverged_at)
-    out = while_loop(more, step, (start, *flat, state.squared_error))
-    return LoopState(out[1], out[2], tuple(out[3 : 3 + n]), *out[3 + n :]), None
+    flat = (state.q, state.qd, *state.controller, *state[3:fields])
+    out = while_loop(more, step, (start, *flat))
+    end = LoopState(out[1], out[2], tuple(out[3 : 3 + n]), *out[3 + n :])
+    return (end if delayed else end._replace(pending=state.pending)), None
 
 
 def needs_grad(controller, spec) -> bool:
@@ -542,8 +583,9 @@ def rollout_work(controller, spec: RolloutSpec, batch: int, record: bool):
     return Work(batch, spec.steps, stages, spec.robot.dof, grad, record, spec.integrator)
 
 
-def time_series(spec: RolloutSpec) -> tuple[Tensor, StepInput]:
-    """Everything that depends on time alone, for the whole horizon: (times [S+1], inputs)."""
+def time_series(spec: RolloutSpec, batch: int = 1) -> tuple[Tensor, StepInput]:
+    """Everything that depends on time alone, for the whole horizon: (times [S+1], inputs);
+    the measurement noise (drawn here, seeded) is per robot: ``[S+1, batch, 2, n]``."""
     dtype, device, dt = spec.dtype, spec.device, spec.dt
     times = torch.arange(spec.steps + 1, dtype=dtype, device=device) * dt
     starts = times[:, None]
@@ -559,6 +601,11 @@ def time_series(spec: RolloutSpec) -> tuple[Tensor, StepInput]:
         disturbance=spec.scenario.disturbance(stage_times, spec.robot.dof, starts),
         time=times,
         torque_limit=limit.expand(times.shape[0], spec.robot.dof),
+        sensor_noise=(
+            noise_series(spec.scenario.noise, batch, times.shape[0], spec.robot.dof, dtype, device)
+            if spec.scenario.sensing
+            else times.new_zeros(times.shape[0], 1, 2, spec.robot.dof)
+        ),
     )
     return times, inputs
 
@@ -686,7 +733,8 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
     if isinstance(controller, Controller):
         controller.check_dof(dof)
     _move(controller, spec.dtype, spec.device)
-    times, inputs = time_series(spec)
+    times, inputs = time_series(spec, batch)
+    delay = spec.scenario.delay
     state = LoopState(
         q=_initial(spec.q0, batch, dof, spec.dtype, spec.device, "q0"),
         qd=_initial(spec.qd0, batch, dof, spec.dtype, spec.device, "qd0"),
@@ -694,6 +742,7 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         alive=torch.ones(batch, dtype=torch.bool, device=spec.device),
         diverged_at=torch.full((batch,), math.inf, dtype=spec.dtype, device=spec.device),
         squared_error=torch.zeros(batch, dof, dtype=spec.dtype, device=spec.device),
+        pending=torch.zeros(batch, delay, dof, dtype=spec.dtype, device=spec.device),
     )
     engine = spec.engine  # an external plant steps in its own code: eagerly
     plan = compiled.plan(
@@ -705,8 +754,13 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if engine is not None
         else plant_step(spec.integrator, spec.substeps, plan.loop_stages)
     )
+    seen = (
+        sensors(spec.scenario.quantisation, dof, spec.dtype, spec.device)
+        if spec.scenario.sensing
+        else None
+    )
     loop = ClosedLoop(
-        controller, robot, integrate, spec.scenario.friction, spec.divergence_limit, spec.dt
+        controller, robot, integrate, spec.scenario.friction, spec.divergence_limit, spec.dt, seen
     )
     runner = compiled.Runner(plan, compiled.key(controller, spec, plan), run_steps, run_loop)
     # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
@@ -736,8 +790,13 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         report(done)
     # The last sample, at t = T: measure (and record τ), do not integrate.
     last = inputs.at(steps)
-    tau, _, y_hat = controller.step(state.controller, state.q, state.qd, last.reference, spec.dt)
+    q_seen, qd_seen = state.q, state.qd
+    if seen is not None:
+        q_seen, qd_seen = measure(state.q, state.qd, last.sensor_noise, seen)
+    tau, _, y_hat = controller.step(state.controller, q_seen, qd_seen, last.reference, spec.dt)
     tau = torch.clamp(tau, -last.torque_limit, last.torque_limit)
+    if delay:  # what the plant would get over [T, T + dt): the oldest pending torque
+        tau = state.pending[:, 0]
     e = last.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     report(steps + 1)
@@ -757,12 +816,17 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         final = Trace(state.q[:, None], state.qd[:, None], tau[:, None], None)
         if y_hat is not None:
             final = final._replace(y_hat=y_hat[:, None])
+        if seen is not None:
+            final = final._replace(q_measured=q_seen[:, None], qd_measured=qd_seen[:, None])
         traces.append(final)
         result.reference = inputs.reference[None, :, 0].expand(batch, -1, -1, -1)
         result.q = torch.cat([t.q for t in traces], 1)
         result.qd = torch.cat([t.qd for t in traces], 1)
         result.tau = torch.cat([t.tau for t in traces], 1)
         result.error = result.reference[..., 0, :] - result.q
+        if seen is not None:
+            result.q_measured = torch.cat([t.q_measured for t in traces], 1)
+            result.qd_measured = torch.cat([t.qd_measured for t in traces], 1)
         if y_hat is not None:
             result.y_hat = torch.cat([t.y_hat for t in traces], 1)
             lam = controller.lam  # [n], or [B, n] for a population of gains: over [B, S, n]

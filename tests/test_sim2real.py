@@ -1,0 +1,232 @@
+"""The gaps between simulation and a real arm (issue 35): sensor noise and quantisation,
+actuation delay, plant model error. Each term is checked against an independent answer: a
+NumPy per-step loop of the two-link arm in closed form (noise, quantisation, delay), the
+closed-form masses and Pinocchio with scaled inertias (model error); the compiled loop against
+the eager one; the defaults against the paper's table (test_golden.py)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from arnac_torch import PD, simulate
+from arnac_torch.pipeline.config import ConfigError
+from arnac_torch.pipeline.experiment import Experiment, load
+from arnac_torch.robots import ModelError, TwoLinkArm, load_robot, with_model_error
+from arnac_torch.sim.scenario import Scenario
+from arnac_torch.sim.sensors import Noise, Quantisation, noise_series
+
+D64 = torch.float64
+ASSETS = Path(__file__).parent / "assets"
+TINY = Path(__file__).parent / "configs" / "tiny.yaml"
+QUIET = dict(payload_time=None, disturbance_time=None)  # friction on, no events
+
+
+# -- an independent two-link arm: the paper's closed form (corrected G1), NumPy, RK4 ------------
+def np_dynamics(q, qd, tau, m1=2.0, m2=1.0, l1=0.8, l2=1.0, g=9.81, v=(10.0, 3.0), c=(0.4, 0.1)):
+    c2, s2 = math.cos(q[1]), math.sin(q[1])
+    m11 = (m1 + m2) * l1**2 + m2 * l2**2 + 2 * m2 * l1 * l2 * c2
+    m12 = m2 * l2**2 + m2 * l1 * l2 * c2
+    mass = np.array([[m11, m12], [m12, m2 * l2**2]])
+    h = m2 * l1 * l2 * s2
+    coriolis = np.array([-h * qd[1] * (2 * qd[0] + qd[1]), h * qd[0] ** 2])
+    c12 = math.cos(q[0] + q[1])
+    gravity = np.array([(m1 + m2) * g * l1 * math.cos(q[0]) + m2 * g * l2 * c12, m2 * g * l2 * c12])
+    friction = np.asarray(v) * qd + np.asarray(c) * np.sign(qd)
+    return np.linalg.solve(mass, tau - coriolis - gravity - friction)
+
+
+def np_rk4(q, qd, tau, dt, **model):
+    k1v, k1a = qd, np_dynamics(q, qd, tau, **model)
+    k2v, k2a = qd + dt / 2 * k1a, np_dynamics(q + dt / 2 * k1v, qd + dt / 2 * k1a, tau, **model)
+    k3v, k3a = qd + dt / 2 * k2a, np_dynamics(q + dt / 2 * k2v, qd + dt / 2 * k2a, tau, **model)
+    k4v, k4a = qd + dt * k3a, np_dynamics(q + dt * k3v, qd + dt * k3a, tau, **model)
+    return (
+        q + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
+        qd + dt / 6 * (k1a + 2 * k2a + 2 * k3a + k4a),
+    )
+
+
+def np_pd_loop(reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400, 800), kd=(35, 20)):
+    """PD (eq. 34) on the closed-form arm, one control period at a time: the law reads
+    round((q + n_q)/res)·res and q̇ + n_q̇, its τ waits ``delay`` periods in a queue (zero
+    torque before the first arrives). Returns the true q [S, 2], the applied τ [S, 2], RMSE."""
+    q, qd = np.array(q0, dtype=float), np.zeros(2)
+    queue = deque([np.zeros(2)] * delay)
+    qs, taus = [], []
+    for k in range(reference.shape[0]):
+        q_seen, qd_seen = q.copy(), qd.copy()
+        if noise is not None:
+            q_seen, qd_seen = q + noise[k, 0], qd + noise[k, 1]
+        if resolution:
+            q_seen = np.round(q_seen / resolution) * resolution
+        tau = np.asarray(kp) * (reference[k, 0] - q_seen) + np.asarray(kd) * (
+            reference[k, 1] - qd_seen
+        )
+        queue.append(tau)
+        applied = queue.popleft()
+        qs.append(q.copy())
+        taus.append(applied)
+        if k + 1 < reference.shape[0]:
+            q, qd = np_rk4(q, qd, applied, dt)
+    qs = np.array(qs)
+    rmse = np.sqrt(np.mean((reference[:, 0] - qs) ** 2, axis=0))
+    return qs, np.array(taus), rmse
+
+
+def pd_rollout(scenario, batch=1, T=0.3, compile=False):
+    with torch.no_grad():
+        return simulate(PD(), T=T, batch=batch, scenario=scenario, compile=compile)
+
+
+# -- measurement noise and quantisation --------------------------------------------------------
+def test_noise_and_quantisation_match_a_numpy_loop_and_the_rmse_is_on_the_true_state():
+    scenario = Scenario(
+        **QUIET, noise=Noise(q=2e-3, qd=(0.05, 0.02), seed=7), quantisation=Quantisation(q=1e-3)
+    )
+    run = pd_rollout(scenario, batch=2)
+    reference = run.reference[0].numpy()
+    for b in range(2):
+        draws = noise_series(scenario.noise, 2, reference.shape[0], 2, D64, "cpu")[:, b].numpy()
+        qs, taus, rmse = np_pd_loop(reference, (0.6, 0.4), 1e-3, draws, resolution=1e-3)
+        np.testing.assert_allclose(run.q[b].numpy(), qs, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(run.tau[b].numpy(), taus, rtol=1e-10, atol=1e-8)
+        np.testing.assert_allclose(run.rmse[b].numpy(), rmse, rtol=1e-10)
+        # the recorded measurement is what the law read: on the encoder's grid, q + n off grid
+        counts = run.q_measured[b] / 1e-3
+        torch.testing.assert_close(counts, counts.round(), rtol=0, atol=1e-9)
+        offset = run.q_measured[b] - run.q[b]  # noise plus at most half a count
+        assert offset.abs().max() <= 1e-3 / 2 + 6 * 2e-3
+        torch.testing.assert_close(run.qd_measured[b] - run.qd[b], torch.as_tensor(draws[:, 1]))
+    clean = pd_rollout(Scenario(**QUIET))
+    assert clean.q_measured is None and not torch.equal(clean.rmse[0], run.rmse[0])
+
+
+def test_noise_is_seeded_and_a_robots_series_does_not_depend_on_the_batch():
+    noise = Noise(q=1e-3, qd=1e-2, seed=11)
+    three = noise_series(noise, 3, 50, 2, D64, "cpu")
+    one = noise_series(noise, 1, 50, 2, D64, "cpu")
+    assert torch.equal(three[:, :1], one) and not torch.equal(three[:, 0], three[:, 1])
+    assert not torch.equal(noise_series(Noise(q=1e-3, seed=12), 1, 50, 2, D64, "cpu"), one)
+    per_joint = noise_series(Noise(q=(0.0, 1.0)), 1, 4000, 2, D64, "cpu")
+    assert torch.all(per_joint[:, 0, 0, 0] == 0) and 0.95 < per_joint[:, 0, 0, 1].std() < 1.05
+    scenario = Scenario(**QUIET, noise=noise)
+    assert torch.equal(pd_rollout(scenario, T=0.05).q, pd_rollout(scenario, T=0.05).q)
+
+
+# -- actuation delay ---------------------------------------------------------------------------
+@pytest.mark.parametrize("delay", [1, 3])
+def test_delay_matches_a_numpy_queue_and_the_first_torques_are_zero(delay):
+    run = pd_rollout(Scenario(**QUIET, delay=delay))
+    qs, taus, rmse = np_pd_loop(run.reference[0].numpy(), (0.6, 0.4), 1e-3, delay=delay)
+    np.testing.assert_allclose(run.q[0].numpy(), qs, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(run.tau[0].numpy(), taus, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(run.rmse[0].numpy(), rmse, rtol=1e-10)
+    assert torch.all(run.tau[0, :delay] == 0) and torch.all(run.tau[0, delay] != 0)
+
+
+def test_no_delay_and_no_noise_is_the_perfect_loop_bit_for_bit():
+    plain = pd_rollout(Scenario(**QUIET), T=0.1)
+    zero = pd_rollout(Scenario(**QUIET, delay=0, noise=Noise(q=0.0)), T=0.1)
+    assert torch.equal(plain.q, zero.q) and torch.equal(plain.tau, zero.tau)
+    with pytest.raises(ValueError, match="scenario.delay must be a whole number"):
+        Scenario(delay=-1)
+
+
+@pytest.mark.slow
+def test_the_compiled_loop_equals_the_eager_one_with_noise_quantisation_and_delay():
+    scenario = Scenario(
+        noise=Noise(q=1e-3, qd=1e-2, seed=3), quantisation=Quantisation(1e-3), delay=2
+    )
+    for record in (True, False):
+        with torch.no_grad():
+            eager = simulate(PD(), T=0.2, batch=3, scenario=scenario, compile=False, record=record)
+            fast = simulate(PD(), T=0.2, batch=3, scenario=scenario, compile=True, record=record)
+        assert fast.backend == "compiled"
+        torch.testing.assert_close(fast.rmse, eager.rmse, rtol=0, atol=1e-10)
+        if record:
+            torch.testing.assert_close(fast.q, eager.q, rtol=0, atol=1e-10)
+            torch.testing.assert_close(fast.q_measured, eager.q_measured, rtol=0, atol=1e-10)
+
+
+# -- plant model error -------------------------------------------------------------------------
+def test_two_link_model_error_is_the_closed_form_with_scaled_masses_and_friction():
+    error = ModelError(mass=(1.2, 0.8), viscous=0.5, coulomb=(2.0, 1.0))
+    plant = with_model_error(TwoLinkArm(), error)
+    gen = torch.Generator().manual_seed(0)
+    q, qd, tau = (torch.randn(5, 2, dtype=D64, generator=gen) for _ in range(3))
+    for payload in (0.0, 0.5):  # the payload adds on top of the scaled tip mass
+        got = plant.forward_dynamics(q, qd, tau, payload)
+        for k in range(5):
+            want = np_dynamics(
+                q[k].numpy(), qd[k].numpy(), tau[k].numpy(), m1=2.4, m2=0.8 + payload,
+                v=(5.0, 1.5), c=(0.8, 0.1),
+            )  # fmt: skip
+            np.testing.assert_allclose(got[k].numpy(), want, rtol=1e-12)
+    arm = TwoLinkArm()
+    assert with_model_error(arm, ModelError()) is arm  # every factor 1: the model itself
+    with pytest.raises(ValueError, match="closed-form two_link arm has point masses"):
+        with_model_error(TwoLinkArm(), ModelError(inertia=1.1))
+    with pytest.raises(ValueError, match=r"model_error.mass needs a number or 2 factors"):
+        with_model_error(TwoLinkArm(), ModelError(mass=(1.0, 1.0, 1.0)))
+    with pytest.raises(ValueError, match="must be finite and > 0"):
+        with_model_error(TwoLinkArm(), ModelError(mass=0.0))
+
+
+def test_rigid_body_model_error_matches_pinocchio_with_scaled_inertias():
+    pin = pytest.importorskip("pinocchio")
+    robot = load_robot(str(ASSETS / "test_arm.urdf"), "flange")
+    n = robot.dof
+    mass, com, inertia = (np.linspace(0.7, 1.3, n) + 0.01 * i for i in range(3))
+    error = ModelError(mass=mass.tolist(), com=com.tolist(), inertia=inertia.tolist(), viscous=2.0)
+    plant = with_model_error(robot, error)
+    full = pin.buildModelFromUrdf(str(robot.chain.path))  # off-chain joints locked, as ours
+    lock = [full.getJointId(name) for name in full.names[1:] if name not in robot.joint_names]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full))
+    assert tuple(model.names[1:]) == robot.joint_names
+    model.gravity.linear = robot.gravity_vector.numpy().copy()
+    for i in range(n):
+        body = model.inertias[i + 1]
+        model.inertias[i + 1] = pin.Inertia(
+            body.mass * mass[i], body.lever * com[i], body.inertia * inertia[i]
+        )
+    data = model.createData()
+    gen = torch.Generator().manual_seed(1)
+    q, qd, tau = (torch.randn(4, n, dtype=D64, generator=gen) for _ in range(3))
+    got_m = plant.mass_matrix(q)
+    got_fd = plant.forward_dynamics(q, qd, tau, friction=False)
+    for k in range(4):
+        x, v, t = (a[k].numpy() for a in (q, qd, tau))
+        x = pin.integrate(model, pin.neutral(model), x)  # a continuous joint is (cos, sin)
+        m = pin.crba(model, data, x)
+        np.testing.assert_allclose(
+            got_m[k].numpy(), np.triu(m) + np.triu(m, 1).T, rtol=1e-12, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            got_fd[k].numpy(), pin.aba(model, data, x, v, t), rtol=1e-10, atol=1e-10
+        )
+    torch.testing.assert_close(plant.viscous, 2.0 * robot.viscous)
+    assert not torch.allclose(robot.mass_matrix(q), got_m)  # the design model is untouched
+
+
+def test_the_config_deploys_on_the_erred_plant_and_keeps_the_design_model():
+    config = load(
+        TINY, ["plant.model_error.mass=[1.3, 0.7]", "scenario.delay=1", "scenario.noise.q=1e-3"]
+    )
+    exp = Experiment(config)
+    assert exp.plant_robot.m1 == pytest.approx(2.6) and exp.plant_robot.m2 == pytest.approx(0.7)
+    assert exp.robot.m1 == 2.0 and exp.problem.rollout.robot.m1 == 2.0  # design and pretraining
+    assert exp.deploy_spec().robot is exp.plant_robot
+    assert exp.problem.rollout.scenario.delay == 0 and not exp.problem.rollout.scenario.sensing
+    assert exp.spec.scenario.delay == 1 and exp.spec.scenario.noise.q == 1e-3
+    with pytest.raises(ConfigError, match=r"'plant.model_error.mass' has 3 entries"):
+        load(TINY, ["plant.model_error.mass=[1, 1, 1]"])
+    with pytest.raises(ConfigError, match=r"plant.model_error.com"):
+        load(TINY, ["plant.model_error.com=1.1"])
+    with pytest.raises(ConfigError, match=r"scenario.noise.q"):
+        load(TINY, ["scenario.noise.q=-1"])
