@@ -17,6 +17,7 @@ import torch
 from arnac_torch import PD, simulate
 from arnac_torch.pipeline.config import ConfigError
 from arnac_torch.pipeline.experiment import Experiment, load
+from arnac_torch.pipeline.margins import MarginProbe, largest_passing
 from arnac_torch.robots import ModelError, TwoLinkArm, load_robot, with_model_error
 from arnac_torch.sim.scenario import Scenario
 from arnac_torch.sim.sensors import Noise, Quantisation, noise_series
@@ -230,3 +231,64 @@ def test_the_config_deploys_on_the_erred_plant_and_keeps_the_design_model():
         load(TINY, ["plant.model_error.com=1.1"])
     with pytest.raises(ConfigError, match=r"scenario.noise.q"):
         load(TINY, ["scenario.noise.q=-1"])
+
+
+# -- margins -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("answer", [None, 0, 1, 6, 7, 12, 20])
+def test_bisection_finds_the_largest_passing_delay_of_a_monotone_test(answer):
+    def passes(d):
+        return answer is not None and d <= answer
+
+    found, censored, tried = largest_passing(passes, 20)
+    assert found == answer and censored == (answer == 20)
+    assert len(tried) <= 2 + math.ceil(math.log2(20))
+
+
+def test_the_delay_margin_is_the_largest_delay_a_scan_finds_passing():
+    """A linear scan over every d (the brute-force answer) against the bisection's."""
+    margins = ["margins.rmse_bound=0.15", "margins.delay_max=20", "margins.horizon=0.3"]
+    exp = Experiment(load(TINY, ["sim.T=0.3", *margins]))
+    probe = MarginProbe(exp, exp.controller("pd"), 1)
+    scan = []
+    for d in range(21):
+        with torch.no_grad():
+            spec = exp.deploy_spec().replace(T=0.3, scenario=Scenario(**QUIET, delay=d))
+            scan.append(float(simulate(PD(), spec, compile=False).rmse.max()))
+    passing = [d for d, worst in enumerate(scan) if worst <= 0.15]
+    assert passing == list(range(len(passing)))  # the monotone case the bisection assumes
+    margin = probe.delay_margin()
+    assert margin.periods == passing[-1] and 0 < margin.periods < 20 and not margin.censored
+    assert margin.seconds == pytest.approx(margin.periods * 1e-3)
+    assert margin.worst_rmse == pytest.approx([scan[d] for d in margin.tried], rel=1e-12)
+
+
+def test_noise_sensitivity_and_failure_rate_are_their_rollouts():
+    settings = ["margins.noise_q=[0, 0.002]", "margins.draws=3", "margins.rmse_bound=0.2"]
+    ranges = ["scenario.randomize.mass=[0.5, 1.5]", "scenario.randomize.delay=[0, 30]"]
+    exp = Experiment(load(TINY, ["sim.T=0.3", *settings, *ranges]))
+    probe = MarginProbe(exp, exp.controller("pd"), 1)
+    curve = probe.noise_sensitivity()
+    with torch.no_grad():
+        nominal = simulate(PD(), exp.deploy_spec(), compile=False, record=False)
+        noisy_spec = exp.deploy_spec().replace(
+            scenario=Scenario(**QUIET, noise=Noise(q=0.002, qd=0.02))
+        )
+        noisy = simulate(PD(), noisy_spec, compile=False, record=False)
+    assert curve.rmse[0] == nominal.rmse[0].tolist()  # σ = 0: the deployed rollout itself
+    assert curve.rmse[1] == pytest.approx(noisy.rmse[0].tolist(), rel=1e-12)
+    assert curve.sigma_qd == pytest.approx([0.0, 0.02]) and curve.diverged == [0.0, 0.0]
+    rate = probe.failure_rate()
+    failed = 0
+    for k in range(3):  # each held-out draw by hand: its numpy stream (seed 1000, k)
+        rng = np.random.default_rng([1000, k])
+        mass = rng.uniform(0.5, 1.5, 2)
+        delay = int(rng.integers(0, 31))
+        plant = with_model_error(TwoLinkArm(), ModelError(mass=tuple(mass.tolist())))
+        spec = exp.deploy_spec().replace(robot=plant, scenario=Scenario(**QUIET, delay=delay))
+        with torch.no_grad():
+            worst = float(simulate(PD(), spec, compile=False, record=False).rmse.max())
+        failed += not worst <= 0.2
+    assert (rate.failed, rate.rollouts, rate.draws, rate.seed) == (failed, 3, 3, 1000)
+    assert rate.rate == failed / 3
+    exp = Experiment(load(TINY, ["sim.T=0.3", *settings]))  # no ranges: no failure rate
+    assert MarginProbe(exp, exp.controller("pd"), 1).failure_rate() is None

@@ -328,6 +328,43 @@ class QuantisationConfig:
     ] = 0.0
 
 
+def _range(value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    low, high = _number_list(value, 2)
+    if not low <= high:
+        raise _Rule(f" must be [low, high] with low <= high, got {_shown(value)}")
+    return low, high
+
+
+#: A range [low, high], or null (not randomised).
+Range = Annotated[
+    tuple[float, float] | None,
+    PlainValidator(_range, json_schema_input_type=list[float] | None),
+]
+
+
+@_section
+class RandomizeConfig:
+    """A distribution of scenarios (sim/randomize.py): a uniform range per term, null: as
+    configured. Each draw has a numpy stream of its own, (seed, draw index)."""
+
+    mass: Annotated[Range, _describe("factor of each link's mass, one draw per link")] = None
+    com: Annotated[Range, _describe("factor of each link's COM offset, one draw per link")] = None
+    inertia: Annotated[Range, _describe("factor of each link's inertia, one draw per link")] = None
+    viscous: Annotated[Range, _describe("factor of each joint's viscous friction")] = None
+    coulomb: Annotated[Range, _describe("factor of each joint's Coulomb friction")] = None
+    noise_q: Annotated[Range, _describe("rad, σ of the q noise (every joint)")] = None
+    noise_qd: Annotated[Range, _describe("rad/s, σ of the q̇ noise (every joint)")] = None
+    delay: Annotated[Range, _describe("periods, the delay: whole numbers low..high")] = None
+    payload_mass: Annotated[Range, _describe("kg, the payload")] = None
+    payload_time: Annotated[Range, _describe("s, when the payload appears")] = None
+    disturbance_amplitude: Annotated[
+        Range, _describe("factor of the configured disturbance amplitudes a_i")
+    ] = None
+    seed: Annotated[Integer, _describe("the seed of the draws (held-out draws: another)")] = 0
+
+
 @_section
 class ScenarioConfig:
     """The events of eqs. 28–30 generalised; null switches an event off."""
@@ -363,6 +400,10 @@ class ScenarioConfig:
             "[t_{k+d}, t_{k+d+1}), zero torque before the first arrives"
         ),
     ] = 0
+    randomize: Annotated[
+        _sections(RandomizeConfig),
+        _describe("ranges of a scenario distribution (the margins' failure rate draws from it)"),
+    ] = field(default_factory=RandomizeConfig)
 
 
 @_section
@@ -655,6 +696,43 @@ class PlantConfig:
         return self
 
 
+@_section
+class MarginsConfig:
+    """How close to failure each deployed controller runs (pipeline/margins.py): the delay
+    margin, the noise sensitivity and the failure rate over scenario.randomize's draws."""
+
+    enabled: Annotated[StrictBool, _describe("measure the margins of every deployed row")] = False
+    horizon: Annotated[
+        Real | None, Field(gt=0), _describe("s, each margin rollout's horizon (null: sim.T)")
+    ] = None
+    rmse_bound: Annotated[
+        Real,
+        Field(gt=0),
+        _describe("rad: a rollout fails where a joint's RMSE exceeds it (or it diverges)"),
+    ] = 0.1
+    delay_max: Annotated[
+        Integer, Field(ge=1), _describe("periods, the largest delay the bisection tries")
+    ] = 32
+    noise_q: Annotated[Numbers, _describe("rad, the σ_q levels of the noise-sensitivity curve")] = (
+        0.0,
+        1e-4,
+        3e-4,
+        1e-3,
+        3e-3,
+    )
+    noise_qd_per_q: Annotated[
+        Real, Field(ge=0), _describe("1/s, σ_q̇ = this × σ_q at each level")
+    ] = 10.0
+    draws: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe("draws of scenario.randomize for the failure rate (0: no failure rate)"),
+    ] = 16
+    seed: Annotated[
+        Integer, _describe("the failure-rate draws' seed (held out from scenario.randomize.seed)")
+    ] = 1000
+
+
 def _device(value: str) -> str:
     if value in ("cpu", "cuda") or re.fullmatch(r"cuda:\d+", value):
         return value
@@ -691,6 +769,7 @@ class Config:
     tune: _sections(TuneConfig) = field(default_factory=TuneConfig)
     output: _sections(OutputConfig) = field(default_factory=OutputConfig)
     plant: _sections(PlantConfig) = field(default_factory=PlantConfig)
+    margins: _sections(MarginsConfig) = field(default_factory=MarginsConfig)
 
     @model_validator(mode="after")
     def _horizon(self) -> Config:

@@ -136,9 +136,11 @@ class ControllerResult:
     s (null: never); present only with ``plant.joint_limits``."""
     linear_part: LinearPart | None = None
     """The law's linear feedback (train's rows on the run's plant only)."""
+    margins: Margins | None = None
+    """Its delay margin, noise sensitivity and failure rate (``margins.enabled``)."""
 
     def omitted(self) -> set[str]:
-        skip = _none_fields(self, ("joint_limit_exit", "linear_part"))
+        skip = _none_fields(self, ("joint_limit_exit", "linear_part", "margins"))
         if self.seeds is None:  # the seed statistics come with the seeds, or not at all
             skip |= {"seeds", "rmse_std", "rmse_per_seed"}
         return skip
@@ -306,8 +308,11 @@ class ScenarioInfo:
     """The actuation delay, control periods (τ computed at t_k acts over [t_{k+d}, t_{k+d+1}),
     zero torque before the first); 0: none."""
 
+    randomize: RandomizeInfo | None = None
+    """The ranges of the scenario distribution; absent where nothing is randomised."""
+
     def omitted(self) -> set[str]:
-        found = _none_fields(self, ("noise", "quantisation"))
+        found = _none_fields(self, ("noise", "quantisation", "randomize"))
         return found | ({"delay"} if self.delay == 0 else set())
 
     @classmethod
@@ -315,11 +320,14 @@ class ScenarioInfo:
         """From the config's ``scenario`` section (the sensors' keys only where they act)."""
         fields = dataclasses.asdict(section)
         noise, quantisation = fields.pop("noise"), fields.pop("quantisation")
+        ranges = fields.pop("randomize")
         on = any(_levels(noise[k]) for k in ("q", "qd"))
+        randomised = any(v is not None for k, v in ranges.items() if k != "seed")
         return cls(
             **fields,
             noise=NoiseInfo(**noise) if on else None,
             quantisation=QuantisationInfo(**quantisation) if _levels(quantisation["q"]) else None,
+            randomize=RandomizeInfo(**ranges) if randomised else None,
         )
 
 
@@ -348,6 +356,113 @@ class QuantisationInfo:
 
     q: float | list[float]
     """The resolution, rad per count (one number: every joint; 0: that joint exact)."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class RandomizeInfo:
+    """Uniform ranges [low, high] of a scenario distribution; null: the term as configured."""
+
+    mass: list[float] | None = None
+    """Factor of each link's mass (one draw per link)."""
+    com: list[float] | None = None
+    """Factor of each link's centre-of-mass offset (one draw per link)."""
+    inertia: list[float] | None = None
+    """Factor of each link's rotational inertia (one draw per link)."""
+    viscous: list[float] | None = None
+    """Factor of each joint's viscous friction (one draw per joint)."""
+    coulomb: list[float] | None = None
+    """Factor of each joint's Coulomb friction (one draw per joint)."""
+    noise_q: list[float] | None = None
+    """σ of the q noise, rad."""
+    noise_qd: list[float] | None = None
+    """σ of the q̇ noise, rad/s."""
+    delay: list[float] | None = None
+    """The actuation delay, periods (whole numbers low..high)."""
+    payload_mass: list[float] | None = None
+    """The payload, kg."""
+    payload_time: list[float] | None = None
+    """When the payload appears, s."""
+    disturbance_amplitude: list[float] | None = None
+    """Factor of the configured disturbance amplitudes."""
+    seed: int = 0
+    """The draws' seed."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class DelayMargin:
+    """The largest actuation delay under which every seed stays finite with each joint's RMSE
+    at most the bound, by bisection over d (it assumes failure, once reached, persists)."""
+
+    periods: int | None
+    """The margin, control periods; null: the controller fails without delay."""
+    seconds: float | None
+    """The margin, s (periods × dt)."""
+    censored: bool
+    """True: it passed at delay_max, so the margin is at least ``periods``."""
+    tried: list[int]
+    """The delays rolled out, periods, in the order tried."""
+    worst_rmse: list[float | None]
+    """At each tried delay, the largest RMSE over joints and seeds, rad; null: diverged."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class NoiseSensitivity:
+    """The RMSE against the measurement noise level (the RMSE on the true state)."""
+
+    sigma_q: list[float]
+    """The σ of the q noise at each level, rad."""
+    sigma_qd: list[float]
+    """The σ of the q̇ noise at each level, rad/s."""
+    rmse: list[list[float] | None]
+    """At each level, the RMSE per joint (mean over the seeds that did not diverge), rad;
+    null: every seed diverged."""
+    diverged: list[float]
+    """At each level, the fraction of the seeds that diverged."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class FailureRate:
+    """The fraction of rollouts over held-out draws of scenario.randomize that diverged or
+    had a joint's RMSE above the bound."""
+
+    rate: float
+    """failed / rollouts."""
+    failed: int
+    """Rollouts that failed (diverged or above the bound)."""
+    diverged: int
+    """Of those, the ones that left the envelope."""
+    rollouts: int
+    """Draws × seeds."""
+    draws: int
+    """Scenario draws."""
+    seed: int
+    """The draws' seed (held out from the training draws')."""
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class Margins:
+    """How close to failure one controller runs (``margins`` section)."""
+
+    horizon: float
+    """Each margin rollout's horizon, s."""
+    rmse_bound: float
+    """A rollout fails where a joint's RMSE exceeds this, rad (or it diverges)."""
+    delay: DelayMargin
+    """The delay margin."""
+    noise: NoiseSensitivity
+    """The noise-sensitivity curve."""
+    failure: FailureRate | None = None
+    """The failure rate; absent without scenario.randomize ranges or with margins.draws 0."""
+    seconds: float
+    """Wall seconds of this controller's margin rollouts."""
+
+    def omitted(self) -> set[str]:
+        return _none_fields(self, ("failure",))
 
 
 @with_config(_CONFIG)

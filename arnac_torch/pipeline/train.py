@@ -38,6 +38,7 @@ from ..sim.simulation import Rollout, divergence_message
 from . import results
 from .config import Config, ConfigError
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
+from .margins import margins
 from .pretrain import pretrain
 from .results import (
     ClosedLoopRates,
@@ -236,6 +237,8 @@ class TrainingRun:
         self.rollouts[name] = rollout
         result = controller_result(exp, rollout, seeds)
         result.linear_part = LinearPart(**exp.linear_part(name, controller=controller)._asdict())
+        if self.config.margins.enabled:
+            result.margins = margins(exp, controller, batch)
         self.metrics.controllers[name] = result
         for other in other_engines(self.config):
             deployed = exp.deploy(controller, batch, engine=other)
@@ -553,6 +556,7 @@ def write_outputs(
             if v.rmse
             for j in range(len(v.rmse))
         }
+        final.update(margin_scalars(metrics))
         hparams = {
             "seed": config.seed,
             "T": config.sim.T,
@@ -565,6 +569,19 @@ def write_outputs(
         tb.hparams(hparams, final)
         tb.close()
     timings["outputs"] = time.perf_counter() - t
+
+
+def margin_scalars(metrics: RunMetrics) -> dict[str, float | None]:
+    """Each controller's delay margin (periods; None: fails at 0) and failure rate, for
+    TensorBoard's summary table."""
+    out: dict[str, float | None] = {}
+    for name, row in metrics.controllers.items():
+        if row.margins is None:
+            continue
+        out[f"delay_margin_{name}"] = row.margins.delay.periods
+        if row.margins.failure is not None:
+            out[f"failure_rate_{name}"] = row.margins.failure.rate
+    return out
 
 
 def figure_arguments(exp: Experiment, metrics: RunMetrics, histories: dict) -> dict[str, Any]:

@@ -37,6 +37,7 @@ from matplotlib.figure import Figure
 from ..pipeline import ablation
 from ..pipeline.results import ControllerResult
 from ..sim.simulation import Rollout
+from . import margins
 from ._plot_base import (
     FIGURE_DIR,
     PAPER_EVENT_TIMES,
@@ -115,6 +116,9 @@ def _figures(
         )
     if entries:
         plan.append(("rmse_bars", lambda: _rmse_bars_figure(entries, joint_names)))
+    if margin_rows := margins.with_margins(rmse_table):
+        for key, build in margins.BUILDERS.items():
+            plan.append((key, lambda build=build: build(margin_rows)))
     if ablation.is_ablation(entries):
         plan.append(("ablation", lambda: _ablation_figure(entries, joint_names)))
     if any(history.values()):
@@ -203,6 +207,8 @@ def make_figures(
       ``{name: ControllerResult}`` (:attr:`RunMetrics.controllers
       <arnac_torch.pipeline.results.RunMetrics.controllers>`) or, without a table, from the
       rollouts (mean ± sample std over the non-diverged elements of a batch);
+    * ``delay_margin``, ``noise_sensitivity``, ``failure_rate`` — only when rows of
+      ``rmse_table`` carry ``margins`` (:mod:`arnac_torch.report.margins`);
     * ``ablation`` — only when an ablation controller (:mod:`arnac_torch.pipeline.ablation`) is
     among
       them: per joint, the RMSE of each ablation step in order, PD and CTC as references;

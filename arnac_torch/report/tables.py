@@ -7,6 +7,7 @@ Any number of joints n, read from a run's :class:`~arnac_torch.pipeline.results.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 from collections.abc import Mapping, Sequence
@@ -19,6 +20,7 @@ from ..pipeline.results import (
     RunMetrics,
     ScenarioInfo,
 )
+from .margins import margins_markdown
 from .markdown import (
     _is_number,
     _linear_part_rows,
@@ -94,7 +96,28 @@ def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
         parts.append("no payload change")
     t_dist = scenario.disturbance_time
     parts.append(f"disturbance from {t_dist} s" if active(t_dist) else "no disturbance")
+    if scenario.noise is not None:
+        parts.append(f"noise σ_q = {scenario.noise.q} rad, σ_q̇ = {scenario.noise.qd} rad/s")
+    if scenario.quantisation is not None:
+        parts.append(f"encoder resolution {scenario.quantisation.q} rad")
+    if scenario.delay:
+        parts.append(f"actuation delay {scenario.delay} period{'s' * (scenario.delay > 1)}")
     return ", ".join(parts)
+
+
+def model_error_lines(metrics: RunMetrics) -> list[str]:
+    """One line on the plant's model error (factors against the design model), if any."""
+    error = metrics.model_error
+    if error is None:
+        return []
+    named = {f.name: getattr(error, f.name) for f in dataclasses.fields(error)}
+    off = [f"{k} ×{v}" for k, v in named.items() if v != 1.0]
+    return [
+        "Plant model error (factors against the design model that CTC and pretraining use): "
+        + ", ".join(off)
+        + ".",
+        "",
+    ]
 
 
 def _objective(value: float | None) -> str:
@@ -141,6 +164,7 @@ def results_markdown(metrics: RunMetrics, run_name: str) -> str:
         f"Full scenario: T = {sim.T} s, dt = {sim.dt} s, {sim.integrator}, "
         f"{sim.dtype}; {describe_scenario(metrics.scenario, sim.T)}.",
         "",
+        *model_error_lines(metrics),
         *plant_lines(metrics),
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",
@@ -151,6 +175,7 @@ def results_markdown(metrics: RunMetrics, run_name: str) -> str:
         "seed of that controller diverged.",
     ]
     lines += limits_markdown(metrics) + compare_markdown(metrics)
+    lines += margins_markdown(metrics.controllers)
     if metrics.pretrain:
         lines += ["", *pretrain_markdown(metrics)]
     if ablation.is_ablation(metrics.controllers):

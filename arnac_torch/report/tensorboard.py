@@ -50,6 +50,9 @@ TENSORBOARD_FIGURES = (
     "pretrain_convergence",
     "approximation_error",
     "end_effector_path",
+    "delay_margin",  # the margins' figures (margins.enabled)
+    "noise_sensitivity",
+    "failure_rate",
 )
 #: Tag group of those images. It sorts after ``pretrain`` and ``rmse``: TensorBoard's Time
 #: Series page opens with its first two groups (in tag order) expanded, so the RMSE curves are
