@@ -82,6 +82,7 @@ nav:
       - Optimisers: guides/optimisers.md
       - Tuning every controller's gains: guides/tuning.md
       - Sweeps on Ray: guides/sweeps.md
+      - Sim-to-real and margins: guides/sim-to-real.md
       - TensorBoard: guides/tensorboard.md
       - Writing your own controller: guides/own-controller.md
   - Results:
