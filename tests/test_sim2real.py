@@ -20,7 +20,7 @@ from arnac_torch.pipeline.experiment import Experiment, load
 from arnac_torch.pipeline.margins import MarginProbe, largest_passing
 from arnac_torch.robots import ModelError, TwoLinkArm, load_robot, with_model_error
 from arnac_torch.sim.scenario import Scenario
-from arnac_torch.sim.sensors import Noise, Quantisation, noise_series
+from arnac_torch.sim.sensors import Noise, Quantisation, Sensors, measure, noise_series
 
 D64 = torch.float64
 ASSETS = Path(__file__).parent / "assets"
@@ -106,6 +106,15 @@ def test_noise_and_quantisation_match_a_numpy_loop_and_the_rmse_is_on_the_true_s
         torch.testing.assert_close(run.qd_measured[b] - run.qd[b], torch.as_tensor(draws[:, 1]))
     clean = pd_rollout(Scenario(**QUIET))
     assert clean.q_measured is None and not torch.equal(clean.rmse[0], run.rmse[0])
+
+
+def test_quantisation_is_exact_forward_and_passes_the_gradient_through():
+    q = torch.tensor([[0.12345, -0.6789]], dtype=D64, requires_grad=True)
+    noise = torch.zeros(1, 2, 2, dtype=D64)
+    seen, _ = measure(q, torch.zeros_like(q), noise, Sensors(torch.tensor([1e-2, 0.0], dtype=D64)))
+    assert seen[0, 0].item() == round(0.12345 / 1e-2) * 1e-2 and seen[0, 1].item() == -0.6789
+    seen.sum().backward()
+    assert q.grad.tolist() == [[1.0, 1.0]]
 
 
 def test_noise_is_seeded_and_a_robots_series_does_not_depend_on_the_batch():
@@ -292,3 +301,46 @@ def test_noise_sensitivity_and_failure_rate_are_their_rollouts():
     assert rate.rate == failed / 3
     exp = Experiment(load(TINY, ["sim.T=0.3", *settings]))  # no ranges: no failure rate
     assert MarginProbe(exp, exp.controller("pd"), 1).failure_rate() is None
+
+
+# -- the terms as sweep grid axes, on a real local Ray -----------------------------------------
+@pytest.mark.slow  # a local Ray and two tiny cells
+def test_the_terms_are_sweep_axes_and_each_cell_runs_its_own(tmp_path):
+    pytest.importorskip("ray")
+    import contextlib
+    import io
+    import json
+
+    from arnac_torch.pipeline import sweep
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text(
+        f"base: {TINY}\ngrid:\n  scenario.delay: [0, 3]\n"
+        "  plant.model_error.mass: [[1.3, 0.7]]\n  scenario.noise.q: [0.001]\n"
+        "  output.figures: [false]\n  output.tensorboard: [false]\n"
+        "  baselines.controllers: [[pd]]\n  pretrain.methods: [[acroa]]\ncell:\n  num_cpus: 1\n"
+    )
+    out = tmp_path / "out"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        code = sweep.main(["--config", str(spec), "--out", str(out), "--quiet"])
+    assert code == 0
+    cells = json.loads((out / "cells.json").read_text())
+    assert sorted(c["scenario.delay"] for c in cells.values()) == [0, 3]
+    rmse = {}
+    for cell_id, overrides in cells.items():
+        metrics = json.loads((out / "cells" / cell_id / "metrics.json").read_text())
+        delay = overrides["scenario.delay"]
+        assert metrics["scenario"].get("delay", 0) == delay
+        assert metrics["scenario"]["noise"]["q"] == 0.001
+        assert metrics["model_error"]["mass"] == [1.3, 0.7]
+        rmse[delay] = metrics["controllers"]["pd"]["rmse"]
+        # the same cell, deployed here without Ray: the same numbers
+        sets = [
+            f"scenario.delay={delay}",
+            "plant.model_error.mass=[1.3, 0.7]",
+            "scenario.noise.q=1e-3",
+        ]
+        exp = Experiment(load(TINY, sets))
+        direct = exp.deploy(exp.controller("pd"), 1)
+        assert rmse[delay] == direct.rmse[0].tolist()
+    assert rmse[0] != rmse[3]
