@@ -6,6 +6,7 @@ the eager one; the defaults against the paper's table (test_golden.py)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from pathlib import Path
@@ -344,3 +345,35 @@ def test_the_terms_are_sweep_axes_and_each_cell_runs_its_own(tmp_path):
         direct = exp.deploy(exp.controller("pd"), 1)
         assert rmse[delay] == direct.rmse[0].tolist()
     assert rmse[0] != rmse[3]
+
+
+# -- robust pretraining and tuning over K draws --------------------------------------------------
+def test_robust_pretraining_scores_the_mean_or_cvar_of_j_over_hand_built_draws():
+    ranges = ["scenario.randomize.mass=[0.6, 1.4]", "scenario.randomize.delay=[0, 2]"]
+    exp = Experiment(load(TINY, [*ranges, "scenario.randomize.draws=3"]))
+    problem = exp.problem
+    molecules = problem.sample(4, torch.Generator().manual_seed(5))
+    per_draw = []
+    for k in range(3):  # draw k of seed 0 by hand: its numpy stream, the terms in order
+        rng = np.random.default_rng([0, k])
+        mass = rng.uniform(0.6, 1.4, 2)
+        delay = int(rng.integers(0, 3))
+        plant = TwoLinkArm(m1=2.0 * mass[0], m2=1.0 * mass[1])
+        scenario = dataclasses.replace(problem.rollout.scenario, delay=delay)
+        nominal = dataclasses.replace(problem, draws=(), rollout=problem.rollout.replace(
+            robot=plant, scenario=scenario))  # fmt: skip
+        per_draw.append(nominal(molecules))
+    per_draw = torch.stack(per_draw)
+    torch.testing.assert_close(problem(molecules), per_draw.mean(0), rtol=1e-12, atol=0)
+    cvar = Experiment(
+        load(TINY, [*ranges, "scenario.randomize.draws=3", "scenario.randomize.objective=cvar",
+                    "scenario.randomize.cvar_alpha=0.5"])
+    ).problem  # fmt: skip
+    worst_two = per_draw.sort(0, descending=True).values[:2].mean(0)
+    torch.testing.assert_close(cvar(molecules), worst_two, rtol=1e-12, atol=0)
+    # the nominal problem is untouched without draws, and tuning scores the same draws
+    assert Experiment(load(TINY, ranges)).problem.draws == ()
+    tune = exp.tune_problem("pd")
+    assert len(tune.draws) == 3 and tune.draws[1].robot.m1 == problem.draws[1].robot.m1
+    with pytest.raises(ConfigError, match="randomize.draws': there is nothing to draw"):
+        load(TINY, ["scenario.randomize.draws=3"])

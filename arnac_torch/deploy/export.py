@@ -280,4 +280,3 @@ def main(argv: list[str] | None = None) -> int:
         f"dt {meta['dt']:g} s) to {path} in {time.perf_counter() - start:.1f} s"
     )
     return 0
-

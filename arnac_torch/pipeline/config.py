@@ -363,6 +363,34 @@ class RandomizeConfig:
         Range, _describe("factor of the configured disturbance amplitudes a_i")
     ] = None
     seed: Annotated[Integer, _describe("the seed of the draws (held-out draws: another)")] = 0
+    draws: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe(
+            "K: pretraining and tuning score every candidate on K draws (one rollout per draw); "
+            "0: on the nominal design model"
+        ),
+    ] = 0
+    objective: Annotated[
+        OneOf(("mean", "cvar")),
+        _describe("J over the K draws: mean, or cvar (the mean of the worst ⌈α·K⌉)"),
+    ] = "mean"
+    cvar_alpha: Annotated[
+        Real, Field(gt=0, le=1), _describe("α of the cvar objective, the worst fraction")
+    ] = 0.25
+
+    @model_validator(mode="after")
+    def _draws_need_ranges(self) -> RandomizeConfig:
+        ranged = [f.name for f in dataclasses.fields(self) if f.name not in _RANDOMIZE_SETTINGS]
+        _check(
+            self.draws == 0 or any(getattr(self, k) is not None for k in ranged),
+            "config key 'scenario.randomize.draws': there is nothing to draw; give a range "
+            f"(one of {', '.join(ranged)})",
+        )
+        return self
+
+
+_RANDOMIZE_SETTINGS = ("seed", "draws", "objective", "cvar_alpha")
 
 
 @_section

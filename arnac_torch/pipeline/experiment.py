@@ -24,6 +24,7 @@ from ..controllers.rbfnn import RBFNN
 from ..names import MUJOCO_INTEGRATORS
 from ..optim.options import check_options
 from ..robots import ModelError, RobotError, RobotModel, TwoLinkArm, load_robot, with_model_error
+from ..sim.randomize import Ranges, Risk, draw_specs
 from ..sim.scenario import Scenario
 from ..sim.sensors import Noise, Quantisation
 from ..sim.simulation import Rollout, RolloutSpec, Stiffness, plant_stiffness, simulate
@@ -78,6 +79,13 @@ class Experiment:
             centre_range=n.centre_range,
             weight_range=n.weight_range,
             compile=sim.compile,
+            **robust_training(
+                config,
+                self.spec.replace(
+                    scenario=self.scenario.without_events().perfect_loop(),
+                    T=config.pretrain.horizon,
+                ),
+            ),
         )
 
     def deploy_spec(self, engine: str | None = None) -> RolloutSpec:
@@ -126,6 +134,8 @@ class Experiment:
             default_network=default_network if joint else None,
             torque_rms_weight=t.torque_rms_weight,
             compile=self.config.sim.compile,
+            draws=tuple(d.replace(torque_limit=limits) for d in self.problem.draws),
+            risk=self.problem.risk,
         )
 
     def random_networks(self, seeds: list[int]) -> RBFNN:
@@ -173,6 +183,24 @@ def plant_robot(config: Config, robot: RobotModel) -> RobotModel:
         return with_model_error(robot, error)
     except ValueError as exc:
         raise ConfigError(f"config key 'plant.{exc}") from None
+
+
+def randomize_ranges(config: Config) -> Ranges:
+    """``scenario.randomize``'s ranges (its settings left out)."""
+    r = dataclasses.asdict(config.scenario.randomize)
+    return Ranges(**{f.name: r[f.name] for f in dataclasses.fields(Ranges)})
+
+
+def robust_training(config: Config, spec: RolloutSpec) -> dict:
+    """The draws and the risk measure pretraining and tuning score on (``scenario.randomize``
+    with ``draws`` > 0; its own seed): ``draws`` specs of the pretraining ``spec``."""
+    r = config.scenario.randomize
+    if r.draws == 0:
+        return {}
+    return {
+        "draws": draw_specs(spec, randomize_ranges(config), r.seed, r.draws),
+        "risk": Risk(r.objective, r.cvar_alpha),
+    }
 
 
 def build_robot(config: Config, dtype=torch.float64, device="cpu") -> RobotModel:

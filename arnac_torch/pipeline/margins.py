@@ -22,7 +22,7 @@ from collections.abc import Callable
 import torch
 
 from ..robots import with_model_error
-from ..sim.randomize import Ranges, draws
+from ..sim.randomize import draws
 from ..sim.scenario import Scenario
 from ..sim.sensors import Noise
 from ..sim.simulation import Rollout, simulate
@@ -112,8 +112,9 @@ class MarginProbe:
         )
 
     def failure_rate(self) -> FailureRate | None:
-        s, r = self.settings, self.exp.config.scenario.randomize
-        ranges = Ranges(**{k: v for k, v in dataclasses.asdict(r).items() if k != "seed"})
+        from .experiment import randomize_ranges
+
+        s, ranges = self.settings, randomize_ranges(self.exp.config)
         if ranges.empty or s.draws == 0:
             return None
         failed = diverged = 0

@@ -25,6 +25,7 @@ from ..controllers import AdaptiveRBF
 from ..controllers.rbfnn import RBFNN
 from ..optim.sampling import in_box
 from ..paper import Gains
+from ..sim.randomize import Risk
 from ..sim.scenario import Scenario
 from ..sim.simulation import RolloutSpec, simulate
 
@@ -52,6 +53,10 @@ class PretrainProblem:
     weight_range: tuple[float, float] = paper.WEIGHT_RANGE
     #: the rollouts' backend (:func:`~arnac_torch.sim.simulation.simulate`'s ``compile``)
     compile: bool | str = "auto"
+    #: robust pretraining: K rollout specs (draws of ``scenario.randomize``) in place of
+    #: ``rollout``, J = ``risk`` over them; empty: the nominal design model alone
+    draws: tuple[RolloutSpec, ...] = ()
+    risk: Risk = field(default_factory=Risk)
 
     @property
     def outputs(self) -> int:
@@ -100,12 +105,18 @@ class PretrainProblem:
         )
 
     def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
-        """J ``[B]`` of a population network, one batched rollout."""
+        """J ``[B]`` of a population network, one batched rollout (per draw, with draws)."""
         controller = AdaptiveRBF.from_gains(self.gains, rbf, differentiable=differentiable)
-        run = simulate(
-            controller, self.rollout, batch=rbf.population, record=False, compile=self.compile
-        )
-        return run.objective
+        return self.scored(controller, rbf.population)
+
+    def scored(self, controller, batch: int) -> Tensor:
+        """J ``[B]`` of ``controller``: on ``rollout``, or ``risk`` over the draws' J."""
+        specs = self.draws or (self.rollout,)
+        runs = [
+            simulate(controller, spec, batch=batch, record=False, compile=self.compile).objective
+            for spec in specs
+        ]
+        return self.risk(torch.stack(runs)) if self.draws else runs[0]
 
     def __call__(self, molecules: Tensor) -> Tensor:
         """The batched objective f(X [B, D]) -> J [B] the optimisers minimise.
@@ -133,14 +144,7 @@ class _Rollout(nn.Module):
         self.controller = AdaptiveRBF.from_gains(problem.gains, rbf, differentiable=True)
 
     def forward(self) -> Tensor:
-        run = simulate(
-            self.controller,
-            self.problem.rollout,
-            batch=self.controller.rbf.population,
-            record=False,
-            compile=self.problem.compile,
-        )
-        return run.objective
+        return self.problem.scored(self.controller, self.controller.rbf.population)
 
 
 def differentiable_objective(problem: PretrainProblem, molecules: Tensor) -> Tensor:

@@ -322,7 +322,8 @@ class ScenarioInfo:
         noise, quantisation = fields.pop("noise"), fields.pop("quantisation")
         ranges = fields.pop("randomize")
         on = any(_levels(noise[k]) for k in ("q", "qd"))
-        randomised = any(v is not None for k, v in ranges.items() if k != "seed")
+        settings = ("seed", "draws", "objective", "cvar_alpha")
+        randomised = any(v is not None for k, v in ranges.items() if k not in settings)
         return cls(
             **fields,
             noise=NoiseInfo(**noise) if on else None,
@@ -387,6 +388,12 @@ class RandomizeInfo:
     """Factor of the configured disturbance amplitudes."""
     seed: int = 0
     """The draws' seed."""
+    draws: int = 0
+    """K, the draws pretraining and tuning scored each candidate on; 0: the nominal model."""
+    objective: Literal["mean", "cvar"] = "mean"
+    """J over the K draws: their mean, or the CVaR (the mean of the worst ⌈α·K⌉)."""
+    cvar_alpha: float = 0.25
+    """α of the CVaR."""
 
 
 @with_config(_CONFIG)

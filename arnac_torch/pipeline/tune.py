@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
@@ -39,6 +39,7 @@ from ..names import GAINS as GAIN_NAMES
 from ..names import PER_JOINT_GAINS, TUNE_BOX
 from ..optim.base import check_budget
 from ..paper import Gains
+from ..sim.randomize import Risk
 from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
 
@@ -134,6 +135,9 @@ class TuneProblem:
     default_network: Tensor | None = None  # joint: the molecule of the default point
     torque_rms_weight: float = 0.0
     compile: bool | str = "auto"  # simulate's backend (config key sim.compile)
+    #: robust tuning: K rollout specs (draws) in place of ``rollout``, J = ``risk`` over them
+    draws: tuple[RolloutSpec, ...] = ()
+    risk: Risk = field(default_factory=Risk)
 
     @property
     def dimension(self) -> int:
@@ -198,13 +202,14 @@ class TuneProblem:
         controller, batch = self.controller(X if gradient else X.detach())
         record = self.torque_rms_weight > 0
         with torch.enable_grad() if gradient else torch.no_grad():
-            run = simulate(
-                controller, self.rollout, batch=batch, record=record, compile=self.compile
-            )
-            J = run.objective
-            if record:
-                J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
-            J = J.reshape(X.shape[0], -1).mean(1)
+            scores = []
+            for spec in self.draws or (self.rollout,):
+                run = simulate(controller, spec, batch=batch, record=record, compile=self.compile)
+                J = run.objective
+                if record:
+                    J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
+                scores.append(J.reshape(X.shape[0], -1).mean(1))
+            J = self.risk(torch.stack(scores)) if self.draws else scores[0]
         return J.double() if gradient else J.double().cpu()
 
 

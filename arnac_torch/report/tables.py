@@ -105,6 +105,19 @@ def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
     return ", ".join(parts)
 
 
+def robust_note(metrics: RunMetrics) -> str:
+    """What pretraining and tuning scored on, where it was a distribution (else nothing)."""
+    r = metrics.scenario.randomize
+    if r is None or r.draws == 0:
+        return ""
+    how = "mean" if r.objective == "mean" else f"CVaR at α = {r.cvar_alpha:g} (mean of the worst)"
+    return (
+        f" Robust training: each candidate's J is the {how} over K = {r.draws} draws of "
+        f"scenario.randomize (seed {r.seed}) of that model; the margins' failure rate is over "
+        "held-out draws (margins.seed)."
+    )
+
+
 def model_error_lines(metrics: RunMetrics) -> list[str]:
     """One line on the plant's model error (factors against the design model), if any."""
     error = metrics.model_error
@@ -242,7 +255,9 @@ def pretrain_markdown(metrics: RunMetrics) -> list[str]:
         *_markdown_table(header, rows),
         "",
         "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model (no payload change, no "
-        "disturbance). Each method had the budget in objective evaluations shown (a forward + "
+        "disturbance)."
+        + robust_note(metrics)
+        + " Each method had the budget in objective evaluations shown (a forward + "
         "backward pass of the gradient method over S starts counts S); the seeds of one method "
         "run in lockstep, so their wall time is shared. “J at equal wall time”: the best J each "
         "run had reached when the fastest method's runs ended. The deployed RMSE is over the "

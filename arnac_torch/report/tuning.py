@@ -65,6 +65,9 @@ def tuning_markdown(metrics: RunMetrics) -> list[str]:
     first = next(iter(tune.values()))
     weight = first.torque_rms_weight
     objective = "J = mean ‖ε‖²/2 on the design model" + (f" + {weight:g} · RMS τ" if weight else "")
+    randomize = metrics.scenario.randomize
+    if randomize is not None and randomize.draws:  # robust tuning: the same K draws
+        objective += f" ({randomize.objective} over K = {randomize.draws} draws)"
     lines = [
         "## Gain tuning — every controller by the same optimiser at the same budget",
         "",

@@ -11,11 +11,14 @@ depend on K; other seeds give held-out draws.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+from torch import Tensor
 
-from ..robots.model_error import ModelError
+from ..robots.model_error import ModelError, with_model_error
 from .scenario import Scenario
 from .sensors import Noise
 
@@ -89,3 +92,35 @@ def draw(ranges: Ranges, base: Scenario, dof: int, seed: int, index: int) -> Dra
 def draws(ranges: Ranges, base: Scenario, dof: int, seed: int, count: int) -> list[Draw]:
     """K = ``count`` draws of ``seed``."""
     return [draw(ranges, base, dof, seed, k) for k in range(count)]
+
+
+@dataclass(frozen=True)
+class Risk:
+    """How J over K draws becomes one number per candidate: ``mean``, or ``cvar`` (the mean
+    of the worst ⌈α·K⌉ draws, α = ``alpha``)."""
+
+    measure: str = "mean"
+    alpha: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.measure not in ("mean", "cvar"):
+            raise ValueError(f"risk measure must be mean or cvar, got {self.measure!r}")
+        if not 0 < self.alpha <= 1:
+            raise ValueError(f"cvar alpha must be in (0, 1], got {self.alpha}")
+
+    def __call__(self, objective: Tensor) -> Tensor:
+        """``objective [K, B]`` -> ``[B]`` (a diverged draw's inf stays inf)."""
+        if self.measure == "mean":
+            return objective.mean(0)
+        worst = max(1, math.ceil(self.alpha * objective.shape[0]))
+        return torch.sort(objective, 0, descending=True).values[:worst].mean(0)
+
+
+def draw_specs(spec, ranges: Ranges, seed: int, count: int) -> tuple:
+    """K = ``count`` rollout specs: ``spec`` (a RolloutSpec) with each draw's scenario and its
+    model error applied to ``spec.robot``."""
+    found = draws(ranges, spec.scenario, spec.robot.dof, seed, count)
+    return tuple(
+        spec.replace(scenario=d.scenario, robot=with_model_error(spec.robot, d.model_error))
+        for d in found
+    )
