@@ -289,6 +289,7 @@ def test_noise_sensitivity_and_failure_rate_are_their_rollouts():
     assert curve.sigma_qd == pytest.approx([0.0, 0.02]) and curve.diverged == [0.0, 0.0]
     rate = probe.failure_rate()
     failed = 0
+    assert len(rate.worst_rmse) == 3
     for k in range(3):  # each held-out draw by hand: its numpy stream (seed 1000, k)
         rng = np.random.default_rng([1000, k])
         mass = rng.uniform(0.5, 1.5, 2)
@@ -298,6 +299,7 @@ def test_noise_sensitivity_and_failure_rate_are_their_rollouts():
         with torch.no_grad():
             worst = float(simulate(PD(), spec, compile=False, record=False).rmse.max())
         failed += not worst <= 0.2
+        assert rate.worst_rmse[k] == pytest.approx(worst, rel=1e-12)
     assert (rate.failed, rate.rollouts, rate.draws, rate.seed) == (failed, 3, 3, 1000)
     assert rate.rate == failed / 3
     exp = Experiment(load(TINY, ["sim.T=0.3", *settings]))  # no ranges: no failure rate

@@ -118,16 +118,18 @@ class MarginProbe:
         if ranges.empty or s.draws == 0:
             return None
         failed = diverged = 0
+        each: list[float] = []
         for d in draws(ranges, self.spec.scenario, self.spec.robot.dof, s.seed, s.draws):
             run = self.rollout(d.scenario, with_model_error(self.spec.robot, d.model_error))
             worst = run.rmse.amax(-1)
+            each += worst.tolist()
             bad = ~(worst <= self.bound)  # inf and NaN fail
             failed += int(bad.sum())
             diverged += int(run.diverged.sum())
         rollouts = s.draws * self.batch
         return FailureRate(
             rate=failed / rollouts, failed=failed, diverged=diverged, rollouts=rollouts,
-            draws=s.draws, seed=s.seed,
+            draws=s.draws, seed=s.seed, worst_rmse=each,
         )  # fmt: skip
 
     def margins(self) -> Margins:

@@ -448,6 +448,9 @@ class FailureRate:
     """Scenario draws."""
     seed: int
     """The draws' seed (held out from the training draws')."""
+    worst_rmse: list[float | None]
+    """Each rollout's largest joint RMSE, rad, draw-major (draw 0's seeds first); null:
+    diverged."""
 
 
 @with_config(_CONFIG)

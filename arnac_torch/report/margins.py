@@ -29,6 +29,12 @@ def _delay_cell(row: ControllerResult) -> str:
     return f"{'≥ ' if d.censored else ''}{d.periods} ({d.seconds * 1e3:g} ms)"
 
 
+def _median(values: list[float | None]) -> str:
+    """The median of held-out RMSEs, a diverged one (null) counting as +inf."""
+    value = float(np.median([np.inf if v is None else v for v in values]))
+    return "diverged" if not np.isfinite(value) else f"{value:.4g}"
+
+
 def margins_markdown(table: Mapping[str, ControllerResult]) -> list[str]:
     """The margins table of results.md (nothing without margins)."""
     rows = with_margins(table)
@@ -36,15 +42,16 @@ def margins_markdown(table: Mapping[str, ControllerResult]) -> list[str]:
         return []
     first = next(iter(rows.values())).margins
     sigmas = first.noise.sigma_q
-    header = ["controller", "delay margin (periods)", "failure rate"]
+    header = ["controller", "delay margin (periods)", "failure rate", "held-out max RMSE (median)"]
     header += [f"max RMSE at σ_q = {s:g}" for s in sigmas]
     body = []
     for name, row in rows.items():
         m = row.margins
         f = m.failure
         rate = "—" if f is None else f"{f.rate:.0%} ({f.failed}/{f.rollouts})"
+        median = "—" if f is None else _median(f.worst_rmse)
         curve = ["—" if r is None else f"{max(r):.4g}" for r in m.noise.rmse]
-        body.append((controller_title(name, long=True), _delay_cell(row), rate, *curve))
+        body.append((controller_title(name, long=True), _delay_cell(row), rate, median, *curve))
     failure = first.failure
     held_out = (
         f" The failure rate is over {failure.draws} held-out draws (seed {failure.seed}) of "
