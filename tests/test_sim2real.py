@@ -54,7 +54,9 @@ def np_rk4(q, qd, tau, dt, **model):
     )
 
 
-def np_pd_loop(reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400, 800), kd=(35, 20)):
+def np_pd_loop(
+    reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400, 800), kd=(35, 20), substeps=1
+):
     """PD (eq. 34) on the closed-form arm, one control period at a time: the law reads
     round((q + n_q)/res)·res and q̇ + n_q̇, its τ waits ``delay`` periods in a queue (zero
     torque before the first arrives). Returns the true q [S, 2], the applied τ [S, 2], RMSE."""
@@ -74,8 +76,8 @@ def np_pd_loop(reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400,
         applied = queue.popleft()
         qs.append(q.copy())
         taus.append(applied)
-        if k + 1 < reference.shape[0]:
-            q, qd = np_rk4(q, qd, applied, dt)
+        for _ in range(substeps if k + 1 < reference.shape[0] else 0):
+            q, qd = np_rk4(q, qd, applied, dt / substeps)
     qs = np.array(qs)
     rmse = np.sqrt(np.mean((reference[:, 0] - qs) ** 2, axis=0))
     return qs, np.array(taus), rmse
@@ -379,3 +381,20 @@ def test_robust_pretraining_scores_the_mean_or_cvar_of_j_over_hand_built_draws()
     assert len(tune.draws) == 3 and tune.draws[1].robot.m1 == problem.draws[1].robot.m1
     with pytest.raises(ConfigError, match="randomize.draws': there is nothing to draw"):
         load(TINY, ["scenario.randomize.draws=3"])
+
+
+# -- the table's discretisation error ------------------------------------------------------------
+def test_the_discretisation_error_is_the_rmse_against_a_finer_numpy_loop():
+    from arnac_torch.pipeline.margins import discretisation_error
+
+    exp = Experiment(load(TINY, ["sim.T=0.3", "sim.reference_substeps=10"]))
+    with torch.no_grad():
+        deployed = exp.deploy(exp.controller("pd"), 1)
+    found = discretisation_error(exp, exp.controller("pd"), 1, deployed)
+    reference = deployed.reference[0].numpy()
+    _, _, coarse = np_pd_loop(reference, (0.6, 0.4), 1e-3)
+    _, _, fine = np_pd_loop(reference, (0.6, 0.4), 1e-3, substeps=10)
+    assert found.reference_substeps == 10
+    np.testing.assert_allclose(found.rmse_reference, fine, rtol=1e-10)
+    np.testing.assert_allclose(found.relative_error, np.abs(coarse - fine) / fine, rtol=1e-3)
+    assert 0 < max(found.relative_error) < 1e-4  # the paper's arm: RK4 at 1 ms is close

@@ -256,6 +256,14 @@ class SimConfig:
             "torch.compile the rollouts: true, false or auto (a rule on the work, sim/compiled.py)"
         ),
     ] = "auto"
+    reference_substeps: Annotated[
+        Integer | None,
+        Field(ge=2),
+        _describe(
+            "report each deployed row's discretisation error: its RMSE against a rerun with "
+            "this many times the plant substeps (e.g. 40); null: not measured"
+        ),
+    ] = None
 
     @model_validator(mode="after")
     def _steps(self) -> SimConfig:

@@ -26,7 +26,7 @@ from ..sim.randomize import draws
 from ..sim.scenario import Scenario
 from ..sim.sensors import Noise
 from ..sim.simulation import Rollout, simulate
-from .results import DelayMargin, FailureRate, Margins, NoiseSensitivity
+from .results import DelayMargin, DiscretisationError, FailureRate, Margins, NoiseSensitivity
 
 
 def largest_passing(passes: Callable[[int], bool], high: int) -> tuple[int | None, bool, list[int]]:
@@ -151,3 +151,27 @@ def margins(exp, controller, batch: int) -> Margins:
 
 
 __all__ = ["MarginProbe", "largest_passing", "margins", "worst_rmse"]
+
+
+def discretisation_error(exp, controller, batch: int, rollout: Rollout) -> DiscretisationError:
+    """``rollout`` (the deployed one) against a rerun at ``sim.reference_substeps`` times its
+    plant substeps, on the same plant, scenario and controller."""
+    factor = exp.config.sim.reference_substeps
+    spec = exp.deploy_spec()
+    fine = spec.replace(substeps=spec.substeps * factor)
+    with torch.no_grad():
+        reference = simulate(
+            controller, fine, batch=batch, record=False, compile=exp.config.sim.compile
+        )
+
+    def mean_rmse(run: Rollout):
+        finite = ~run.diverged
+        return run.rmse[finite].mean(0) if finite.any() else None
+
+    ours, ref = mean_rmse(rollout), mean_rmse(reference)
+    error = None if ours is None or ref is None else ((ours - ref).abs() / ref).tolist()
+    return DiscretisationError(
+        reference_substeps=fine.substeps,
+        rmse_reference=None if ref is None else ref.tolist(),
+        relative_error=error,
+    )

@@ -138,9 +138,12 @@ class ControllerResult:
     """The law's linear feedback (train's rows on the run's plant only)."""
     margins: Margins | None = None
     """Its delay margin, noise sensitivity and failure rate (``margins.enabled``)."""
+    discretisation: DiscretisationError | None = None
+    """Its RMSE against a finer plant step (``sim.reference_substeps``); absent without."""
 
     def omitted(self) -> set[str]:
-        skip = _none_fields(self, ("joint_limit_exit", "linear_part", "margins"))
+        names = ("joint_limit_exit", "linear_part", "margins", "discretisation")
+        skip = _none_fields(self, names)
         if self.seeds is None:  # the seed statistics come with the seeds, or not at all
             skip |= {"seeds", "rmse_std", "rmse_per_seed"}
         return skip
@@ -473,6 +476,21 @@ class Margins:
 
     def omitted(self) -> set[str]:
         return _none_fields(self, ("failure",))
+
+
+@with_config(_CONFIG)
+@dataclass(kw_only=True)
+class DiscretisationError:
+    """The deployed RMSE at the run's plant step against a rerun at a finer one (the same
+    integrator, ``sim.reference_substeps`` times the substeps): what the step alone moves."""
+
+    reference_substeps: int
+    """Plant substeps per control period of the reference rerun."""
+    rmse_reference: list[float] | None
+    """The reference's RMSE per joint (mean over the seeds that did not diverge), rad; null:
+    every seed diverged."""
+    relative_error: list[float] | None
+    """|RMSE − RMSE_reference| / RMSE_reference per joint; null where either diverged."""
 
 
 @with_config(_CONFIG)

@@ -38,7 +38,7 @@ from ..sim.simulation import Rollout, divergence_message
 from . import results
 from .config import Config, ConfigError
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
-from .margins import margins
+from .margins import discretisation_error, margins
 from .pretrain import pretrain
 from .results import (
     ClosedLoopRates,
@@ -239,6 +239,8 @@ class TrainingRun:
         result.linear_part = LinearPart(**exp.linear_part(name, controller=controller)._asdict())
         if self.config.margins.enabled:
             result.margins = margins(exp, controller, batch)
+        if self.config.sim.reference_substeps:
+            result.discretisation = discretisation_error(exp, controller, batch, rollout)
         self.metrics.controllers[name] = result
         for other in other_engines(self.config):
             deployed = exp.deploy(controller, batch, engine=other)

@@ -105,6 +105,23 @@ def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
     return ", ".join(parts)
 
 
+def discretisation_lines(metrics: RunMetrics) -> list[str]:
+    """The table's discretisation error, per controller (``sim.reference_substeps``)."""
+    rows = {k: v.discretisation for k, v in metrics.controllers.items() if v.discretisation}
+    if not rows:
+        return []
+    parts = []
+    for name, d in rows.items():
+        shown = "diverged" if d.relative_error is None else f"{max(d.relative_error):.2g}"
+        parts.append(f"{controller_title(name)} {shown}")
+    substeps = next(iter(rows.values())).reference_substeps
+    return [
+        "",
+        f"Discretisation error of this table (the largest joint's |RMSE − RMSE_ref| / RMSE_ref "
+        f"against a rerun at {substeps} plant substeps per period): " + ", ".join(parts) + ".",
+    ]
+
+
 def robust_note(metrics: RunMetrics) -> str:
     """What pretraining and tuning scored on, where it was a distribution (else nothing)."""
     r = metrics.scenario.randomize
@@ -187,6 +204,7 @@ def results_markdown(metrics: RunMetrics, run_name: str) -> str:
         + "A diverged seed has no RMSE (it is listed in the note); “—” means every "
         "seed of that controller diverged.",
     ]
+    lines += discretisation_lines(metrics)
     lines += limits_markdown(metrics) + compare_markdown(metrics)
     lines += margins_markdown(metrics.controllers)
     if metrics.pretrain:
