@@ -124,6 +124,16 @@ def _positive(value: float | tuple[float, ...]) -> float | tuple[float, ...]:
 PositivePerJoint = Annotated[PerJoint, AfterValidator(_positive)]
 
 
+def _nonnegative(value: float | tuple[float, ...]) -> float | tuple[float, ...]:
+    if min(value if isinstance(value, tuple) else (value,)) < 0:
+        raise _Rule(f" must be >= 0, got {_shown(value)}")
+    return value
+
+
+#: A per-joint level (a noise σ, a resolution): every entry >= 0.
+NonNegativePerJoint = Annotated[PerJoint, AfterValidator(_nonnegative)]
+
+
 def choice_error(value: Any, valid) -> str:
     """The tail of a message for a name not among ``valid`` (with the closest as a hint)."""
     close = difflib.get_close_matches(str(value), list(valid), n=1)
@@ -246,6 +256,14 @@ class SimConfig:
             "torch.compile the rollouts: true, false or auto (a rule on the work, sim/compiled.py)"
         ),
     ] = "auto"
+    reference_substeps: Annotated[
+        Integer | None,
+        Field(ge=2),
+        _describe(
+            "report each deployed row's discretisation error: its RMSE against a rerun with "
+            "this many times the plant substeps (e.g. 40); null: not measured"
+        ),
+    ] = None
 
     @model_validator(mode="after")
     def _steps(self) -> SimConfig:
@@ -295,6 +313,95 @@ class RobotConfig:
 
 
 @_section
+class NoiseConfig:
+    """White Gaussian measurement noise the controller reads (the RMSE stays on the true q)."""
+
+    q: Annotated[NonNegativePerJoint, _describe("rad, σ of the q noise (one per joint or one)")] = (
+        0.0
+    )
+    qd: Annotated[
+        NonNegativePerJoint, _describe("rad/s, σ of the q̇ noise (one per joint or one)")
+    ] = 0.0
+    seed: Annotated[
+        Integer, _describe("the noise series' seed (robot b of a batch: the stream (seed, b))")
+    ] = 0
+
+
+@_section
+class QuantisationConfig:
+    """Encoder quantisation of the q the controller reads: a pointwise round."""
+
+    q: Annotated[
+        NonNegativePerJoint, _describe("rad per count, the encoder resolution (0: none)")
+    ] = 0.0
+
+
+def _range(value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    low, high = _number_list(value, 2)
+    if not low <= high:
+        raise _Rule(f" must be [low, high] with low <= high, got {_shown(value)}")
+    return low, high
+
+
+#: A range [low, high], or null (not randomised).
+Range = Annotated[
+    tuple[float, float] | None,
+    PlainValidator(_range, json_schema_input_type=list[float] | None),
+]
+
+
+@_section
+class RandomizeConfig:
+    """A distribution of scenarios (sim/randomize.py): a uniform range per term, null: as
+    configured. Each draw has a numpy stream of its own, (seed, draw index)."""
+
+    mass: Annotated[Range, _describe("factor of each link's mass, one draw per link")] = None
+    com: Annotated[Range, _describe("factor of each link's COM offset, one draw per link")] = None
+    inertia: Annotated[Range, _describe("factor of each link's inertia, one draw per link")] = None
+    viscous: Annotated[Range, _describe("factor of each joint's viscous friction")] = None
+    coulomb: Annotated[Range, _describe("factor of each joint's Coulomb friction")] = None
+    noise_q: Annotated[Range, _describe("rad, σ of the q noise (every joint)")] = None
+    noise_qd: Annotated[Range, _describe("rad/s, σ of the q̇ noise (every joint)")] = None
+    delay: Annotated[Range, _describe("periods, the delay: whole numbers low..high")] = None
+    payload_mass: Annotated[Range, _describe("kg, the payload")] = None
+    payload_time: Annotated[Range, _describe("s, when the payload appears")] = None
+    disturbance_amplitude: Annotated[
+        Range, _describe("factor of the configured disturbance amplitudes a_i")
+    ] = None
+    seed: Annotated[Integer, _describe("the seed of the draws (held-out draws: another)")] = 0
+    draws: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe(
+            "K: pretraining and tuning score every candidate on K draws (one rollout per draw); "
+            "0: on the nominal design model"
+        ),
+    ] = 0
+    objective: Annotated[
+        OneOf(("mean", "cvar")),
+        _describe("J over the K draws: mean, or cvar (the mean of the worst ⌈α·K⌉)"),
+    ] = "mean"
+    cvar_alpha: Annotated[
+        Real, Field(gt=0, le=1), _describe("α of the cvar objective, the worst fraction")
+    ] = 0.25
+
+    @model_validator(mode="after")
+    def _draws_need_ranges(self) -> RandomizeConfig:
+        ranged = [f.name for f in dataclasses.fields(self) if f.name not in _RANDOMIZE_SETTINGS]
+        _check(
+            self.draws == 0 or any(getattr(self, k) is not None for k in ranged),
+            "config key 'scenario.randomize.draws': there is nothing to draw; give a range "
+            f"(one of {', '.join(ranged)})",
+        )
+        return self
+
+
+_RANDOMIZE_SETTINGS = ("seed", "draws", "objective", "cvar_alpha")
+
+
+@_section
 class ScenarioConfig:
     """The events of eqs. 28–30 generalised; null switches an event off."""
 
@@ -315,6 +422,24 @@ class ScenarioConfig:
         PerJoint, _describe("N·m, a_i of u_i = a_i cos(w t) (odd i) / sin(w t) (even i)")
     ] = paper.DISTURBANCE_AMPLITUDE
     disturbance_frequency: Annotated[Real, _describe("rad/s, w")] = paper.DISTURBANCE_FREQUENCY
+    noise: Annotated[
+        _sections(NoiseConfig), _describe("measurement noise on q and q̇ (off: σ = 0)")
+    ] = field(default_factory=NoiseConfig)
+    quantisation: Annotated[
+        _sections(QuantisationConfig), _describe("encoder quantisation of q (off: 0)")
+    ] = field(default_factory=QuantisationConfig)
+    delay: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe(
+            "control periods, the actuation delay: τ computed at t_k acts over "
+            "[t_{k+d}, t_{k+d+1}), zero torque before the first arrives"
+        ),
+    ] = 0
+    randomize: Annotated[
+        _sections(RandomizeConfig),
+        _describe("ranges of a scenario distribution (the margins' failure rate draws from it)"),
+    ] = field(default_factory=RandomizeConfig)
 
 
 @_section
@@ -548,6 +673,23 @@ def _torque_limits(value: Any) -> str | float | tuple[float, ...] | None:
 
 
 @_section
+class ModelErrorConfig:
+    """The plant against the design model: factors per link / joint of the chain (1 = as
+    modelled; a number: every one). The controllers' models (CTC's, the pretraining's) stay
+    the design model; a payload event adds its mass on top of the scaled link."""
+
+    mass: Annotated[PositivePerJoint, _describe("factor of each link's mass")] = 1.0
+    com: Annotated[
+        PositivePerJoint, _describe("factor of each link's centre-of-mass offset (its frame)")
+    ] = 1.0
+    inertia: Annotated[
+        PositivePerJoint, _describe("factor of each link's rotational inertia about its COM")
+    ] = 1.0
+    viscous: Annotated[PositivePerJoint, _describe("factor of each joint's viscous friction")] = 1.0
+    coulomb: Annotated[PositivePerJoint, _describe("factor of each joint's Coulomb friction")] = 1.0
+
+
+@_section
 class PlantConfig:
     """What every deployed controller runs on (pretraining always uses the package's model)."""
 
@@ -575,6 +717,10 @@ class PlantConfig:
         _repeats("an engine"),
         _describe("e.g. [torch, mujoco]: an RMSE table per engine"),
     ] = field(default_factory=list)
+    model_error: Annotated[
+        _sections(ModelErrorConfig),
+        _describe("the plant's inertias and friction against the design model (1 = exact)"),
+    ] = field(default_factory=ModelErrorConfig)
 
     @model_validator(mode="after")
     def _native_needs_mujoco(self) -> PlantConfig:
@@ -584,6 +730,43 @@ class PlantConfig:
             f"mujoco engine; plant.engine is {self.engine!r}, whose friction is sgn only",
         )
         return self
+
+
+@_section
+class MarginsConfig:
+    """How close to failure each deployed controller runs (pipeline/margins.py): the delay
+    margin, the noise sensitivity and the failure rate over scenario.randomize's draws."""
+
+    enabled: Annotated[StrictBool, _describe("measure the margins of every deployed row")] = False
+    horizon: Annotated[
+        Real | None, Field(gt=0), _describe("s, each margin rollout's horizon (null: sim.T)")
+    ] = None
+    rmse_bound: Annotated[
+        Real,
+        Field(gt=0),
+        _describe("rad: a rollout fails where a joint's RMSE exceeds it (or it diverges)"),
+    ] = 0.1
+    delay_max: Annotated[
+        Integer, Field(ge=1), _describe("periods, the largest delay the bisection tries")
+    ] = 32
+    noise_q: Annotated[Numbers, _describe("rad, the σ_q levels of the noise-sensitivity curve")] = (
+        0.0,
+        1e-4,
+        3e-4,
+        1e-3,
+        3e-3,
+    )
+    noise_qd_per_q: Annotated[
+        Real, Field(ge=0), _describe("1/s, σ_q̇ = this × σ_q at each level")
+    ] = 10.0
+    draws: Annotated[
+        Integer,
+        Field(ge=0),
+        _describe("draws of scenario.randomize for the failure rate (0: no failure rate)"),
+    ] = 16
+    seed: Annotated[
+        Integer, _describe("the failure-rate draws' seed (held out from scenario.randomize.seed)")
+    ] = 1000
 
 
 def _device(value: str) -> str:
@@ -622,6 +805,7 @@ class Config:
     tune: _sections(TuneConfig) = field(default_factory=TuneConfig)
     output: _sections(OutputConfig) = field(default_factory=OutputConfig)
     plant: _sections(PlantConfig) = field(default_factory=PlantConfig)
+    margins: _sections(MarginsConfig) = field(default_factory=MarginsConfig)
 
     @model_validator(mode="after")
     def _horizon(self) -> Config:
@@ -881,6 +1065,13 @@ def per_joint_keys(c: Config) -> dict[str, float | tuple[float, ...] | None]:
         "robot.coulomb": c.robot.coulomb,
         "trajectory.q0_offset": c.trajectory.q0_offset,
         "scenario.disturbance_amplitude": c.scenario.disturbance_amplitude,
+        "scenario.noise.q": c.scenario.noise.q,
+        "scenario.noise.qd": c.scenario.noise.qd,
+        "scenario.quantisation.q": c.scenario.quantisation.q,
+        **{
+            f"plant.model_error.{f.name}": getattr(c.plant.model_error, f.name)
+            for f in dataclasses.fields(ModelErrorConfig)
+        },
         **{f"gains.{k}": getattr(c.gains, k) for k in names.PER_JOINT_GAINS},
     }
 

@@ -38,11 +38,13 @@ from ..sim.simulation import Rollout, divergence_message
 from . import results
 from .config import Config, ConfigError
 from .experiment import OPTIMISER_SEED_OFFSET, Experiment, load
+from .margins import discretisation_error, margins
 from .pretrain import pretrain
 from .results import (
     ClosedLoopRates,
     ControllerResult,
     LinearPart,
+    ModelErrorInfo,
     OptimiserHistory,
     PlantInfo,
     RobotInfo,
@@ -111,6 +113,15 @@ def other_engines(config: Config) -> list[str]:
     return [e for e in config.plant.compare if e != config.plant.engine]
 
 
+def model_error_info(config: Config) -> ModelErrorInfo | None:
+    """``plant.model_error`` for metrics.json; None where every factor is 1."""
+    error = dataclasses.asdict(config.plant.model_error)
+    flat = [
+        v for value in error.values() for v in (value if isinstance(value, tuple) else (value,))
+    ]
+    return None if all(v == 1.0 for v in flat) else ModelErrorInfo(**error)
+
+
 def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
     """A run's metrics before its stages (train and evaluate): no controllers yet, the robot,
     the scenario, the plant's stiffness and the simulation settings."""
@@ -125,7 +136,8 @@ def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
             dof=exp.robot.dof,
             joint_names=list(exp.robot.joint_names),
         ),
-        scenario=ScenarioInfo(**dataclasses.asdict(config.scenario)),
+        scenario=ScenarioInfo.of(config.scenario),
+        model_error=model_error_info(config),
         stiffness=stiffness_info(exp),
         compare={e: {} for e in other_engines(config)} or None,
         sim=SimInfo(
@@ -225,6 +237,10 @@ class TrainingRun:
         self.rollouts[name] = rollout
         result = controller_result(exp, rollout, seeds)
         result.linear_part = LinearPart(**exp.linear_part(name, controller=controller)._asdict())
+        if self.config.margins.enabled:
+            result.margins = margins(exp, controller, batch)
+        if self.config.sim.reference_substeps:
+            result.discretisation = discretisation_error(exp, controller, batch, rollout)
         self.metrics.controllers[name] = result
         for other in other_engines(self.config):
             deployed = exp.deploy(controller, batch, engine=other)
@@ -543,6 +559,7 @@ def write_outputs(
             if v.rmse
             for j in range(len(v.rmse))
         }
+        final.update(margin_scalars(metrics))
         hparams = {
             "seed": config.seed,
             "T": config.sim.T,
@@ -555,6 +572,19 @@ def write_outputs(
         tb.hparams(hparams, final)
         tb.close()
     timings["outputs"] = time.perf_counter() - t
+
+
+def margin_scalars(metrics: RunMetrics) -> dict[str, float | None]:
+    """Each controller's delay margin (periods; None: fails at 0) and failure rate, for
+    TensorBoard's summary table."""
+    out: dict[str, float | None] = {}
+    for name, row in metrics.controllers.items():
+        if row.margins is None:
+            continue
+        out[f"delay_margin_{name}"] = row.margins.delay.periods
+        if row.margins.failure is not None:
+            out[f"failure_rate_{name}"] = row.margins.failure.rate
+    return out
 
 
 def figure_arguments(exp: Experiment, metrics: RunMetrics, histories: dict) -> dict[str, Any]:

@@ -7,6 +7,7 @@ Any number of joints n, read from a run's :class:`~arnac_torch.pipeline.results.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 from collections.abc import Mapping, Sequence
@@ -19,6 +20,7 @@ from ..pipeline.results import (
     RunMetrics,
     ScenarioInfo,
 )
+from .margins import margins_markdown
 from .markdown import (
     _is_number,
     _linear_part_rows,
@@ -94,7 +96,58 @@ def describe_scenario(scenario: ScenarioInfo, horizon: float) -> str:
         parts.append("no payload change")
     t_dist = scenario.disturbance_time
     parts.append(f"disturbance from {t_dist} s" if active(t_dist) else "no disturbance")
+    if scenario.noise is not None:
+        parts.append(f"noise σ_q = {scenario.noise.q} rad, σ_q̇ = {scenario.noise.qd} rad/s")
+    if scenario.quantisation is not None:
+        parts.append(f"encoder resolution {scenario.quantisation.q} rad")
+    if scenario.delay:
+        parts.append(f"actuation delay {scenario.delay} period{'s' * (scenario.delay > 1)}")
     return ", ".join(parts)
+
+
+def discretisation_lines(metrics: RunMetrics) -> list[str]:
+    """The table's discretisation error, per controller (``sim.reference_substeps``)."""
+    rows = {k: v.discretisation for k, v in metrics.controllers.items() if v.discretisation}
+    if not rows:
+        return []
+    parts = []
+    for name, d in rows.items():
+        shown = "diverged" if d.relative_error is None else f"{max(d.relative_error):.2g}"
+        parts.append(f"{controller_title(name)} {shown}")
+    substeps = next(iter(rows.values())).reference_substeps
+    return [
+        "",
+        f"Discretisation error of this table (the largest joint's |RMSE − RMSE_ref| / RMSE_ref "
+        f"against a rerun at {substeps} plant substeps per period): " + ", ".join(parts) + ".",
+    ]
+
+
+def robust_note(metrics: RunMetrics) -> str:
+    """What pretraining and tuning scored on, where it was a distribution (else nothing)."""
+    r = metrics.scenario.randomize
+    if r is None or r.draws == 0:
+        return ""
+    how = "mean" if r.objective == "mean" else f"CVaR at α = {r.cvar_alpha:g} (mean of the worst)"
+    return (
+        f" Robust training: each candidate's J is the {how} over K = {r.draws} draws of "
+        f"scenario.randomize (seed {r.seed}) of that model; the margins' failure rate is over "
+        "held-out draws (margins.seed)."
+    )
+
+
+def model_error_lines(metrics: RunMetrics) -> list[str]:
+    """One line on the plant's model error (factors against the design model), if any."""
+    error = metrics.model_error
+    if error is None:
+        return []
+    named = {f.name: getattr(error, f.name) for f in dataclasses.fields(error)}
+    off = [f"{k} ×{v}" for k, v in named.items() if v != 1.0]
+    return [
+        "Plant model error (factors against the design model that CTC and pretraining use): "
+        + ", ".join(off)
+        + ".",
+        "",
+    ]
 
 
 def _objective(value: float | None) -> str:
@@ -141,6 +194,7 @@ def results_markdown(metrics: RunMetrics, run_name: str) -> str:
         f"Full scenario: T = {sim.T} s, dt = {sim.dt} s, {sim.integrator}, "
         f"{sim.dtype}; {describe_scenario(metrics.scenario, sim.T)}.",
         "",
+        *model_error_lines(metrics),
         *plant_lines(metrics),
         "## RMSE (eq. 31, rad) — the paper's Table 2",
         "",
@@ -150,7 +204,9 @@ def results_markdown(metrics: RunMetrics, run_name: str) -> str:
         + "A diverged seed has no RMSE (it is listed in the note); “—” means every "
         "seed of that controller diverged.",
     ]
+    lines += discretisation_lines(metrics)
     lines += limits_markdown(metrics) + compare_markdown(metrics)
+    lines += margins_markdown(metrics.controllers)
     if metrics.pretrain:
         lines += ["", *pretrain_markdown(metrics)]
     if ablation.is_ablation(metrics.controllers):
@@ -217,7 +273,9 @@ def pretrain_markdown(metrics: RunMetrics) -> list[str]:
         *_markdown_table(header, rows),
         "",
         "J = mean over the samples of ‖ε‖²/2 [rad²] on the design model (no payload change, no "
-        "disturbance). Each method had the budget in objective evaluations shown (a forward + "
+        "disturbance)."
+        + robust_note(metrics)
+        + " Each method had the budget in objective evaluations shown (a forward + "
         "backward pass of the gradient method over S starts counts S); the seeds of one method "
         "run in lockstep, so their wall time is shared. “J at equal wall time”: the best J each "
         "run had reached when the fastest method's runs ended. The deployed RMSE is over the "
