@@ -10,9 +10,9 @@
 - properties: M SPD, Ṁ − 2C skew, power balance, batching, gradients;
 - every error message.
 
-Every code route is checked: the eager ones (joint-major for small batches, batch-major for
-large ones), and the one ``torch.compile`` traces (run eagerly by forcing
-``torch.compiler.is_compiling()``; one real fullgraph compile is ``slow``).
+Both layouts of the dynamics are checked (``route``: batch-major, the arithmetic of batches
+eager and compiled; joint-major, a single robot's); eager against compiled is
+``test_compiled_forward_dynamics_equals_eager`` (one real fullgraph compile; more are ``slow``).
 """
 
 from __future__ import annotations
@@ -102,15 +102,15 @@ def random_state(robot: RobotModel, batch: int = 16, seed: int = 0):
     return q, qd, qdd, tau
 
 
-@pytest.fixture(params=["eager", "eager-batch-major", "compiled-route"])
-def route(request, monkeypatch):
-    """Run the eager code (joint-major for small batches, batch-major for large ones), or the
-    code ``torch.compile`` traces (executed eagerly)."""
-    if request.param == "compiled-route":
-        monkeypatch.setattr(rigid_body, "_compiling", lambda: True)
-    if request.param == "eager-batch-major":
-        monkeypatch.setattr(rigid_body, "JOINT_MAJOR_MAX_BATCH", 0)
-    return request.param
+@pytest.fixture(params=["batch_major", "joint_major"])
+def route(request):
+    """Each layout of the dynamics, forced for every call: ``route(robot)`` is the copy."""
+
+    def forced(robot: RigidBodyRobot) -> RigidBodyRobot:
+        return robot.with_layout(request.param)
+
+    forced.name = request.param
+    return forced
 
 
 # -- Pinocchio ---------------------------------------------------------------------------------
@@ -166,18 +166,19 @@ def ours(robot, q, qd, qdd, tau, payload=None):
 
 
 def test_matches_pinocchio(pin, robot, route):
+    robot = route(robot)
     q, qd, qdd, tau = random_state(robot)
     ref = pin_quantities(pin, pin_model(pin, robot), *(x.numpy() for x in (q, qd, qdd, tau)))
     got = ours(robot, q, qd, qdd, tau)
     errors = {key: rel_err(got[key], ref[key]) for key in ("M", "g", "b", "fd", "id")}
     errors["energy"] = rel_err(got["energy"], ref["kin"] + ref["pot"])
-    print(f"\n{robot.name} [{route}] max relative error vs Pinocchio: {errors}")
+    print(f"\n{robot.name} [{route.name}] max relative error vs Pinocchio: {errors}")
     assert max(errors.values()) <= TOL, errors
 
 
 @pytest.mark.parametrize("name", [pytest.param("panda", marks=needs_erd), "test_arm"])
 def test_payload_matches_pinocchio(pin, name, route):
-    robot = load_robot(*ROBOT_ARGS[name])
+    robot = route(load_robot(*ROBOT_ARGS[name]))
     q, qd, qdd, tau = random_state(robot, seed=1)
     ref = pin_quantities(
         pin, pin_model(pin, robot, payload=0.7), *(x.numpy() for x in (q, qd, qdd, tau))
@@ -276,6 +277,7 @@ def two_link_closed_form(q, qd, m2=1.0, m1=2.0, l1=0.8, l2=1.0, g=9.81):
 
 @pytest.mark.parametrize("payload", [None, 0.5])
 def test_two_link_asset_equals_closed_form(two_link, payload, route):
+    two_link = route(two_link)
     assert two_link.joint_names == ("joint1", "joint2")
     assert two_link.end_link == two_link.payload_link == "tip"
     assert torch.equal(two_link.viscous, torch.tensor([10.0, 3.0], dtype=F64))
@@ -324,6 +326,7 @@ def test_two_link_matches_closed_form_class(two_link):
 
 # -- properties ----------------------------------------------------------------------------------
 def test_mass_matrix_spd(robot, route):
+    robot = route(robot)
     q, *_ = random_state(robot, batch=64, seed=7)
     mass = robot.mass_matrix(q)
     torch.testing.assert_close(mass, mass.mT, rtol=0, atol=0)
@@ -347,6 +350,7 @@ def test_coriolis_matrix_skew_and_torque(robot):
 
 def test_power_balance(robot, route):
     """dE/dt = q̇ᵀ (τ − F − u) along the forward dynamics (at random states, by jvp)."""
+    robot = route(robot)
     q, qd, _, tau = random_state(robot, batch=8, seed=9)
     u = torch.randn_like(tau)
     for friction in (False, True):
@@ -376,6 +380,7 @@ def test_energy_conserved_along_rk4(mixed_arm):
 
 
 def test_inverse_of_forward(robot, route):
+    robot = route(robot)
     q, qd, _, tau = random_state(robot, seed=11)
     u = torch.randn_like(tau)
     qdd = robot.forward_dynamics(q, qd, tau, 0.2, disturbance=u)
@@ -405,6 +410,7 @@ def test_friction_closed_form(mixed_arm):
 
 
 def test_batched_equals_loop_and_leading_dims(mixed_arm, route):
+    mixed_arm = route(mixed_arm)
     q, qd, _, tau = random_state(mixed_arm, batch=12, seed=13)
     payload = torch.linspace(0, 1, 12, dtype=F64)
     batched = mixed_arm.forward_dynamics(q, qd, tau, payload)
@@ -426,6 +432,7 @@ def test_batched_equals_loop_and_leading_dims(mixed_arm, route):
 
 
 def test_gradcheck(mixed_arm, route):
+    mixed_arm = route(mixed_arm)
     q, qd, _, tau = random_state(mixed_arm, batch=2, seed=14)
     payload = torch.tensor([0.3, 0.6], dtype=F64)
     inputs = tuple(x.clone().requires_grad_() for x in (q, qd, tau, payload))
@@ -439,6 +446,7 @@ def test_gradcheck(mixed_arm, route):
 
 def test_nonfinite_state_stays_per_sample(mixed_arm, route):
     """A diverged (NaN) sample gives NaN for itself only, and never raises."""
+    mixed_arm = route(mixed_arm)
     q, qd, _, tau = random_state(mixed_arm, batch=3, seed=15)
     q[1, 0] = torch.nan
     out = mixed_arm.forward_dynamics(q, qd, tau)
@@ -495,10 +503,38 @@ def test_torch_compile_fullgraph(mixed_arm):
         torch.testing.assert_close(got, want, rtol=1e-11, atol=1e-11)
 
 
+def test_compiled_forward_dynamics_equals_eager(mixed_arm):
+    """One arithmetic: torch.compile (fullgraph, the batch dynamic as the simulator marks it)
+    of the batch-major forward dynamics equals the eager call to 1e-10 relative."""
+    q, qd, _, tau = random_state(mixed_arm, batch=6, seed=17)
+    payload = torch.full((6,), 0.25, dtype=F64)
+    torch._dynamo.maybe_mark_dynamic(q, 0)
+    compiled = torch.compile(mixed_arm.forward_dynamics, fullgraph=True)
+    got, want = compiled(q, qd, tau, payload), mixed_arm.forward_dynamics(q, qd, tau, payload)
+    assert rel_err(got, want) <= 1e-10
+
+
+def test_the_layout_rule():
+    """layout="auto": one robot joint-major, a batch batch-major, whatever the backend; a
+    forced layout holds for every call and is kept by copies."""
+    from arnac_torch.robots.dynamics import BatchMajor
+    from arnac_torch.robots.joint_major import JointMajor
+
+    arm = load_robot(TEST_ARM, "flange")
+    assert arm.layout == "auto"
+    assert isinstance(arm.layout_of(1), JointMajor)
+    assert isinstance(arm.layout_of(2), BatchMajor)
+    forced = arm.with_layout("batch_major").with_algorithm("aba")
+    assert forced.layout == "batch_major" and isinstance(forced.layout_of(1), BatchMajor)
+    with pytest.raises(RobotError, match="layout must be one of auto, batch_major, joint_major"):
+        arm.with_layout("row_major")
+
+
 # -- forward dynamics algorithms: ABA (O(n)) against Pinocchio and CRBA -------
 @pytest.mark.parametrize("payload", [0.0, 0.7])
 def test_aba_matches_pinocchio(pin, robot, route, payload):
     """Featherstone's ABA (``algorithm="aba"``) equals Pinocchio's ``aba``."""
+    robot = route(robot)
     aba = robot.with_algorithm("aba")
     assert aba.algorithm == "aba" and robot.algorithm == "crba"
     q, qd, qdd, tau = random_state(robot, seed=21)
@@ -514,6 +550,7 @@ def test_aba_matches_pinocchio(pin, robot, route, payload):
 
 
 def test_aba_equals_crba_with_friction_disturbance_and_payload(robot, route):
+    robot = route(robot)
     q, qd, _, tau = random_state(robot, batch=12, seed=22)
     friction = robot.with_friction(0.4, 0.3)
     u = torch.randn_like(tau)
@@ -529,6 +566,7 @@ def test_aba_equals_crba_with_friction_disturbance_and_payload(robot, route):
 
 
 def test_aba_gradcheck_and_nonfinite(mixed_arm, route):
+    mixed_arm = route(mixed_arm)
     aba = mixed_arm.with_algorithm("aba")
     q, qd, _, tau = random_state(mixed_arm, batch=3, seed=23)
     inputs = tuple(x.clone().requires_grad_() for x in (q[:2], qd[:2], tau[:2]))

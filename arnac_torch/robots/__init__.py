@@ -4,9 +4,14 @@
 device="cpu", payload_link=None)`` reads a URDF path or a builtin name (``BUILTIN_ROBOTS``:
 ``two_link``, ``panda``, ``ur5``) into batched, float64, autograd-friendly rigid-body dynamics
 (RNEA, CRBA, Cholesky forward dynamics), equal to Pinocchio to round-off. See SPEC §8.
+
+Layers: ``urdf.py`` (file → ChainData) → ``model.py`` (the immutable RigidBodyModel) →
+``dynamics.py`` (the algorithms, written once; the batch-major layout) and ``joint_major.py``
+(a single robot's layout) → ``rigid_body.py`` (RigidBodyRobot, the RobotModel over them).
 """
 
 from .base import Mass, RobotModel
+from .model import RigidBodyModel
 from .rigid_body import RigidBodyRobot, load_robot
 from .two_link import TwoLinkArm
 from .urdf import BUILTIN_ROBOTS, BuiltinRobot, ChainData, RobotError, parse_chain
@@ -16,6 +21,7 @@ __all__ = [
     "BuiltinRobot",
     "ChainData",
     "Mass",
+    "RigidBodyModel",
     "RigidBodyRobot",
     "RobotError",
     "RobotModel",

@@ -34,7 +34,7 @@ from torch import Tensor
 from .. import names, paper
 from ..controllers import Controller, State, tracking_errors
 from ..robots import RobotModel, TwoLinkArm
-from ..robots.rigid_body import _solve_spd as solve_spd
+from ..robots.dynamics import solve_spd
 from .scenario import Scenario
 from .trajectory import Trajectory, paper_trajectory
 
