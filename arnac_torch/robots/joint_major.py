@@ -13,10 +13,11 @@ restated: this class only packs their primitives differently.
 The rule (``RigidBodyRobot``): a call of one robot (B = 1) takes this layout, any batch the
 batch-major one, eager or compiled alike, so a given call does the same arithmetic either way.
 
-Measured 2026-12-24 (Panda, forward_dynamics, B = 1, eager, one thread, 3 alternated rounds in
-one process, machine loaded): joint-major 641-1 123 µs, batch-major with the arithmetic it now
-runs eagerly (the compiled forms) 3 288-3 679 µs: dropping this class would cost the single
-eager robot 3-5x (issue 32 item 5 allows 0.9x). The two agree with Pinocchio to 1e-12 (tests).
+Measured 2026-12-24 (Panda, forward_dynamics, eager, one thread, µs per call, 3 alternated
+rounds in one process, load 1.9; docs/decisions/2026-12-24-one-statement-of-the-dynamics.md):
+B = 1 joint-major 115-119 against batch-major 657-660, so dropping this class would cost the
+single eager robot 5.7x (issue 32 item 5 allows 0.9x). The layouts agree to 7e-14 relative,
+and both with Pinocchio (tests/test_robots.py).
 """
 
 from __future__ import annotations
