@@ -91,4 +91,5 @@ def with_model_error(robot: RobotModel, error: ModelError | None) -> RobotModel:
         viscous=viscous,
         coulomb=coulomb,
         algorithm=robot.algorithm,
+        layout=robot.layout,
     )
