@@ -1,8 +1,9 @@
 """A trained controller out of Python: one AOTInductor package a C++ 1 kHz loop can run.
 
-``python -m arnac_torch.export CHECKPOINT --out FILE.pt2 [--dtype float64|float32] [--batch B]
-[--overwrite]`` (or :func:`export_controller`) writes one ``.pt2`` package holding two models,
-each loadable with ``torch._inductor.package.load_package(path, model_name)`` from Python or
+``python -m arnac_torch.export CHECKPOINT --out FILE.pt2 [--dtype ...] [--batch B] [--safety
+on|off] [--torque-limits ...] [--weight-bound W] [--mjcf F.xml] [--states F.txt] [--overwrite]``
+(or :func:`export_controller`; ``--help`` explains each) writes one ``.pt2`` package of three
+models, each loadable with ``torch._inductor.package.load_package(path, model_name)`` from Python or
 ``torch::inductor::AOTIModelPackageLoader(path, model_name)`` from C++:
 
 * ``init``: ``(q [B, n]) -> W0 [B, r, n]``, the controller state at reset (Ŵ(0) of eq. 22);
@@ -27,10 +28,9 @@ graph. The graphs are traced from the very ``Controller.step`` the Python closed
 second copy of a law); the package's metadata holds the controller name, gains, dt, dtype, joint
 names, the torch and arnac_torch versions and the checkpoint's sha256.
 
-ONNX is not offered: the dynamo exporter stores the law's Python-float scalars (dt·X, the robust
-gain, the width floor) as float32 constants in a float64 graph (1.6e-7 N·m off after 10 s,
-measured), and the laws keep those scalars as Python floats so that the compiled closed loop
-stays one source; an ONNX path that is exact would need them as float64 buffers everywhere.
+Why over 500 lines: the export, its checks (one-line errors, exit 2, nothing written), the
+``--states`` and ``--mjcf`` side files and the CLI are one user-facing command. Why not ONNX:
+docs/decisions/2026-12-24-onnx-left-out.md.
 """
 
 from __future__ import annotations
@@ -522,8 +522,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m arnac_torch.export",
         description="Export a saved controller (rbf_<name>.pt or ctrl_<name>.pt of a run) to "
-        "one AOTInductor package with the models 'init' and 'step', for a C++ control loop "
-        "(see examples/cpp/).",
+        "one AOTInductor package with the models 'init', 'step' and 'reference', for a C++ "
+        "control loop (see examples/cpp/).",
         epilog="example: python -m arnac_torch.export runs/paper-<stamp>/rbf_arnac.pt "
         "--out arnac.pt2",
     )

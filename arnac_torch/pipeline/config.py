@@ -10,6 +10,9 @@ that names the key (and the closest valid key for a typo). Defaults are the pape
 What only the robot can tell (a list of the wrong length, an unknown link) and the names that
 plugins may add (controllers, optimisers) are checked by
 :func:`arnac_torch.pipeline.experiment.check`. The module imports no torch (a test checks).
+
+Why over 500 lines: it is the whole input schema, every key's type, range and description
+declared once, on the key.
 """
 
 from __future__ import annotations

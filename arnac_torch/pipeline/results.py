@@ -13,6 +13,8 @@ that is not finite in the run (a diverged J or RMSE, a step limit of "any size")
 seconds. A key that only some runs have (``seeds``, ``joint_limit_exit``, ``linear_part``,
 ``tune``, ``compare``, ``checkpoints``, ``stiffness``) is absent where it does not apply, as
 SPEC §7 has it.
+
+Why over 500 lines: it is the whole output schema, every metrics.json field with its unit.
 """
 
 from __future__ import annotations

@@ -62,6 +62,9 @@ already initialised it uses that Ray and leaves it running) and
 
 Exit status: 0 all cells complete, 1 some cells failed (the others are complete), 2 bad input
 (nothing written), 130 interrupted (finish with ``--resume``).
+
+Why over 500 lines: the sweep file's schema, the Ray driver with retries and resume, and the
+CLI are one feature; the reports are :mod:`arnac_torch.report.sweep_report`.
 """
 
 from __future__ import annotations

@@ -6,6 +6,9 @@
 ``PretrainResult``), the gain tuning (``TuneResult`` per controller), every controller
 deployed on the full scenario; then the run directory of SPEC §7 (:func:`write_run`), whose
 metrics.json is the ``RunMetrics`` they filled.
+
+Why over 500 lines: the stages, their progress bars and the run directory's crash-safe
+writing; the CLI is the thin :mod:`arnac_torch.train`.
 """
 
 from __future__ import annotations

@@ -3,6 +3,9 @@ pretraining and ablation tables, and the paper's claims answered from them.
 
 Any number of joints n, read from a run's :class:`~arnac_torch.pipeline.results.RunMetrics`
 (what :mod:`arnac_torch.pipeline.train` writes as ``metrics.json``).
+
+Why over 500 lines: every table a run prints or writes, and the paper's claims answered from
+them, read from the typed results.
 """
 
 from __future__ import annotations

@@ -16,6 +16,10 @@ path (:mod:`arnac_torch.sim.compiled`) hands the same function, with the same co
 objects, to ``torch.compile``: a few periods unrolled per call (:func:`run_steps`), or for an
 unrecorded rollout as the body of one ``torch.while_loop`` (:func:`run_loop`). Edit a law or the
 dynamics in Python and both paths follow.
+
+Why over 500 lines: the reference loop, its integrators and substeps, the rollout record and
+the named interfaces the compile layer meets are the one statement of the closed loop; splitting
+the integrators out is the next cut.
 """
 
 from __future__ import annotations
