@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..names import LINEAR_GAINS
 from ..paper import GAINS
 from .base import Controller, Gain, LinearPart, gain, scalar_gain, tracking_errors
 from .rbfnn import RBFNN, rbf_features
@@ -41,7 +42,7 @@ class AdaptiveRBF(Controller):
         dof: the number of joints n when ``rbf`` is None (else ``rbf.outputs``).
     """
 
-    gain_names = ("lam", "k")
+    gain_names = LINEAR_GAINS  # the per-joint ones
 
     def __init__(
         self,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..names import CTC_GAINS
 from ..paper import GAINS
 from ..robots import RobotModel
 from .base import Controller, Gain, LinearPart, gain, tracking_errors
@@ -16,7 +17,7 @@ class ComputedTorque(Controller):
     K_c = diag(60, 80), K_t = diag(15, 35) (eq. 33). Memory-less: its state is ``()``.
     """
 
-    gain_names = ("kc", "kt")
+    gain_names = CTC_GAINS
 
     def __init__(self, kc: Gain = GAINS.kc, kt: Gain = GAINS.kt, *, model: RobotModel) -> None:
         super().__init__()

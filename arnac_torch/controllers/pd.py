@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..names import PD_GAINS
 from ..paper import GAINS
 from .base import Controller, Gain, LinearPart, gain, tracking_errors
 
@@ -10,7 +11,7 @@ class PD(Controller):
     """PD, eq. 34: τ = K_p ε + K_d ε̇; the paper's gains K_p = diag(1400, 800), K_d =
     diag(35, 20) (eq. 35). Memory-less: its state is ``()``."""
 
-    gain_names = ("kp", "kd")
+    gain_names = PD_GAINS
 
     def __init__(self, kp: Gain = GAINS.kp, kd: Gain = GAINS.kd) -> None:
         super().__init__()

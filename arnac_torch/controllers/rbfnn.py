@@ -18,7 +18,7 @@ from .._version import __version__
 from ..optim.sampling import in_box
 from ..paper import CENTRE_RANGE, HIDDEN, WEIGHT_RANGE, WIDTH_FLOOR, WIDTH_RANGE
 
-CHECKPOINT_FORMAT = "arnac_torch.controllers.rbfnn"
+CHECKPOINT_FORMAT = "arnac_torch.rbfnn"  # a file format name, not the module path: kept
 CHECKPOINT_VERSION = 1
 
 
@@ -193,8 +193,7 @@ class RBFNN(nn.Module):
     # -- checkpoints ------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> None:
         """Write the network alone as a weights-only checkpoint, atomically (format
-        ``arnac_torch.controllers.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run
-        writes
+        ``arnac_torch.rbfnn`` version 1; :func:`arnac_torch.load_rbf` reads it). A run writes
         whole controllers instead (:func:`arnac_torch.save_controller`, version 2)."""
         try:  # JSON round trip: only plain data survives, so weights_only loading accepts it
             metadata = json.loads(json.dumps(metadata or {}))

@@ -16,8 +16,7 @@ plain data and tensors, loaded weights-only (a checkpoint can never run code), h
 * ``network``: the RBFNN's shapes, width floor and ``state_dict`` (``None`` for a memory-less law);
 * ``metadata``: the method, seed, pretraining J and the run's resolved config.
 
-Version 1 files (``format: arnac_torch.controllers.rbfnn``: a network and the run's config) still
-load:
+Version 1 files (``format: arnac_torch.rbfnn``: a network and the run's config) still load:
 :func:`load_controller` rebuilds their controller from the config's gains.
 """
 

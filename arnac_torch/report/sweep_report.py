@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from .._files import atomic_write_text, atomic_write_with
-from ..controllers.registry import TUNED_SUFFIX, tuned_name
+from ..controllers.registry import Variant, tuned_name
 from ..pipeline.results import ControllerResult, RunMetrics
 from ..pipeline.train import INCOMPLETE_MARKER
 from .stats import distinct, stats
@@ -256,8 +256,8 @@ class Claim:
 def rivals(names, reference: str = REFERENCE) -> list[str]:
     """The controllers ``reference`` is judged against: the defaults for a default, the other
     tuned rows for a ``*_tuned`` one (every controller's gains tuned at one budget)."""
-    tuned = reference.endswith(TUNED_SUFFIX)
-    return [n for n in names if n != reference and n.endswith(TUNED_SUFFIX) == tuned]
+    tuned = Variant.parse(reference).tuned
+    return [n for n in names if n != reference and Variant.parse(n).tuned == tuned]
 
 
 def claim(cells: list[CellResult], reference: str = REFERENCE) -> Claim | None:

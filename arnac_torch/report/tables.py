@@ -15,6 +15,7 @@ import math
 import textwrap
 from collections.abc import Mapping, Sequence
 
+from ..controllers.registry import Variant
 from ..pipeline import ablation
 from ..pipeline.results import (
     ControllerResult,
@@ -446,7 +447,7 @@ def _beats(
 ) -> list[str]:
     """Per joint, which controllers ``name`` tracks better than: the defaults (``tuned``
     False) or the other tuned rows (every controller's gains tuned at the same budget)."""
-    controllers = {k: v for k, v in everything.items() if k.endswith("_tuned") == tuned}
+    controllers = {k: v for k, v in everything.items() if Variant.parse(k).tuned == tuned}
     rmse = controllers[name].rmse if name in controllers else None
     if not rmse:
         return [f"- No {shown} row (not run, or every seed diverged)."]
