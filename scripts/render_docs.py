@@ -32,6 +32,7 @@ import math
 import platform
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -678,8 +679,43 @@ def block_compile_rule(name: str = "compile_rule") -> str:
     )
 
 
+def block_robust_study(nominal: str = "robust_quick_k0", robust: str = "robust_quick_k4") -> str:
+    """The tuned rows of a design-model run against a distribution-trained one, each evaluated
+    on the same held-out draws: design-plant RMSE, failures, worst RMSE, delay margin."""
+
+    def cells(entry: dict) -> list[str]:
+        m = entry.get("margins") or {}
+        fail, delay = m.get("failure") or {}, m.get("delay") or {}
+        worst = fail.get("worst_rmse", [])
+        median = statistics.median(worst) if worst and None not in worst else None
+        rmse = entry.get("rmse") or []
+        periods = delay.get("periods")
+        return [
+            num(max(rmse), 4) if rmse and None not in rmse else "—",
+            f"{fail.get('failed', 0)}/{fail.get('rollouts', '?')}",  # failed counts the diverged
+            num(median, 4) if median is not None else "diverged",
+            "fails at 0" if periods is None else str(periods) + ("+" * bool(delay.get("censored"))),
+        ]
+
+    a, b = metrics(nominal)["controllers"], metrics(robust)["controllers"]
+    rows = [[LABELS.get(n.removesuffix("_tuned"), n), *cells(a[n]), *cells(b[n])]
+            for n in a if n.endswith("_tuned") and n in b]  # fmt: skip
+    sides = ("nominal-tuned", "robust-tuned")
+    header = ["tuned controller"] + [
+        f"{side}: {what}" for side in sides
+        for what in ("RMSE, design plant", "failed", "held-out median worst RMSE", "delay margin")
+    ]  # fmt: skip
+    return table(header, rows) + (
+        "\n(RMSE: the largest joint's, rad, on the deployed plant without delay or noise; "
+        "failed: held-out rollouts diverged or above the bound; delay margin in control periods.) "
+        + block_provenance(nominal).replace("](", "](../results/").replace("Produced", "Nominal")
+        + block_provenance(robust).replace("](", "](../results/").replace("Produced", "Robust")
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
+    "robust_study": block_robust_study,
     "compile_rule": block_compile_rule,
     "closed_loop_equality": block_closed_loop_equality,
     "closed_loop_latency": block_closed_loop_latency,
