@@ -93,6 +93,13 @@ def test_one_tensorboard_run_per_controller_and_pretraining_seed(logged):
     assert [p.name for p in logged["dir"].iterdir()] == [TB_DIR]  # nothing else at the top
 
 
+def test_each_run_is_one_event_file(logged):
+    # TensorBoard reads a run's files in name order: a second file (add_hparams opens one) can
+    # sort first and put the final step before step 0.
+    for run in (logged["dir"] / TB_DIR).iterdir():
+        assert len(list(run.glob("events.out.tfevents.*"))) == 1, run.name
+
+
 def test_every_controller_run_has_the_same_tags(logged):
     runs = logged["runs"]
     expected = {f"{g}/joint{j}" for g in ("rmse", "tracking_error", "torque") for j in range(1, 8)}

@@ -304,13 +304,17 @@ class TensorBoardLog:
             for k, v in hparams.items()
             if v is not None
         }
+        from torch.utils.tensorboard.summary import hparams as hparams_summaries
+
         for name, (step, rmse) in self._final.items():
             metrics = {f"rmse/joint{j + 1}": v for j, v in enumerate(rmse) if v is not None}
-            # run_name "." writes into the controller's own run (no sub-run); the metrics'
-            # points repeat the last point of each rmse tag at its step.
-            self.writer(name).add_hparams(
-                {**clean, "controller": name}, metrics, run_name=".", global_step=step
-            )
+            # The session goes into the controller's own event file: SummaryWriter.add_hparams
+            # opens a second file in the run, whose name can sort before the first and then
+            # shows TensorBoard the final step before step 0. The metrics are the run's own
+            # rmse tags, whose last point is at ``step``.
+            file_writer = self.writer(name).file_writer
+            for summary in hparams_summaries({**clean, "controller": name}, metrics):
+                file_writer.add_summary(summary, step)
         lines = ["| setting | value |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in clean.items()]
         if final:
