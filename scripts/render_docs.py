@@ -155,13 +155,16 @@ def bold_min(cells: list[str], values: list[float | None], j: int, best: float) 
 
 
 # -- blocks --------------------------------------------------------------------------------------
-def block_provenance(name: str) -> str:
-    """One paragraph: which command, commit, date, machine and load produced a result."""
+def block_provenance(name: str, what: str = "Produced", base: str = "") -> str:
+    """One paragraph: which command, commit, date, machine and load produced a result; links
+    relative to a results page, or to ``base`` (a page elsewhere: ``../results/``)."""
     p = provenance(name)
-    files = ", ".join(f"[`{f}`]({name}/{f})" for f in p["files"] if (RESULTS / name / f).is_file())
+    files = ", ".join(
+        f"[`{f}`]({base}{name}/{f})" for f in p["files"] if (RESULTS / name / f).is_file()
+    )
     wall = f"{p['wall_seconds']:.0f} s wall" if p.get("wall_seconds") is not None else ""
     return (
-        f"Produced by `{p['command']}` at commit `{p['commit'][:10]}` on {p['date']} "
+        f"{what} by `{p['command']}` at commit `{p['commit'][:10]}` on {p['date']} "
         f"(torch {p['torch']}; {p['machine']}; {wall}, {p['load']}). "
         f"Files: {files}.\n"
     )
@@ -708,8 +711,8 @@ def block_robust_study(nominal: str = "robust_quick_k0", robust: str = "robust_q
     return table(header, rows) + (
         "\n(RMSE: the largest joint's, rad, on the deployed plant without delay or noise; "
         "failed: held-out rollouts diverged or above the bound; delay margin in control periods.) "
-        + block_provenance(nominal).replace("](", "](../results/").replace("Produced", "Nominal")
-        + block_provenance(robust).replace("](", "](../results/").replace("Produced", "Robust")
+        + block_provenance(nominal, "Nominal", "../results/")
+        + block_provenance(robust, "Robust", "../results/")
     )
 
 
