@@ -513,7 +513,8 @@ def controller_latency(repeats=3000, export=True) -> dict:
     """µs per controller step at B = 1, one thread, float64, for the paper's nnbc law: the
     eager ``AdaptiveRBF.step``, the exported ``.pt2`` step from Python, and from the C++ example
     (built here when cmake and a compiler exist); plus the seconds of the export itself, in a
-    fresh process with an empty compile cache (``export=False``: the eager step only)."""
+    fresh process with an empty compile cache (cold) and again on that cache (warm)
+    (``export=False``: the eager step only)."""
     from arnac_torch.deploy.checkpoint import save_controller
     from arnac_torch.deploy.export import StepFunction
 
@@ -550,6 +551,13 @@ def controller_latency(repeats=3000, export=True) -> dict:
             check=True, capture_output=True, env=env,
         )  # fmt: skip
         result["export_seconds_cold"] = time.perf_counter() - t0
+        t0 = time.perf_counter()  # again: the same cache, now warm (precompiled headers)
+        subprocess.run(
+            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package),
+             "--overwrite"],
+            check=True, capture_output=True, env=env,
+        )  # fmt: skip
+        result["export_seconds_warm"] = time.perf_counter() - t0
         from torch._inductor.package import load_package
 
         result["pt2_python"] = timed(load_package(str(package), "step"))
@@ -1037,9 +1045,11 @@ def _main(argv=None) -> int:
                                      else {"value": None, "unavailable": "not built"})  # fmt: skip
         rows.append(row)
         if "export_seconds_cold" in latency:
-            rows.append(_row("export_nnbc", "s", "python -m arnac_torch.export of the nnbc "
-                             "controller, empty compile cache"))  # fmt: skip
+            what = ("python -m arnac_torch.export of the nnbc controller: empty compile cache "
+                    "(cold), then on it (warm)")  # fmt: skip
+            rows.append(_row("export_nnbc", "s", what))
             rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
+            rows[-1]["variants"]["warm"] = {"value": latency["export_seconds_warm"]}
         progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us")
     if wanted("closed_loop_step_b1") and not args.quick:
         progress("closed_loop_step_b1 (C++, safety on and off): start")

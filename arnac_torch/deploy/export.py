@@ -250,6 +250,51 @@ class ExportedPackage:
         return tuple(self._step(q, qd, q_d, qd_d, qdd_d, weights))
 
 
+#: the models of the export being compiled, read by the forked workers (a fork inherits them;
+#: modules holding a trajectory's closures need not pickle)
+_PENDING: tuple[list, dict[str, str]] | None = None
+
+
+def _compile_model(index: int) -> list[str]:
+    """AOTInductor-compile ``_PENDING``'s model ``index``: its package files."""
+    from torch._inductor import aot_compile
+
+    assert _PENDING is not None
+    models, metadata = _PENDING
+    model, module, args = models[index]
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
+        program = torch.export.export(module, args)
+        # not aot_inductor.allow_stack_allocation: 177 -> 31 heap allocations per update
+        # and 8 -> 3 µs (two-link arnac), but its outputs alias one buffer that the next
+        # call overwrites (a kept τ changes; W_next fed back is read and written at once)
+        options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
+        if model != "step":  # off the control path: the wrapper's build is most of an export
+            options["aot_inductor.compile_wrapper_opt_level"] = "O0"
+        return aot_compile(program.module(), args, options=options)
+
+
+def compile_models(models: list, metadata: dict[str, str]) -> dict[str, list[str]]:
+    """Each ``(name, module, example_args)`` of ``models`` AOTInductor-compiled: its package
+    files, by name. g++ on each model's generated C++ is most of an export's time and the
+    models are independent, so where the platform forks they compile at once, one forked
+    process each (docs/decisions/2026-12-24-parallel-export.md); elsewhere one after another."""
+    global _PENDING
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    _PENDING = (models, metadata)
+    try:
+        if len(models) == 1 or "fork" not in multiprocessing.get_all_start_methods():
+            return {name: _compile_model(i) for i, (name, _, _) in enumerate(models)}
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(len(models), mp_context=context) as pool:
+            jobs = {name: pool.submit(_compile_model, i) for i, (name, _, _) in enumerate(models)}
+            return {name: job.result() for name, job in jobs.items()}
+    finally:
+        _PENDING = None
+
+
 def _check_target(path: Path, overwrite: bool) -> None:
     if path.suffix != ".pt2":
         raise ExportError(f"--out {path}: the package file name must end in .pt2")
@@ -302,7 +347,6 @@ def export_controller(
     :class:`ExportError` or :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad
     input.
     """
-    from torch._inductor import aot_compile
     from torch._inductor.package import package_aoti
 
     path = Path(path)
@@ -375,18 +419,7 @@ def export_controller(
     if spec is not None:
         time_input = (torch.zeros(1, dtype=torch.float64),)
         models.append(("reference", ReferenceFunction(spec.trajectory, dtype), time_input))
-    files: dict[str, list] = {}
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
-        for model, module, args in models:
-            program = torch.export.export(module, args)
-            # not aot_inductor.allow_stack_allocation: 177 -> 31 heap allocations per update
-            # and 8 -> 3 µs (two-link arnac), but its outputs alias one buffer that the next
-            # call overwrites (a kept τ changes; W_next fed back is read and written at once)
-            options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
-            if model != "step":  # off the control path: the wrapper's build is most of an export
-                options["aot_inductor.compile_wrapper_opt_level"] = "O0"
-            files[model] = aot_compile(program.module(), args, options=options)
+    files = compile_models(models, metadata)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".pt2", dir=path.parent or ".")
     os.close(fd)
     try:
