@@ -55,11 +55,13 @@ def np_rk4(q, qd, tau, dt, **model):
 
 
 def np_pd_loop(
-    reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400, 800), kd=(35, 20), substeps=1
-):
+    reference, q0, dt, noise=None, resolution=0.0, delay=0, kp=(1400, 800), kd=(35, 20), substeps=1,
+    **model,
+):  # fmt: skip
     """PD (eq. 34) on the closed-form arm, one control period at a time: the law reads
     round((q + n_q)/res)·res and q̇ + n_q̇, its τ waits ``delay`` periods in a queue (zero
-    torque before the first arrives). Returns the true q [S, 2], the applied τ [S, 2], RMSE."""
+    torque before the first arrives). ``model``: np_dynamics' parameters (e.g. ``c``, the
+    Coulomb terms). Returns the true q [S, 2], the applied τ [S, 2], RMSE."""
     q, qd = np.array(q0, dtype=float), np.zeros(2)
     queue = deque([np.zeros(2)] * delay)
     qs, taus = [], []
@@ -77,7 +79,7 @@ def np_pd_loop(
         qs.append(q.copy())
         taus.append(applied)
         for _ in range(substeps if k + 1 < reference.shape[0] else 0):
-            q, qd = np_rk4(q, qd, applied, dt / substeps)
+            q, qd = np_rk4(q, qd, applied, dt / substeps, **model)
     qs = np.array(qs)
     rmse = np.sqrt(np.mean((reference[:, 0] - qs) ** 2, axis=0))
     return qs, np.array(taus), rmse

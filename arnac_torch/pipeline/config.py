@@ -267,9 +267,22 @@ class SimConfig:
             "this many times the plant substeps (e.g. 40); null: not measured"
         ),
     ] = None
+    tolerance: Annotated[
+        Real | None,
+        Field(gt=0),
+        _describe(
+            "rad: adaptive plant steps (step doubling, for Coulomb friction's jumps) with this "
+            "tolerance on |Δq| and dt·|Δq̇| per step; null: sim.substeps fixed steps"
+        ),
+    ] = None
 
     @model_validator(mode="after")
     def _steps(self) -> SimConfig:
+        _check(
+            self.tolerance is None or self.compile is not True,
+            "config key 'sim.tolerance': adaptive plant steps run eagerly (their number depends "
+            "on the state); set sim.compile: auto or false",
+        )
         _check(self.dt <= self.T, f"config key 'sim.T' must be >= sim.dt ({self.dt}), got {self.T}")
         _check(
             _whole_steps(self.T, self.dt),

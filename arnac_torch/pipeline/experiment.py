@@ -61,6 +61,7 @@ class Experiment:
             dt=sim.dt,
             integrator=sim.integrator,
             substeps=self.stiffness.substeps,
+            tolerance=sim.tolerance,
             q0=initial_position(config, self.trajectory, self.robot.dof),
             divergence_limit=sim.divergence_limit,
             dtype=self.dtype,
@@ -464,6 +465,11 @@ def check_plant_section(config: Config, robot: RobotModel) -> None:
         check_choice(
             "sim.integrator (plant.engine: mujoco)", config.sim.integrator, MUJOCO_INTEGRATORS
         )
+        if config.sim.tolerance is not None:
+            raise ConfigError(
+                "config key 'sim.tolerance': adaptive plant steps need the torch plant; the "
+                "MuJoCo plant runs its own step (plant.engine: torch, no mujoco in compare)"
+            )
         if config.sim.substeps not in ("auto", 1):
             raise ConfigError(
                 "config key 'sim.substeps': the MuJoCo plant runs one step per control period; "

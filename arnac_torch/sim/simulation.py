@@ -275,6 +275,58 @@ def plant_step(name: str, substeps: int = 1, loop_stages: bool = False) -> Calla
     return stepped
 
 
+#: Halvings of a plant step the adaptive plant step may make (``tolerance``): its finest step
+#: is dt / (substeps · 2^ADAPTIVE_DEPTH), ~3.9 µs at 1 ms; at this depth a step is accepted
+#: whatever its error (stick-slip chatter), so a period costs at most ~3·2^depth steps.
+ADAPTIVE_DEPTH = 8
+
+
+@functools.cache
+def adaptive_plant_step(
+    name: str, substeps: int, tolerance: float, depth: int = ADAPTIVE_DEPTH
+) -> Callable:
+    """One control period of the plant by step doubling: each of the ``substeps`` plant steps
+    of h = dt/N is compared with two steps of h/2 from the same start; a robot whose two
+    results differ by at most ``tolerance`` (max over joints of |Δq| and dt·|Δq̇|, rad) takes
+    the two half steps, the others have each half refined the same way, down to ``depth``
+    halvings, where the half steps are taken as they are. The sgn(q̇) jumps of Coulomb friction
+    are what fails the test; smooth periods cost 3 steps. A robot's result depends on its own
+    errors only (the batch computes a level when any of its robots needs it). The same
+    signature as :func:`plant_step`; ``disturbance`` is ``[2·N·2^depth + 1, n]``, u on the
+    finest step's stage grid (:attr:`RolloutSpec.grid_substeps`). Data-dependent: eager only."""
+    step = integrator(name)
+    finest = 2**depth  # finest steps per plant step
+
+    def period(robot, q, qd, tau, payload, disturbance, dt, friction):
+        def advance(q, qd, start, width, h):  # one step over finest steps [start, start + width)
+            rows = disturbance[2 * start : 2 * (start + width) + 1 : width]
+            return step(robot, q, qd, tau, payload, rows, h, friction)
+
+        def refine(q, qd, start, width, h, whole):
+            half = width // 2
+            mid = advance(q, qd, start, half, h / 2)
+            end = advance(*mid, start + half, half, h / 2)
+            dq, dqd = (end[0] - whole[0]).abs(), dt * (end[1] - whole[1]).abs()
+            error = torch.maximum(dq, dqd).amax(-1)
+            accepted = (error <= tolerance) | ~torch.isfinite(error)  # diverged: nothing to gain
+            if half == 1 or bool(accepted.all()):
+                return end
+            left = refine(q, qd, start, half, h / 2, mid)
+            whole_right = advance(*left, start + half, half, h / 2)
+            right = refine(*left, start + half, half, h / 2, whole_right)
+            keep = accepted[:, None]
+            return torch.where(keep, end[0], right[0]), torch.where(keep, end[1], right[1])
+
+        h = dt / substeps
+        for j in range(substeps):
+            start = j * finest
+            q, qd = refine(q, qd, start, finest, h, advance(q, qd, start, finest, h))
+        return q, qd
+
+    period.__name__ = f"{step.__name__}_adaptive_x{substeps}"
+    return period
+
+
 def integrator(name: str) -> Callable:
     try:
         return INTEGRATORS[name]
@@ -310,10 +362,18 @@ class RolloutSpec:
     #: an external plant in place of the integrator (:class:`arnac_torch.plants.mujoco.
     #: MujocoEngine`): ``engine.integrator(spec, batch)``; runs eagerly. None: this package's
     engine: object | None = None
+    #: adaptive plant steps (:func:`adaptive_plant_step`): the step-doubling tolerance, rad;
+    #: None: ``substeps`` fixed steps per period
+    tolerance: float | None = None
 
     @property
     def steps(self) -> int:
         return round(self.T / self.dt)
+
+    @property
+    def grid_substeps(self) -> int:
+        """Plant steps per period of the finest grid the disturbance is sampled on."""
+        return self.substeps if self.tolerance is None else self.substeps * 2**ADAPTIVE_DEPTH
 
     def replace(self, **changes) -> RolloutSpec:
         return dataclasses.replace(self, **changes)
@@ -330,6 +390,12 @@ class RolloutSpec:
             raise ValueError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        if self.tolerance is not None and not (
+            isinstance(self.tolerance, (int, float)) and self.tolerance > 0
+        ):
+            raise ValueError(f"tolerance must be a number > 0 or None, got {self.tolerance!r}")
+        if self.tolerance is not None and self.engine is not None:
+            raise ValueError("tolerance (adaptive plant steps) needs the torch plant, no engine")
         if not self.divergence_limit > 0:
             raise ValueError(f"divergence_limit must be > 0, got {self.divergence_limit}")
         limit = self.torque_limit
@@ -594,7 +660,7 @@ def time_series(spec: RolloutSpec, batch: int = 1) -> tuple[Tensor, StepInput]:
     times = torch.arange(spec.steps + 1, dtype=dtype, device=device) * dt
     starts = times[:, None]
     # RK4's stage times of every plant substep; N = 1: (0, 0.5, 1)·dt exactly
-    stages = 2 * spec.substeps
+    stages = 2 * spec.grid_substeps
     fractions = torch.arange(stages + 1, dtype=dtype, device=device) / stages
     stage_times = starts + fractions * dt
     limit = math.inf if spec.torque_limit is None else spec.torque_limit
@@ -749,15 +815,22 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         pending=torch.zeros(batch, delay, dof, dtype=spec.dtype, device=spec.device),
     )
     engine = spec.engine  # an external plant steps in its own code: eagerly
+    adaptive = spec.tolerance is not None  # data-dependent steps: eagerly
+    if adaptive and compile is True:
+        raise ValueError(
+            "compile=True cannot run adaptive plant steps (spec.tolerance: the number of steps "
+            "depends on the state); use compile=False or 'auto'"
+        )
     plan = compiled.plan(
-        compile if engine is None else False, rollout_work(controller, spec, batch, record),
-        spec.device,
+        compile if engine is None and not adaptive else False,
+        rollout_work(controller, spec, batch, record), spec.device,
     )  # fmt: skip
-    integrate = (
-        engine.integrator(spec, batch)
-        if engine is not None
-        else plant_step(spec.integrator, spec.substeps, plan.loop_stages)
-    )
+    if engine is not None:
+        integrate = engine.integrator(spec, batch)
+    elif adaptive:
+        integrate = adaptive_plant_step(spec.integrator, spec.substeps, float(spec.tolerance))
+    else:
+        integrate = plant_step(spec.integrator, spec.substeps, plan.loop_stages)
     seen = (
         sensors(spec.scenario.quantisation, dof, spec.dtype, spec.device)
         if spec.scenario.sensing

@@ -1,0 +1,88 @@
+"""Adaptive plant steps for Coulomb friction (issue 35, item 5; ``sim.tolerance``): off by
+default; step doubling against an independent NumPy loop of the two-link arm at a fine fixed
+step, with a Coulomb term large against the inertia; the stuck arm against its closed form
+(q = q0); the combinations that cannot work, one line each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_sim2real import np_pd_loop  # the independent closed-form arm, NumPy, RK4
+
+from arnac_torch import PD, simulate
+from arnac_torch.pipeline.config import ConfigError
+from arnac_torch.pipeline.experiment import Experiment, load
+from arnac_torch.pipeline.margins import MarginProbe
+from arnac_torch.robots import TwoLinkArm
+from arnac_torch.sim.scenario import Scenario
+
+TINY = Path(__file__).parent / "configs" / "tiny.yaml"
+COULOMB = (8.0, 3.0)  # N·m, 20x and 30x the paper's: the sgn jumps move the answer
+QUIET = Scenario(payload_time=None, disturbance_time=None)  # friction on, no events
+
+
+def pd_run(robot, T=0.2, **changes):
+    with torch.no_grad():
+        return simulate(PD(), T=T, robot=robot, scenario=QUIET, compile=False, **changes)
+
+
+def test_the_default_is_fixed_steps_and_a_loose_tolerance_is_two_half_steps_to_the_bit():
+    exp = Experiment(load(TINY))
+    assert exp.config.sim.tolerance is None and exp.deploy_spec().tolerance is None
+    robot = TwoLinkArm().with_friction(coulomb=COULOMB)
+    loose, halves = pd_run(robot, T=0.05, tolerance=1e3), pd_run(robot, T=0.05, substeps=2)
+    assert torch.equal(loose.q, halves.q) and torch.equal(loose.qd, halves.qd)
+
+
+def test_adaptive_steps_converge_on_a_numpy_loop_where_fixed_rk4_does_not():
+    robot = TwoLinkArm().with_friction(coulomb=COULOMB)
+    fixed = pd_run(robot)
+    fine, _, _ = np_pd_loop(fixed.reference[0].numpy(), (0.6, 0.4), 1e-3, substeps=300, c=COULOMB)
+
+    def error(run):  # the worst joint's RMS distance from the fine loop, rad
+        return float(np.sqrt(((run.q[0].numpy() - fine) ** 2).mean(0)).max())
+
+    coarse, tight = pd_run(robot, tolerance=1e-7), pd_run(robot, tolerance=1e-8)
+    assert error(fixed) > 1e-5  # RK4 at 1 ms integrates through the jumps
+    assert error(coarse) < 10 * 1e-7
+    assert error(tight) < error(coarse) / 5 and error(tight) < error(fixed) / 100
+
+
+def test_a_stuck_arm_terminates_at_the_depth_cap_and_stays_nearer_its_closed_form():
+    # friction far above gravity and the PD torque: the exact motion is q(t) = q0
+    robot = TwoLinkArm().with_friction(coulomb=(5e3, 5e3))
+    q0 = torch.tensor([0.6, 0.4], dtype=torch.float64)
+    fixed, adaptive = pd_run(robot, T=0.01), pd_run(robot, T=0.01, tolerance=1e-14)
+    drift = [float((run.q[0] - q0).abs().max()) for run in (fixed, adaptive)]
+    assert not adaptive.diverged.any()
+    assert drift[1] < drift[0] / 20  # chatter of amplitude ~ h F_c / M at the finest step
+
+
+def test_the_plant_step_is_the_same_for_pretraining_deployment_and_margins():
+    exp = Experiment(load(TINY, ["sim.tolerance=1e-9", "margins.horizon=0.1"]))
+    probe = MarginProbe(exp, exp.controller("pd"), 1)
+    specs = (exp.problem.rollout, exp.deploy_spec(), probe.spec, exp.tune_problem("pd").rollout)
+    assert {s.tolerance for s in specs} == {1e-9}
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["sim.tolerance=1e-9", "sim.compile=true"], "sim.tolerance': adaptive plant steps run"),
+        (["sim.tolerance=0"], "sim.tolerance"),
+        (["sim.tolerance=1e-9", "plant.engine=mujoco"], "adaptive plant steps need the torch"),
+    ],
+)
+def test_combinations_that_cannot_work_are_one_line_errors(overrides, message):
+    with pytest.raises(ConfigError, match=message) as found:
+        Experiment(load(TINY, overrides))
+    assert "\n" not in str(found.value)
+
+
+def test_compile_true_refuses_adaptive_steps_in_one_line():
+    with pytest.raises(ValueError, match="compile=True cannot run adaptive plant steps") as found:
+        simulate(PD(), T=0.01, tolerance=1e-9, compile=True)
+    assert "\n" not in str(found.value)
