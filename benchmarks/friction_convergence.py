@@ -1,0 +1,134 @@
+"""Coulomb friction's discretisation error: fixed RK4 at dt, 10 fixed substeps and adaptive plant
+steps (``sim.tolerance``) against a converged reference, CTC and PD, with wall times.
+
+    PYTHONPATH=. python benchmarks/friction_convergence.py \
+        --json docs/bench/friction_convergence.json
+
+Robots: the paper's two-link arm at its own friction (configs/paper.yaml's defaults) and the
+Panda (configs/panda.yaml's robot) with a Coulomb term of PANDA_COULOMB N·m on every joint. The
+reference is fixed RK4 at REFERENCE_SUBSTEPS steps per period (not a power of two, so not a
+grid the adaptive steps take), its own error estimated against half as many. Every rollout is
+one robot, eager, in this process, one after the other (docs/decisions/
+2026-12-24-friction-integration.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from arnac_torch import simulate
+from arnac_torch.pipeline.experiment import Experiment, load
+
+ROOT = Path(__file__).resolve().parent.parent
+PANDA_COULOMB = 0.5  # N·m per joint, of the order identified for the Panda's joints
+#: (robot, config, T in s, reference substeps, tolerances in rad)
+CASES = (
+    ("two_link", "configs/paper.yaml", 0.5, 300, (1e-7, 1e-9, 1e-11)),
+    ("panda", "configs/panda.yaml", 0.2, 200, (1e-6, 1e-8)),
+)
+CONTROLLERS = ("ctc", "pd")
+
+
+def experiment(config: str, T: float, robot: str) -> Experiment:
+    overrides = [f"sim.T={T}", f"pretrain.horizon={T}", "sim.compile=false"]
+    if robot == "panda":
+        overrides.append(f"robot.coulomb={PANDA_COULOMB}")
+    return Experiment(load(ROOT / config, overrides))
+
+
+def timed(controller, spec):
+    start = time.perf_counter()
+    with torch.no_grad():
+        run = simulate(controller, spec, compile=False)
+    return run, time.perf_counter() - start
+
+
+def relative(run, reference) -> list[float]:
+    """|RMSE − RMSE_ref| / RMSE_ref per joint (what results.DiscretisationError reports)."""
+    return ((run.rmse[0] - reference.rmse[0]).abs() / reference.rmse[0]).tolist()
+
+
+def case_rows(robot: str, config: str, T: float, ref_substeps: int, tolerances) -> list[dict]:
+    exp = experiment(config, T, robot)
+    spec = exp.deploy_spec()
+    rows = []
+    for name in CONTROLLERS:
+        controller = exp.controller(name)
+        reference, ref_wall = timed(controller, spec.replace(substeps=ref_substeps))
+        check, _ = timed(controller, spec.replace(substeps=ref_substeps // 2))
+        fixed, fixed_wall = timed(controller, spec)
+        methods = [("fixed dt", {}), ("fixed substeps 10", {"substeps": 10})]
+        methods += [(f"adaptive tol {t:g}", {"tolerance": t}) for t in tolerances]
+        for label, change in methods:
+            if change:
+                run, wall = timed(controller, spec.replace(**change))
+            else:
+                run, wall = fixed, fixed_wall
+            error = relative(run, reference)
+            rows.append(
+                {
+                    "robot": robot,
+                    "controller": name,
+                    "method": label,
+                    "T": T,
+                    "relative_error": error,
+                    "joint1": error[0],
+                    "worst": max(error),
+                    "q_distance": float((run.q[0] - reference.q[0]).square().mean(0).sqrt().max()),
+                    "wall_s": wall,
+                    "wall_ratio": wall / fixed_wall,
+                    "reference_substeps": ref_substeps,
+                    "reference_wall_s": ref_wall,
+                    "reference_uncertainty": max(relative(check, reference)),
+                }
+            )
+            print(
+                f"{robot:8s} {name:4s} {label:22s} joint1 {error[0]:.2e} worst {max(error):.2e} "
+                f"x{wall / fixed_wall:6.1f} time",
+                flush=True,
+            )
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, default=None, help="write the rows here")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    load_start, started = os.getloadavg(), time.perf_counter()
+    rows = [row for case in CASES for row in case_rows(*case)]
+    result = {
+        "what": "issue 35 item 5: CTC and PD RMSE against a converged reference (fixed RK4 at "
+        "reference_substeps per period; reference_uncertainty: that reference against half as "
+        "many), fixed dt, fixed substeps 10 and adaptive plant steps (sim.tolerance)",
+        "command": "PYTHONPATH=. python benchmarks/friction_convergence.py "
+        + " ".join(sys.argv[1:] if argv is None else argv),
+        "commit": subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip(),
+        "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores shared with other "
+        f"sessions' jobs; torch {torch.__version__}, 1 thread, eager",
+        "load_average_start": [round(v, 2) for v in load_start],
+        "load_average_end": [round(v, 2) for v in os.getloadavg()],
+        "seconds": time.perf_counter() - started,
+        "panda_coulomb": PANDA_COULOMB,
+        "rows": rows,
+    }
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
