@@ -716,9 +716,64 @@ def block_robust_study(nominal: str = "robust_quick_k0", robust: str = "robust_q
     )
 
 
+def discretisation_table(controllers: dict) -> str:
+    """Each controller's discretisation error (its ``discretisation`` in metrics.json, from
+    ``sim.reference_substeps``) as a table; "not measured" where a run has none."""
+    found = {n: e["discretisation"] for n, e in controllers.items() if e.get("discretisation")}
+    if not found:
+        return "Discretisation error: not measured (the run set no `sim.reference_substeps`).\n"
+    rows = []
+    for name, entry in controllers.items():
+        d = entry.get("discretisation")
+        label = LABELS.get(name, name)
+        if not d:
+            rows.append([label, "not measured", "—", "—"])
+            continue
+        error = d.get("relative_error")
+        worst = "diverged" if error is None else sci(max(error), 2)
+        each = "—" if error is None else ", ".join(sci(v, 2) for v in error)
+        rows.append([label, str(d["reference_substeps"]), worst, each])
+    header = ["controller", "reference substeps", "largest joint", "per joint"]
+    return table(header, rows) + (
+        "\n(|RMSE − RMSE_ref| / RMSE_ref: the deployed RMSE against a rerun at the reference's "
+        "plant substeps per control period, same plant, scenario and controller.)\n"
+    )
+
+
+def block_discretisation(name: str) -> str:
+    """The per-controller discretisation error of ``docs/results/NAME/metrics.json``."""
+    return discretisation_table(metrics(name)["controllers"])
+
+
+def block_friction_convergence(name: str = "friction_convergence") -> str:
+    """Fixed RK4, fixed substeps and adaptive plant steps against a converged reference."""
+    d = _bench(name)
+    rows = [
+        [r["robot"], LABELS.get(r["controller"], r["controller"]), r["method"],
+         sci(r["joint1"], 2), sci(r["worst"], 2), sci(r["q_distance"], 2),
+         f"{r['wall_ratio']:.1f}", sci(r["reference_uncertainty"], 1)]
+        for r in d["rows"]
+    ]  # fmt: skip
+    header = ["robot", "controller", "plant steps", "joint 1", "largest joint",
+              "q distance (rad)", "time / fixed dt", "reference's own"]  # fmt: skip
+    horizons = ", ".join(sorted({f"{r['robot']} T = {r['T']:g} s" for r in d["rows"]}))
+    substeps = ", ".join(sorted({f"{r['robot']} {r['reference_substeps']}" for r in d["rows"]}))
+    return table(header, rows) + (
+        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json), {d['date_utc']} UTC, commit "
+        f"{d['commit']}: {d['machine']}; load average {d['load_average_start'][0]:.1f} at the "
+        f"start, {d['load_average_end'][0]:.1f} at the end; {horizons}; the Panda with "
+        f"{d['panda_coulomb']:g} N·m Coulomb friction on every joint. Joint 1 and largest joint: "
+        "|RMSE − RMSE_ref| / RMSE_ref; q distance: the worst joint's RMS distance of q(t) from "
+        f"the reference's; the reference is fixed RK4 at ({substeps}) steps per period, its own "
+        "error (last column) that reference against half as many steps.\n"
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
     "robust_study": block_robust_study,
+    "discretisation": block_discretisation,
+    "friction_convergence": block_friction_convergence,
     "compile_rule": block_compile_rule,
     "closed_loop_equality": block_closed_loop_equality,
     "closed_loop_latency": block_closed_loop_latency,

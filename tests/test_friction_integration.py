@@ -86,3 +86,18 @@ def test_compile_true_refuses_adaptive_steps_in_one_line():
     with pytest.raises(ValueError, match="compile=True cannot run adaptive plant steps") as found:
         simulate(PD(), T=0.01, tolerance=1e-9, compile=True)
     assert "\n" not in str(found.value)
+
+
+def test_the_discretisation_block_renders_each_controller_or_not_measured():
+    from test_docs_site import _render_module
+
+    render = _render_module()
+    measured = {
+        "reference_substeps": 40,
+        "rmse_reference": [0.1, 0.2],
+        "relative_error": [2e-6, 3e-5],
+    }
+    table = render.discretisation_table({"pd": {"discretisation": measured}, "ctc": {}})
+    assert "| PD (eq. 34) | 40 | 3.00e-05 | 2.00e-06, 3.00e-05 |" in table
+    assert "| CTC (eq. 32, nominal model) | not measured |" in table
+    assert "not measured" in render.render_block("discretisation:paper")  # run without it
