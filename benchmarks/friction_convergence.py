@@ -6,10 +6,10 @@ steps (``sim.tolerance``) against a converged reference, CTC and PD, with wall t
 
 Robots: the paper's two-link arm at its own friction (configs/paper.yaml's defaults) and the
 Panda (configs/panda.yaml's robot) with a Coulomb term of PANDA_COULOMB N·m on every joint. The
-reference is fixed RK4 at REFERENCE_SUBSTEPS steps per period (not a power of two, so not a
-grid the adaptive steps take), its own error estimated against half as many. Every rollout is
-one robot, eager, in this process, one after the other (docs/decisions/
-2026-12-24-friction-integration.md).
+reference is fixed RK4 at CASES' reference substeps per period (not a power of two, so not a
+grid the adaptive steps take); the row at half as many steps estimates its own error. Every
+rollout is one robot, eager, in this process, one after the other
+(docs/decisions/2026-12-24-friction-integration.md).
 """
 
 from __future__ import annotations
@@ -65,9 +65,9 @@ def case_rows(robot: str, config: str, T: float, ref_substeps: int, tolerances) 
     for name in CONTROLLERS:
         controller = exp.controller(name)
         reference, ref_wall = timed(controller, spec.replace(substeps=ref_substeps))
-        check, _ = timed(controller, spec.replace(substeps=ref_substeps // 2))
         fixed, fixed_wall = timed(controller, spec)
         methods = [("fixed dt", {}), ("fixed substeps 10", {"substeps": 10})]
+        methods += [(f"fixed substeps {ref_substeps // 2}", {"substeps": ref_substeps // 2})]
         methods += [(f"adaptive tol {t:g}", {"tolerance": t}) for t in tolerances]
         for label, change in methods:
             if change:
@@ -89,7 +89,7 @@ def case_rows(robot: str, config: str, T: float, ref_substeps: int, tolerances) 
                     "wall_ratio": wall / fixed_wall,
                     "reference_substeps": ref_substeps,
                     "reference_wall_s": ref_wall,
-                    "reference_uncertainty": max(relative(check, reference)),
+                    "reference_wall_ratio": ref_wall / fixed_wall,
                 }
             )
             print(
@@ -109,8 +109,8 @@ def main(argv=None) -> int:
     rows = [row for case in CASES for row in case_rows(*case)]
     result = {
         "what": "issue 35 item 5: CTC and PD RMSE against a converged reference (fixed RK4 at "
-        "reference_substeps per period; reference_uncertainty: that reference against half as "
-        "many), fixed dt, fixed substeps 10 and adaptive plant steps (sim.tolerance)",
+        "reference_substeps per period; the fixed substeps reference_substeps/2 row: its own "
+        "error), fixed dt, fixed substeps 10 and adaptive plant steps (sim.tolerance)",
         "command": "PYTHONPATH=. python benchmarks/friction_convergence.py "
         + " ".join(sys.argv[1:] if argv is None else argv),
         "commit": subprocess.run(

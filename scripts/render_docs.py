@@ -751,11 +751,13 @@ def block_friction_convergence(name: str = "friction_convergence") -> str:
     rows = [
         [r["robot"], LABELS.get(r["controller"], r["controller"]), r["method"],
          sci(r["joint1"], 2), sci(r["worst"], 2), sci(r["q_distance"], 2),
-         f"{r['wall_ratio']:.1f}", sci(r["reference_uncertainty"], 1)]
+         f"{r['wall_ratio']:.1f}"]
         for r in d["rows"]
     ]  # fmt: skip
     header = ["robot", "controller", "plant steps", "joint 1", "largest joint",
-              "q distance (rad)", "time / fixed dt", "reference's own"]  # fmt: skip
+              "q distance (rad)", "time / fixed dt"]  # fmt: skip
+    cost = ", ".join(sorted({f"{r['robot']} {r['reference_wall_ratio']:.0f}x" for r in d["rows"]
+                             if r["controller"] == d["rows"][0]["controller"]}))  # fmt: skip
     horizons = ", ".join(sorted({f"{r['robot']} T = {r['T']:g} s" for r in d["rows"]}))
     substeps = ", ".join(sorted({f"{r['robot']} {r['reference_substeps']}" for r in d["rows"]}))
     return table(header, rows) + (
@@ -764,8 +766,9 @@ def block_friction_convergence(name: str = "friction_convergence") -> str:
         f"start, {d['load_average_end'][0]:.1f} at the end; {horizons}; the Panda with "
         f"{d['panda_coulomb']:g} N·m Coulomb friction on every joint. Joint 1 and largest joint: "
         "|RMSE − RMSE_ref| / RMSE_ref; q distance: the worst joint's RMS distance of q(t) from "
-        f"the reference's; the reference is fixed RK4 at ({substeps}) steps per period, its own "
-        "error (last column) that reference against half as many steps.\n"
+        f"the reference's. The reference is fixed RK4 at ({substeps}) steps per period (time / "
+        f"fixed dt: {cost}); the fixed row at half its steps is its own error's estimate: "
+        "differences below it are not resolved.\n"
     )
 
 
