@@ -61,6 +61,17 @@ def test_a_stuck_arm_terminates_at_the_depth_cap_and_stays_nearer_its_closed_for
     assert drift[1] < drift[0] / 20  # chatter of amplitude ~ h F_c / M at the finest step
 
 
+def test_a_robots_adaptive_steps_do_not_depend_on_its_batch():
+    robot = TwoLinkArm().with_friction(coulomb=COULOMB)
+    q0 = torch.tensor([[0.6, 0.4], [0.1, -0.3]], dtype=torch.float64)
+    with torch.no_grad():
+        both = simulate(PD(), T=0.1, robot=robot, scenario=QUIET, compile=False, batch=2,
+                        q0=q0, tolerance=1e-10)  # fmt: skip
+        alone = simulate(PD(), T=0.1, robot=robot, scenario=QUIET, compile=False, q0=q0[0],
+                         tolerance=1e-10)  # fmt: skip
+    torch.testing.assert_close(both.q[0], alone.q[0], rtol=0, atol=1e-13)
+
+
 def test_the_plant_step_is_the_same_for_pretraining_deployment_and_margins():
     exp = Experiment(load(TINY, ["sim.tolerance=1e-9", "margins.horizon=0.1"]))
     probe = MarginProbe(exp, exp.controller("pd"), 1)
