@@ -385,7 +385,8 @@ def test_rollout_spec_rebuilds_the_panda_loop_under_its_urdf_limits(tmp_path):
     assert spec.engine is None and spec.integrator == "rk4" and spec.substeps == 1
     plant = arnac_torch.checkpoint_info(path)["plant"]
     assert plant == {"engine": "torch", "friction": "sgn", "torque_limits": [87.0] * 4 + [12.0] * 3,
-                     "joint_limits": False, "integrator": "rk4", "substeps": 1}  # fmt: skip
+                     "joint_limits": False, "integrator": "rk4", "substeps": 1,
+                     "tolerance": None}  # fmt: skip
     with torch.no_grad():
         deployed = exp.deploy(pd, 1)
         again = simulate(load_controller(path), spec, compile=False)

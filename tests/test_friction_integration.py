@@ -112,3 +112,16 @@ def test_the_discretisation_block_renders_each_controller_or_not_measured():
     assert "| PD (eq. 34) | 40 | 3.00e-05 | 2.00e-06, 3.00e-05 |" in table
     assert "| CTC (eq. 32, nominal model) | not measured |" in table
     assert "not measured" in render.render_block("discretisation:paper")  # run without it
+
+
+def test_a_checkpoint_records_the_adaptive_steps_and_rollout_spec_rebuilds_them(tmp_path):
+    """The loop a checkpoint records is the loop that ran (issue 34 item 5): its tolerance too."""
+    from arnac_torch import rollout_spec, save_controller
+    from arnac_torch.deploy.checkpoint import DeployedPlant
+
+    exp = Experiment(load(TINY, ["sim.tolerance=1e-7"]))
+    spec = exp.deploy_spec()
+    metadata = {"config": exp.config.to_dict()}
+    save_controller(tmp_path / "pd.pt", PD(), name="pd", dt=spec.dt, metadata=metadata,
+                    plant=DeployedPlant.of(spec))  # fmt: skip
+    assert rollout_spec(tmp_path / "pd.pt").tolerance == 1e-7

@@ -80,6 +80,7 @@ class DeployedPlant:
     joint_limits: bool  # MuJoCo enforces the URDF ranges
     integrator: str
     substeps: int
+    tolerance: float | None = None  # adaptive plant steps (sim.tolerance); None: fixed steps
 
     @classmethod
     def of(cls, spec: RolloutSpec) -> DeployedPlant:
@@ -95,6 +96,7 @@ class DeployedPlant:
             joint_limits=False if engine is None else bool(engine.joint_limits),
             integrator=spec.integrator,
             substeps=int(spec.substeps),
+            tolerance=spec.tolerance,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -108,7 +110,8 @@ class DeployedPlant:
         return cls(**{**data, "torque_limits": None if limits is None else tuple(limits)})
 
     def apply(self, spec: RolloutSpec) -> RolloutSpec:
-        """``spec`` on this plant (the engine rebuilt, limits, integrator and substeps set)."""
+        """``spec`` on this plant (the engine rebuilt; limits, integrator, substeps and the
+        adaptive steps' tolerance set)."""
         from ..plants import engine
 
         limits = self.torque_limits
@@ -119,6 +122,7 @@ class DeployedPlant:
             else tuple(math.inf if v is None else v for v in limits),
             integrator=self.integrator,
             substeps=self.substeps,
+            tolerance=self.tolerance,
         )
 
 

@@ -565,6 +565,11 @@ class SimInfo:
     """The plant's integrator."""
     dtype: str
     """The torch dtype of the simulation (``float64``, ``float32``)."""
+    tolerance: float | None = None
+    """The adaptive plant steps' tolerance (``sim.tolerance``), rad; absent: fixed steps."""
+
+    def omitted(self) -> set[str]:
+        return _none_fields(self, ("tolerance",))
 
 
 @with_config(_CONFIG)

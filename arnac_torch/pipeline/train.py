@@ -144,7 +144,11 @@ def new_metrics(config: Config, exp: Experiment) -> RunMetrics:
         stiffness=stiffness_info(exp),
         compare={e: {} for e in other_engines(config)} or None,
         sim=SimInfo(
-            T=config.sim.T, dt=config.sim.dt, integrator=config.sim.integrator, dtype=config.dtype
+            T=config.sim.T,
+            dt=config.sim.dt,
+            integrator=config.sim.integrator,
+            dtype=config.dtype,
+            tolerance=config.sim.tolerance,
         ),
         versions=Versions(arnac_torch=__version__, torch=torch.__version__),
     )
