@@ -96,6 +96,19 @@ def test_two_link_euler_and_no_record():
     _assert_same(*_both(lambda: AdaptiveRBF(_network(2, 3)), spec, record=False))
 
 
+def test_a_changed_float_gain_runs_the_compiled_loop():
+    """Deployed tuned gains are Python floats (X, k_σ, k_u): a second value of them, once a
+    loop is compiled, still compiles (a symbolic float inside the while loop failed to lower)
+    and equals the eager loop; no warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        for rate, k_sigma in ((20.0, 0.5), (13.0, 0.8)):
+            law = lambda r=rate, s=k_sigma: AdaptiveRBF(  # noqa: E731
+                _network(2, 1), adaptation_rate=r, k_sigma=s, k_u=s
+            )
+            _assert_same(*_both(law, TWO_LINK, batch=1, record=False))
+
+
 @pytest.fixture(scope="module")
 def panda_spec():
     try:

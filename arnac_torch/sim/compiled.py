@@ -227,6 +227,8 @@ class Runner:
         # private configs (no public API): populations' parameters are batched; GRAD_OPTIONS
         options = GRAD_OPTIONS if self.plan.grad else {}  # a gradient's batch stays static
         dynamic = {} if self.plan.grad else {"force_parameter_static_shapes": False}
+        if self.plan.loop_periods:  # a float gain that changed (a tuned X, k_σ) stays a constant:
+            dynamic["specialize_float"] = True  # inductor cannot lower a symbolic one in a loop
         try:
             with torch._functorch.config.patch(**options), torch._dynamo.config.patch(**dynamic):
                 [callback(True) for callback in listeners]
