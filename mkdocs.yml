@@ -93,6 +93,7 @@ nav:
       - Optimisers at equal budget: results/optimisers.md
       - Tuned gains: results/tuned.md
       - Robustness sweep: results/robustness.md
+      - Sim-to-real study: results/robust.md
       - Sim-to-sim (MuJoCo): results/sim2sim.md
   - Performance: performance.md
   - Reference:

@@ -682,20 +682,26 @@ def block_compile_rule(name: str = "compile_rule") -> str:
     )
 
 
+def _held_out(entry: dict) -> tuple[int, int, float | None]:
+    """(failed, rollouts, median of the worst joint's RMSE; None if any diverged) of one row."""
+    fail = (entry.get("margins") or {}).get("failure") or {}
+    worst = fail.get("worst_rmse", [])
+    median = statistics.median(worst) if worst and None not in worst else None
+    return fail.get("failed", 0), fail.get("rollouts", 0), median
+
+
 def block_robust_study(nominal: str = "robust_quick_k0", robust: str = "robust_quick_k4") -> str:
     """The tuned rows of a design-model run against a distribution-trained one, each evaluated
     on the same held-out draws: design-plant RMSE, failures, worst RMSE, delay margin."""
 
     def cells(entry: dict) -> list[str]:
-        m = entry.get("margins") or {}
-        fail, delay = m.get("failure") or {}, m.get("delay") or {}
-        worst = fail.get("worst_rmse", [])
-        median = statistics.median(worst) if worst and None not in worst else None
+        delay = (entry.get("margins") or {}).get("delay") or {}
+        failed, rollouts, median = _held_out(entry)
         rmse = entry.get("rmse") or []
         periods = delay.get("periods")
         return [
             num(max(rmse), 4) if rmse and None not in rmse else "—",
-            f"{fail.get('failed', 0)}/{fail.get('rollouts', '?')}",  # failed counts the diverged
+            f"{failed}/{rollouts}",  # failed counts the diverged
             num(median, 4) if median is not None else "diverged",
             "fails at 0" if periods is None else str(periods) + ("+" * bool(delay.get("censored"))),
         ]
@@ -772,9 +778,39 @@ def block_friction_convergence(name: str = "friction_convergence") -> str:
     )
 
 
+def block_robust_findings(nominal: str = "robust_quick_k0", robust: str = "robust_quick_k4") -> str:
+    """What the study's tables say, in sentences: held-out failures per tuned controller from
+    nominal- to robust-tuned, and the most reliable tuned controller of each side."""
+    a, b = metrics(nominal)["controllers"], metrics(robust)["controllers"]
+    tuned = [n for n in a if n.endswith("_tuned") and n in b]
+
+    def label(name: str) -> str:
+        return LABELS.get(name.removesuffix("_tuned"), name).split(" (")[0]
+
+    def best(side: dict) -> str:
+        def key(n):
+            failed, total, median = _held_out(side[n])
+            return failed / max(total, 1), math.inf if median is None else median
+
+        name = min(tuned, key=key)
+        failed, total, median = _held_out(side[name])
+        return f"{label(name)} ({failed}/{total} failed, median worst RMSE {num(median, 4)} rad)"
+
+    changes = []
+    for name in tuned:
+        (fa, ta, _), (fb, tb, _) = _held_out(a[name]), _held_out(b[name])
+        changes.append(f"{label(name)} {fa}/{ta} → {fb}/{tb}")
+    return (
+        "- held-out failures, nominal-tuned → robust-tuned: " + ", ".join(changes) + ".\n"
+        f"- the most reliable tuned controller on the held-out draws (fewest failures, then the "
+        f"lowest median worst-joint RMSE): nominal-tuned {best(a)}; robust-tuned {best(b)}.\n"
+    )
+
+
 # -- the registry of blocks ----------------------------------------------------------------------
 BLOCKS = {
     "robust_study": block_robust_study,
+    "robust_findings": block_robust_findings,
     "discretisation": block_discretisation,
     "friction_convergence": block_friction_convergence,
     "compile_rule": block_compile_rule,
