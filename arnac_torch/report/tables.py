@@ -271,8 +271,11 @@ def pretrain_markdown(metrics: RunMetrics) -> list[str]:
         f"J at equal wall time ({t_equal:.1f} s)" if t_equal else "J at equal wall time",
         *(f"deployed RMSE {h}" for h in joint_headers(metrics)),
     ]
+    r = metrics.scenario.randomize
+    robust = r is not None and r.draws > 0
+    on = f"K = {r.draws} draws of scenario.randomize" if robust else "design model"
     return [
-        "## Pretraining (design model)",
+        f"## Pretraining ({on})",
         "",
         *_markdown_table(header, rows),
         "",
