@@ -545,19 +545,12 @@ def controller_latency(repeats=3000, export=True) -> dict:
         checkpoint, package = Path(folder) / "rbf_nnbc.pt", Path(folder) / "nnbc.pt2"
         save_controller(checkpoint, ctrl, name="nnbc", dt=DT, robot=TwoLinkArm())
         env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(Path(folder) / "cache")}
-        t0 = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package)],
-            check=True, capture_output=True, env=env,
-        )  # fmt: skip
-        result["export_seconds_cold"] = time.perf_counter() - t0
-        t0 = time.perf_counter()  # again: the same cache, now warm (precompiled headers)
-        subprocess.run(
-            [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out", str(package),
-             "--overwrite"],
-            check=True, capture_output=True, env=env,
-        )  # fmt: skip
-        result["export_seconds_warm"] = time.perf_counter() - t0
+        command = [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out",
+                   str(package), "--overwrite"]  # fmt: skip
+        for cache in ("cold", "warm"):  # warm: the same cache again (precompiled headers)
+            t0 = time.perf_counter()
+            subprocess.run(command, check=True, capture_output=True, env=env)
+            result[f"export_seconds_{cache}"] = time.perf_counter() - t0
         from torch._inductor.package import load_package
 
         result["pt2_python"] = timed(load_package(str(package), "step"))
