@@ -148,9 +148,8 @@ def _scratch(tmp_path: Path) -> dict[str, str]:
     return env
 
 
-def _run(cmd: list[str], cwd: Path, env: dict[str, str], what: str) -> None:
-    out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, f"{what} failed ({out.returncode}):\n{out.stdout}\n{out.stderr}"
+def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
 RUNNABLE = [
@@ -165,14 +164,20 @@ RUNNABLE = [
 def test_the_code_blocks_of_a_guide_run(page, tmp_path):
     env = _scratch(tmp_path)
     blocks = _blocks(page)
+    ran = 0
     for lang, mark, code in blocks:
         if _shell_runs(lang, mark):
-            _run(["bash", "-eo", "pipefail", "-c", code], tmp_path, env, f"bash block:\n{code}")
+            out = _run(["bash", "-eo", "pipefail", "-c", code], tmp_path, env)
+            assert out.returncode == 0, f"bash block failed:\n{code}\n{out.stdout}\n{out.stderr}"
+            ran += 1
     python = [code for lang, mark, code in blocks if _python_runs(lang, mark)]
     if python:
         script = tmp_path / "page.py"
         script.write_text("\n".join(python), encoding="utf-8")
-        _run(["python", str(script)], tmp_path, env, f"python blocks of {page.name}")
+        out = _run(["python", str(script)], tmp_path, env)
+        assert out.returncode == 0, f"{page.name}'s python failed:\n{out.stdout}\n{out.stderr}"
+        ran += 1
+    assert ran, f"{page.name} is listed as runnable but no block of it ran"
 
 
 def test_the_public_api_page_lists_every_public_name():
