@@ -50,7 +50,11 @@ def timed(controller, spec):
     start = time.perf_counter()
     with torch.no_grad():
         run = simulate(controller, spec, compile=False)
-    return run, time.perf_counter() - start
+    wall = time.perf_counter() - start
+    if bool(run.diverged.any()):  # a diverged robot is zeroed: its error and time mean nothing
+        raise RuntimeError(f"a {type(controller).__name__} rollout diverged ({spec.substeps} "
+                           f"substeps, tolerance {spec.tolerance})")  # fmt: skip
+    return run, wall
 
 
 def relative(run, reference) -> list[float]:
