@@ -547,9 +547,11 @@ def controller_latency(repeats=3000, export=True) -> dict:
         env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(Path(folder) / "cache")}
         command = [sys.executable, "-m", "arnac_torch.export", str(checkpoint), "--out",
                    str(package), "--overwrite"]  # fmt: skip
-        for cache in ("cold", "warm"):  # warm: the same cache again (precompiled headers)
+        # cold: an empty cache; new_code: its precompiled headers, g++ on every file (as for
+        # code not exported before); warm: the objects of the same code reused as well
+        for cache, extra in (("cold", []), ("new_code", ["--no-cache"]), ("warm", [])):
             t0 = time.perf_counter()
-            subprocess.run(command, check=True, capture_output=True, env=env)
+            subprocess.run(command + extra, check=True, capture_output=True, env=env)
             result[f"export_seconds_{cache}"] = time.perf_counter() - t0
         from torch._inductor.package import load_package
 
@@ -1039,10 +1041,12 @@ def _main(argv=None) -> int:
         rows.append(row)
         if "export_seconds_cold" in latency:
             what = ("python -m arnac_torch.export of the nnbc controller: empty compile cache "
-                    "(cold), then on it (warm)")  # fmt: skip
+                    "(cold); then on it with --no-cache (new_code: g++ on every file); then "
+                    "reusing the objects of the same code (warm)")  # fmt: skip
             rows.append(_row("export_nnbc", "s", what))
-            rows[-1]["variants"]["cold"] = {"value": latency["export_seconds_cold"]}
-            rows[-1]["variants"]["warm"] = {"value": latency["export_seconds_warm"]}
+            for variant in ("cold", "new_code", "warm"):
+                value = latency[f"export_seconds_{variant}"]
+                rows[-1]["variants"][variant] = {"value": value}
         progress(f"controller_step_b1: eager {latency['eager']['median']:.1f} us")
     if wanted("closed_loop_step_b1") and not args.quick:
         progress("closed_loop_step_b1 (C++, safety on and off): start")

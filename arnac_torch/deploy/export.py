@@ -41,6 +41,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -250,9 +251,24 @@ class ExportedPackage:
         return tuple(self._step(q, qd, q_d, qd_d, qdd_d, weights))
 
 
-#: the models of the export being compiled, read by the forked workers (a fork inherits them;
-#: modules holding a trajectory's closures need not pickle)
-_PENDING: tuple[list, dict[str, str]] | None = None
+#: the models of the export being compiled and their inductor options, read by the forked
+#: workers (a fork inherits them; modules holding a trajectory's closures need not pickle)
+_PENDING: tuple[list, dict[str, Any]] | None = None
+
+
+def object_cache_compiler() -> str | None:
+    """The compiler for inductor's ``cpp.cxx`` that reuses objects already built
+    (:mod:`~arnac_torch.deploy.object_cache`), kept beside inductor's own cache; None where
+    the wrapper cannot run (not POSIX)."""
+    if os.name != "posix":
+        return None
+    from torch._inductor.cpp_builder import get_cpp_compiler
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    from . import object_cache
+
+    real = shutil.which(get_cpp_compiler()) or get_cpp_compiler()
+    return object_cache.compiler(Path(cache_dir()) / "arnac_objects", real)
 
 
 def _compile_model(index: int) -> list[str]:
@@ -260,7 +276,7 @@ def _compile_model(index: int) -> list[str]:
     from torch._inductor import aot_compile
 
     assert _PENDING is not None
-    models, metadata = _PENDING
+    models, common = _PENDING
     model, module, args = models[index]
     with torch.no_grad(), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=_TORCH_NOISE, category=FutureWarning)
@@ -268,22 +284,29 @@ def _compile_model(index: int) -> list[str]:
         # not aot_inductor.allow_stack_allocation: 177 -> 31 heap allocations per update
         # and 8 -> 3 µs (two-link arnac), but its outputs alias one buffer that the next
         # call overwrites (a kept τ changes; W_next fed back is read and written at once)
-        options = {"aot_inductor.package": True, "aot_inductor.metadata": metadata}
+        options = {"aot_inductor.package": True, **common}
         if model != "step":  # off the control path: the wrapper's build is most of an export
             options["aot_inductor.compile_wrapper_opt_level"] = "O0"
         return aot_compile(program.module(), args, options=options)
 
 
-def compile_models(models: list, metadata: dict[str, str]) -> dict[str, list[str]]:
+def compile_models(
+    models: list, metadata: dict[str, str], cache: bool = True
+) -> dict[str, list[str]]:
     """Each ``(name, module, example_args)`` of ``models`` AOTInductor-compiled: its package
     files, by name. g++ on each model's generated C++ is most of an export's time and the
     models are independent, so where the platform forks they compile at once, one forked
-    process each (docs/decisions/2026-12-24-parallel-export.md); elsewhere one after another."""
+    process each (docs/decisions/2026-12-24-parallel-export.md); elsewhere one after another.
+    ``cache``: g++ through :func:`object_cache_compiler`, which skips a compile it has done
+    before (docs/decisions/2026-12-24-object-cache.md)."""
     global _PENDING
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    _PENDING = (models, metadata)
+    common: dict[str, Any] = {"aot_inductor.metadata": metadata}
+    if cache and (cxx := object_cache_compiler()):
+        common["cpp.cxx"] = (cxx,)
+    _PENDING = (models, common)
     try:
         if len(models) == 1 or "fork" not in multiprocessing.get_all_start_methods():
             return {name: _compile_model(i) for i, (name, _, _) in enumerate(models)}
@@ -326,6 +349,7 @@ def export_controller(
     spec: RolloutSpec | None = None,
     mjcf: str | os.PathLike | None = None,
     states: str | os.PathLike | None = None,
+    cache: bool = True,
 ) -> Path:
     """Export a controller (a checkpoint path, or a :class:`Controller`) to one AOTInductor
     package at ``path`` (``.pt2``) with the models ``init`` and ``step`` (module docstring).
@@ -342,7 +366,9 @@ def export_controller(
     model, the rest the ``scenario`` metadata), else :func:`~arnac_torch.rollout_spec` of the
     checkpoint where it records its run. ``mjcf``: also write the robot's MJCF there;
     ``states``: also write the run's closed loop as ``arnac_step``'s input file
-    (:func:`write_states`). Writes
+    (:func:`write_states`). ``cache``: reuse the objects g++ built for an earlier export of
+    the same generated code (:mod:`~arnac_torch.deploy.object_cache`; the package is the same
+    bits either way). Writes
     atomically, with the mode ``0o666 & ~umask``: on any error the target is untouched. Raises
     :class:`ExportError` or :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad
     input.
@@ -419,7 +445,7 @@ def export_controller(
     if spec is not None:
         time_input = (torch.zeros(1, dtype=torch.float64),)
         models.append(("reference", ReferenceFunction(spec.trajectory, dtype), time_input))
-    files = compile_models(models, metadata)
+    files = compile_models(models, metadata, cache=cache)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".pt2", dir=path.parent or ".")
     os.close(fd)
     try:
@@ -596,6 +622,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="bound on ||W|| (Frobenius; default 100 max(||W(0)||, 1)); beyond it W is "
         "projected back onto the bound",
     )
+    parser.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="run g++ on every generated file, not reusing the objects of an earlier export "
+        "of the same code (kept in inductor's cache folder, arnac_objects/)",
+    )
     return parser.parse_args(argv)
 
 
@@ -640,6 +672,7 @@ def main(argv: list[str] | None = None) -> int:
             weight_bound=_weight_bound_arg(args.weight_bound),
             mjcf=args.mjcf,
             states=args.states,
+            cache=not args.no_cache,
         )
     except (ExportError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
