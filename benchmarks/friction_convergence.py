@@ -15,16 +15,11 @@ rollout is one robot, eager, in this process, one after the other
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
-import os
-import platform
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import torch
+from _provenance import Run
 
 from arnac_torch import simulate
 from arnac_torch.pipeline.experiment import Experiment, load
@@ -109,28 +104,17 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the rows here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    load_start, started = os.getloadavg(), time.perf_counter()
+    run = Run()
     rows = [row for case in CASES for row in case_rows(*case)]
     result = {
         "what": "issue 35 item 5: CTC and PD RMSE against a converged reference (fixed RK4 at "
         "reference_substeps per period; the fixed substeps reference_substeps/2 row: its own "
         "error), fixed dt, fixed substeps 10 and adaptive plant steps (sim.tolerance)",
-        "command": "PYTHONPATH=. python benchmarks/friction_convergence.py "
-        + " ".join(sys.argv[1:] if argv is None else argv),
-        "commit": subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip(),
-        "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores shared with other "
-        f"sessions' jobs; torch {torch.__version__}, 1 thread, eager",
-        "load_average_start": [round(v, 2) for v in load_start],
-        "load_average_end": [round(v, 2) for v in os.getloadavg()],
-        "seconds": time.perf_counter() - started,
+        **run.provenance("benchmarks/friction_convergence.py", argv, "1 thread, eager"),
         "panda_coulomb": PANDA_COULOMB,
         "rows": rows,
     }
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    run.save(args.json, result)
     return 0
 
 

@@ -778,6 +778,27 @@ def block_friction_convergence(name: str = "friction_convergence") -> str:
     )
 
 
+def block_draw_batch(name: str = "draw_batch") -> str:
+    """Robust pretraining's J over K draws: one after another against one batch."""
+    d = _bench(name)
+    rows = [
+        [r["case"], str(r["population"]), str(r["draws"]), f"{r['horizon_s']:g}",
+         f"{r['median_one_after_another_s']:.2f}", f"{r['median_one_batch_s']:.2f}",
+         f"{r['ratio']:.2f}", "yes" if r["bit_identical"] else "no"]
+        for r in d["rows"]
+    ]  # fmt: skip
+    header = ["objective", "population B", "draws K", "horizon (s)", "one after another (s)",
+              "one batch (s)", "ratio", "same bits"]  # fmt: skip
+    repeats = len(next(iter(d["rows"][0]["wall_s"].values())))
+    return table(header, rows) + (
+        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
+        f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
+        f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
+        f"end. Medians of {repeats} calls of each form, alternated, after a warm-up call of "
+        "each (its compiles done); the gradient rows include the backward pass.\n"
+    )
+
+
 def block_robust_findings(nominal: str = "robust_quick_k0", robust: str = "robust_quick_k4") -> str:
     """What the study's tables say, in sentences: held-out failures per tuned controller from
     nominal- to robust-tuned, and the most reliable tuned controller of each side."""
@@ -813,6 +834,7 @@ BLOCKS = {
     "robust_findings": block_robust_findings,
     "discretisation": block_discretisation,
     "friction_convergence": block_friction_convergence,
+    "draw_batch": block_draw_batch,
     "compile_rule": block_compile_rule,
     "closed_loop_equality": block_closed_loop_equality,
     "closed_loop_latency": block_closed_loop_latency,

@@ -385,6 +385,96 @@ def test_robust_pretraining_scores_the_mean_or_cvar_of_j_over_hand_built_draws()
         load(TINY, ["scenario.randomize.draws=3"])
 
 
+def _all_terms_draws(count: int, T: float = 0.3, robot=None):
+    """``count`` draws of every randomised term at once, on a scenario with both events."""
+    from arnac_torch.sim.randomize import Ranges, draw_specs
+    from arnac_torch.sim.simulation import RolloutSpec
+
+    ranges = Ranges(mass=(0.8, 1.2), viscous=(0.8, 1.2), coulomb=(0.5, 1.5),
+                    noise_q=(0.0, 1e-4), noise_qd=(0.0, 0.02), delay=(0, 3),
+                    payload_mass=(0.2, 0.8), payload_time=(0.05, 0.2),
+                    disturbance_amplitude=(0.5, 1.5))  # fmt: skip
+    base = RolloutSpec(T=T, scenario=Scenario(payload_time=0.1, disturbance_time=0.15))
+    if robot is not None:
+        base = base.replace(robot=robot)
+    return draw_specs(base, ranges, seed=3, count=count)
+
+
+def _population(count: int, batch_tiles: int = 1):
+    from arnac_torch import GAINS, AdaptiveRBF
+    from arnac_torch.controllers.rbfnn import RBFNN
+
+    vectors = RBFNN.random(10, 8, 2, population=count, generator=torch.Generator().manual_seed(0))
+    vectors = vectors.to_vector().repeat(batch_tiles, 1)
+    return AdaptiveRBF.from_gains(GAINS, RBFNN.from_vector(vectors, 10, 8, 2))
+
+
+@pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
+def test_k_draws_in_one_batch_are_each_draws_own_rollout_bit_for_bit(compile):
+    """Masses, friction, noise, delays (0-3 periods, differing), payload and disturbance all
+    drawn: the K blocks of one batched rollout equal the K rollouts one after another."""
+    from arnac_torch.sim.randomize import stack_specs
+
+    specs = _all_terms_draws(4)
+    assert len({s.scenario.delay for s in specs}) > 1  # the per-robot delay is exercised
+    spec = stack_specs(specs, 3)
+    assert spec is not None and spec.robot.batched
+    one = [simulate(_population(3), s, batch=3, compile=compile) for s in specs]
+    batched = simulate(_population(3, 4), spec, batch=12, compile=compile)
+    assert batched.backend == ("compiled" if compile else "eager")
+    assert torch.equal(batched.rmse, torch.cat([r.rmse for r in one]))
+    assert torch.equal(batched.objective, torch.cat([r.objective for r in one]))
+    if not compile:  # the recorded series too: the true and measured state, τ, y(ϑ)
+        one = [simulate(_population(3), s, batch=3, record=True) for s in specs]
+        batched = simulate(_population(3, 4), spec, batch=12, record=True)
+        for field in ("q", "tau", "q_measured", "qd_measured", "y_hat", "y_true"):
+            assert torch.equal(getattr(batched, field),
+                               torch.cat([getattr(r, field) for r in one])), field  # fmt: skip
+
+
+def test_draws_share_a_batch_only_where_the_plant_can():
+    """A URDF robot with scaled links runs its draws one after another (stack_specs: None);
+    with its links as modelled, the draws of the scenario terms share one batch."""
+    from arnac_torch.sim.randomize import Ranges, draw_specs, stack_specs
+    from arnac_torch.sim.simulation import RolloutSpec
+
+    urdf = load_robot("two_link")
+    assert stack_specs(_all_terms_draws(2, robot=urdf), 2) is None
+    base = RolloutSpec(T=0.2, robot=urdf, scenario=Scenario(**QUIET))
+    specs = draw_specs(base, Ranges(delay=(0, 3), noise_q=(0.0, 1e-4)), seed=1, count=3)
+    spec = stack_specs(specs, 2)
+    assert spec is not None and spec.robot is urdf
+    one = torch.cat([simulate(PD(), s, batch=2).rmse for s in specs])
+    assert torch.equal(simulate(PD(), spec, batch=6).rmse, one)
+    with pytest.raises(ValueError, match="3 draws x 2 robots runs 6 robots, not 4"):
+        simulate(PD(), spec, batch=4)
+
+
+def test_robust_tuning_and_gradient_pretraining_score_the_batch_as_the_draws_one_by_one():
+    """TuneProblem over K draws (networks fixed: several robots per candidate) equals the mean
+    of its K nominal problems; the differentiable pretraining objective's gradient too."""
+    ranges = ["scenario.randomize.mass=[0.6, 1.4]", "scenario.randomize.delay=[0, 2]",
+              "scenario.randomize.noise_qd=[0, 0.02]", "scenario.randomize.draws=3"]  # fmt: skip
+    exp = Experiment(load(TINY, ranges))
+    from arnac_torch.controllers.rbfnn import RBFNN
+
+    networks = RBFNN.random(10, 8, 2, population=2, generator=torch.Generator().manual_seed(1))
+    tune = exp.tune_problem("nnbc", networks=networks)
+    assert tune.robots_per_candidate == 2
+    X = tune.space.defaults().repeat(3, 1) * torch.tensor([[1.0], [0.8], [1.2]], dtype=D64)
+    alone = [dataclasses.replace(tune, draws=(), rollout=d)(X) for d in tune.draws]
+    torch.testing.assert_close(tune(X), torch.stack(alone).mean(0), rtol=1e-12, atol=0)
+
+    problem = exp.problem
+    molecules = problem.sample(3, torch.Generator().manual_seed(2)).requires_grad_(True)
+    problem(molecules).sum().backward()
+    batched = molecules.grad.clone()
+    molecules.grad = None
+    one_by_one = [dataclasses.replace(problem, draws=(), rollout=d) for d in problem.draws]
+    torch.stack([p(molecules) for p in one_by_one]).mean(0).sum().backward()
+    torch.testing.assert_close(batched, molecules.grad, rtol=1e-10, atol=1e-14)
+
+
 # -- the table's discretisation error ------------------------------------------------------------
 def test_the_discretisation_error_is_the_rmse_against_a_finer_numpy_loop():
     from arnac_torch.pipeline.margins import discretisation_error

@@ -25,7 +25,7 @@ from ..controllers import AdaptiveRBF
 from ..controllers.rbfnn import RBFNN
 from ..optim.sampling import in_box
 from ..paper import Gains
-from ..sim.randomize import Risk
+from ..sim.randomize import Risk, stack_specs
 from ..sim.scenario import Scenario
 from ..sim.simulation import RolloutSpec, simulate
 
@@ -104,51 +104,69 @@ class PretrainProblem:
             width_floor=self.width_floor,
         )
 
-    def rollout_objective(self, rbf: RBFNN, differentiable: bool = False) -> Tensor:
-        """J ``[B]`` of a population network, one batched rollout (per draw, with draws)."""
+    def rollout_objective(
+        self, rbf: RBFNN, differentiable: bool = False, spec: RolloutSpec | None = None
+    ) -> Tensor:
+        """J ``[B]`` of a population network: on ``spec`` (one rollout), else :meth:`scored`."""
         controller = AdaptiveRBF.from_gains(self.gains, rbf, differentiable=differentiable)
-        return self.scored(controller, rbf.population)
+        return self.scored(controller, rbf.population, spec)
 
-    def scored(self, controller, batch: int) -> Tensor:
-        """J ``[B]`` of ``controller``: on ``rollout``, or ``risk`` over the draws' J."""
-        specs = self.draws or (self.rollout,)
+    def scored(self, controller, batch: int, spec: RolloutSpec | None = None) -> Tensor:
+        """J ``[B]`` of ``controller``: on ``spec`` where given (a batch of draws: J of each
+        robot, unreduced), else on ``rollout``, or ``risk`` over the draws' J one draw after
+        another."""
+        specs = (spec,) if spec is not None else self.draws or (self.rollout,)
         runs = [
-            simulate(controller, spec, batch=batch, record=False, compile=self.compile).objective
-            for spec in specs
+            simulate(controller, s, batch=batch, record=False, compile=self.compile).objective
+            for s in specs
         ]
-        return self.risk(torch.stack(runs)) if self.draws else runs[0]
+        return self.risk(torch.stack(runs)) if self.draws and spec is None else runs[0]
+
+    def draw_batch(self, block: int) -> RolloutSpec | None:
+        """The K draws as one rollout of K blocks of ``block`` robots
+        (:func:`~arnac_torch.sim.randomize.stack_specs`), or None (no draws, or a plant whose
+        draws run one after another)."""
+        return stack_specs(self.draws, block) if self.draws else None
 
     def __call__(self, molecules: Tensor) -> Tensor:
         """The batched objective f(X [B, D]) -> J [B] the optimisers minimise.
 
         Differentiable (back-propagation through the rollout, adaptive law included) when
-        ``molecules`` requires grad; otherwise evaluated without an autograd graph.
-        """
+        ``molecules`` requires grad; otherwise evaluated without an autograd graph. With
+        draws, the population is scored on all K of them in one rollout of K·B robots where
+        the plant allows (:meth:`draw_batch`)."""
         if molecules.dim() != 2 or molecules.shape[1] != self.dimension:
             raise ValueError(
                 f"molecules must be [B, {self.dimension}], got {tuple(molecules.shape)}"
             )
+        spec = self.draw_batch(molecules.shape[0])
+        tiled = molecules if spec is None else molecules.repeat(len(self.draws), 1)
         if molecules.requires_grad and torch.is_grad_enabled():
-            return differentiable_objective(self, molecules)
-        with torch.no_grad():
-            return self.rollout_objective(self.network(molecules))
+            J = differentiable_objective(self, tiled, spec)
+        else:
+            with torch.no_grad():
+                J = self.rollout_objective(self.network(tiled), spec=spec)
+        return J if spec is None else self.risk(J.reshape(len(self.draws), -1))
 
 
 class _Rollout(nn.Module):
     """The objective as a module, so that :func:`torch.func.functional_call` can put the
     molecules' own tensors in place of the network's parameters (gradients reach them)."""
 
-    def __init__(self, problem: PretrainProblem, rbf: RBFNN) -> None:
+    def __init__(self, problem: PretrainProblem, rbf: RBFNN, spec: RolloutSpec | None) -> None:
         super().__init__()
-        self.problem = problem
+        self.problem, self.spec = problem, spec
         self.controller = AdaptiveRBF.from_gains(problem.gains, rbf, differentiable=True)
 
     def forward(self) -> Tensor:
-        return self.problem.scored(self.controller, self.controller.rbf.population)
+        return self.problem.scored(self.controller, self.controller.rbf.population, self.spec)
 
 
-def differentiable_objective(problem: PretrainProblem, molecules: Tensor) -> Tensor:
-    """J ``[B]`` with autograd back to ``molecules [B, D]`` (through the adaptive law too)."""
+def differentiable_objective(
+    problem: PretrainProblem, molecules: Tensor, spec: RolloutSpec | None = None
+) -> Tensor:
+    """J ``[B]`` with autograd back to ``molecules [B, D]`` (through the adaptive law too);
+    ``spec`` as in :meth:`PretrainProblem.scored`."""
     rbf = problem.network(molecules.detach())
     widths, centres, weights = RBFNN.split_vector(
         molecules.to(problem.dtype), problem.inputs, problem.hidden, problem.outputs
@@ -158,7 +176,7 @@ def differentiable_objective(problem: PretrainProblem, molecules: Tensor) -> Ten
         "controller.rbf.centres": centres,
         "controller.rbf.weights": weights,
     }
-    return torch.func.functional_call(_Rollout(problem, rbf), params, ())
+    return torch.func.functional_call(_Rollout(problem, rbf, spec), params, ())
 
 
 @dataclass

@@ -39,7 +39,7 @@ from ..names import GAINS as GAIN_NAMES
 from ..names import PER_JOINT_GAINS, TUNE_BOX
 from ..optim.base import check_budget
 from ..paper import Gains
-from ..sim.randomize import Risk
+from ..sim.randomize import Risk, stack_specs
 from ..sim.simulation import RolloutSpec, simulate
 from .pretrain import PretrainProblem
 
@@ -199,18 +199,30 @@ class TuneProblem:
         gradient = X.requires_grad and torch.is_grad_enabled()
         if gradient and self.network is not None:
             raise ValueError("tune.joint with the grad method is not supported")
-        controller, batch = self.controller(X if gradient else X.detach())
+        X = X if gradient else X.detach()
+        # the K draws as one rollout where the plant allows: the candidates tiled K times
+        block = X.shape[0] * self.robots_per_candidate
+        spec = stack_specs(self.draws, block) if self.draws else None
+        controller, batch = self.controller(X if spec is None else X.repeat(len(self.draws), 1))
         record = self.torque_rms_weight > 0
         with torch.enable_grad() if gradient else torch.no_grad():
             scores = []
-            for spec in self.draws or (self.rollout,):
-                run = simulate(controller, spec, batch=batch, record=record, compile=self.compile)
+            for rollout in (spec,) if spec is not None else self.draws or (self.rollout,):
+                run = simulate(controller, rollout, batch=batch, record=record,
+                               compile=self.compile)  # fmt: skip
                 J = run.objective
                 if record:
                     J = J + self.torque_rms_weight * run.tau.square().mean((-2, -1)).sqrt()
-                scores.append(J.reshape(X.shape[0], -1).mean(1))
+                # per draw and candidate: the mean over a candidate's networks
+                scores.extend(J.reshape(-1, X.shape[0], self.robots_per_candidate).mean(2))
             J = self.risk(torch.stack(scores)) if self.draws else scores[0]
         return J.double() if gradient else J.double().cpu()
+
+    @property
+    def robots_per_candidate(self) -> int:
+        """Robots one candidate runs: each of the fixed networks under its gains (``networks``'
+        population), else one."""
+        return (self.networks.population or 1) if self.networks is not None else 1
 
 
 @dataclass

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from .base import RobotModel
 from .two_link import TwoLinkArm
@@ -92,4 +93,30 @@ def with_model_error(robot: RobotModel, error: ModelError | None) -> RobotModel:
         coulomb=coulomb,
         algorithm=robot.algorithm,
         layout=robot.layout,
+    )
+
+
+def stack_robots(robots: Sequence[RobotModel], block: int) -> RobotModel | None:
+    """One plant for K blocks of ``block`` robots, block k on ``robots[k]`` (the K draws of a
+    distribution as one batched rollout): the robot itself where all K are the same, the
+    closed-form two-link arm with per-robot masses and friction where they differ in those
+    only, and None for any other mix (a URDF robot's scaled links: its K draws run one after
+    another)."""
+    first = robots[0]
+    if all(r is first for r in robots):
+        return first
+    if not all(isinstance(r, TwoLinkArm) and not r.batched for r in robots):
+        return None
+    if any((r.l1, r.l2, r.g) != (first.l1, first.l2, first.g) for r in robots):
+        return None
+
+    def per_robot(values) -> torch.Tensor:
+        return torch.tensor(values, dtype=torch.float64).repeat_interleave(block, 0)
+
+    return dataclasses.replace(
+        first,
+        m1=per_robot([r.m1 for r in robots]),
+        m2=per_robot([r.m2 for r in robots]),
+        viscous_coefficients=per_robot([r.viscous_coefficients for r in robots]),
+        coulomb_coefficients=per_robot([r.coulomb_coefficients for r in robots]),
     )

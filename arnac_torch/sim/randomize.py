@@ -6,19 +6,26 @@ number of periods, uniform over low..high), the payload mass and time and a fact
 disturbance amplitude. :func:`draws` turns a seed into K :class:`Draw` s with a seeded
 ``numpy`` generator (one stream per (seed, draw index)), so a draw is reproducible and does not
 depend on K; other seeds give held-out draws.
+
+:func:`stack_specs` makes the K draws one rollout of K blocks of robots (a population of B
+candidates × K draws, draw-major), with :class:`ScenarioBatch` as its scenario and each
+robot's own plant (:func:`~arnac_torch.robots.model_error.stack_robots`): pretraining and
+tuning score a population on every draw in one batched rollout, each robot's numbers those of
+its draw's own rollout.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from ..robots.model_error import ModelError, with_model_error
+from ..robots.model_error import ModelError, stack_robots, with_model_error
 from .scenario import Scenario
 from .sensors import Noise
 
@@ -124,3 +131,75 @@ def draw_specs(spec, ranges: Ranges, seed: int, count: int) -> tuple:
         spec.replace(scenario=d.scenario, robot=with_model_error(spec.robot, d.model_error))
         for d in found
     )
+
+
+@dataclass(frozen=True)
+class ScenarioBatch:
+    """K scenarios as the scenario of one rollout: robots ``[k·block, (k+1)·block)`` live in
+    ``draws[k]``. What a rollout reads of a scenario, per robot: the payload ``[S, K·block]``,
+    the disturbance ``[..., K·block, n]``, each draw's noise stream for its robots and each
+    robot's delay. Friction and quantisation are the draws' common ones (:func:`stack_specs`
+    checks)."""
+
+    draws: tuple[Scenario, ...]
+    block: int
+
+    friction = property(lambda self: self.draws[0].friction)
+    quantisation = property(lambda self: self.draws[0].quantisation)
+    sensing = property(lambda self: any(d.sensing for d in self.draws))
+    delay = property(lambda self: max(d.delay for d in self.draws))
+
+    def _per_robot(self, values: list[Tensor], dim: int) -> Tensor:
+        return torch.stack(values, dim).repeat_interleave(self.block, dim)
+
+    def payload(self, t_k: Tensor) -> Tensor:
+        return self._per_robot([d.payload(t_k) for d in self.draws], -1)
+
+    def disturbance(self, t: Tensor, dof: int, t_k: Tensor | None = None) -> Tensor:
+        return self._per_robot([d.disturbance(t, dof, t_k) for d in self.draws], -2)
+
+    def sensor_noise(self, batch: int, samples: int, dof: int, dtype, device) -> Tensor:
+        self._check(batch)
+        blocks = [
+            d.sensor_noise(self.block, samples, dof, dtype, device).expand(-1, self.block, -1, -1)
+            for d in self.draws
+        ]
+        return torch.cat(blocks, 1)
+
+    def lags(self, batch: int, device) -> Tensor | None:
+        self._check(batch)
+        delays = [d.delay for d in self.draws]
+        if len(set(delays)) == 1:
+            return None
+        return torch.tensor(delays, device=device).repeat_interleave(self.block)
+
+    def _check(self, batch: int) -> None:
+        if batch != self.block * len(self.draws):
+            raise ValueError(
+                f"a batch of {len(self.draws)} draws x {self.block} robots runs "
+                f"{self.block * len(self.draws)} robots, not {batch}"
+            )
+
+
+def stack_specs(specs: Sequence, block: int):
+    """The K rollout specs of :func:`draw_specs` as one spec of ``K·block`` robots, block k
+    on ``specs[k]``; None where they cannot share a batch: another engine than the torch plant,
+    adaptive steps, differing friction switches or quantisation, or plants that
+    :func:`~arnac_torch.robots.model_error.stack_robots` cannot stack (a URDF robot's scaled
+    links). The caller then runs them one after another (the same numbers)."""
+    first = specs[0]
+    scenarios = [s.scenario for s in specs]
+    shared = [f.name for f in dataclasses.fields(first) if f.name not in ("scenario", "robot")]
+
+    def equal(a, b) -> bool:
+        return a is b or (not isinstance(a, Tensor) and not isinstance(b, Tensor) and a == b)
+
+    same = all(equal(getattr(s, k), getattr(first, k)) for s in specs for k in shared)
+    if not same or first.engine is not None or first.tolerance is not None:
+        return None
+    if len({(s.friction, s.quantisation) for s in scenarios}) != 1:
+        return None
+    robot = stack_robots([s.robot for s in specs], block)
+    if robot is None:
+        return None
+    return first.replace(scenario=ScenarioBatch(tuple(scenarios), block), robot=robot)

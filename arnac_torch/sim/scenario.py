@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 
 from .. import paper
-from .sensors import Noise, Quantisation, active
+from .sensors import Noise, Quantisation, active, noise_series
 
 #: k·dt is not exact in binary; an event at 3 s must still start at the step k = 3000.
 EVENT_TOLERANCE = 1e-9
@@ -58,6 +58,19 @@ class Scenario:
     def sensing(self) -> bool:
         """Whether the controller reads anything but the true state (noise or quantisation)."""
         return active(self.noise, self.quantisation)
+
+    def sensor_noise(self, batch: int, samples: int, dof: int, dtype, device) -> Tensor:
+        """The measurement noise of every sample, ``[samples, batch, 2, n]`` (drawn here,
+        seeded); one row of zeros for every robot, ``[samples, 1, 2, n]``, while the sensing
+        is perfect."""
+        if self.sensing:
+            return noise_series(self.noise, batch, samples, dof, dtype, device)
+        return torch.zeros(samples, 1, 2, dof, dtype=dtype, device=device)
+
+    def lags(self, batch: int, device) -> Tensor | None:
+        """Each robot's delay in periods where robots differ in it (a batch of draws); None:
+        every robot's is :attr:`delay`."""
+        return None
 
     def perfect_loop(self) -> Scenario:
         """This scenario with exact, instant sensing and actuation (no noise, no quantisation,

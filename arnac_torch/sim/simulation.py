@@ -40,7 +40,7 @@ from ..controllers import Controller, State, tracking_errors
 from ..robots import RobotModel, TwoLinkArm
 from ..robots.dynamics import solve_spd
 from .scenario import Scenario
-from .sensors import Sensors, measure, noise_series, sensors
+from .sensors import Sensors, measure, sensors
 from .trajectory import Trajectory, paper_trajectory
 
 PAPER_Q0 = paper.Q0  # Table 1
@@ -519,6 +519,7 @@ def closed_loop_step(
     state: LoopState,
     now: StepInput,
     sensors: Sensors | None = None,
+    lag: Tensor | None = None,
 ) -> tuple[LoopState, Tensor, Tensor | None]:
     """One control period for the whole batch: τ = law(state), ZOH + integrator, divergence.
 
@@ -531,7 +532,8 @@ def closed_loop_step(
     :func:`~arnac_torch.sim.sensors.measure` of the state with ``now.sensor_noise``; the error
     accumulated for the RMSE stays the true one. ``state.pending`` with d > 0 columns: the
     plant gets the oldest pending torque and this period's τ joins the end (a delay of d
-    periods; the register starts at zero torque).
+    periods; the register starts at zero torque); ``lag [B]``: each robot's own delay, at most
+    d (:func:`delayed_torque`).
     """
     q_seen, qd_seen = state.q, state.qd
     if sensors is not None:
@@ -540,7 +542,7 @@ def closed_loop_step(
     tau = torch.clamp(tau, -now.torque_limit, now.torque_limit)
     pending = state.pending
     if pending is not None and pending.shape[1] > 0:
-        tau, pending = pending[:, 0], torch.cat((pending[:, 1:], tau[:, None]), 1)
+        tau, pending = delayed_torque(pending, tau, lag)
     e = now.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     q, qd = integrate(robot, state.q, state.qd, tau, now.payload, now.disturbance, dt, friction)
@@ -556,6 +558,17 @@ def closed_loop_step(
     return LoopState(q, qd, ctrl, alive, diverged_at, squared_error, pending), tau, y_hat
 
 
+def delayed_torque(pending: Tensor, tau: Tensor, lag: Tensor | None) -> tuple[Tensor, Tensor]:
+    """(the torque the plant gets this period, the register after it) for the register
+    ``pending [B, d, n]`` (oldest first) and this period's ``tau``: the oldest of d, or for
+    robot b the one ``lag[b]`` periods old (0: ``tau`` itself)."""
+    if lag is None:
+        return pending[:, 0], torch.cat((pending[:, 1:], tau[:, None]), 1)
+    history = torch.cat((pending, tau[:, None]), 1)  # [B, d + 1, n]
+    index = (pending.shape[1] - lag).reshape(-1, 1, 1).expand(-1, 1, tau.shape[-1])
+    return history.gather(1, index)[:, 0], history[:, 1:]
+
+
 class ClosedLoop(NamedTuple):
     """What a control period is made of, besides the carried state and the step inputs: the
     interface between the rollout and its compiled form (:mod:`arnac_torch.sim.compiled`)."""
@@ -567,6 +580,7 @@ class ClosedLoop(NamedTuple):
     limit: float  # divergence envelope
     dt: float
     sensors: Sensors | None = None  # the encoders' model (None: the true state is read)
+    lag: Tensor | None = None  # [B] each robot's delay where robots differ (Scenario.lags)
 
 
 def run_steps(
@@ -579,7 +593,7 @@ def run_steps(
         before, now = state, series.at(k)
         state, tau, y_hat = closed_loop_step(
             loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
-            state, now, loop.sensors,
+            state, now, loop.sensors, loop.lag,
         )  # fmt: skip
         if record:
             seen = (None, None)
@@ -622,7 +636,7 @@ def run_loop(loop: ClosedLoop, state: LoopState, series: StepInput) -> tuple[Loo
         carried = LoopState(q, qd, tuple(rest[:n]), *rest[n:])
         new, _, _ = closed_loop_step(
             loop.controller, loop.robot, loop.integrate, loop.friction, loop.limit, loop.dt,
-            carried, now, loop.sensors,
+            carried, now, loop.sensors, loop.lag,
         )  # fmt: skip
         return (k + 1, new.q, new.qd, *new.controller, *new[3:fields])
 
@@ -671,10 +685,8 @@ def time_series(spec: RolloutSpec, batch: int = 1) -> tuple[Tensor, StepInput]:
         disturbance=spec.scenario.disturbance(stage_times, spec.robot.dof, starts),
         time=times,
         torque_limit=limit.expand(times.shape[0], spec.robot.dof),
-        sensor_noise=(
-            noise_series(spec.scenario.noise, batch, times.shape[0], spec.robot.dof, dtype, device)
-            if spec.scenario.sensing
-            else times.new_zeros(times.shape[0], 1, 2, spec.robot.dof)
+        sensor_noise=spec.scenario.sensor_noise(
+            batch, times.shape[0], spec.robot.dof, dtype, device
         ),
     )
     return times, inputs
@@ -836,9 +848,11 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
         if spec.scenario.sensing
         else None
     )
+    lag = spec.scenario.lags(batch, spec.device)
     loop = ClosedLoop(
-        controller, robot, integrate, spec.scenario.friction, spec.divergence_limit, spec.dt, seen
-    )
+        controller, robot, integrate, spec.scenario.friction, spec.divergence_limit, spec.dt,
+        seen, lag,
+    )  # fmt: skip
     runner = compiled.Runner(plan, compiled.key(controller, spec, plan), run_steps, run_loop)
     # Eager steps that nothing differentiates run under inference mode (see INFERENCE_MODE);
     # the compiled calls do not (their graphs and guards are those of normal tensors).
@@ -873,7 +887,7 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
     tau, _, y_hat = controller.step(state.controller, q_seen, qd_seen, last.reference, spec.dt)
     tau = torch.clamp(tau, -last.torque_limit, last.torque_limit)
     if delay:  # what the plant would get over [T, T + dt): the oldest pending torque
-        tau = state.pending[:, 0]
+        tau = delayed_torque(state.pending, tau, lag)[0]
     e = last.reference[..., 0, :] - state.q
     squared_error = state.squared_error + e * e
     report(steps + 1)
@@ -915,6 +929,6 @@ def _simulate(controller, spec, batch, record, compile, progress, progress_every
                     result.q,
                     result.qd,
                     result.reference,
-                    inputs.payload,
+                    inputs.payload.movedim(0, -1),  # [S]; a batch of draws': [B, S]
                 )
     return result
