@@ -490,3 +490,28 @@ def test_the_discretisation_error_is_the_rmse_against_a_finer_numpy_loop():
     np.testing.assert_allclose(found.rmse_reference, fine, rtol=1e-10)
     np.testing.assert_allclose(found.relative_error, np.abs(coarse - fine) / fine, rtol=1e-3)
     assert 0 < max(found.relative_error) < 1e-4  # the paper's arm: RK4 at 1 ms is close
+
+
+def test_evaluate_reports_the_discretisation_error_as_train_does(tmp_path):
+    """The same checkpoints, config and sim.reference_substeps: evaluate's metrics.json carries
+    train's discretisation error, field for field (a table rerun from a run's checkpoints)."""
+    import contextlib
+    import io
+    import json
+
+    from arnac_torch.pipeline import evaluate, train
+
+    settings = ["sim.T=0.2", "sim.reference_substeps=4", "output.figures=false",
+                "output.tensorboard=false"]  # fmt: skip
+    sets = [a for s in settings for a in ("--set", s)]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert train.main(["--config", str(TINY), "--out", str(tmp_path / "t"), "--quiet",
+                           *sets]) == 0  # fmt: skip
+        checkpoints = [str(tmp_path / "t" / n) for n in ("rbf_arnac.pt", "ctrl_pd.pt")]
+        assert evaluate.main(["--config", str(TINY), "--checkpoint", *checkpoints, "--out",
+                              str(tmp_path / "e"), "--quiet", *sets]) == 0  # fmt: skip
+    trained, evaluated = (json.loads((tmp_path / d / "metrics.json").read_text())["controllers"]
+                          for d in ("t", "e"))  # fmt: skip
+    for name in ("arnac", "pd"):
+        assert evaluated[name]["discretisation"] == trained[name]["discretisation"]
+        assert evaluated[name]["discretisation"]["reference_substeps"] == 4

@@ -25,6 +25,7 @@ from ..report.tables import summary_table
 from ..report.tensorboard import TensorBoardLog
 from .config import Config, ConfigError
 from .experiment import Experiment
+from .margins import discretisation_error
 from .results import CheckpointSource, RunMetrics
 from .train import (
     Progress,
@@ -76,6 +77,10 @@ def run(
             rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
         rollouts[name] = rollout
         metrics.controllers[name] = controller_result(exp, rollout, seeds)
+        if config.sim.reference_substeps:  # as train reports it: the same rerun, finer steps
+            metrics.controllers[name].discretisation = discretisation_error(
+                exp, controller, batch, rollout
+            )
         for other in other_engines(config):
             deployed = exp.deploy(controller, batch, engine=other)
             metrics.compare[other][name] = controller_result(exp, deployed, seeds, other)
