@@ -637,6 +637,18 @@ def test_values_reach_the_config_as_written(tmp_path):
     ]
 
 
+def test_a_set_reaches_every_cell_after_its_own_overrides(tmp_path, capsys):
+    spec = tiny_sweep(tmp_path, "grid:\n  seed: [0, 1]\n  sim.T: [0.2]\n")
+    cells = sweep.load_sweep(spec, ["sim.reference_substeps=40", "sim.T=0.3"]).cells
+    assert [c.overrides for c in cells] == [
+        {"seed": s, "sim.T": 0.3, "sim.reference_substeps": 40} for s in (0, 1)
+    ]  # the --set wins over the grid's sim.T, and is part of the cells' ids
+    assert all(c.config.sim.reference_substeps == 40 for c in cells)
+    assert {c.id for c in cells}.isdisjoint(c.id for c in sweep.load_sweep(spec).cells)
+    assert sweep.main(["--config", str(spec), "--out", str(tmp_path / "o"), "--set", "sim.T"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --set expects key=value, got 'sim.T'"
+
+
 # -- the reports, on synthetic cells (n joints, divergence, failures) ---------------------------
 def fake_sweep(out: Path, cells: dict[str, tuple[dict, dict | str | None]]) -> None:
     """cells: id -> (overrides, controllers dict for metrics.json | 'failed' | None pending)."""
@@ -760,3 +772,26 @@ def test_one_outcome_has_no_interval(tmp_path):
     fake_sweep(out, {f"c{s}": ({"seed": s}, {"pd": entry([0.3, 0.4])}) for s in range(4)})
     report.write_reports(out, "fake", figure=False)
     assert "| PD | 1 | 4 | 1 | 0.3 | – | – | 0.3 | 0.3 | 0 |" in (out / "summary.md").read_text()
+
+
+def test_the_discretisation_error_is_a_column_and_its_largest_value_a_table(tmp_path):
+    def measured(rmse, relative):
+        found = {"reference_substeps": 40, "rmse_reference": rmse, "relative_error": relative}
+        return {**entry(rmse), "discretisation": found}
+
+    out = tmp_path / "fake"
+    fake_sweep(out, {
+        "aaaaaaaaaa": ({"seed": 0}, {"pd": measured([0.3, 0.2], [1e-6, 3e-6])}),
+        "bbbbbbbbbb": ({"seed": 1}, {"pd": measured([0.3, 0.2], [2e-6, 1e-7])}),
+    })  # fmt: skip
+    report.write_reports(out, "fake", figure=False)
+    rows = {(r["cell"], r["joint"]): r for r in read_csv(out / "results.csv")}
+    assert float(rows[("bbbbbbbbbb", "1")]["discretisation"]) == 2e-6
+    summary = (out / "summary.md").read_text()
+    assert "| PD | 2 | 2.00e-06 | 3.00e-06 |" in summary
+    assert "at 40 times the plant substeps" in summary
+    plain = tmp_path / "plain"  # without the measurement: no column, no section
+    fake_sweep(plain, {"aaaaaaaaaa": ({"seed": 0}, {"pd": entry([0.3, 0.2])})})
+    report.write_reports(plain, "plain", figure=False)
+    assert "discretisation" not in (plain / "results.csv").read_text()
+    assert "Discretisation" not in (plain / "summary.md").read_text()

@@ -1048,15 +1048,20 @@ def _resolve_urdf(source: str, folder: Path) -> str:
     return str((folder / candidate).resolve())
 
 
-def apply_override(data: dict[str, Any], item: str) -> None:
+def parse_override(item: str) -> tuple[str, Any]:
+    """``key=value`` (the CLI's ``--set``) as (key, the value parsed as YAML)."""
     key, sep, raw = item.partition("=")
     if not sep or not key.strip():
         raise ConfigError(f"--set expects key=value, got {item!r}")
     try:
-        value = _parse_yaml(raw)
+        return key.strip(), _parse_yaml(raw)
     except yaml.YAMLError:
         raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from None
-    *parents, leaf = key.strip().split(".")
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    key, value = parse_override(item)
+    *parents, leaf = key.split(".")
     node = data
     for part in parents:
         node = node.setdefault(part, {})

@@ -85,6 +85,7 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Sequence
 from dataclasses import field
 from pathlib import Path
 from typing import Annotated, Any
@@ -105,7 +106,7 @@ from .._files import atomic_write_text
 from .._version import __version__
 from ..report import sweep_report as report
 from . import train
-from .config import Config, ConfigError, DuplicateKeyError, read_yaml
+from .config import Config, ConfigError, DuplicateKeyError, parse_override, read_yaml
 from .experiment import load as load_config
 from .rundir import new_run_dir
 
@@ -432,9 +433,20 @@ def _draw(rng: random.Random, pair: list[float], current: Any) -> float | int:
     return _round(rng.uniform(lo, hi))
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file and resolve + validate every cell; raise SweepError."""
+def parse_sets(sets: Sequence[str]) -> dict[str, Any]:
+    """``--set key=value`` arguments as overrides (values parsed as train's ``--set``)."""
+    try:
+        return dict(parse_override(item) for item in sets)
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def load_sweep(path: str | Path, sets: Sequence[str] = ()) -> Sweep:
+    """Read and check a sweep file and resolve + validate every cell; raise SweepError.
+    ``sets``: ``key=value`` overrides every cell applies after its own (the CLI's ``--set``;
+    they are part of each cell's overrides, so of its id and of results.csv)."""
     path = Path(path)
+    fixed = parse_sets(sets)
     file = read_sweep_file(path)
     base = path.parent / file.base
     if not base.is_file():
@@ -450,7 +462,7 @@ def load_sweep(path: str | Path) -> Sweep:
     seen: dict[str, dict[str, Any]] = {}
     for point in points:
         for draw in random_draws:
-            overrides = {**point, **draw}
+            overrides = {**point, **draw, **fixed}
             cid = cell_id(overrides)
             if cid in seen:
                 raise SweepError(
@@ -865,6 +877,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="N",
         help="re-runs of a cell whose worker process died (default: cell.retries, 2)",
     )
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a config override every cell applies after its own, e.g. "
+        "sim.reference_substeps=40 (pass the same ones with --resume)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser.parse_args(argv)
 
@@ -876,7 +898,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SweepError("--resume and --overwrite exclude each other")
         if args.resume and not args.out:
             raise SweepError("--resume needs --out DIR (the sweep directory to finish)")
-        sweep = load_sweep(args.config)
+        sweep = load_sweep(args.config, args.sets)
         out = Path(args.out) if args.out else new_run_dir(sweep.name)
         outcome = run_sweep(
             sweep,
@@ -902,7 +924,7 @@ def main(argv: list[str] | None = None) -> int:
     if outcome.interrupted:
         print(
             f"interrupted; finish with: python -m arnac_torch.sweep --config {args.config} "
-            f"--out {out} --resume",
+            f"--out {out} --resume" + "".join(f" --set {s}" for s in args.sets),
             file=sys.stderr,
         )
     return outcome.exit_code

@@ -10,9 +10,11 @@ reports can be rebuilt at any time, by any process, after any interruption:
     ``controller``, ``joint`` (1-based), ``rmse`` (empty when every run of the controller
     diverged), ``diverged`` (``true`` exactly then), ``status``, ``runs`` and ``diverged_runs``
     (how many of the controller's runs — its seeds — diverged; a multi-seed controller's
-    ``rmse`` is the mean over the others, as in ``metrics.json``). A cell that is not complete
-    has ONE row, with empty controller … diverged_runs and ``status`` ``failed`` (its run
-    failed, even after the retries) or ``pending`` (not run yet, running, or interrupted).
+    ``rmse`` is the mean over the others, as in ``metrics.json``); where a cell measured it
+    (``sim.reference_substeps``), ``discretisation``: the joint's |RMSE − RMSE_ref| / RMSE_ref.
+    A cell that is not complete has ONE row, with empty controller … diverged_runs and
+    ``status`` ``failed`` (its run failed, even after the retries) or ``pending`` (not run yet,
+    running, or interrupted).
     Every cell of ``cells.json`` appears, in its order, exactly once in that sense.
 ``summary.md``
     Per controller and joint the mean RMSE over its distinct outcomes with a 95 % two-sided
@@ -20,6 +22,7 @@ reports can be rebuilt at any time, by any process, after any interruption:
     cells where it did not diverge: cells in which the controller's RMSE is bit-identical —
     a deterministic controller in cells that differ only by the seed — are one outcome, not
     independent samples; one outcome has no interval);
+    the largest discretisation error over the cells, where measured;
     the win rate of ``arnac`` against each other controller per joint (lower RMSE wins, a
     diverged controller loses, two diverged controllers are no win); the paper's claim
     "ARNAC beats every other controller" counted over cells per joint and on all joints at once;
@@ -188,11 +191,22 @@ def outcomes(cells: list[CellResult], name: str) -> list[tuple[float, ...]]:
 
 
 # -- results.csv -------------------------------------------------------------------------------
+def _discretised(cells: list[CellResult]) -> bool:
+    """Whether any complete cell measured its discretisation error (sim.reference_substeps)."""
+    return any(e.discretisation for c in _ok_cells(cells) for e in c.controllers.values())
+
+
+def _discretisation(entry: ControllerResult, joint: int) -> float | None:
+    found = entry.discretisation
+    return None if found is None or found.relative_error is None else found.relative_error[joint]
+
+
 def results_rows(cells: list[CellResult]) -> tuple[list[str], list[list[str]]]:
     keys: list[str] = []
     for cell in cells:
         keys += [k for k in cell.overrides if k not in keys]
-    header = ["cell", *keys, *TRAILING_COLUMNS]
+    extra = _discretised(cells)  # then a trailing column: |RMSE − RMSE_ref| / RMSE_ref
+    header = ["cell", *keys, *TRAILING_COLUMNS, *(["discretisation"] if extra else [])]
     fallback = _joints(cells) or 1
     rows = []
     for cell in cells:
@@ -200,7 +214,7 @@ def results_rows(cells: list[CellResult]) -> tuple[list[str], list[list[str]]]:
             format_value(cell.overrides[k]) if k in cell.overrides else "" for k in keys
         ]
         if cell.status != OK:
-            rows.append(prefix + ["", "", "", "", cell.status, "", ""])
+            rows.append(prefix + ["", "", "", "", cell.status, "", ""] + [""] * extra)
             continue
         for name, entry in cell.controllers.items():
             for joint in range(cell.joints or fallback):
@@ -216,6 +230,7 @@ def results_rows(cells: list[CellResult]) -> tuple[list[str], list[list[str]]]:
                         str(entry.runs),
                         str(entry.diverged_runs),
                     ]
+                    + ([_g(_discretisation(entry, joint))] if extra else [])
                 )
     return header, rows
 
@@ -324,6 +339,37 @@ def _f(value: float | None) -> str:
     return "–" if value is None else f"{value:.5g}"
 
 
+def _g(value: float | None) -> str:
+    return "" if value is None else repr(float(value))
+
+
+def _discretisation_section(ok: list[CellResult], names: list[str], joints: int) -> list[str]:
+    """The largest discretisation error over the cells, per controller and joint."""
+    if not _discretised(ok):
+        return []
+    substeps = sorted({e.discretisation.reference_substeps for c in ok
+                       for e in c.controllers.values() if e.discretisation})  # fmt: skip
+    lines = [
+        "## Discretisation error",
+        "",
+        "Per controller and joint, over the complete cells that measured it: the largest "
+        "|RMSE − RMSE_ref| / RMSE_ref, RMSE_ref a rerun of the cell's deployed controller on the "
+        f"same plant and scenario at {', '.join(map(str, substeps))} times the plant substeps "
+        "(sim.reference_substeps): what the plant step alone moves the table's RMSE.",
+        "",
+        "| controller | cells | " + " | ".join(f"joint {j + 1}" for j in range(joints)) + " |",
+        "|---|---|" + "---|" * joints,
+    ]
+    for name in names:
+        entries = [c.controllers[name] for c in ok if name in c.controllers]
+        per_joint = [[v for e in entries if (v := _discretisation(e, j)) is not None]
+                     for j in range(joints)]  # fmt: skip
+        cells = len([e for e in entries if e.discretisation])
+        worst = [f"{max(v):.2e}" if v else "–" for v in per_joint]
+        lines.append(f"| {controller_title(name)} | {cells} | " + " | ".join(worst) + " |")
+    return [*lines, ""]
+
+
 def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
     ok = _ok_cells(cells)
     failed = [c for c in cells if c.status == FAILED]
@@ -371,6 +417,7 @@ def summary_markdown(cells: list[CellResult], title: str = "sweep") -> str:
                     f"{len(present) - finished} |"
                 )
         lines.append("")
+        lines += _discretisation_section(ok, names, joints)
         lines += _wins_section(ok, names, joints)
         if TUNED_REFERENCE in names:
             lines += _wins_section(ok, names, joints, TUNED_REFERENCE)
