@@ -98,10 +98,29 @@ def test_other_commands_and_failures_reach_the_compiler_and_store_nothing(tmp_pa
     assert not list((tmp_path / "store").glob("*.o"))
 
 
+def _generated(package: Path) -> tuple[list[str], set[str]]:
+    """A package's generated C++ (less the comments naming its build paths) and the flags of
+    its compile commands (inductor appends them to each source as comments)."""
+    import zipfile
+
+    codes, flags = [], set()
+    with zipfile.ZipFile(package) as archive:
+        for name in (n for n in archive.namelist() if n.endswith(".cpp")):
+            lines = archive.read(name).decode().splitlines()
+            commands = [x for x in lines if x.startswith("// ") and " -o " in x]
+            flags |= {word for c in commands for word in c.split() if word.startswith("-")}
+            while lines and (not lines[-1].strip() or lines[-1].startswith("//")):
+                lines.pop()
+            codes.append("\n".join(x for x in lines if not x.startswith("// Triton kernels")))
+    return sorted(codes), flags
+
+
 @pytest.mark.slow
 def test_a_cached_export_is_the_same_package(tmp_path, monkeypatch):
     """The tiny arnac exported without the cache, then with it twice: the third export compiles
-    nothing, and all three packages' ``init`` and ``step`` give the same bits."""
+    nothing; the three packages hold the same generated C++ built with the same flags (the
+    wrapper is g++ to inductor: its pragmas, flags and precompiled headers), and their ``init``
+    and ``step`` give the same bits."""
     from test_deploy import TINY, deployed, experiment
     from torch._inductor.package import load_package
 
@@ -120,6 +139,9 @@ def test_a_cached_export_is_the_same_package(tmp_path, monkeypatch):
     export_controller(checkpoint, tmp_path / "cached.pt2")
     words = [line.split()[0] for line in log.read_text().splitlines()]
     assert words and set(words) == {"hit"}, words
+    plain, cached = _generated(tmp_path / "plain.pt2"), _generated(tmp_path / "cached.pt2")
+    assert plain[0] == cached[0]
+    assert plain[1] == cached[1] and "-O3" in plain[1]
 
     generator = torch.Generator().manual_seed(0)
     q, qd, q_d, qd_d, qdd_d = (torch.randn(1, 2, generator=generator, dtype=torch.float64)

@@ -268,7 +268,8 @@ def object_cache_compiler() -> str | None:
     from . import object_cache
 
     real = shutil.which(get_cpp_compiler()) or get_cpp_compiler()
-    return object_cache.compiler(Path(cache_dir()) / "arnac_objects", real)
+    salt = f"{torch.__version__} {torch.version.git_version}"
+    return object_cache.compiler(Path(cache_dir()) / "arnac_objects", real, salt)
 
 
 def _compile_model(index: int) -> list[str]:

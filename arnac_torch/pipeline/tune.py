@@ -222,7 +222,9 @@ class TuneProblem:
     def robots_per_candidate(self) -> int:
         """Robots one candidate runs: each of the fixed networks under its gains (``networks``'
         population), else one."""
-        return (self.networks.population or 1) if self.networks is not None else 1
+        if self.network is not None or self.networks is None:  # as controller() reads them
+            return 1
+        return self.networks.population or 1
 
 
 @dataclass

@@ -96,12 +96,14 @@ def with_model_error(robot: RobotModel, error: ModelError | None) -> RobotModel:
     )
 
 
-def stack_robots(robots: Sequence[RobotModel], block: int) -> RobotModel | None:
+def stack_robots(
+    robots: Sequence[RobotModel], block: int, dtype=torch.float64, device=None
+) -> RobotModel | None:
     """One plant for K blocks of ``block`` robots, block k on ``robots[k]`` (the K draws of a
     distribution as one batched rollout): the robot itself where all K are the same, the
     closed-form two-link arm with per-robot masses and friction where they differ in those
     only, and None for any other mix (a URDF robot's scaled links: its K draws run one after
-    another)."""
+    another); its per-robot tensors in ``dtype`` on ``device`` (the rollout's)."""
     first = robots[0]
     if all(r is first for r in robots):
         return first
@@ -111,7 +113,7 @@ def stack_robots(robots: Sequence[RobotModel], block: int) -> RobotModel | None:
         return None
 
     def per_robot(values) -> torch.Tensor:
-        return torch.tensor(values, dtype=torch.float64).repeat_interleave(block, 0)
+        return torch.tensor(values, dtype=dtype, device=device).repeat_interleave(block, 0)
 
     return dataclasses.replace(
         first,

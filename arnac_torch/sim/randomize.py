@@ -199,7 +199,7 @@ def stack_specs(specs: Sequence, block: int):
         return None
     if len({(s.friction, s.quantisation) for s in scenarios}) != 1:
         return None
-    robot = stack_robots([s.robot for s in specs], block)
+    robot = stack_robots([s.robot for s in specs], block, first.dtype, first.device)
     if robot is None:
         return None
     return first.replace(scenario=ScenarioBatch(tuple(scenarios), block), robot=robot)
