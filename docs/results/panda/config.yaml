@@ -9,9 +9,12 @@ sim:
   integrator: rk4
   substeps: auto
   divergence_limit: 1000.0
+  compile: auto
+  reference_substeps: 40
+  tolerance: null
 robot:
   urdf: panda
-  end_link: panda_link8
+  end_link: null
   gravity:
   - 0.0
   - 0.0
@@ -20,6 +23,7 @@ robot:
   viscous: null
   coulomb: null
   dynamics: auto
+  algorithm: crba
 scenario:
   friction: true
   payload_time: 3.0
@@ -28,6 +32,29 @@ scenario:
   disturbance_time: 6.0
   disturbance_amplitude: 1.0
   disturbance_frequency: 10.0
+  noise:
+    q: 0.0
+    qd: 0.0
+    seed: 0
+  quantisation:
+    q: 0.0
+  delay: 0
+  randomize:
+    mass: null
+    com: null
+    inertia: null
+    viscous: null
+    coulomb: null
+    noise_q: null
+    noise_qd: null
+    delay: null
+    payload_mass: null
+    payload_time: null
+    disturbance_amplitude: null
+    seed: 0
+    draws: 0
+    objective: mean
+    cvar_alpha: 0.25
 trajectory:
   kind: auto
   amplitude: 0.25
@@ -123,3 +150,23 @@ plant:
   torque_limits: null
   joint_limits: false
   compare: []
+  model_error:
+    mass: 1.0
+    com: 1.0
+    inertia: 1.0
+    viscous: 1.0
+    coulomb: 1.0
+margins:
+  enabled: false
+  horizon: null
+  rmse_bound: 0.1
+  delay_max: 32
+  noise_q:
+  - 0.0
+  - 0.0001
+  - 0.0003
+  - 0.001
+  - 0.003
+  noise_qd_per_q: 10.0
+  draws: 16
+  seed: 1000
