@@ -415,8 +415,10 @@ def test_k_draws_in_one_batch_are_each_draws_own_rollout_bit_for_bit(compile):
     drawn: the K blocks of one batched rollout equal the K rollouts one after another."""
     from arnac_torch.sim.randomize import stack_specs
 
-    specs = _all_terms_draws(4)
+    specs = list(_all_terms_draws(4))
     assert len({s.scenario.delay for s in specs}) > 1  # the per-robot delay is exercised
+    # one draw reads its encoders perfectly: its block is measured with zero noise in the batch
+    specs[1] = specs[1].replace(scenario=dataclasses.replace(specs[1].scenario, noise=Noise()))
     spec = stack_specs(specs, 3)
     assert spec is not None and spec.robot.batched
     one = [simulate(_population(3), s, batch=3, compile=compile) for s in specs]
@@ -427,9 +429,15 @@ def test_k_draws_in_one_batch_are_each_draws_own_rollout_bit_for_bit(compile):
     if not compile:  # the recorded series too: the true and measured state, τ, y(ϑ)
         one = [simulate(_population(3), s, batch=3, record=True) for s in specs]
         batched = simulate(_population(3, 4), spec, batch=12, record=True)
-        for field in ("q", "tau", "q_measured", "qd_measured", "y_hat", "y_true"):
+        for field in ("q", "tau", "y_hat", "y_true"):
             assert torch.equal(getattr(batched, field),
                                torch.cat([getattr(r, field) for r in one])), field  # fmt: skip
+        # the perfect draw's own rollout records no measured series: the batch records its truth
+        measured = [(r.q, r.qd) if r.q_measured is None else (r.q_measured, r.qd_measured)
+                    for r in one]  # fmt: skip
+        assert one[1].q_measured is None
+        assert torch.equal(batched.q_measured, torch.cat([m[0] for m in measured]))
+        assert torch.equal(batched.qd_measured, torch.cat([m[1] for m in measured]))
 
 
 def test_draws_share_a_batch_only_where_the_plant_can():
