@@ -111,9 +111,10 @@ def test_the_discretisation_block_renders_each_controller_or_not_measured():
     table = render.discretisation_table({"pd": {"discretisation": measured}, "ctc": {}})
     assert "| PD (eq. 34) | 40 | 3.00e-05 | 2.00e-06, 3.00e-05 |" in table
     assert "| CTC (eq. 32, nominal model) | not measured |" in table
-    # the committed runs: paper.yaml's was rerun with sim.reference_substeps, panda.yaml's not
+    # the committed runs: paper.yaml's was rerun with sim.reference_substeps, the reduced
+    # Panda study's was not
     assert "| CTC (eq. 32, nominal model) | 40 |" in render.render_block("discretisation:paper")
-    assert "not measured" in render.render_block("discretisation:panda")
+    assert "not measured" in render.render_block("discretisation:robust_panda_quick_k0")
 
 
 def test_a_checkpoint_records_the_adaptive_steps_and_rollout_spec_rebuilds_them(tmp_path):
