@@ -731,7 +731,8 @@ def discretisation_table(controllers: dict) -> str:
     rows = []
     for name, entry in controllers.items():
         d = entry.get("discretisation")
-        label = LABELS.get(name, name)
+        base = name.removesuffix("_tuned")
+        label = LABELS.get(name) or f"{LABELS.get(base, base)}{', tuned' if base != name else ''}"
         if not d:
             rows.append([label, "not measured", "—", "—"])
             continue
