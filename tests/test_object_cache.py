@@ -8,6 +8,8 @@ the real export, g++ and all.
 
 from __future__ import annotations
 
+import os
+import stat
 import subprocess
 from pathlib import Path
 
@@ -68,6 +70,11 @@ def test_a_compile_done_before_is_copied_not_run(tmp_path, cxx):
     assert (tmp_path / "a.o").read_bytes() == first
     assert runs() == before == 1  # the compiler ran once
     assert [line.split()[0] for line in log.read_text().splitlines()] == ["miss", "hit"]
+    (stored,) = (tmp_path / "store").glob("*.o")  # at the umask's mode, no temporary left
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(stored.stat().st_mode) == 0o666 & ~mask
+    assert not list((tmp_path / "store").glob(".*.tmp"))
 
 
 def test_inductors_appended_comments_hit_but_code_and_flags_miss(tmp_path, cxx):

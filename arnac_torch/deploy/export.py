@@ -368,8 +368,8 @@ def export_controller(
     checkpoint where it records its run. ``mjcf``: also write the robot's MJCF there;
     ``states``: also write the run's closed loop as ``arnac_step``'s input file
     (:func:`write_states`). ``cache``: reuse the objects g++ built for an earlier export of
-    the same generated code (:mod:`~arnac_torch.deploy.object_cache`; the package is the same
-    bits either way). Writes
+    the same generated code (:mod:`~arnac_torch.deploy.object_cache`; the same code is built
+    with the same flags either way). Writes
     atomically, with the mode ``0o666 & ~umask``: on any error the target is untouched. Raises
     :class:`ExportError` or :class:`~arnac_torch.CheckpointError` (both ``ValueError``) for bad
     input.

@@ -94,27 +94,17 @@ def _copied(source: Path, target: Path) -> bool:
 
 def _store(obj: Path, stored: Path) -> None:
     """``obj`` as ``stored``, whole or not at all (a concurrent export reads one or the other),
-    with the mode the umask gives; a store that cannot be written is skipped."""
-    tmp = None
+    created with mode 0o666 so that the umask applies; a store that cannot be written is
+    skipped."""
+    tmp = stored.with_name(f".{stored.name}.{os.getpid()}.tmp")  # one writer per process
     try:
         stored.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=stored.parent, suffix=".tmp")
-        os.close(fd)
-        shutil.copyfile(obj, tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "wb") as out, open(obj, "rb") as source:
+            shutil.copyfileobj(source, out)
         os.replace(tmp, stored)
-        tmp = None
     except OSError:
-        pass
-    finally:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        tmp.unlink(missing_ok=True)
 
 
 def compiler(store: Path, real: str, salt: str = "") -> str:
