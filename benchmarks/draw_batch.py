@@ -58,6 +58,8 @@ def main(argv=None) -> int:
         forms = {"one after another": one_by_one(problem), "one batch": problem}
         walls: dict[str, list[float]] = {name: [] for name in forms}
         answers = {name: timed(f, molecules, gradient)[1] for name, f in forms.items()}  # warm-up
+        if not bool(torch.isfinite(answers["one batch"]).all()):  # a diverged robot is zeroed:
+            raise RuntimeError(f"{label}: a draw diverged (J = inf); its time means nothing")
         for _ in range(args.repeats):
             for name, objective in forms.items():
                 walls[name].append(timed(objective, molecules, gradient)[0])
