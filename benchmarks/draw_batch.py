@@ -2,11 +2,15 @@
 batched rollout of the population × K robots (issue 35 item 2), with wall times.
 
     PYTHONPATH=. python benchmarks/draw_batch.py --json docs/bench/draw_batch.json
+    PYTHONPATH=. python benchmarks/draw_batch.py --config configs/robust_panda_quick.yaml \
+        --json docs/bench/draw_batch_panda.json
 
-configs/robust.yaml's pretraining problem (the paper's arm, K = 4 draws of ±20 % link masses,
-encoder noise and 0-3 periods of delay): the ACROA-sized population's J (no gradient) and the
-gradient method's J and backward pass, each form timed after a warm-up call (its compiles
-done), the two forms alternated. The batched J is checked equal to the one-by-one J.
+A study config's pretraining problem (configs/robust.yaml: the paper's arm, K = 4 draws of
+±20 % link masses, encoder noise and 0-3 periods of delay; robust_panda_quick.yaml: the same
+distribution on the Panda, whose scaled links are per-robot tensors of one URDF arm): the
+ACROA-sized population's J (no gradient) and the gradient method's J and backward pass, each
+form timed after a warm-up call (its compiles done), the two forms alternated. The batched J is
+checked equal to the one-by-one J.
 """
 
 from __future__ import annotations
@@ -27,6 +31,11 @@ ROOT = Path(__file__).resolve().parent.parent
 CASES = (("J of a population", 50, False), ("J and its gradient", 8, True))
 
 
+def _relative(path: Path) -> str:
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def one_by_one(problem):
     """The objective with the K draws run one after another (the form before the batch)."""
     alone = [dataclasses.replace(problem, draws=(), rollout=d) for d in problem.draws]
@@ -44,13 +53,14 @@ def timed(objective, molecules, gradient: bool) -> tuple[float, torch.Tensor]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=ROOT / "configs/robust.yaml")
     parser.add_argument("--json", type=Path, default=None, help="write the rows here")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--horizon", type=float, default=None, help="pretrain.horizon (s)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     overrides = [] if args.horizon is None else [f"pretrain.horizon={args.horizon}"]
-    problem = Experiment(load(ROOT / "configs/robust.yaml", overrides)).problem
+    problem = Experiment(load(args.config, overrides)).problem
     run = Run()
     rows = []
     for label, population, gradient in CASES:
@@ -74,7 +84,8 @@ def main(argv=None) -> int:
               f"(x{batch / loop:.2f}), bit-identical {equal}", flush=True)  # fmt: skip
     result = {
         "what": "issue 35 item 2: robust pretraining's J over K draws, the K rollouts one after "
-        "another against one rollout of population x K robots (configs/robust.yaml's problem)",
+        "another against one rollout of population x K robots "
+        f"({_relative(args.config)}'s problem, robot {problem.rollout.robot.name})",
         **run.provenance("benchmarks/draw_batch.py", argv, f"1 thread, compile {problem.compile}"),
         "rows": rows,
     }

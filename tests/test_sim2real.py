@@ -440,14 +440,85 @@ def test_k_draws_in_one_batch_are_each_draws_own_rollout_bit_for_bit(compile):
         assert torch.equal(batched.qd_measured, torch.cat([m[1] for m in measured]))
 
 
+@pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
+def test_urdf_arms_with_scaled_links_share_one_batch_bit_for_bit(compile):
+    """A URDF arm's draws of every link term (mass, COM, inertia, both frictions) and of the
+    scenario terms: each block of the one batched rollout (per-robot links, stack_arms) is its
+    draw's own rollout on its own scaled arm, to the bit, and records the same y(ϑ)."""
+    from arnac_torch.sim.randomize import Ranges, draw_specs, stack_specs
+    from arnac_torch.sim.simulation import RolloutSpec
+
+    ranges = Ranges(mass=(0.8, 1.2), com=(0.9, 1.1), inertia=(0.7, 1.3), viscous=(0.8, 1.2),
+                    coulomb=(0.5, 1.5), noise_q=(0.0, 1e-4), delay=(0, 2),
+                    payload_mass=(0.2, 0.8))  # fmt: skip
+    robot = load_robot(str(ASSETS / "test_arm.urdf"), "flange")
+    from arnac_torch.sim.trajectory import auto_trajectory
+
+    events = Scenario(payload_time=0.1, disturbance_time=0.15, disturbance_amplitude=1.0)
+    trajectory = auto_trajectory(robot.joint_limits, robot.velocity_limits)
+    q0 = trajectory(torch.zeros((), dtype=torch.float64))[0] + 0.05
+    base = RolloutSpec(T=0.2, robot=robot, scenario=events, trajectory=trajectory, q0=q0)
+    specs = draw_specs(base, ranges, seed=5, count=3)
+    spec = stack_specs(specs, 2)
+    assert spec is not None and spec.robot.batched and spec.robot.per_robot.robots == 6
+    law = PD(kp=60.0, kd=12.0)  # a number: any chain
+    one = [simulate(law, s, batch=2, compile=compile, record=not compile) for s in specs]
+    batched = simulate(law, spec, batch=6, compile=compile, record=not compile)
+    assert batched.backend == ("compiled" if compile else "eager")
+    for field in ("rmse", "objective") if compile else ("rmse", "q", "qd", "tau"):
+        assert torch.equal(getattr(batched, field), torch.cat([getattr(r, field) for r in one]))
+    if not compile:  # y(ϑ) of the true plant, recorded [B, S, n]: each robot on its own links
+        from arnac_torch.sim.simulation import true_nonlinearity
+
+        lam = torch.full((robot.dof,), 5.0, dtype=torch.float64)
+        payload = torch.tensor(0.3, dtype=torch.float64)
+        got = true_nonlinearity(spec.robot, specs[0].scenario, lam, batched.q, batched.qd,
+                                batched.reference, payload)  # fmt: skip
+        want = torch.cat([true_nonlinearity(s.robot, s.scenario, lam, r.q, r.qd, r.reference,
+                                            payload)
+                          for s, r in zip(specs, one, strict=True)])  # fmt: skip
+        torch.testing.assert_close(got, want, rtol=1e-13, atol=1e-13)
+
+
+def test_a_batch_of_arms_takes_each_arms_dynamics_and_refuses_other_shapes():
+    """stack_arms: each robot's M, bias and friction are its own arm's (batch-major, the
+    layout of any batch); inputs whose leading dimension is not the arms' raise one line; arms
+    of other geometry do not stack."""
+    from arnac_torch.robots.rigid_body import stack_arms
+
+    robot = load_robot(str(ASSETS / "test_arm.urdf"), "flange")
+    arms = [with_model_error(robot, ModelError(mass=f, com=1.1, inertia=(f, 1.0, 2.0 - f, 1.1),
+                                               coulomb=f)) for f in (0.8, 1.3)]  # fmt: skip
+    stacked = stack_arms(arms, 2)
+    assert stacked is not None and stacked.per_robot.robots == 4
+    n = robot.dof
+    q = torch.randn(4, 5, n, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    qd = torch.randn_like(q)
+    for name, args in (("mass_matrix", (q,)), ("bias_torque", (q, qd)), ("friction", (qd,)),
+                       ("energy", (q, qd))):  # fmt: skip
+        got = getattr(stacked, name)(*args)
+        want = torch.cat([getattr(a.with_layout("batch_major"), name)(*(x[2 * k : 2 * k + 2]
+                          for x in args)) for k, a in enumerate(arms)])  # fmt: skip
+        assert torch.equal(got, want), name
+    with pytest.raises(ValueError, match=rf"a batch of 4 arms takes \[4, \.\.\., {n}\] inputs, got "
+                       r"a batch of \(5, 4\)"):  # fmt: skip
+        stacked.mass_matrix(q.transpose(0, 1))
+    with pytest.raises(ValueError, match="a batch of arms .* takes the batch-major layout"):
+        stacked.with_layout("joint_major")
+    assert stack_arms([robot, load_robot("two_link")], 2) is None
+    assert stack_arms([robot, robot.with_layout("joint_major")], 2) is None
+
+
 def test_draws_share_a_batch_only_where_the_plant_can():
-    """A URDF robot with scaled links runs its draws one after another (stack_specs: None);
-    with its links as modelled, the draws of the scenario terms share one batch."""
+    """The closed-form arm refuses its URDF twin in one batch (another model: stack_specs
+    None, the draws run one after another); with its links as modelled, a URDF robot's draws of
+    the scenario terms share one batch on the robot itself."""
+    from arnac_torch.robots.model_error import stack_robots
     from arnac_torch.sim.randomize import Ranges, draw_specs, stack_specs
     from arnac_torch.sim.simulation import RolloutSpec
 
     urdf = load_robot("two_link")
-    assert stack_specs(_all_terms_draws(2, robot=urdf), 2) is None
+    assert stack_robots([TwoLinkArm(), urdf], 2) is None
     base = RolloutSpec(T=0.2, robot=urdf, scenario=Scenario(**QUIET))
     specs = draw_specs(base, Ranges(delay=(0, 3), noise_q=(0.0, 1e-4)), seed=1, count=3)
     spec = stack_specs(specs, 2)

@@ -339,9 +339,12 @@ class BatchMajor(Layout):
             frames.append(pose + torch.nn.functional.pad(prev[..., 3:], (3, 0)))
         return torch.stack(frames, dim=1)
 
-    def state(self, q: Tensor, payload):
+    def state(self, q: Tensor, payload, links: tuple[Tensor, Tensor, Tensor] | None = None):
+        """(S, inertias); ``links``: each robot's own (mass ``[B, n]``, com ``[B, n, 3]``,
+        inertia_com ``[B, n, 3, 3]``) in place of the model's (a batch of arms whose links
+        differ: the draws of a model error)."""
         pose = self.kinematics(q)
-        return self.motion_subspace(pose), self.inertias(pose, payload)
+        return self.motion_subspace(pose), self.inertias(pose, payload, links)
 
     def motion_subspace(self, pose: Tensor) -> Tensor:
         """Joint motion subspaces S_i in world Plücker coordinates, ``[B, n, 6]`` (ω; v_O).
@@ -355,16 +358,16 @@ class BatchMajor(Layout):
         rev = model.revolute.unsqueeze(-1)
         return torch.cat((axis * rev, cross(pos, axis) * rev + axis * (1.0 - rev)), dim=-1)
 
-    def inertias(self, pose: Tensor, payload: Tensor | float | None):
+    def inertias(self, pose: Tensor, payload: Tensor | float | None, links=None):
         """Body spatial inertias about the world origin (RBDA §2.13) as (m, h, I_O), a payload
-        being a point mass at the payload link's origin."""
+        being a point mass at the payload link's origin; ``links`` as in :meth:`state`."""
         model = self.model
+        mass, com_body, inertia_com = links or (model.mass, model.com, model.inertia_com)
         rot, pos = pose[..., :3], pose[..., 3]
-        com = pos + mv(rot, model.com)
-        mass = model.mass
-        inertia = mm(mm(rot, model.inertia_com), rot.transpose(-1, -2))
-        inertia = inertia + mass[:, None, None] * self.steiner(com)
-        first = mass[:, None] * com
+        com = pos + mv(rot, com_body)
+        inertia = mm(mm(rot, inertia_com), rot.transpose(-1, -2))
+        inertia = inertia + mass[..., None, None] * self.steiner(com)
+        first = mass[..., None] * com
         if payload is not None:
             k = model.payload_body
             x = pos[:, k] + mv(rot[:, k], model.payload_pos)  # [B, 3]

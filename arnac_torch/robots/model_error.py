@@ -102,11 +102,18 @@ def stack_robots(
     """One plant for K blocks of ``block`` robots, block k on ``robots[k]`` (the K draws of a
     distribution as one batched rollout): the robot itself where all K are the same, the
     closed-form two-link arm with per-robot masses and friction where they differ in those
-    only, and None for any other mix (a URDF robot's scaled links: its K draws run one after
-    another); its per-robot tensors in ``dtype`` on ``device`` (the rollout's)."""
+    only, a URDF arm with per-robot links and friction
+    (:func:`~arnac_torch.robots.rigid_body.stack_arms`) where its geometry is shared, and None
+    for any other mix (its K draws run one after another); its per-robot tensors in ``dtype``
+    on ``device`` (the rollout's)."""
     first = robots[0]
     if all(r is first for r in robots):
         return first
+    from .rigid_body import RigidBodyRobot, stack_arms
+
+    if isinstance(first, RigidBodyRobot):
+        stacked = stack_arms(robots, block)
+        return None if stacked is None else stacked.to(dtype=dtype, device=device)
     if not all(isinstance(r, TwoLinkArm) and not r.batched for r in robots):
         return None
     if any((r.l1, r.l2, r.g) != (first.l1, first.l2, first.g) for r in robots):

@@ -11,8 +11,10 @@ arithmetic either way. ``algorithm`` ("crba" or "aba") is the model's (config ke
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -51,6 +53,24 @@ def _as_list(where: str, what: str, value, n: int, default: np.ndarray) -> np.nd
     return np.broadcast_to(arr, (n,)).astype(float)
 
 
+@dataclass(frozen=True)
+class PerRobot:
+    """What differs between the P arms of one geometry in a batch (the K draws of a model
+    error, robot b on the inputs' leading dimension): float64 link masses ``[P, n]``, centres
+    of mass ``[P, n, 3]``, rotational inertias about the COM ``[P, n, 3, 3]`` and friction
+    coefficients ``[P, n]``."""
+
+    mass: np.ndarray
+    com: np.ndarray
+    inertia_com: np.ndarray
+    viscous: np.ndarray
+    coulomb: np.ndarray
+
+    @property
+    def robots(self) -> int:
+        return self.mass.shape[0]
+
+
 class RigidBodyRobot(RobotModel):
     """A serial arm from a URDF: RNEA, CRBA and Cholesky (or ABA) forward dynamics, batched.
 
@@ -69,6 +89,7 @@ class RigidBodyRobot(RobotModel):
         coulomb=None,
         algorithm: str = "crba",
         layout: str = "auto",
+        per_robot: PerRobot | None = None,
     ) -> None:
         if layout not in LAYOUTS:
             raise RobotError(
@@ -92,6 +113,10 @@ class RigidBodyRobot(RobotModel):
         self._gravity_np = check_gravity(where, gravity)
         self._viscous_np = _as_list(where, "viscous", viscous, n, chain.damping)
         self._coulomb_np = _as_list(where, "coulomb", coulomb, n, chain.friction)
+        if per_robot is not None and layout == "joint_major":
+            raise RobotError(f"{where}: a batch of arms (per_robot) takes the batch-major layout")
+        #: each robot's own links and friction (a batch of draws), or None: one arm
+        self.per_robot = per_robot
         self._dtype = dtype
         self._device = torch.device(device)
         #: the immutable model the dynamics are functions of
@@ -109,11 +134,25 @@ class RigidBodyRobot(RobotModel):
         self._viscous = t(self._viscous_np)
         self._coulomb = t(self._coulomb_np)
         self._has_coulomb = bool(np.any(self._coulomb_np != 0.0))
+        self._links = None
+        if per_robot is not None:  # tensors of the robot itself: a compiled batch marks them
+            self._viscous, self._coulomb = t(per_robot.viscous), t(per_robot.coulomb)
+            self._has_coulomb = bool(np.any(per_robot.coulomb != 0.0))
+            self._link_mass, self._link_com = t(per_robot.mass), t(per_robot.com)
+            self._link_inertia = t(per_robot.inertia_com)
+            self._links = (self._link_mass, self._link_com, self._link_inertia)
+
+    @property
+    def batched(self) -> bool:
+        """Whether the links and friction are per robot of a batch (:attr:`per_robot`)."""
+        return self.per_robot is not None
 
     def layout_of(self, batch: int) -> Layout:
         """The layout of a call of ``batch`` robots: with ``layout="auto"`` joint-major for one
-        robot, batch-major for a batch (eager or compiled alike)."""
-        if self.layout == "joint_major" or (self.layout == "auto" and batch == 1):
+        robot, batch-major for a batch (eager or compiled alike) and for a batch of arms."""
+        if self.layout == "joint_major" or (
+            self.layout == "auto" and batch == 1 and self.per_robot is None
+        ):
             return self._joint_major
         return self._batch_major
 
@@ -163,6 +202,7 @@ class RigidBodyRobot(RobotModel):
             "coulomb": self._coulomb_np,
             "algorithm": self.algorithm,
             "layout": self.layout,
+            "per_robot": self.per_robot,
         }
         args.update(changes)
         return RigidBodyRobot(self.chain, **args)
@@ -180,10 +220,16 @@ class RigidBodyRobot(RobotModel):
 
     def with_friction(self, viscous=None, coulomb=None) -> RigidBodyRobot:
         n, where = self.dof, self.chain.path
-        return self._copy(
-            viscous=_as_list(where, "viscous", viscous, n, self._viscous_np),
-            coulomb=_as_list(where, "coulomb", coulomb, n, self._coulomb_np),
-        )
+        changes = {
+            "viscous": _as_list(where, "viscous", viscous, n, self._viscous_np),
+            "coulomb": _as_list(where, "coulomb", coulomb, n, self._coulomb_np),
+        }
+        if self.per_robot is not None:  # every arm of the batch gets the given coefficients
+            asked = {"viscous": viscous, "coulomb": coulomb}
+            rows = (self.per_robot.robots, 1)
+            given = {k: np.tile(changes[k], rows) for k, v in asked.items() if v is not None}
+            changes["per_robot"] = dataclasses.replace(self.per_robot, **given)
+        return self._copy(**changes)
 
     # -- batching ----------------------------------------------------------------------------
     def _flat(self, *tensors: Tensor, payload: Mass | None = None):
@@ -218,31 +264,54 @@ class RigidBodyRobot(RobotModel):
                 payload = None
         return batch, flat, payload
 
-    def _state(self, q: Tensor, payload):
-        layout = self.layout_of(q.shape[0])
-        return (layout, *layout.state(q, payload))
+    def _rows(self, batch: torch.Size, per_robot: Tensor) -> Tensor:
+        """A per-robot ``[P, ...]`` tensor for the flattened rows of inputs of leading shape
+        ``batch``: robot b is the inputs' leading dimension (as the rollout records them)."""
+        if len(batch) == 0 or batch[0] != per_robot.shape[0]:
+            raise ValueError(
+                f"{self.name}: a batch of {per_robot.shape[0]} arms takes "
+                f"[{per_robot.shape[0]}, ..., {self.dof}] inputs, got a batch of {tuple(batch)}"
+            )
+        rest = batch[1:].numel()
+        return per_robot if rest == 1 else per_robot.repeat_interleave(rest, 0)
 
-    def _friction_flat(self, qd: Tensor) -> Tensor:
-        viscous = self._viscous * qd
-        return viscous + self._coulomb * torch.sign(qd) if self._has_coulomb else viscous
+    def _state(self, q: Tensor, payload, batch: torch.Size):
+        layout = self.layout_of(q.shape[0])
+        if self._links is None:
+            return (layout, *layout.state(q, payload))
+        links = tuple(self._rows(batch, x) for x in self._links)
+        return (layout, *layout.state(q, payload, links))
+
+    def _friction_flat(self, qd: Tensor, batch: torch.Size) -> Tensor:
+        viscous, coulomb = self._viscous, self._coulomb
+        if self.per_robot is not None:
+            viscous, coulomb = self._rows(batch, viscous), self._rows(batch, coulomb)
+        return viscous * qd + coulomb * torch.sign(qd) if self._has_coulomb else viscous * qd
+
+    def friction(self, qd: Tensor) -> Tensor:
+        """F(q̇) = viscous ⊙ q̇ + coulomb ⊙ sgn q̇: ``[..., n]`` (a batch of arms: each its own)."""
+        if self.per_robot is None:
+            return super().friction(qd)
+        batch, (qdf,), _ = self._flat(qd)
+        return self._friction_flat(qdf, batch).reshape(*batch, self.dof)
 
     # -- public API --------------------------------------------------------------------------
     def mass_matrix(self, q: Tensor, payload: Mass | None = None) -> Tensor:
         """M(q) by CRBA: ``[..., n, n]``."""
         batch, (qf,), payload = self._flat(q, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         return layout.crba(s, inert).reshape(*batch, self.dof, self.dof)
 
     def gravity(self, q: Tensor, payload: Mass | None = None) -> Tensor:
         """G(q) = RNEA(q, 0, 0): ``[..., n]``."""
         batch, (qf,), payload = self._flat(q, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         return layout.rnea(s, inert, None, None, True).reshape(*batch, self.dof)
 
     def coriolis_torque(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """C(q, q̇) q̇ = RNEA(q, q̇, 0) without gravity: ``[..., n]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         return layout.rnea(s, inert, qdf, None, False).reshape(*batch, self.dof)
 
     def bias_torque(
@@ -250,10 +319,10 @@ class RigidBodyRobot(RobotModel):
     ) -> Tensor:
         """C q̇ + G (+ F) = RNEA(q, q̇, 0) (+ F): ``[..., n]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         tau = layout.rnea(s, inert, qdf, None, True)
         if friction:
-            tau = tau + self._friction_flat(qdf)
+            tau = tau + self._friction_flat(qdf, batch)
         return tau.reshape(*batch, self.dof)
 
     def inverse_dynamics(
@@ -267,10 +336,10 @@ class RigidBodyRobot(RobotModel):
     ) -> Tensor:
         """τ = RNEA(q, q̇, q̈) (+ F) (+ u): ``[..., n]``."""
         batch, (qf, qdf, qddf), payload = self._flat(q, qd, qdd, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         tau = layout.rnea(s, inert, qdf, qddf, True)
         if friction:
-            tau = tau + self._friction_flat(qdf)
+            tau = tau + self._friction_flat(qdf, batch)
         tau = tau.reshape(*batch, self.dof)
         return tau if disturbance is None else tau + disturbance
 
@@ -287,15 +356,15 @@ class RigidBodyRobot(RobotModel):
         or the articulated-body algorithm (:attr:`algorithm`)."""
         extra = () if disturbance is None else (disturbance,)
         batch, (qf, qdf, tauf, *uf), payload = self._flat(q, qd, tau, *extra, payload=payload)
-        layout, s, inert = self._state(qf, payload)
-        fric = self._friction_flat(qdf) if friction else None
+        layout, s, inert = self._state(qf, payload, batch)
+        fric = self._friction_flat(qdf, batch) if friction else None
         qdd = layout.forward_dynamics(s, inert, qdf, tauf, self.algorithm, fric, *uf)
         return qdd.reshape(*batch, self.dof)
 
     def energy(self, q: Tensor, qd: Tensor, payload: Mass | None = None) -> Tensor:
         """Kinetic ½ Σ vᵢᵀ Iᵢ vᵢ plus potential −Σ mᵢ gᵀ cᵢ: ``[...]``."""
         batch, (qf, qdf), payload = self._flat(q, qd, payload=payload)
-        layout, s, inert = self._state(qf, payload)
+        layout, s, inert = self._state(qf, payload, batch)
         return layout.energy(s, inert, qdf).reshape(batch)
 
     def link_pose(self, q: Tensor, link: str) -> Tensor:
@@ -314,6 +383,49 @@ class RigidBodyRobot(RobotModel):
         model = self.model
         pose = self.layout_of(qf.shape[0]).kinematics(qf)[:, model.end_body]
         return homogeneous(model, pose, model.end_offset).reshape(*batch, 4, 4)
+
+
+#: ChainData fields that may differ between the arms of one batch (:func:`stack_arms`)
+_PER_ROBOT_FIELDS = ("mass", "com", "inertia_com", "damping", "friction")
+
+
+def stack_arms(robots: Sequence[RigidBodyRobot], block: int) -> RigidBodyRobot | None:
+    """One robot for K blocks of ``block`` arms, block k with ``robots[k]``'s links and
+    friction (:class:`PerRobot`); None unless the K arms share their geometry, gravity,
+    algorithm and layout (only inertias and friction may differ: a model error's draws)."""
+    first = robots[0]
+
+    def same(a, b) -> bool:
+        if isinstance(a, np.ndarray):
+            return a.shape == b.shape and bool(np.array_equal(a, b))
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, tuple) and a and isinstance(a[0], np.ndarray):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        return a == b
+
+    geometry = [f.name for f in dataclasses.fields(first.chain) if f.name not in _PER_ROBOT_FIELDS]
+    for r in robots:
+        if not isinstance(r, RigidBodyRobot) or r.per_robot is not None:
+            return None
+        if (r.algorithm, r.layout) != (first.algorithm, first.layout) or r.layout == "joint_major":
+            return None
+        if not same(r._gravity_np, first._gravity_np):
+            return None
+        if not all(same(getattr(r.chain, k), getattr(first.chain, k)) for k in geometry):
+            return None
+
+    def rows(values) -> np.ndarray:
+        return np.repeat(np.stack(values), block, axis=0)
+
+    per_robot = PerRobot(
+        mass=rows([r.chain.mass for r in robots]),
+        com=rows([r.chain.com for r in robots]),
+        inertia_com=rows([r.chain.inertia_com for r in robots]),
+        viscous=rows([r._viscous_np for r in robots]),
+        coulomb=rows([r._coulomb_np for r in robots]),
+    )
+    return first._copy(per_robot=per_robot)
 
 
 def load_robot(
@@ -353,4 +465,4 @@ def load_robot(
     )
 
 
-__all__ = ["ALGORITHMS", "RigidBodyRobot", "load_robot"]
+__all__ = ["ALGORITHMS", "PerRobot", "RigidBodyRobot", "load_robot", "stack_arms"]

@@ -185,8 +185,8 @@ def stack_specs(specs: Sequence, block: int):
     """The K rollout specs of :func:`draw_specs` as one spec of ``K·block`` robots, block k
     on ``specs[k]``; None where they cannot share a batch: another engine than the torch plant,
     adaptive steps, differing friction switches or quantisation, or plants that
-    :func:`~arnac_torch.robots.model_error.stack_robots` cannot stack (a URDF robot's scaled
-    links). The caller then runs them one after another (the same numbers)."""
+    :func:`~arnac_torch.robots.model_error.stack_robots` cannot stack (other models or
+    geometry). The caller then runs them one after another (the same numbers)."""
     first = specs[0]
     scenarios = [s.scenario for s in specs]
     shared = [f.name for f in dataclasses.fields(first) if f.name not in ("scenario", "robot")]
