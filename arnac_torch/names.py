@@ -9,8 +9,8 @@ keys its implementations by them, so the two cannot drift apart.
 from __future__ import annotations
 
 #: Plant integrators (``sim.integrator``): RK4, semi-implicit Euler, Euler implicit in the
-#: joint damping.
-INTEGRATORS: tuple[str, ...] = ("rk4", "euler", "implicit_euler")
+#: joint damping, RK4 with Coulomb friction's stick-slip modes held over each step.
+INTEGRATORS: tuple[str, ...] = ("rk4", "euler", "implicit_euler", "rk4_stick_slip")
 #: The integrators the MuJoCo plant offers (MuJoCo's RK4 and semi-implicit Euler).
 MUJOCO_INTEGRATORS: tuple[str, ...] = ("rk4", "euler")
 #: Plant engines (``plant.engine``, ``plant.compare``): the package's batched model, MuJoCo.

@@ -128,3 +128,110 @@ def test_a_checkpoint_records_the_adaptive_steps_and_rollout_spec_rebuilds_them(
     save_controller(tmp_path / "pd.pt", PD(), name="pd", dt=spec.dt, metadata=metadata,
                     plant=DeployedPlant.of(spec))  # fmt: skip
     assert rollout_spec(tmp_path / "pd.pt").tolerance == 1e-7
+
+
+# -- the stick-slip step (sim.integrator: rk4_stick_slip) --------------------------------------
+SPINNER = """<robot name="spinner">
+  <link name="base"/>
+  <link name="rotor">
+    <inertial><origin xyz="0 0 0"/><mass value="2.0"/>
+      <inertia ixx="0.3" iyy="0.3" izz="0.5" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="rotor"/>
+    <axis xyz="0 0 1"/><dynamics damping="0.0" friction="2.0"/></joint>
+</robot>"""
+
+
+def _spin(tmp_path, integrator: str, torque: float, v0: float, steps: int, dt: float = 1e-3):
+    """A rotor about the vertical (I = 0.5, F_c = 2 N·m, no gravity torque) under a constant
+    torque from q̇(0) = v0, stepped by the plant integrator alone."""
+    from arnac_torch import load_robot
+    from arnac_torch.sim.simulation import integrator as plant_integrator
+
+    path = tmp_path / "spinner.urdf"
+    path.write_text(SPINNER)
+    robot, step = load_robot(str(path)), plant_integrator(integrator)
+    q, qd = torch.zeros(1, 1, dtype=torch.float64), torch.full((1, 1), v0, dtype=torch.float64)
+    tau, u = torch.full((1, 1), torque, dtype=torch.float64), torch.zeros(3, 1, dtype=torch.float64)
+    out = [float(q)]
+    for _ in range(steps):
+        q, qd = step(robot, q, qd, tau, None, u, dt, True)
+        out.append(float(q))
+    return np.array(out)
+
+
+def _block(t, torque, v0, inertia=0.5, coulomb=2.0):
+    """The sgn model's exact (Filippov) motion from q̇(0) = v0 < 0 under a torque > 0:
+    decelerate at (τ + F_c)/I to rest at t*, then stick (τ ≤ F_c) or slide at (τ − F_c)/I."""
+    a1 = (torque + coulomb) / inertia
+    stop = -v0 / a1
+    q_stop = v0 * stop + 0.5 * a1 * stop**2
+    a2 = max(torque - coulomb, 0.0) / inertia
+    after = q_stop + 0.5 * a2 * (t - stop) ** 2
+    return np.where(t <= stop, v0 * t + 0.5 * a1 * t**2, after)
+
+
+@pytest.mark.parametrize("torque", [4.0, 1.0], ids=["slides-back", "sticks"])
+def test_the_stick_slip_step_is_the_closed_form_of_a_rotor_that_stops(tmp_path, torque):
+    """Constant accelerations between the events and a velocity linear in time: the step's
+    located crossing and held stick are exact, where fixed RK4 steps across the jump (and
+    chatters while it sticks)."""
+    t = np.arange(301) * 1e-3
+    exact = _block(t, torque, v0=-1.2345)  # rests at t* = 0.1029 s or 0.2469 s, off the grid
+    held = _spin(tmp_path, "rk4_stick_slip", torque, -1.2345, 300)
+    plain = _spin(tmp_path, "rk4", torque, -1.2345, 300)
+    assert np.abs(held - exact).max() < 1e-12
+    assert np.abs(plain - exact).max() > 1e-7
+
+
+def test_the_stick_slip_step_converges_on_the_numpy_loop_where_fixed_rk4_does_not():
+    """The paper's arm with Coulomb terms large against its inertia, PD: at one plant step per
+    period the stick-slip step is over 20x nearer the independent NumPy loop at 300 substeps
+    than fixed RK4; at 4 it sits within that loop's own resolution (its 300 against 150
+    substeps), which fixed RK4 at dt misses by far."""
+    robot = TwoLinkArm().with_friction(coulomb=COULOMB)
+    fixed = pd_run(robot, T=0.5)
+    reference = fixed.reference[0].numpy()
+    fine, _, _ = np_pd_loop(reference, (0.6, 0.4), 1e-3, substeps=300, c=COULOMB)
+    half, _, _ = np_pd_loop(reference, (0.6, 0.4), 1e-3, substeps=150, c=COULOMB)
+    resolution = float(np.abs(half - fine).max())
+
+    def error(run) -> float:
+        return float(np.abs(run.q[0].numpy() - fine).max())
+
+    held = pd_run(robot, T=0.5, integrator="rk4_stick_slip")
+    finer = pd_run(robot, T=0.5, integrator="rk4_stick_slip", substeps=4)
+    assert error(held) < error(fixed) / 20
+    assert error(finer) < 2 * resolution < error(fixed) / 50
+
+
+def test_a_stuck_arm_stays_exactly_at_rest_under_the_stick_slip_step():
+    robot = TwoLinkArm().with_friction(coulomb=(5e3, 5e3))
+    q0 = torch.tensor([0.6, 0.4], dtype=torch.float64)
+    run = pd_run(robot, T=0.01, integrator="rk4_stick_slip")
+    assert torch.equal(run.q[0], q0.expand_as(run.q[0]))
+
+
+def test_a_robots_stick_slip_steps_do_not_depend_on_its_batch_and_compiled_equals_eager():
+    """Per robot: its own mode, its own located crossing (the batch redoes a step where any
+    robot needs it, the others keep their answer), to the bit; compiled as eager."""
+    robot = TwoLinkArm().with_friction(coulomb=COULOMB)
+    q0 = torch.tensor([[0.6, 0.4], [0.1, -0.3]], dtype=torch.float64)
+    with torch.no_grad():
+        both = simulate(PD(), T=0.1, robot=robot, scenario=QUIET, compile=False, batch=2,
+                        q0=q0, integrator="rk4_stick_slip")  # fmt: skip
+        alone = simulate(PD(), T=0.1, robot=robot, scenario=QUIET, compile=False, q0=q0[1],
+                         integrator="rk4_stick_slip")  # fmt: skip
+        fast = simulate(PD(), T=0.1, robot=robot, scenario=QUIET, compile=True, batch=2,
+                        q0=q0, integrator="rk4_stick_slip", record=False)  # fmt: skip
+    assert torch.equal(both.q[1], alone.q[0])
+    assert fast.backend == "compiled"
+    torch.testing.assert_close(fast.rmse, both.rmse, rtol=1e-12, atol=0)
+
+
+def test_the_stick_slip_step_is_a_config_integrator_and_mujoco_refuses_it():
+    exp = Experiment(load(TINY, ["sim.integrator=rk4_stick_slip"]))
+    assert exp.deploy_spec().integrator == "rk4_stick_slip"
+    with pytest.raises(ConfigError, match="sim.integrator") as found:
+        Experiment(load(TINY, ["sim.integrator=rk4_stick_slip", "plant.engine=mujoco"]))
+    assert "\n" not in str(found.value)

@@ -239,7 +239,11 @@ class SimConfig:
     dt: Annotated[Real, Field(gt=0), _describe("s, the control period (SPEC §2)")] = paper.DT
     integrator: Annotated[
         OneOf(names.INTEGRATORS),
-        _describe("rk4 | euler | implicit_euler (implicit in the joint damping)"),
+        _describe(
+            "rk4 | euler | implicit_euler (implicit in the joint damping) | rk4_stick_slip "
+            "(RK4 with Coulomb friction's stick and slide held over each step, crossings "
+            "located: converges where rk4 chatters)"
+        ),
     ] = "rk4"
     substeps: Annotated[
         int | Literal["auto"],

@@ -38,6 +38,7 @@ from torch import Tensor
 from .. import names, paper
 from ..controllers import Controller, State, tracking_errors
 from ..robots import RobotModel, TwoLinkArm
+from ..robots.base import net_torque
 from ..robots.dynamics import solve_spd
 from .scenario import Scenario
 from .sensors import Sensors, measure, sensors
@@ -81,7 +82,11 @@ def _acceleration(robot, tau, payload, friction) -> Callable:
 
 def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """Classic RK4 over one step with τ held; ``disturbance [3, n]`` is u at t, t+dt/2, t+dt."""
-    accel = _acceleration(robot, tau, payload, friction)
+    return _rk4(_acceleration(robot, tau, payload, friction), q, qd, disturbance, dt)
+
+
+def _rk4(accel, q, qd, disturbance, dt):
+    """The RK4 step of q̈ = ``accel(q, q̇, u)``: the tableau above, stated once."""
     vs, accs = [qd], [accel(q, qd, disturbance[RK4_ROWS[0]])]
     for i in (1, 2, 3):
         stage_q, stage_v = _rk4_start(q, qd, vs[-1], accs[-1], RK4_NODES[i - 1] * dt)
@@ -146,6 +151,99 @@ def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
     return out[1], out[2]
 
 
+# -- Coulomb friction's stick-slip modes (sim.integrator: rk4_stick_slip) ----------------------
+def held_mode_solve(mass: Tensor, rhs: Tensor, stuck: Tensor) -> Tensor:
+    """q̈ of M q̈ = rhs − f with the ``stuck`` joints held (q̈_S = 0, f nonzero on S only):
+    the free joints' block of M solved, the stuck rows and columns replaced by the identity."""
+    either = stuck.unsqueeze(-1) | stuck.unsqueeze(-2)
+    eye = torch.eye(mass.shape[-1], dtype=mass.dtype, device=mass.device)
+    held = torch.where(either, eye, mass)
+    return torch.where(stuck, 0.0, solve_spd(held, torch.where(stuck, 0.0, rhs)))
+
+
+def friction_mode(robot, q, qd, tau, payload, u, coulomb, viscous) -> tuple[Tensor, Tensor]:
+    """The Coulomb mode of each joint over the next plant step: (stuck ``[B, n]`` bool, sign
+    ``[B, n]`` of the sliding friction). A joint at q̇ = 0 exactly stays stuck while the torque
+    that holds it, f = rhs − M q̈ with the stuck set held, is within ±F_c; else the joint of
+    the largest |f| / F_c breaks away in the direction of f, one per round, n rounds (an
+    active set: releasing one changes the others' holding torques). A moving joint slides."""
+    sign = torch.sign(qd)
+    stuck = (qd == 0) & (coulomb > 0)
+    eager = not torch.compiler.is_compiling()  # eagerly, rounds that change nothing are skipped
+    if eager and not bool(stuck.any()):
+        return stuck, sign
+    mass = robot.mass_matrix(q, payload)
+    rhs = net_torque(tau, robot.bias_torque(q, qd, payload, friction=False) + viscous * qd, u)
+    for _ in range(qd.shape[-1]):  # static: unrolls when compiled
+        qdd = held_mode_solve(mass, rhs - coulomb * sign, stuck)
+        hold = rhs - coulomb * sign - (mass @ qdd.unsqueeze(-1)).squeeze(-1)
+        excess = torch.where(stuck, hold.abs() / torch.where(stuck, coulomb, 1.0), 0.0)
+        worst = excess.argmax(-1, keepdim=True)
+        release = torch.zeros_like(stuck).scatter(-1, worst, True) & (excess > 1.0)
+        sign = torch.where(release, torch.sign(hold), sign)
+        stuck = stuck & ~release
+        if eager and not bool(release.any()):
+            break
+    return stuck, sign
+
+
+def _rows_between(disturbance: Tensor, start: Tensor, end: Tensor) -> Tensor:
+    """u at the start, middle and end of the part [start, end] (fractions ``[B, 1]``) of a
+    step whose u is given at its start, middle and end (``[3, ...]``): the quadratic through
+    the three rows (exact at 0, ½ and 1; the disturbance is smooth within a period)."""
+    u0, u_half, u1 = disturbance[0], disturbance[1], disturbance[2]
+
+    def at(x: Tensor) -> Tensor:
+        return (2 * (x - 0.5) * (x - 1) * u0 - 4 * x * (x - 1) * u_half
+                + 2 * x * (x - 0.5) * u1)  # fmt: skip
+
+    return torch.stack((at(start), at(0.5 * (start + end)), at(end)))
+
+
+def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
+    """RK4 with Coulomb friction's stick-slip modes held over the step (Filippov's solution of
+    the sgn model, which fixed RK4 reaches only as its step shrinks).
+
+    At a step's start :func:`friction_mode` says which joints stick (q̈ = 0, held by a
+    friction within ±F_c) and the sign of the others' friction; with the mode held the
+    dynamics are smooth, so RK4 keeps its order. A robot one of whose sliding joints' velocity
+    crosses zero in the step redoes it in two parts: up to the first crossing (located by
+    linear interpolation of q̇), where that joint's q̇ is set to 0 and the mode decided anew
+    (stick, or slide back), then the rest (a further crossing there ends at q̇ = 0). u inside
+    the step is the quadratic through its three rows. Without friction: :func:`rk4_step`."""
+    if not friction:
+        return rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction)
+    coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device).expand_as(qd)
+    viscous = robot.viscous.to(dtype=qd.dtype, device=qd.device)
+
+    def held(q0, qd0, rows, h):  # one RK4 step of the mode at (q0, q̇0), crossings stopped
+        stuck, sign = friction_mode(robot, q0, qd0, tau, payload, rows[0], coulomb, viscous)
+        sliding = coulomb * sign
+
+        def accel(q_, qd_, u):
+            mass = robot.mass_matrix(q_, payload)
+            bias = robot.bias_torque(q_, qd_, payload, friction=False) + viscous * qd_ + sliding
+            return held_mode_solve(mass, net_torque(tau, bias, u), stuck)
+
+        q1, qd1 = _rk4(accel, q0, qd0, rows, h)
+        crossed = ~stuck & (qd1 * sign < 0)
+        return q1, qd1, crossed
+
+    q1, qd1, crossed = held(q, qd, disturbance, dt)
+    located = crossed.any(-1, keepdim=True)
+    if not torch.compiler.is_compiling() and not bool(located.any()):
+        return q1, qd1  # eagerly, a step without crossings costs one RK4 step and its mode
+    fraction = torch.where(crossed, qd / (qd - torch.where(crossed, qd1, qd - 1.0)), 1.0)
+    first = fraction.amin(-1, keepdim=True).clamp(0.0, 1.0)
+    zero = torch.zeros_like(first)
+    qa, qda, crossed_a = held(q, qd, _rows_between(disturbance, zero, first), first * dt)
+    qda = torch.where((crossed & (fraction == first)) | crossed_a, 0.0, qda)
+    one = torch.ones_like(first)
+    qb, qdb, crossed_b = held(qa, qda, _rows_between(disturbance, first, one), (1 - first) * dt)
+    qdb = torch.where(crossed_b, 0.0, qdb)
+    return torch.where(located, qb, q1), torch.where(located, qdb, qd1)
+
+
 def semi_implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """Symplectic Euler: velocity first, then position with the new velocity."""
     qd_next = qd + dt * robot.forward_dynamics(q, qd, tau, payload, disturbance[0], friction)
@@ -170,7 +268,11 @@ def implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
 
 
 INTEGRATORS: dict[str, Callable] = dict(
-    zip(names.INTEGRATORS, (rk4_step, semi_implicit_euler_step, implicit_euler_step), strict=True)
+    zip(
+        names.INTEGRATORS,
+        (rk4_step, semi_implicit_euler_step, implicit_euler_step, rk4_stick_slip_step),
+        strict=True,
+    )
 )
 #: The largest λ·h for which each integrator's step is stable on a damped mode q̈ = −λ q̇
 #: (RK4: the real root of |1 − z + z²/2 − z³/6 + z⁴/24| = 1; Euler: |1 − z| = 1).
@@ -178,6 +280,7 @@ DAMPING_LIMITS: dict[str, float] = {
     "rk4": 2.7852935634052933,
     "euler": 2.0,
     "implicit_euler": math.inf,
+    "rk4_stick_slip": 2.7852935634052933,  # RK4's, on the sliding joints' viscous modes
 }
 #: ``substeps: auto`` keeps λ·h at most this fraction of the limit (stable with margin, and
 #: RK4's decay within ~10 % of exp(−λh) there).
@@ -662,7 +765,7 @@ def rollout_work(controller, spec: RolloutSpec, batch: int, record: bool):
     """What the compile layer's rule sees of a rollout (:class:`~arnac_torch.sim.compiled.Work`)."""
     from .compiled import Work
 
-    stages = (4 if spec.integrator == "rk4" else 1) * spec.substeps  # forward dynamics per period
+    stages = (4 if spec.integrator.startswith("rk4") else 1) * spec.substeps  # dynamics / period
     grad = needs_grad(controller, spec)
     return Work(batch, spec.steps, stages, spec.robot.dof, grad, record, spec.integrator)
 
