@@ -1,5 +1,5 @@
 name: robustness
-base: /tmp/arnac-snap/configs/quick.yaml
+base: /work/cell1/configs/quick.yaml
 grid:
   seed:
   - 0
