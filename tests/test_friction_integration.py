@@ -142,9 +142,11 @@ SPINNER = """<robot name="spinner">
 </robot>"""
 
 
-def _spin(tmp_path, integrator: str, torque: float, v0: float, steps: int, dt: float = 1e-3):
-    """A rotor about the vertical (I = 0.5, F_c = 2 N·m, no gravity torque) under a constant
-    torque from q̇(0) = v0, stepped by the plant integrator alone."""
+def _spin(tmp_path, integrator: str, torque: float, v0: float, steps: int, dt: float = 1e-3,
+          ramp: float = 0.0):  # fmt: skip
+    """A rotor about the vertical (I = 0.5, F_c = 2 N·m, no gravity torque) under a torque
+    ``torque + ramp·t`` (the ramp as the disturbance u = −ramp·t) from q̇(0) = v0, stepped by
+    the plant integrator alone."""
     from arnac_torch import load_robot
     from arnac_torch.sim.simulation import integrator as plant_integrator
 
@@ -152,9 +154,11 @@ def _spin(tmp_path, integrator: str, torque: float, v0: float, steps: int, dt: f
     path.write_text(SPINNER)
     robot, step = load_robot(str(path)), plant_integrator(integrator)
     q, qd = torch.zeros(1, 1, dtype=torch.float64), torch.full((1, 1), v0, dtype=torch.float64)
-    tau, u = torch.full((1, 1), torque, dtype=torch.float64), torch.zeros(3, 1, dtype=torch.float64)
+    tau = torch.full((1, 1), torque, dtype=torch.float64)
+    stages = torch.tensor([0.0, 0.5, 1.0], dtype=torch.float64)[:, None] * dt
     out = [float(q)]
-    for _ in range(steps):
+    for k in range(steps):
+        u = -ramp * (k * dt + stages)  # u at the step's start, middle and end
         q, qd = step(robot, q, qd, tau, None, u, dt, True)
         out.append(float(q))
     return np.array(out)
@@ -182,6 +186,16 @@ def test_the_stick_slip_step_is_the_closed_form_of_a_rotor_that_stops(tmp_path, 
     plain = _spin(tmp_path, "rk4", torque, -1.2345, 300)
     assert np.abs(held - exact).max() < 1e-12
     assert np.abs(plain - exact).max() > 1e-7
+
+
+def test_the_stick_slip_step_locates_a_breakaway_inside_a_step(tmp_path):
+    """A rotor held at rest by friction under a torque growing as k·t breaks away at
+    t_b = F_c / k (off the grid) and then turns as q = k (t − t_b)³ / 6I: the located breakaway
+    gives it to 1e-12; released only at the next step's start, it would lag."""
+    k, t = 23.0, np.arange(201) * 1e-3  # t_b = 2 / 23 = 0.087 s, q(0.2 s) ≈ 1.1e-2 rad
+    exact = k * np.clip(t - 2.0 / k, 0.0, None) ** 3 / (6 * 0.5)
+    held = _spin(tmp_path, "rk4_stick_slip", 0.0, 0.0, 200, ramp=k)
+    assert np.abs(held - exact).max() < 1e-12
 
 
 def test_the_stick_slip_step_converges_on_the_numpy_loop_where_fixed_rk4_does_not():

@@ -161,30 +161,49 @@ def held_mode_solve(mass: Tensor, rhs: Tensor, stuck: Tensor) -> Tensor:
     return torch.where(stuck, 0.0, solve_spd(held, torch.where(stuck, 0.0, rhs)))
 
 
-def friction_mode(robot, q, qd, tau, payload, u, coulomb, viscous) -> tuple[Tensor, Tensor]:
-    """The Coulomb mode of each joint over the next plant step: (stuck ``[B, n]`` bool, sign
-    ``[B, n]`` of the sliding friction). A joint at q̇ = 0 exactly stays stuck while the torque
-    that holds it, f = rhs − M q̈ with the stuck set held, is within ±F_c; else the joint of
-    the largest |f| / F_c breaks away in the direction of f, one per round, n rounds (an
-    active set: releasing one changes the others' holding torques). A moving joint slides."""
-    sign = torch.sign(qd)
-    stuck = (qd == 0) & (coulomb > 0)
-    eager = not torch.compiler.is_compiling()  # eagerly, rounds that change nothing are skipped
-    if eager and not bool(stuck.any()):
-        return stuck, sign
+def _held_terms(robot, q, qd, tau, payload, u, viscous) -> tuple[Tensor, Tensor]:
+    """(M, τ − C q̇ − G − D q̇ − u): the dynamics a Coulomb mode is decided on."""
     mass = robot.mass_matrix(q, payload)
     rhs = net_torque(tau, robot.bias_torque(q, qd, payload, friction=False) + viscous * qd, u)
+    return mass, rhs
+
+
+def holding_torque(mass, rhs, sliding, stuck) -> Tensor:
+    """f = rhs − F_slide − M q̈ on the ``stuck`` joints (0 elsewhere): the friction that holds
+    them at q̈ = 0 while the others slide with friction ``sliding``."""
+    net = rhs - sliding
+    qdd = held_mode_solve(mass, net, stuck)
+    return torch.where(stuck, net - (mass @ qdd.unsqueeze(-1)).squeeze(-1), 0.0)
+
+
+def friction_mode(robot, q, qd, tau, payload, u, coulomb, viscous, forced=None):
+    """The Coulomb mode of each joint over the next plant step: (stuck ``[B, n]`` bool, sign
+    ``[B, n]`` of the sliding friction, the stuck joints' |f| / F_c − 1 ≤ 0). A joint at
+    q̇ = 0 exactly stays stuck while the torque that holds it (:func:`holding_torque`) is
+    within ±F_c; else the joint of the largest |f| / F_c breaks away in the direction of f,
+    one per round, n rounds (an active set: releasing one changes the others' holding
+    torques). A moving joint slides; ``forced`` (signs, 0: none) releases joints whose breakaway
+    was located."""
+    sign = torch.sign(qd) if forced is None else torch.where(forced != 0, forced, torch.sign(qd))
+    stuck = (qd == 0) & (coulomb > 0)
+    if forced is not None:
+        stuck = stuck & (forced == 0)
+    margin = torch.full_like(qd, -1.0)
+    eager = not torch.compiler.is_compiling()  # eagerly, rounds that change nothing are skipped
+    if eager and not bool(stuck.any()):
+        return stuck, sign, margin
+    mass, rhs = _held_terms(robot, q, qd, tau, payload, u, viscous)
     for _ in range(qd.shape[-1]):  # static: unrolls when compiled
-        qdd = held_mode_solve(mass, rhs - coulomb * sign, stuck)
-        hold = rhs - coulomb * sign - (mass @ qdd.unsqueeze(-1)).squeeze(-1)
+        hold = holding_torque(mass, rhs, coulomb * sign, stuck)
         excess = torch.where(stuck, hold.abs() / torch.where(stuck, coulomb, 1.0), 0.0)
         worst = excess.argmax(-1, keepdim=True)
         release = torch.zeros_like(stuck).scatter(-1, worst, True) & (excess > 1.0)
         sign = torch.where(release, torch.sign(hold), sign)
         stuck = stuck & ~release
+        margin = torch.where(stuck, excess - 1.0, -1.0)
         if eager and not bool(release.any()):
             break
-    return stuck, sign
+    return stuck, sign, margin
 
 
 def _rows_between(disturbance: Tensor, start: Tensor, end: Tensor) -> Tensor:
@@ -200,48 +219,78 @@ def _rows_between(disturbance: Tensor, start: Tensor, end: Tensor) -> Tensor:
     return torch.stack((at(start), at(0.5 * (start + end)), at(end)))
 
 
+#: Mode changes (zero crossings, breakaways) one plant step of ``rk4_stick_slip`` locates.
+#: Compiled, every step pays 1 + 2·MAX_EVENTS held RK4 steps; eagerly only steps with events do.
+MAX_EVENTS = 3
+
+
 def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """RK4 with Coulomb friction's stick-slip modes held over the step (Filippov's solution of
     the sgn model, which fixed RK4 reaches only as its step shrinks).
 
     At a step's start :func:`friction_mode` says which joints stick (q̈ = 0, held by a
     friction within ±F_c) and the sign of the others' friction; with the mode held the
-    dynamics are smooth, so RK4 keeps its order. A robot one of whose sliding joints' velocity
-    crosses zero in the step redoes it in two parts: up to the first crossing (located by
-    linear interpolation of q̇), where that joint's q̇ is set to 0 and the mode decided anew
-    (stick, or slide back), then the rest (a further crossing there ends at q̇ = 0). u inside
-    the step is the quadratic through its three rows. Without friction: :func:`rk4_step`."""
-    if not friction:
+    dynamics are smooth, so RK4 keeps its order. Two events end a mode: a sliding joint with a
+    Coulomb term crossing q̇ = 0, and a stuck joint whose holding torque leaves ±F_c. Where
+    one happens in what is left of the step, the robot integrates up to the first (located by
+    linear interpolation of q̇, or of |f| / F_c), sets a crossing joint's q̇ to 0 or releases
+    the breaking joint, decides the mode anew and goes on with the rest, up to
+    :data:`MAX_EVENTS` times; a further crossing ends the step at q̇ = 0 and a further
+    breakaway waits for the next step. u inside the step is the quadratic through its three
+    rows. Without friction (or without a Coulomb term): :func:`rk4_step`."""
+    coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device)
+    eager = not torch.compiler.is_compiling()
+    if not friction or (eager and not bool((coulomb != 0).any())):
         return rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction)
-    coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device).expand_as(qd)
+    coulomb = coulomb.expand_as(qd)
     viscous = robot.viscous.to(dtype=qd.dtype, device=qd.device)
 
-    def held(q0, qd0, rows, h):  # one RK4 step of the mode at (q0, q̇0), crossings stopped
-        stuck, sign = friction_mode(robot, q0, qd0, tau, payload, rows[0], coulomb, viscous)
+    def held(q0, qd0, start, end, forced=None):  # RK4 of the mode at (q0, q̇0) over [start, end]
+        rows = _rows_between(disturbance, start, end)
+        stuck, sign, margin0 = friction_mode(
+            robot, q0, qd0, tau, payload, rows[0], coulomb, viscous, forced
+        )
         sliding = coulomb * sign
 
         def accel(q_, qd_, u):
-            mass = robot.mass_matrix(q_, payload)
-            bias = robot.bias_torque(q_, qd_, payload, friction=False) + viscous * qd_ + sliding
-            return held_mode_solve(mass, net_torque(tau, bias, u), stuck)
+            mass, rhs = _held_terms(robot, q_, qd_, tau, payload, u, viscous)
+            return held_mode_solve(mass, rhs - sliding, stuck)
 
-        q1, qd1 = _rk4(accel, q0, qd0, rows, h)
-        crossed = ~stuck & (qd1 * sign < 0)
-        return q1, qd1, crossed
+        q1, qd1 = _rk4(accel, q0, qd0, rows, (end - start) * dt)
+        crossed = ~stuck & (coulomb > 0) & (qd1 * sign < 0)
+        event = qd0 / (qd0 - torch.where(crossed, qd1, qd0 - 1.0))  # where q̇ = 0, linearly
+        broke, direction = torch.zeros_like(stuck), torch.zeros_like(qd)
+        if not eager or bool(stuck.any()):  # the holding torque at the end: did it break?
+            hold = holding_torque(*_held_terms(robot, q1, qd1, tau, payload, rows[2], viscous),
+                                  sliding, stuck)  # fmt: skip
+            margin1 = hold.abs() / torch.where(stuck, coulomb, 1.0) - 1.0
+            broke = stuck & (margin1 > 0)
+            direction = torch.sign(hold)
+            ratio = margin0 / torch.where(broke, margin0 - margin1, -1.0)  # where |f| = F_c
+            event = torch.where(broke, ratio, event)
+        event = torch.where(crossed | broke, event, 1.0)
+        return q1, qd1, crossed, broke, event, direction
 
-    q1, qd1, crossed = held(q, qd, disturbance, dt)
-    located = crossed.any(-1, keepdim=True)
-    if not torch.compiler.is_compiling() and not bool(located.any()):
-        return q1, qd1  # eagerly, a step without crossings costs one RK4 step and its mode
-    fraction = torch.where(crossed, qd / (qd - torch.where(crossed, qd1, qd - 1.0)), 1.0)
-    first = fraction.amin(-1, keepdim=True).clamp(0.0, 1.0)
-    zero = torch.zeros_like(first)
-    qa, qda, crossed_a = held(q, qd, _rows_between(disturbance, zero, first), first * dt)
-    qda = torch.where((crossed & (fraction == first)) | crossed_a, 0.0, qda)
-    one = torch.ones_like(first)
-    qb, qdb, crossed_b = held(qa, qda, _rows_between(disturbance, first, one), (1 - first) * dt)
-    qdb = torch.where(crossed_b, 0.0, qdb)
-    return torch.where(located, qb, q1), torch.where(located, qdb, qd1)
+    start = torch.zeros_like(qd[..., :1])
+    one = torch.ones_like(start)
+    q1, qd1, crossed, broke, event, direction = held(q, qd, start, one)
+    for _ in range(MAX_EVENTS):  # static: unrolls when compiled
+        located = (crossed | broke).any(-1, keepdim=True)
+        if eager and not bool(located.any()):
+            return q1, qd1  # no robot has an event in the rest of its step
+        first = event.amin(-1, keepdim=True).clamp(0.0, 1.0)
+        at = start + first * (one - start)  # the first event, as a fraction of the step
+        qa, qda, crossed_a, *_ = held(q, qd, start, at)
+        is_first = event == first
+        qda = torch.where((crossed & is_first) | crossed_a, 0.0, qda)
+        forced = torch.where(broke & is_first & located, direction, 0.0)
+        q, qd = torch.where(located, qa, q), torch.where(located, qda, qd)
+        start = torch.where(located, at, start)
+        rest = held(q, qd, start, one, forced)
+        q1, qd1 = torch.where(located, rest[0], q1), torch.where(located, rest[1], qd1)
+        crossed, broke = located & rest[2], located & rest[3]
+        event, direction = rest[4], rest[5]
+    return q1, torch.where(crossed, 0.0, qd1)
 
 
 def semi_implicit_euler_step(robot, q, qd, tau, payload, disturbance, dt, friction):
