@@ -219,6 +219,28 @@ def test_the_stick_slip_step_converges_on_the_numpy_loop_where_fixed_rk4_does_no
     assert error(finer) < 2 * resolution < error(fixed) / 50
 
 
+def test_a_joint_without_coulomb_friction_reverses_freely_beside_a_stuck_one():
+    """Joint 1 held by a huge Coulomb term, joint 2 with none swinging back through q̇ = 0 in
+    the step: joint 2 is no event (its q̇ is not zeroed) and one step is its 100-substep
+    answer; with no Coulomb term at all the step is rk4's."""
+    from arnac_torch import load_robot
+    from arnac_torch.sim.simulation import rk4_step, rk4_stick_slip_step
+
+    q = torch.tensor([[1.0, 0.5]], dtype=torch.float64)
+    qd = torch.tensor([[0.0, 4e-4]], dtype=torch.float64)  # joint 2 falls back at ~0.7 rad/s²
+    tau, u = torch.zeros_like(q), torch.zeros(3, 1, 2, dtype=torch.float64)
+    arm = load_robot("two_link").with_friction(viscous=0.1, coulomb=(1e3, 0.0))
+    one = rk4_stick_slip_step(arm, q, qd, tau, None, u, 1e-3, True)
+    fine = (q, qd)
+    for _ in range(100):
+        fine = rk4_stick_slip_step(arm, *fine, tau, None, u, 1e-5, True)
+    assert one[1][0, 0] == 0.0 and one[1][0, 1] < -1e-4  # joint 1 held, joint 2 swung back
+    torch.testing.assert_close(one[1], fine[1], rtol=0, atol=1e-12)
+    free = arm.with_friction(coulomb=0.0)
+    assert all(map(torch.equal, rk4_stick_slip_step(free, q, qd, tau, None, u, 1e-3, True),
+                   rk4_step(free, q, qd, tau, None, u, 1e-3, True)))  # fmt: skip
+
+
 def test_a_stuck_arm_stays_exactly_at_rest_under_the_stick_slip_step():
     robot = TwoLinkArm().with_friction(coulomb=(5e3, 5e3))
     q0 = torch.tensor([0.6, 0.4], dtype=torch.float64)

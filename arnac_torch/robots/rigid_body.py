@@ -400,7 +400,7 @@ def stack_arms(robots: Sequence[RigidBodyRobot], block: int) -> RigidBodyRobot |
             return a.shape == b.shape and bool(np.array_equal(a, b))
         if isinstance(a, dict):
             return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-        if isinstance(a, tuple) and a and isinstance(a[0], np.ndarray):
+        if isinstance(a, tuple | list):  # link_frames' (body, pose) pairs too
             return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
         return a == b
 
