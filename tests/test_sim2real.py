@@ -506,6 +506,8 @@ def test_a_batch_of_arms_takes_each_arms_dynamics_and_refuses_other_shapes():
     with pytest.raises(ValueError, match="a batch of arms .* takes the batch-major layout"):
         stacked.with_layout("joint_major")
     assert stack_arms([robot, load_robot("two_link")], 2) is None
+    with pytest.raises(ValueError, match="is a batch of arms .* before stacking them"):
+        with_model_error(stacked, ModelError(mass=1.1))
     twin = load_robot(str(ASSETS / "test_arm.urdf"), "flange")  # loaded anew: equal, not same
     assert stack_arms([robot, twin], 1).per_robot.robots == 2
     assert stack_arms([robot, robot.with_layout("joint_major")], 2) is None

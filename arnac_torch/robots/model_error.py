@@ -59,6 +59,11 @@ def with_model_error(robot: RobotModel, error: ModelError | None) -> RobotModel:
     n = robot.dof
     if error is None or error.is_identity(n):
         return robot
+    if getattr(robot, "batched", False):
+        raise ValueError(
+            f"model_error: {robot.name!r} is a batch of arms (per-robot links or masses); "
+            "apply the error to each arm before stacking them"
+        )
     mass, com, inertia = (error.factors(k, n) for k in ("mass", "com", "inertia"))
     viscous = (robot.viscous.detach().cpu().double().numpy() * error.factors("viscous", n)).tolist()
     coulomb = (robot.coulomb.detach().cpu().double().numpy() * error.factors("coulomb", n)).tolist()
