@@ -1,5 +1,6 @@
-"""Coulomb friction's discretisation error: fixed RK4 at dt, 10 fixed substeps and adaptive plant
-steps (``sim.tolerance``) against a converged reference, CTC and PD, with wall times.
+"""Coulomb friction's discretisation error: fixed RK4 at dt, 10 fixed substeps, adaptive plant
+steps (``sim.tolerance``) and the stick-slip step (``sim.integrator: rk4_stick_slip``) against
+converged references, CTC and PD, with wall times.
 
     PYTHONPATH=. python benchmarks/friction_convergence.py \
         --json docs/bench/friction_convergence.json
@@ -7,7 +8,9 @@ steps (``sim.tolerance``) against a converged reference, CTC and PD, with wall t
 Robots: the paper's two-link arm at its own friction (configs/paper.yaml's defaults) and the
 Panda (configs/panda.yaml's robot) with a Coulomb term of PANDA_COULOMB N·m on every joint. The
 reference is fixed RK4 at CASES' reference substeps per period (not a power of two, so not a
-grid the adaptive steps take); the row at half as many steps estimates its own error. Every
+grid the adaptive steps take); the row at half as many steps estimates its own error. The
+second reference is the stick-slip step at as many substeps (Filippov's solution of the same
+sgn model, which fixed RK4 approaches only at first order in its step). Every
 rollout is one robot, eager, in this process, one after the other
 (docs/decisions/2026-12-24-friction-integration.md).
 """
@@ -64,16 +67,20 @@ def case_rows(robot: str, config: str, T: float, ref_substeps: int, tolerances) 
     for name in CONTROLLERS:
         controller = exp.controller(name)
         reference, ref_wall = timed(controller, spec.replace(substeps=ref_substeps))
+        held = spec.replace(substeps=ref_substeps, integrator="rk4_stick_slip")
+        held_reference, held_wall = timed(controller, held)
         fixed, fixed_wall = timed(controller, spec)
         methods = [("fixed dt", {}), ("fixed substeps 10", {"substeps": 10})]
         methods += [(f"fixed substeps {ref_substeps // 2}", {"substeps": ref_substeps // 2})]
         methods += [(f"adaptive tol {t:g}", {"tolerance": t}) for t in tolerances]
+        methods += [(f"stick-slip substeps {k}", {"integrator": "rk4_stick_slip", "substeps": k})
+                    for k in (1, 10)]  # fmt: skip
         for label, change in methods:
             if change:
                 run, wall = timed(controller, spec.replace(**change))
             else:
                 run, wall = fixed, fixed_wall
-            error = relative(run, reference)
+            error, held_error = relative(run, reference), relative(run, held_reference)
             rows.append(
                 {
                     "robot": robot,
@@ -89,11 +96,16 @@ def case_rows(robot: str, config: str, T: float, ref_substeps: int, tolerances) 
                     "reference_substeps": ref_substeps,
                     "reference_wall_s": ref_wall,
                     "reference_wall_ratio": ref_wall / fixed_wall,
+                    "worst_vs_stick_slip": max(held_error),
+                    "q_distance_vs_stick_slip": float(
+                        (run.q[0] - held_reference.q[0]).square().mean(0).sqrt().max()
+                    ),
+                    "stick_slip_reference_wall_ratio": held_wall / fixed_wall,
                 }
             )
             print(
                 f"{robot:8s} {name:4s} {label:22s} joint1 {error[0]:.2e} worst {max(error):.2e} "
-                f"x{wall / fixed_wall:6.1f} time",
+                f"(stick-slip ref {max(held_error):.2e}) x{wall / fixed_wall:6.1f} time",
                 flush=True,
             )
     return rows
@@ -107,9 +119,10 @@ def main(argv=None) -> int:
     run = Run()
     rows = [row for case in CASES for row in case_rows(*case)]
     result = {
-        "what": "issue 35 item 5: CTC and PD RMSE against a converged reference (fixed RK4 at "
+        "what": "issue 35 item 5: CTC and PD RMSE against converged references (fixed RK4 at "
         "reference_substeps per period; the fixed substeps reference_substeps/2 row: its own "
-        "error), fixed dt, fixed substeps 10 and adaptive plant steps (sim.tolerance)",
+        "error; and the stick-slip step at as many), fixed dt, fixed substeps 10, adaptive "
+        "plant steps (sim.tolerance) and the stick-slip step (sim.integrator: rk4_stick_slip)",
         **run.provenance("benchmarks/friction_convergence.py", argv, "1 thread, eager"),
         "panda_coulomb": PANDA_COULOMB,
         "rows": rows,

@@ -755,14 +755,18 @@ def block_discretisation(name: str) -> str:
 def block_friction_convergence(name: str = "friction_convergence") -> str:
     """Fixed RK4, fixed substeps and adaptive plant steps against a converged reference."""
     d = _bench(name)
+    held = "worst_vs_stick_slip" in d["rows"][0]  # runs before the stick-slip step lack it
     rows = [
         [r["robot"], LABELS.get(r["controller"], r["controller"]), r["method"],
-         sci(r["joint1"], 2), sci(r["worst"], 2), sci(r["q_distance"], 2),
-         f"{r['wall_ratio']:.1f}"]
+         sci(r["joint1"], 2), sci(r["worst"], 2), sci(r["q_distance"], 2)]
+        + ([sci(r["worst_vs_stick_slip"], 2), sci(r["q_distance_vs_stick_slip"], 2)]
+           if held else [])
+        + [f"{r['wall_ratio']:.1f}"]
         for r in d["rows"]
     ]  # fmt: skip
-    header = ["robot", "controller", "plant steps", "joint 1", "largest joint",
-              "q distance (rad)", "time / fixed dt"]  # fmt: skip
+    header = ["robot", "controller", "plant steps", "joint 1", "largest joint", "q distance (rad)"]
+    header += ["largest joint, stick-slip ref", "q distance, stick-slip ref"] if held else []
+    header += ["time / fixed dt"]  # fmt: skip
     cost = ", ".join(sorted({f"{r['robot']} {r['reference_wall_ratio']:.0f}x" for r in d["rows"]
                              if r["controller"] == d["rows"][0]["controller"]}))  # fmt: skip
     horizons = ", ".join(sorted({f"{r['robot']} T = {r['T']:g} s" for r in d["rows"]}))
@@ -775,8 +779,16 @@ def block_friction_convergence(name: str = "friction_convergence") -> str:
         "|RMSE − RMSE_ref| / RMSE_ref; q distance: the worst joint's RMS distance of q(t) from "
         f"the reference's. The reference is fixed RK4 at ({substeps}) steps per period (time / "
         f"fixed dt: {cost}); the fixed row at half its steps is its own error's estimate: "
-        "differences below it are not resolved.\n"
-    )
+        "differences below it are not resolved."
+        + (" The stick-slip columns measure the same against the stick-slip step at as many "
+           f"steps per period (time / fixed dt: {_held_cost(d)}).\n" if held else "\n")
+    )  # fmt: skip
+
+
+def _held_cost(d: dict) -> str:
+    first = d["rows"][0]["controller"]
+    return ", ".join(sorted({f"{r['robot']} {r['stick_slip_reference_wall_ratio']:.0f}x"
+                             for r in d["rows"] if r["controller"] == first}))  # fmt: skip
 
 
 def block_draw_batch(name: str = "draw_batch") -> str:
