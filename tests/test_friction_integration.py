@@ -222,7 +222,7 @@ def test_the_stick_slip_step_converges_on_the_numpy_loop_where_fixed_rk4_does_no
 def test_a_joint_without_coulomb_friction_reverses_freely_beside_a_stuck_one():
     """Joint 1 held by a huge Coulomb term, joint 2 with none swinging back through q̇ = 0 in
     the step: joint 2 is no event (its q̇ is not zeroed) and one step is its 100-substep
-    answer; with no Coulomb term at all the step is rk4's."""
+    answer; with no Coulomb term at all the step is rk4's, to round-off."""
     from arnac_torch import load_robot
     from arnac_torch.sim.simulation import rk4_step, rk4_stick_slip_step
 
@@ -236,9 +236,10 @@ def test_a_joint_without_coulomb_friction_reverses_freely_beside_a_stuck_one():
         fine = rk4_stick_slip_step(arm, *fine, tau, None, u, 1e-5, True)
     assert one[1][0, 0] == 0.0 and one[1][0, 1] < -1e-4  # joint 1 held, joint 2 swung back
     torch.testing.assert_close(one[1], fine[1], rtol=0, atol=1e-12)
-    free = arm.with_friction(coulomb=0.0)
-    assert all(map(torch.equal, rk4_stick_slip_step(free, q, qd, tau, None, u, 1e-3, True),
-                   rk4_step(free, q, qd, tau, None, u, 1e-3, True)))  # fmt: skip
+    free = arm.with_friction(coulomb=0.0)  # no event: RK4 of the same dynamics
+    for got, want in zip(rk4_stick_slip_step(free, q, qd, tau, None, u, 1e-3, True),
+                         rk4_step(free, q, qd, tau, None, u, 1e-3, True), strict=True):  # fmt: skip
+        torch.testing.assert_close(got, want, rtol=1e-13, atol=1e-16)
 
 
 def test_a_stuck_arm_stays_exactly_at_rest_under_the_stick_slip_step():

@@ -82,18 +82,19 @@ def _acceleration(robot, tau, payload, friction) -> Callable:
 
 def rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     """Classic RK4 over one step with τ held; ``disturbance [3, n]`` is u at t, t+dt/2, t+dt."""
-    return _rk4(_acceleration(robot, tau, payload, friction), q, qd, disturbance, dt)
+    return _rk4(_acceleration(robot, tau, payload, friction), q, qd, disturbance, dt)[:2]
 
 
 def _rk4(accel, q, qd, disturbance, dt):
-    """The RK4 step of q̈ = ``accel(q, q̇, u)``: the tableau above, stated once."""
+    """The RK4 step of q̈ = ``accel(q, q̇, u)``: the tableau above, stated once; (q, q̇ at the
+    step's end, q̈ at its start)."""
     vs, accs = [qd], [accel(q, qd, disturbance[RK4_ROWS[0]])]
     for i in (1, 2, 3):
         stage_q, stage_v = _rk4_start(q, qd, vs[-1], accs[-1], RK4_NODES[i - 1] * dt)
         vs.append(stage_v)
         accs.append(accel(stage_q, stage_v, disturbance[RK4_ROWS[i]]))
     sixth = dt / 6.0
-    return q + sixth * _rk4_sum(vs), qd + sixth * _rk4_sum(accs)
+    return q + sixth * _rk4_sum(vs), qd + sixth * _rk4_sum(accs), accs[0]
 
 
 def rk4_loop(robot, q, qd, tau, payload, disturbance, dt, friction, substeps=1):
@@ -176,34 +177,61 @@ def holding_torque(mass, rhs, sliding, stuck) -> Tensor:
     return torch.where(stuck, net - (mass @ qdd.unsqueeze(-1)).squeeze(-1), 0.0)
 
 
-def friction_mode(robot, q, qd, tau, payload, u, coulomb, viscous, forced=None):
+#: A stuck joint whose breakaway was just located is released where |f| ≥ (1 − this)·F_c: the
+#: located point lies on the bound up to round-off (and below it, the mode is decided anew)
+BREAKAWAY_SLACK = 1e-9
+
+
+def friction_mode(robot, q, qd, tau, payload, u, coulomb, viscous, pinned=None, located=None):
     """The Coulomb mode of each joint over the next plant step: (stuck ``[B, n]`` bool, sign
-    ``[B, n]`` of the sliding friction, the stuck joints' |f| / F_c − 1 ≤ 0). A joint at
-    q̇ = 0 exactly stays stuck while the torque that holds it (:func:`holding_torque`) is
-    within ±F_c; else the joint of the largest |f| / F_c breaks away in the direction of f,
-    one per round, n rounds (an active set: releasing one changes the others' holding
-    torques). A moving joint slides; ``forced`` (signs, 0: none) releases joints whose breakaway
-    was located."""
-    sign = torch.sign(qd) if forced is None else torch.where(forced != 0, forced, torch.sign(qd))
+    ``[B, n]`` of the sliding friction, the stuck joints' holding torque f, 0 elsewhere). A
+    joint at q̇ = 0 exactly stays stuck while f (:func:`holding_torque`) is within ±F_c; else
+    the joint of the largest |f| / F_c breaks away in the direction of f, one per round, n
+    rounds (an active set: releasing one changes the others' holding torques). A moving joint
+    slides; ``pinned`` joints (at rest) stay stuck whatever f; ``located`` joints (a breakaway
+    just located) break away at :data:`BREAKAWAY_SLACK` below the bound."""
+    sign = torch.sign(qd)
     stuck = (qd == 0) & (coulomb > 0)
-    if forced is not None:
-        stuck = stuck & (forced == 0)
-    margin = torch.full_like(qd, -1.0)
+    if pinned is not None:
+        stuck = stuck | pinned
     eager = not torch.compiler.is_compiling()  # eagerly, rounds that change nothing are skipped
     if eager and not bool(stuck.any()):
-        return stuck, sign, margin
+        return stuck, sign, torch.zeros_like(qd)
     mass, rhs = _held_terms(robot, q, qd, tau, payload, u, viscous)
+    current = False  # whether ``hold`` is the final stuck set's
     for _ in range(qd.shape[-1]):  # static: unrolls when compiled
         hold = holding_torque(mass, rhs, coulomb * sign, stuck)
         excess = torch.where(stuck, hold.abs() / torch.where(stuck, coulomb, 1.0), 0.0)
-        worst = excess.argmax(-1, keepdim=True)
-        release = torch.zeros_like(stuck).scatter(-1, worst, True) & (excess > 1.0)
+        if pinned is not None:
+            excess = torch.where(pinned, 0.0, excess)
+        bound = 1.0 if located is None else 1.0 - BREAKAWAY_SLACK * located.to(excess.dtype)
+        worst = (excess / bound).argmax(-1, keepdim=True)
+        release = torch.zeros_like(stuck).scatter(-1, worst, True) & (excess > bound)
         sign = torch.where(release, torch.sign(hold), sign)
         stuck = stuck & ~release
-        margin = torch.where(stuck, excess - 1.0, -1.0)
         if eager and not bool(release.any()):
+            current = True
             break
-    return stuck, sign, margin
+    if not current:
+        hold = holding_torque(mass, rhs, coulomb * sign, stuck)
+    return stuck, sign, hold
+
+
+def _crossing(qd0: Tensor, a0: Tensor, qd1: Tensor, h) -> Tensor:
+    """Where in [0, 1] of a step of length h q̇ reaches 0, from q̇ at both ends and q̈ at the
+    start: the quadratic q̇0 + a0 h s + c s² through them (from rest, its nonzero root; else one
+    Newton step from the linear guess q̇0 / (q̇0 − q̇1)), clamped to [0, 1]."""
+    slope = a0 * h
+    curve = qd1 - qd0 - slope
+    safe_curve = torch.where(curve == 0, 1.0, curve)
+    from_rest = torch.where(curve == 0, 0.0, -slope / safe_curve)
+    gap = qd0 - qd1
+    guess = qd0 / torch.where(gap == 0, 1.0, gap)
+    derivative = slope + 2 * curve * guess
+    value = qd0 + slope * guess + curve * guess * guess
+    newton = guess - value / torch.where(derivative == 0, 1.0, derivative)
+    newton = torch.where((derivative == 0) | (newton < 0) | (newton > 1), guess, newton)
+    return torch.where(qd0 == 0, from_rest, newton).clamp(0.0, 1.0)
 
 
 def _rows_between(disturbance: Tensor, start: Tensor, end: Tensor) -> Tensor:
@@ -231,24 +259,24 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     At a step's start :func:`friction_mode` says which joints stick (q̈ = 0, held by a
     friction within ±F_c) and the sign of the others' friction; with the mode held the
     dynamics are smooth, so RK4 keeps its order. Two events end a mode: a sliding joint with a
-    Coulomb term crossing q̇ = 0, and a stuck joint whose holding torque leaves ±F_c. Where
-    one happens in what is left of the step, the robot integrates up to the first (located by
-    linear interpolation of q̇, or of |f| / F_c), sets a crossing joint's q̇ to 0 or releases
-    the breaking joint, decides the mode anew and goes on with the rest, up to
-    :data:`MAX_EVENTS` times; a further crossing ends the step at q̇ = 0 and a further
-    breakaway waits for the next step. u inside the step is the quadratic through its three
-    rows. Without friction (or without a Coulomb term): :func:`rk4_step`."""
-    coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device)
-    eager = not torch.compiler.is_compiling()
-    if not friction or (eager and not bool((coulomb != 0).any())):
+    Coulomb term crossing q̇ = 0 (located by :func:`_crossing`), and a stuck joint whose
+    holding torque passes ±F_c (located by linear interpolation of the signed torque towards
+    the bound it passes). Where one happens in what is left of the step, the robot integrates
+    up to the first, sets a crossing joint's q̇ to 0, decides the mode anew there and goes on
+    with the rest, up to :data:`MAX_EVENTS` times; a further crossing ends the step at q̇ = 0
+    and a further breakaway waits for the next step. A joint at rest whose release would
+    reverse at once stays stuck for the rest of the step. u inside the step is the quadratic
+    through its three rows. Without friction: :func:`rk4_step`."""
+    if not friction:
         return rk4_step(robot, q, qd, tau, payload, disturbance, dt, friction)
-    coulomb = coulomb.expand_as(qd)
+    eager = not torch.compiler.is_compiling()
+    coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device).expand_as(qd)
     viscous = robot.viscous.to(dtype=qd.dtype, device=qd.device)
 
-    def held(q0, qd0, start, end, forced=None):  # RK4 of the mode at (q0, q̇0) over [start, end]
+    def held(q0, qd0, start, end, pinned, located=None):  # RK4 of the mode over [start, end]
         rows = _rows_between(disturbance, start, end)
-        stuck, sign, margin0 = friction_mode(
-            robot, q0, qd0, tau, payload, rows[0], coulomb, viscous, forced
+        stuck, sign, hold0 = friction_mode(
+            robot, q0, qd0, tau, payload, rows[0], coulomb, viscous, pinned, located
         )
         sliding = coulomb * sign
 
@@ -256,40 +284,40 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
             mass, rhs = _held_terms(robot, q_, qd_, tau, payload, u, viscous)
             return held_mode_solve(mass, rhs - sliding, stuck)
 
-        q1, qd1 = _rk4(accel, q0, qd0, rows, (end - start) * dt)
+        h = (end - start) * dt
+        q1, qd1, a0 = _rk4(accel, q0, qd0, rows, h)
         crossed = ~stuck & (coulomb > 0) & (qd1 * sign < 0)
-        event = qd0 / (qd0 - torch.where(crossed, qd1, qd0 - 1.0))  # where q̇ = 0, linearly
-        broke, direction = torch.zeros_like(stuck), torch.zeros_like(qd)
+        event = torch.where(crossed, _crossing(qd0, a0, qd1, h), 1.0)
+        broke = torch.zeros_like(stuck)
         if not eager or bool(stuck.any()):  # the holding torque at the end: did it break?
-            hold = holding_torque(*_held_terms(robot, q1, qd1, tau, payload, rows[2], viscous),
-                                  sliding, stuck)  # fmt: skip
-            margin1 = hold.abs() / torch.where(stuck, coulomb, 1.0) - 1.0
-            broke = stuck & (margin1 > 0)
-            direction = torch.sign(hold)
-            ratio = margin0 / torch.where(broke, margin0 - margin1, -1.0)  # where |f| = F_c
-            event = torch.where(broke, ratio, event)
-        event = torch.where(crossed | broke, event, 1.0)
-        return q1, qd1, crossed, broke, event, direction
+            hold1 = holding_torque(*_held_terms(robot, q1, qd1, tau, payload, rows[2], viscous),
+                                   sliding, stuck)  # fmt: skip
+            broke = stuck & ~pinned & (hold1.abs() > coulomb)
+            towards = torch.sign(hold1) * coulomb  # the bound f passes
+            gap = torch.where(broke, hold1 - hold0, 1.0)
+            event = torch.where(broke, ((towards - hold0) / gap).clamp(0.0, 1.0), event)
+        return q1, qd1, crossed, broke, event
 
     start = torch.zeros_like(qd[..., :1])
     one = torch.ones_like(start)
-    q1, qd1, crossed, broke, event, direction = held(q, qd, start, one)
+    pinned = torch.zeros_like(qd, dtype=torch.bool)
+    q1, qd1, crossed, broke, event = held(q, qd, start, one, pinned)
     for _ in range(MAX_EVENTS):  # static: unrolls when compiled
         located = (crossed | broke).any(-1, keepdim=True)
         if eager and not bool(located.any()):
             return q1, qd1  # no robot has an event in the rest of its step
-        first = event.amin(-1, keepdim=True).clamp(0.0, 1.0)
+        first = event.amin(-1, keepdim=True)
         at = start + first * (one - start)  # the first event, as a fraction of the step
-        qa, qda, crossed_a, *_ = held(q, qd, start, at)
-        is_first = event == first
-        qda = torch.where((crossed & is_first) | crossed_a, 0.0, qda)
-        forced = torch.where(broke & is_first & located, direction, 0.0)
+        qa, qda, crossed_a, _, _ = held(q, qd, start, at, pinned)
+        zeroed = crossed & (event == first)
+        # a joint released from rest that turns back at once: held for the rest of the step
+        pinned = pinned | (located & zeroed & (qd == 0) & (first == 0))
+        qda = torch.where(zeroed | crossed_a, 0.0, qda)
         q, qd = torch.where(located, qa, q), torch.where(located, qda, qd)
         start = torch.where(located, at, start)
-        rest = held(q, qd, start, one, forced)
+        rest = held(q, qd, start, one, pinned, located & broke & (event == first))
         q1, qd1 = torch.where(located, rest[0], q1), torch.where(located, rest[1], qd1)
-        crossed, broke = located & rest[2], located & rest[3]
-        event, direction = rest[4], rest[5]
+        crossed, broke, event = located & rest[2], located & rest[3], rest[4]
     return q1, torch.where(crossed, 0.0, qd1)
 
 
