@@ -37,6 +37,7 @@ from arnac_torch.sim.simulation import (
     closed_loop_step,
     implicit_euler_step,
     rk4_step,
+    rk4_stick_slip_step,
     run_steps,
     semi_implicit_euler_step,
     time_series,
@@ -534,6 +535,7 @@ def test_rk4_step_is_classic_rk4():
         "rk4": rk4_step,
         "euler": semi_implicit_euler_step,
         "implicit_euler": implicit_euler_step,
+        "rk4_stick_slip": rk4_stick_slip_step,
     }
 
 
