@@ -249,6 +249,7 @@ def test_a_stuck_arm_stays_exactly_at_rest_under_the_stick_slip_step():
     assert torch.equal(run.q[0], q0.expand_as(run.q[0]))
 
 
+@pytest.mark.slow  # ~80 s: tracing the step's 7 held RK4 parts (cache warm or cold)
 def test_a_robots_stick_slip_steps_do_not_depend_on_its_batch_and_compiled_equals_eager():
     """Per robot: its own mode, its own located crossing (the batch redoes a step where any
     robot needs it, the others keep their answer), to the bit; compiled as eager."""
