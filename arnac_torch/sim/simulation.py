@@ -273,11 +273,13 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     coulomb = robot.coulomb.to(dtype=qd.dtype, device=qd.device).expand_as(qd)
     viscous = robot.viscous.to(dtype=qd.dtype, device=qd.device)
 
-    def held(q0, qd0, start, end, pinned, located=None):  # RK4 of the mode over [start, end]
+    def mode_at(q0, qd0, start, pinned, located=None):  # the mode at (q0, q̇0) at ``start``
+        u0 = _rows_between(disturbance, start, start)[0]
+        return friction_mode(robot, q0, qd0, tau, payload, u0, coulomb, viscous, pinned, located)
+
+    def held(q0, qd0, start, end, pinned, mode):  # RK4 of ``mode`` from (q0, q̇0) over [start, end]
         rows = _rows_between(disturbance, start, end)
-        stuck, sign, hold0 = friction_mode(
-            robot, q0, qd0, tau, payload, rows[0], coulomb, viscous, pinned, located
-        )
+        stuck, sign, hold0 = mode
         sliding = coulomb * sign
 
         def accel(q_, qd_, u):
@@ -301,21 +303,23 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
     start = torch.zeros_like(qd[..., :1])
     one = torch.ones_like(start)
     pinned = torch.zeros_like(qd, dtype=torch.bool)
-    q1, qd1, crossed, broke, event = held(q, qd, start, one, pinned)
+    mode = mode_at(q, qd, start, pinned)
+    q1, qd1, crossed, broke, event = held(q, qd, start, one, pinned, mode)
     for _ in range(MAX_EVENTS):  # static: unrolls when compiled
         located = (crossed | broke).any(-1, keepdim=True)
         if eager and not bool(located.any()):
             return q1, qd1  # no robot has an event in the rest of its step
         first = event.amin(-1, keepdim=True)
         at = start + first * (one - start)  # the first event, as a fraction of the step
-        qa, qda, crossed_a, _, _ = held(q, qd, start, at, pinned)
+        qa, qda, crossed_a, _, _ = held(q, qd, start, at, pinned, mode)  # the mode that saw it
         zeroed = crossed & (event == first)
         # a joint released from rest that turns back at once: held for the rest of the step
         pinned = pinned | (located & zeroed & (qd == 0) & (first == 0))
         qda = torch.where(zeroed | crossed_a, 0.0, qda)
         q, qd = torch.where(located, qa, q), torch.where(located, qda, qd)
         start = torch.where(located, at, start)
-        rest = held(q, qd, start, one, pinned, located & broke & (event == first))
+        mode = mode_at(q, qd, start, pinned, located & broke & (event == first))
+        rest = held(q, qd, start, one, pinned, mode)
         q1, qd1 = torch.where(located, rest[0], q1), torch.where(located, rest[1], qd1)
         crossed, broke, event = located & rest[2], located & rest[3], rest[4]
     return q1, torch.where(crossed, 0.0, qd1)
