@@ -97,6 +97,16 @@ class RobotModel(abc.ABC):
         """A copy with F ≡ 0."""
         return self.with_friction(0.0, 0.0)
 
+    def per_robot_tensors(self) -> tuple[Tensor, ...]:
+        """The model's own tensors with robot b of a batch on their leading dimension (a batch
+        of arms that differ: the draws of a model error); none for one arm."""
+        return ()
+
+    @property
+    def batched(self) -> bool:
+        """Whether the model is a batch of arms (:meth:`per_robot_tensors`)."""
+        return bool(self.per_robot_tensors())
+
     # -- the model ---------------------------------------------------------------------------
     @abc.abstractmethod
     def mass_matrix(self, q: Tensor, payload: Mass | None = None) -> Tensor:

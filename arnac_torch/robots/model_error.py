@@ -59,7 +59,7 @@ def with_model_error(robot: RobotModel, error: ModelError | None) -> RobotModel:
     n = robot.dof
     if error is None or error.is_identity(n):
         return robot
-    if getattr(robot, "batched", False):
+    if robot.batched:
         raise ValueError(
             f"model_error: {robot.name!r} is a batch of arms (per-robot links or masses); "
             "apply the error to each arm before stacking them"

@@ -134,18 +134,15 @@ class RigidBodyRobot(RobotModel):
         self._viscous = t(self._viscous_np)
         self._coulomb = t(self._coulomb_np)
         self._has_coulomb = bool(np.any(self._coulomb_np != 0.0))
-        self._links = None
-        if per_robot is not None:  # tensors of the robot itself: a compiled batch marks them
+        self._links = None  # (mass, com, inertia_com) per robot of a batch of arms
+        if per_robot is not None:
             self._viscous, self._coulomb = t(per_robot.viscous), t(per_robot.coulomb)
             self._has_coulomb = bool(np.any(per_robot.coulomb != 0.0))
-            self._link_mass, self._link_com = t(per_robot.mass), t(per_robot.com)
-            self._link_inertia = t(per_robot.inertia_com)
-            self._links = (self._link_mass, self._link_com, self._link_inertia)
+            self._links = (t(per_robot.mass), t(per_robot.com), t(per_robot.inertia_com))
 
-    @property
-    def batched(self) -> bool:
-        """Whether the links and friction are per robot of a batch (:attr:`per_robot`)."""
-        return self.per_robot is not None
+    def per_robot_tensors(self) -> tuple[Tensor, ...]:
+        """Each robot's links and friction (:attr:`per_robot`), or none for one arm."""
+        return () if self._links is None else (*self._links, self._viscous, self._coulomb)
 
     def layout_of(self, batch: int) -> Layout:
         """The layout of a call of ``batch`` robots: with ``layout="auto"`` joint-major for one

@@ -61,11 +61,10 @@ class TwoLinkArm(RobotModel):
             if not bool(torch.all(torch.as_tensor(value) > 0)):
                 raise ValueError(f"TwoLinkArm.{name} must be > 0, got {value}")
 
-    @property
-    def batched(self) -> bool:
-        """Whether the arm's masses or friction are per robot of a batch (tensors)."""
+    def per_robot_tensors(self) -> tuple[Tensor, ...]:
+        """The masses and friction coefficients that are per robot of a batch (tensors)."""
         values = (self.m1, self.m2, self.viscous_coefficients, self.coulomb_coefficients)
-        return any(isinstance(v, Tensor) for v in values)
+        return tuple(v for v in values if isinstance(v, Tensor))
 
     # -- the RobotModel data ---------------------------------------------------------------
     @property

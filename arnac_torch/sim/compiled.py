@@ -154,8 +154,7 @@ def mark_batch_dynamic(loop, state) -> None:
     (a population network ``[B, ...]``; an [n] gain is none) dynamic: one graph for B >= 2."""
     batch, module = state.q.shape[0], loop.controller  # size 1 is always specialised
     per_robot = [t for t in (*module.parameters(), *module.buffers()) if t.dim() >= 2]
-    if getattr(loop.robot, "batched", False):  # a batch of draws: each robot its own arm
-        per_robot += [t for t in vars(loop.robot).values() if isinstance(t, torch.Tensor)]
+    per_robot += loop.robot.per_robot_tensors()  # a batch of draws: each robot its own arm
     if loop.lag is not None:
         per_robot.append(loop.lag)
     for t in (*state[:2], *state.controller, *state[3:], *per_robot):
