@@ -166,6 +166,35 @@ def test_adaptive_population_uses_one_network_per_robot():
         ctrl.init_state(3, D64, "cpu")
 
 
+@pytest.mark.parametrize("make", ["pd", "adaptive", "adaptive_gains", "ctc"])
+def test_a_tiled_law_runs_block_c_row_b_as_the_law_runs_row_b(make):
+    """tiled(3) of a population of 2 (gains [2, n] or a network per robot) on 6 rows: each
+    block of 2 gives the untiled law's two rows, to the bit; the law itself is untouched."""
+    kp = torch.tensor([[100.0, 40.0], [60.0, 30.0]], dtype=D64)
+    laws = {
+        "pd": lambda: PD(kp=kp, kd=kp.sqrt()),
+        "adaptive": lambda: AdaptiveRBF(random_rbf(3, population=2), k=3.0, lam=2.0),
+        "adaptive_gains": lambda: AdaptiveRBF(
+            random_rbf(4, population=2), k=kp / 10, lam=2.0, adaptation_rate=[[5.0], [9.0]]
+        ),
+        "ctc": lambda: ComputedTorque(kc=kp, kt=kp.sqrt(), model=TwoLinkArm()),
+    }
+    law = laws[make]()
+    before = {k: v.clone() for k, v in law.state_dict().items()}
+    tiled = law.tiled(3)
+    q, qd, ref = random_states(2, 20)
+    tau, state, _ = law.step(law.init_state(2, D64, "cpu"), q, qd, ref, DT)
+    rows = (q.repeat(3, 1), qd.repeat(3, 1), ref.repeat(3, 1, 1))
+    tiled_tau, tiled_state, _ = tiled.step(tiled.init_state(6, D64, "cpu"), *rows, DT)
+    assert torch.equal(tiled_tau, tau.repeat(3, 1))
+    for mine, theirs in zip(tiled_state, state, strict=True):
+        assert torch.equal(mine, theirs.repeat(3, *([1] * (theirs.dim() - 1))))
+    assert all(torch.equal(v, before[k]) for k, v in law.state_dict().items())
+    assert law.tiled(1) is law
+    with pytest.raises(ValueError, match="copies must be a positive integer, got 0"):
+        law.tiled(0)
+
+
 def test_adaptive_init_state_is_a_private_copy():
     rbf = random_rbf(11)
     ctrl = AdaptiveRBF(rbf)

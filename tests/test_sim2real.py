@@ -18,7 +18,7 @@ import torch
 from arnac_torch import PD, simulate
 from arnac_torch.pipeline.config import ConfigError
 from arnac_torch.pipeline.experiment import Experiment, load
-from arnac_torch.pipeline.margins import MarginProbe, largest_passing
+from arnac_torch.pipeline.margins import MarginProbe, largest_passing, last_before_failure, margins
 from arnac_torch.robots import ModelError, TwoLinkArm, load_robot, with_model_error
 from arnac_torch.sim.scenario import Scenario
 from arnac_torch.sim.sensors import Noise, Quantisation, Sensors, measure, noise_series
@@ -270,17 +270,49 @@ def test_the_delay_margin_is_the_largest_delay_a_scan_finds_passing():
             scan.append(float(simulate(PD(), spec, compile=False).rmse.max()))
     passing = [d for d, worst in enumerate(scan) if worst <= 0.15]
     assert passing == list(range(len(passing)))  # the monotone case the bisection assumes
-    margin = probe.delay_margin()
-    assert margin.periods == passing[-1] and 0 < margin.periods < 20 and not margin.censored
-    assert margin.seconds == pytest.approx(margin.periods * 1e-3)
-    assert margin.worst_rmse == pytest.approx([scan[d] for d in margin.tried], rel=1e-12)
+    bisected = MarginProbe(exp, exp.controller("pd"), 1, stack=False).delay_margin()
+    scanned = probe.delay_margin()  # every d as one block of one batched rollout
+    assert scanned.tried == list(range(21)) and len(bisected.tried) < 10
+    for margin in (bisected, scanned):
+        assert margin.periods == passing[-1] and 0 < margin.periods < 20 and not margin.censored
+        assert margin.seconds == pytest.approx(margin.periods * 1e-3)
+        assert margin.worst_rmse == pytest.approx([scan[d] for d in margin.tried], rel=1e-12)
+
+
+def test_the_scanned_delay_margin_stops_at_the_first_failure():
+    """No monotonicity assumed: a pass after a failure does not extend the margin."""
+    assert last_before_failure([True, True, False, True]) == 1
+    assert last_before_failure([False, True]) is None
+    assert last_before_failure([True, True, True]) == 2
+
+
+def test_margins_in_one_batch_are_those_of_one_rollout_each():
+    """Every margin of a population (NNBC's two random networks, as deployed) from one batched
+    rollout of the tiled controller against the same margins rolled out one after another."""
+    settings = ["margins.noise_q=[0, 0.002]", "margins.draws=3", "margins.rmse_bound=0.3"]
+    ranges = ["scenario.randomize.mass=[0.5, 1.5]", "scenario.randomize.delay=[0, 30]"]
+    extra = ["margins.delay_max=12", "margins.horizon=0.3", "scenario.randomize.noise_q=[0, 0.002]"]
+    exp = Experiment(load(TINY, ["sim.T=0.3", *settings, *ranges, *extra]))
+    controller = exp.controller("nnbc", exp.random_networks([0, 1]))
+    one_by_one = margins(exp, controller, 2, stack=False)
+    batched = margins(exp, controller, 2)
+    assert batched.delay.tried == list(range(13)) and one_by_one.delay.tried[:2] == [0, 12]
+    assert batched.delay.periods == one_by_one.delay.periods is not None
+    by_d = dict(zip(batched.delay.tried, batched.delay.worst_rmse, strict=True))
+    for d, worst in zip(one_by_one.delay.tried, one_by_one.delay.worst_rmse, strict=True):
+        assert by_d[d] == pytest.approx(worst, rel=1e-12)
+    assert np.allclose(batched.noise.rmse, one_by_one.noise.rmse, rtol=1e-12, atol=0)
+    assert batched.noise.diverged == one_by_one.noise.diverged
+    a, b = batched.failure, one_by_one.failure
+    assert a.worst_rmse == pytest.approx(b.worst_rmse, rel=1e-12) and len(a.worst_rmse) == 6
+    assert (a.failed, a.diverged, a.rollouts) == (b.failed, b.diverged, b.rollouts)
 
 
 def test_noise_sensitivity_and_failure_rate_are_their_rollouts():
     settings = ["margins.noise_q=[0, 0.002]", "margins.draws=3", "margins.rmse_bound=0.2"]
     ranges = ["scenario.randomize.mass=[0.5, 1.5]", "scenario.randomize.delay=[0, 30]"]
     exp = Experiment(load(TINY, ["sim.T=0.3", *settings, *ranges]))
-    probe = MarginProbe(exp, exp.controller("pd"), 1)
+    probe = MarginProbe(exp, exp.controller("pd"), 1, stack=False)  # bit for bit: one each
     curve = probe.noise_sensitivity()
     with torch.no_grad():
         nominal = simulate(PD(), exp.deploy_spec(), compile=False, record=False)

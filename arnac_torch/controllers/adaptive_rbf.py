@@ -135,6 +135,12 @@ class AdaptiveRBF(Controller):
         lam, k = self.lam.double().cpu().expand(dof), self.k.double().cpu().expand(dof)
         return LinearPart((k * lam).tolist(), k.tolist(), "KΛ, K")
 
+    def tiled(self, copies):
+        out = super().tiled(copies)
+        if out is not self and self.rbf is not None:
+            out.rbf = self.rbf.tiled(copies)
+        return out
+
     def init_state(self, batch, dtype, device):
         """``(Ŵ(0) [batch, r, n],)``: the network's weights, one copy per robot (a population
         network must have ``batch`` members); ``()`` for the law without a network."""

@@ -16,6 +16,7 @@ compiled like the built-in ones; one that cannot be traced runs eagerly, with on
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -131,6 +132,24 @@ class Controller(nn.Module):
             the inputs (move the controller with ``.to(dtype)`` to match them).
         """
         raise NotImplementedError
+
+    def tiled(self, copies: int) -> Controller:
+        """This law for ``copies`` blocks of its batch in one rollout: robot ``c·B + b`` (block
+        c) runs as robot b runs here, so a deployed law scores K scenarios in one batch
+        (:func:`~arnac_torch.sim.randomize.stack_specs` lays blocks out the same way). A copy:
+        population gains (``[B, ·]`` buffers, B > 1) are repeated block after block; gains of
+        one value for every robot broadcast as they are. A law holding other per-robot parts
+        extends it (:class:`~arnac_torch.controllers.AdaptiveRBF` tiles its network)."""
+        if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
+            raise ValueError(f"copies must be a positive integer, got {copies!r}")
+        if copies == 1:
+            return self
+        out = copy.deepcopy(self)
+        for module in out.modules():
+            for name, buffer in list(module.named_buffers(recurse=False)):
+                if buffer.dim() == 2 and buffer.shape[0] > 1:
+                    setattr(module, name, buffer.repeat(copies, 1))
+        return out
 
     def _placement(self) -> tuple[torch.dtype, torch.device]:
         """The dtype and device of the gains (float64 on the CPU for a law without any)."""

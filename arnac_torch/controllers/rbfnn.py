@@ -175,6 +175,17 @@ class RBFNN(nn.Module):
             (self.widths, self.centres.reshape(*lead, -1), self.weights.reshape(*lead, -1)), -1
         )
 
+    def tiled(self, copies: int) -> RBFNN:
+        """A population of ``copies`` blocks of this one's networks, block after block (network
+        ``c·B + b`` is network b); a single network serves any batch, so it comes back as is."""
+        if self.population is None or copies == 1:
+            return self
+        vectors = self.to_vector().detach().repeat(copies, 1)
+        tiled = RBFNN.from_vector(
+            vectors, self.inputs, self.hidden, self.outputs, width_floor=self.width_floor
+        )
+        return tiled.requires_grad_(self.weights.requires_grad)
+
     # -- evaluation -------------------------------------------------------------------------
     def features(self, x: Tensor) -> Tensor:
         """φ(x), eq. 4: ``[B?, ..., p] -> [B?, ..., r]``."""

@@ -4,13 +4,20 @@ Every margin is a set of rollouts of the controller on the run's deployed scenar
 (``margins.horizon`` long), each with one term changed; a rollout *passes* when every seed stays
 finite with each joint's RMSE at most ``margins.rmse_bound``:
 
-* the **delay margin** is the largest delay d (periods, ``scenario.delay`` replaced) that
-  passes, by bisection over [0, ``delay_max``] (:func:`largest_passing`; it assumes that a delay
-  that fails is followed by failing ones, which is what a loop's phase margin gives);
+* the **delay margin** is the largest delay d (periods, ``scenario.delay`` replaced) below
+  which every delay passes: on the torch plant every d in [0, ``delay_max``] is rolled out (one
+  block each of the one batched rollout below), elsewhere a bisection over [0, ``delay_max``]
+  (:func:`largest_passing`) assumes that a delay that fails is followed by failing ones, which
+  is what a loop's phase margin gives;
 * the **noise sensitivity** is the RMSE per joint at each σ_q of ``margins.noise_q`` (σ_q̇ =
   ``noise_qd_per_q`` · σ_q, the configured noise seed);
 * the **failure rate** is the fraction of rollouts (draws × seeds) over ``margins.draws``
   held-out draws of ``scenario.randomize`` (seed ``margins.seed``) that fail.
+
+Where the plant lets them share a batch (the torch plant), all of these rollouts are blocks of
+one batched rollout of the controller tiled over the blocks (:meth:`Controller.tiled`); the
+numbers are those of one rollout each (tests/test_sim2real.py), at a fraction of the time
+(benchmarks/margins_batch.py).
 """
 
 from __future__ import annotations
@@ -18,11 +25,13 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
+from torch import Tensor
 
 from ..robots import with_model_error
-from ..sim.randomize import draws
+from ..sim.randomize import draws, stack_specs
 from ..sim.scenario import Scenario
 from ..sim.sensors import Noise
 from ..sim.simulation import Rollout, simulate
@@ -55,37 +64,120 @@ def worst_rmse(rollout: Rollout) -> float:
     return float(rollout.rmse.max())
 
 
-class MarginProbe:
-    """Rollouts of one controller on the deployed spec with one term changed."""
+@dataclass(frozen=True)
+class Outcome:
+    """What a margin reads of one rollout of ``B`` seeds: RMSE ``[B, n]`` (inf where a seed
+    diverged) and diverged ``[B]``."""
 
-    def __init__(self, exp, controller, batch: int) -> None:
+    rmse: Tensor
+    diverged: Tensor
+
+
+def last_before_failure(passed: list[bool]) -> int | None:
+    """The largest d with ``passed[0..d]`` all true (None when ``passed[0]`` is false)."""
+    for d, ok in enumerate(passed):
+        if not ok:
+            return d - 1 if d else None
+    return len(passed) - 1
+
+
+class MarginProbe:
+    """Rollouts of one controller on the deployed spec, each with one term changed.
+
+    Where the plant lets their specs share a batch (:func:`~arnac_torch.sim.randomize.stack_specs`:
+    the torch plant), every rollout of the margins is one block of a single batched rollout of
+    the controller tiled over the blocks (:meth:`Controller.tiled`): the delay margin then
+    rolls out every d in [0, ``delay_max``] and is the last d before the first failure (no
+    monotonicity assumed). Otherwise (``stack=False``, or MuJoCo) they run one after another
+    and the delay margin is found by bisection (:func:`largest_passing`). Both give the same
+    margin where failure, once reached, persists."""
+
+    def __init__(self, exp, controller, batch: int, *, stack: bool = True) -> None:
         config = exp.config
         self.settings = config.margins
-        self.exp, self.controller, self.batch = exp, controller, batch
+        self.exp, self.controller, self.batch, self.stack = exp, controller, batch, stack
         horizon = self.settings.horizon or config.sim.T
         self.spec = exp.deploy_spec().replace(T=horizon)
         self.bound = self.settings.rmse_bound
 
     def rollout(self, scenario: Scenario, robot=None) -> Rollout:
-        spec = self.spec.replace(scenario=scenario, robot=robot or self.spec.robot)
+        return self._simulate(self.controller, self._spec(scenario, robot), self.batch)
+
+    def _spec(self, scenario: Scenario, robot=None):
+        return self.spec.replace(scenario=scenario, robot=robot or self.spec.robot)
+
+    def _simulate(self, controller, spec, batch: int) -> Rollout:
         with torch.no_grad():
             return simulate(
-                self.controller, spec, batch=self.batch, record=False,
-                compile=self.exp.config.sim.compile,
-            )  # fmt: skip
+                controller, spec, batch=batch, record=False, compile=self.exp.config.sim.compile
+            )
 
-    def passes(self, rollout: Rollout) -> bool:
-        return worst_rmse(rollout) <= self.bound  # inf (diverged) and NaN fail
+    def outcomes(self, cases: list[tuple[Scenario, object]]) -> list[Outcome] | None:
+        """The rollouts of ``cases`` ((scenario, robot or None) each) as one batched rollout,
+        one block of ``batch`` seeds per case; None where they cannot share a batch."""
+        specs = [self._spec(scenario, robot) for scenario, robot in cases]
+        stacked = stack_specs(specs, self.batch) if self.stack else None
+        if stacked is None:
+            return None
+        run = self._simulate(self.controller.tiled(len(specs)), stacked, self.batch * len(specs))
+        rmse = run.rmse.reshape(len(specs), self.batch, -1)
+        diverged = run.diverged.reshape(len(specs), self.batch)
+        return [Outcome(r, d) for r, d in zip(rmse, diverged, strict=True)]
 
-    def delay_margin(self) -> DelayMargin:
+    def one(self, scenario: Scenario, robot=None) -> Outcome:
+        run = self.rollout(scenario, robot)
+        return Outcome(run.rmse, run.diverged)
+
+    def passes(self, outcome: Outcome) -> bool:
+        return float(outcome.rmse.max()) <= self.bound  # inf (diverged) and NaN fail
+
+    # -- the three margins, from outcomes ---------------------------------------------------
+    def delay_cases(self) -> list[tuple[Scenario, None]]:
+        base = self.spec.scenario
+        grid = range(self.settings.delay_max + 1)
+        return [(dataclasses.replace(base, delay=d), None) for d in grid]
+
+    def noise_cases(self) -> list[tuple[Scenario, None]]:
+        s, base = self.settings, self.spec.scenario
+        levels = [Noise(q=v, qd=v * s.noise_qd_per_q, seed=base.noise.seed) for v in s.noise_q]
+        return [(dataclasses.replace(base, noise=noise), None) for noise in levels]
+
+    def failure_cases(self) -> list[tuple[Scenario, object]]:
+        from .experiment import randomize_ranges
+
+        s, ranges = self.settings, randomize_ranges(self.exp.config)
+        if ranges.empty or s.draws == 0:
+            return []
+        found = draws(ranges, self.spec.scenario, self.spec.robot.dof, s.seed, s.draws)
+        return [(d.scenario, with_model_error(self.spec.robot, d.model_error)) for d in found]
+
+    def run(self, cases: list[tuple[Scenario, object]]) -> list[Outcome]:
+        """The outcomes of ``cases``: one batched rollout where they can share one, else one
+        rollout each."""
+        if not cases:
+            return []
+        stacked = self.outcomes(cases) if len(cases) > 1 else None
+        return stacked if stacked is not None else [self.one(*case) for case in cases]
+
+    def delay_margin(self, grid: list[Outcome] | None = None) -> DelayMargin:
+        """From ``grid`` (an outcome per d in [0, delay_max]; rolled out as one batch where
+        the plant allows), else by bisection, one rollout per d tried."""
+        cases = self.delay_cases()
+        grid = grid if grid is not None else self.outcomes(cases)
         worst: dict[int, float] = {}
+        if grid is not None:
+            for d, outcome in enumerate(grid):
+                worst[d] = float(outcome.rmse.max())
+            periods = last_before_failure([self.passes(o) for o in grid])
+            tried, censored = list(worst), periods == self.settings.delay_max
+        else:
 
-        def passes(d: int) -> bool:
-            run = self.rollout(dataclasses.replace(self.spec.scenario, delay=d))
-            worst[d] = worst_rmse(run)
-            return self.passes(run)
+            def passes(d: int) -> bool:
+                outcome = self.one(*cases[d])
+                worst[d] = float(outcome.rmse.max())
+                return self.passes(outcome)
 
-        periods, censored, tried = largest_passing(passes, self.settings.delay_max)
+            periods, censored, tried = largest_passing(passes, self.settings.delay_max)
         return DelayMargin(
             periods=periods,
             seconds=None if periods is None else periods * self.spec.dt,
@@ -94,16 +186,15 @@ class MarginProbe:
             worst_rmse=[worst[d] for d in tried],
         )
 
-    def noise_sensitivity(self) -> NoiseSensitivity:
+    def noise_sensitivity(self, outcomes: list[Outcome] | None = None) -> NoiseSensitivity:
+        """From ``outcomes`` (one per σ of ``noise_q``), else from their rollouts."""
         s = self.settings
-        base = self.spec.scenario
+        outcomes = outcomes if outcomes is not None else self.run(self.noise_cases())
         rmse, diverged = [], []
-        for sigma in s.noise_q:
-            noise = Noise(q=sigma, qd=sigma * s.noise_qd_per_q, seed=base.noise.seed)
-            run = self.rollout(dataclasses.replace(base, noise=noise))
-            finite = ~run.diverged
-            rmse.append(run.rmse[finite].mean(0).tolist() if finite.any() else None)
-            diverged.append(float(run.diverged.double().mean()))
+        for outcome in outcomes:
+            finite = ~outcome.diverged
+            rmse.append(outcome.rmse[finite].mean(0).tolist() if finite.any() else None)
+            diverged.append(float(outcome.diverged.double().mean()))
         return NoiseSensitivity(
             sigma_q=list(s.noise_q),
             sigma_qd=[v * s.noise_qd_per_q for v in s.noise_q],
@@ -111,21 +202,20 @@ class MarginProbe:
             diverged=diverged,
         )
 
-    def failure_rate(self) -> FailureRate | None:
-        from .experiment import randomize_ranges
-
-        s, ranges = self.settings, randomize_ranges(self.exp.config)
-        if ranges.empty or s.draws == 0:
+    def failure_rate(self, outcomes: list[Outcome] | None = None) -> FailureRate | None:
+        """From ``outcomes`` (one per held-out draw), else from their rollouts; None without
+        draws."""
+        s = self.settings
+        outcomes = outcomes if outcomes is not None else self.run(self.failure_cases())
+        if not outcomes:
             return None
         failed = diverged = 0
         each: list[float] = []
-        for d in draws(ranges, self.spec.scenario, self.spec.robot.dof, s.seed, s.draws):
-            run = self.rollout(d.scenario, with_model_error(self.spec.robot, d.model_error))
-            worst = run.rmse.amax(-1)
+        for outcome in outcomes:
+            worst = outcome.rmse.amax(-1)
             each += worst.tolist()
-            bad = ~(worst <= self.bound)  # inf and NaN fail
-            failed += int(bad.sum())
-            diverged += int(run.diverged.sum())
+            failed += int((~(worst <= self.bound)).sum())  # inf and NaN fail
+            diverged += int(outcome.diverged.sum())
         rollouts = s.draws * self.batch
         return FailureRate(
             rate=failed / rollouts, failed=failed, diverged=diverged, rollouts=rollouts,
@@ -134,23 +224,37 @@ class MarginProbe:
 
     def margins(self) -> Margins:
         t = time.perf_counter()
-        delay, noise, failure = self.delay_margin(), self.noise_sensitivity(), self.failure_rate()
+        delays, noise, failure = self.delay_cases(), self.noise_cases(), self.failure_cases()
+        every = self.outcomes(delays + noise + failure)  # one rollout where the plant allows
+        if every is None:
+            grid = noise_outcomes = failure_outcomes = None
+        else:
+            grid, rest = every[: len(delays)], every[len(delays) :]
+            noise_outcomes, failure_outcomes = rest[: len(noise)], rest[len(noise) :]
         return Margins(
             horizon=self.spec.T,
             rmse_bound=self.bound,
-            delay=delay,
-            noise=noise,
-            failure=failure,
+            delay=self.delay_margin(grid),
+            noise=self.noise_sensitivity(noise_outcomes),
+            failure=self.failure_rate(failure_outcomes),
             seconds=time.perf_counter() - t,
         )
 
 
-def margins(exp, controller, batch: int) -> Margins:
-    """The margins of ``controller`` (``batch`` seeds) on ``exp``'s deployed plant."""
-    return MarginProbe(exp, controller, batch).margins()
+def margins(exp, controller, batch: int, *, stack: bool = True) -> Margins:
+    """The margins of ``controller`` (``batch`` seeds) on ``exp``'s deployed plant (``stack``:
+    in one batched rollout where the plant allows, see :class:`MarginProbe`)."""
+    return MarginProbe(exp, controller, batch, stack=stack).margins()
 
 
-__all__ = ["MarginProbe", "largest_passing", "margins", "worst_rmse"]
+__all__ = [
+    "MarginProbe",
+    "Outcome",
+    "last_before_failure",
+    "largest_passing",
+    "margins",
+    "worst_rmse",
+]
 
 
 def discretisation_error(exp, controller, batch: int, rollout: Rollout) -> DiscretisationError:

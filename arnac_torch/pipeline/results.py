@@ -404,8 +404,9 @@ class RandomizeInfo:
 @with_config(_CONFIG)
 @dataclass(kw_only=True)
 class DelayMargin:
-    """The largest actuation delay under which every seed stays finite with each joint's RMSE
-    at most the bound, by bisection over d (it assumes failure, once reached, persists)."""
+    """The largest actuation delay d such that at every delay up to d each seed stays finite
+    with each joint's RMSE at most the bound: every d rolled out on the torch plant, by
+    bisection elsewhere (which assumes failure, once reached, persists)."""
 
     periods: int | None
     """The margin, control periods; null: the controller fails without delay."""
@@ -414,7 +415,8 @@ class DelayMargin:
     censored: bool
     """True: it passed at delay_max, so the margin is at least ``periods``."""
     tried: list[int]
-    """The delays rolled out, periods, in the order tried."""
+    """The delays rolled out, periods, in the order tried (every d from 0 on the torch
+    plant)."""
     worst_rmse: list[float | None]
     """At each tried delay, the largest RMSE over joints and seeds, rad; null: diverged."""
 

@@ -59,14 +59,21 @@ def margins_markdown(table: Mapping[str, ControllerResult]) -> list[str]:
         if failure is not None
         else ""
     )
+    ratio = first.noise.sigma_qd[-1] / sigmas[-1] if sigmas[-1] else 0
+    delay = first.delay
+    scanned = delay.tried == list(range(len(delay.tried)))
+    how = (
+        f"every delay 0-{delay.tried[-1]} rolled out"
+        if scanned and len(delay.tried) > 1
+        else "bisection"
+    )
     return [
         "",
         "## Margins",
         "",
         f"A rollout of {first.horizon:g} s fails where it diverges or a joint's RMSE exceeds "
-        f"{first.rmse_bound:g} rad. Delay margin: the largest actuation delay that passes "
-        f"(bisection); σ_q̇ = {first.noise.sigma_qd[-1] / sigmas[-1] if sigmas[-1] else 0:g}·σ_q."
-        + held_out,
+        f"{first.rmse_bound:g} rad. Delay margin: the largest actuation delay d such that every "
+        f"delay up to d passes ({how}); σ_q̇ = {ratio:g}·σ_q." + held_out,
         "",
         *_markdown_table(header, body),
     ]
