@@ -812,6 +812,31 @@ def block_draw_batch(name: str = "draw_batch") -> str:
     )
 
 
+def block_margins_batch(name: str = "margins_batch_panda") -> str:
+    """A controller's margins: every rollout one after another against one batched rollout."""
+    d = _bench(name)
+    rows = [
+        [r["controller"], str(r["seeds"]), f"{r['horizon_s']:g}",
+         str(r["rollouts_one_after_another"]), str(r["blocks_one_batch"]),
+         f"{r['median_one_after_another_s']:.1f}", f"{r['median_one_batch_s']:.1f}",
+         f"{r['ratio']:.2f}", "yes" if r["same_margin_and_failures"] else "no",
+         sci(r["largest_relative_difference"], 1)]
+        for r in d["rows"]
+    ]  # fmt: skip
+    header = ["controller", "seeds", "horizon (s)", "rollouts, one after another",
+              "blocks, one batch", "one after another (s)", "one batch (s)", "ratio",
+              "same margin and failures", "largest relative difference"]  # fmt: skip
+    repeats = len(next(iter(d["rows"][0]["wall_s"].values())))
+    return table(header, rows) + (
+        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
+        f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
+        f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
+        f"end. Medians of {repeats} calls of each form, alternated, after a warm-up call of "
+        "each (its compiles done). One after another, the delay margin is a bisection (fewer "
+        "delays than the batch's scan); the difference is over the numbers both forms have.\n"
+    )
+
+
 def block_robust_findings(nominal: str = "robust_quick_k0", robust: str = "robust_quick_k4") -> str:
     """What the study's tables say, in sentences: held-out failures per tuned controller from
     nominal- to robust-tuned, and the most reliable tuned controller of each side."""
@@ -848,6 +873,7 @@ BLOCKS = {
     "discretisation": block_discretisation,
     "friction_convergence": block_friction_convergence,
     "draw_batch": block_draw_batch,
+    "margins_batch": block_margins_batch,
     "compile_rule": block_compile_rule,
     "closed_loop_equality": block_closed_loop_equality,
     "closed_loop_latency": block_closed_loop_latency,

@@ -767,7 +767,9 @@ class MarginsConfig:
         _describe("rad: a rollout fails where a joint's RMSE exceeds it (or it diverges)"),
     ] = 0.1
     delay_max: Annotated[
-        Integer, Field(ge=1), _describe("periods, the largest delay rolled out (the scan's or bisection's end)")
+        Integer,
+        Field(ge=1),
+        _describe("periods, the largest delay rolled out (the scan's or bisection's end)"),
     ] = 32
     noise_q: Annotated[Numbers, _describe("rad, the σ_q levels of the noise-sensitivity curve")] = (
         0.0,

@@ -59,11 +59,6 @@ def largest_passing(passes: Callable[[int], bool], high: int) -> tuple[int | Non
     return low, False, tried
 
 
-def worst_rmse(rollout: Rollout) -> float:
-    """The largest RMSE over joints and seeds; inf where a seed diverged."""
-    return float(rollout.rmse.max())
-
-
 @dataclass(frozen=True)
 class Outcome:
     """What a margin reads of one rollout of ``B`` seeds: RMSE ``[B, n]`` (inf where a seed
@@ -100,9 +95,6 @@ class MarginProbe:
         self.spec = exp.deploy_spec().replace(T=horizon)
         self.bound = self.settings.rmse_bound
 
-    def rollout(self, scenario: Scenario, robot=None) -> Rollout:
-        return self._simulate(self.controller, self._spec(scenario, robot), self.batch)
-
     def _spec(self, scenario: Scenario, robot=None):
         return self.spec.replace(scenario=scenario, robot=robot or self.spec.robot)
 
@@ -125,7 +117,8 @@ class MarginProbe:
         return [Outcome(r, d) for r, d in zip(rmse, diverged, strict=True)]
 
     def one(self, scenario: Scenario, robot=None) -> Outcome:
-        run = self.rollout(scenario, robot)
+        """The outcome of one case, rolled out alone."""
+        run = self._simulate(self.controller, self._spec(scenario, robot), self.batch)
         return Outcome(run.rmse, run.diverged)
 
     def passes(self, outcome: Outcome) -> bool:
@@ -253,7 +246,6 @@ __all__ = [
     "last_before_failure",
     "largest_passing",
     "margins",
-    "worst_rmse",
 ]
 
 
