@@ -48,8 +48,10 @@ def largest_difference(a, b) -> float:
     x, y = numbers(a), numbers(b)
     worst = 0.0
     for key in x.keys() & y.keys():
-        if math.isfinite(x[key]) or math.isfinite(y[key]):
-            worst = max(worst, abs(x[key] - y[key]) / abs(y[key]))
+        if math.isfinite(x[key]) != math.isfinite(y[key]):
+            return math.inf  # one form diverged where the other did not
+        if math.isfinite(y[key]):
+            worst = max(worst, abs(x[key] - y[key]) / max(abs(y[key]), 1e-300))
     return worst
 
 

@@ -291,16 +291,18 @@ def test_margins_in_one_batch_are_those_of_one_rollout_each():
     rollout of the tiled controller against the same margins rolled out one after another."""
     settings = ["margins.noise_q=[0, 0.002]", "margins.draws=3", "margins.rmse_bound=0.3"]
     ranges = ["scenario.randomize.mass=[0.5, 1.5]", "scenario.randomize.delay=[0, 30]"]
-    extra = ["margins.delay_max=12", "margins.horizon=0.3", "scenario.randomize.noise_q=[0, 0.002]"]
+    extra = ["margins.delay_max=24", "margins.horizon=0.3", "scenario.randomize.noise_q=[0, 0.002]"]
     exp = Experiment(load(TINY, ["sim.T=0.3", *settings, *ranges, *extra]))
     controller = exp.controller("nnbc", exp.random_networks([0, 1]))
     one_by_one = margins(exp, controller, 2, stack=False)
     batched = margins(exp, controller, 2)
-    assert batched.delay.tried == list(range(13)) and one_by_one.delay.tried[:2] == [0, 12]
-    assert batched.delay.periods == one_by_one.delay.periods is not None
-    by_d = dict(zip(batched.delay.tried, batched.delay.worst_rmse, strict=True))
-    for d, worst in zip(one_by_one.delay.tried, one_by_one.delay.worst_rmse, strict=True):
-        assert by_d[d] == pytest.approx(worst, rel=1e-12)
+    assert batched.delay.tried == list(range(25)) and one_by_one.delay.tried[:2] == [0, 24]
+    assert batched.delay.periods == one_by_one.delay.periods
+    assert 0 < batched.delay.periods < 24 and not batched.delay.censored  # a failure inside
+    alone = MarginProbe(exp, controller, 2, stack=False)
+    for d, case in enumerate(alone.delay_cases()):  # every block against its own rollout
+        worst = float(alone.one(*case).rmse.max())
+        assert batched.delay.worst_rmse[d] == pytest.approx(worst, rel=1e-12)
     assert np.allclose(batched.noise.rmse, one_by_one.noise.rmse, rtol=1e-12, atol=0)
     assert batched.noise.diverged == one_by_one.noise.diverged
     a, b = batched.failure, one_by_one.failure

@@ -137,8 +137,8 @@ class AdaptiveRBF(Controller):
 
     def tiled(self, copies):
         out = super().tiled(copies)
-        if out is not self and self.rbf is not None:
-            out.rbf = self.rbf.tiled(copies)
+        if out is not self and self.rbf is not None and self.rbf.population is not None:
+            out.rbf = self.rbf.tiled(copies)  # else the copy's own network serves every block
         return out
 
     def init_state(self, batch, dtype, device):

@@ -5,19 +5,19 @@ Every margin is a set of rollouts of the controller on the run's deployed scenar
 finite with each joint's RMSE at most ``margins.rmse_bound``:
 
 * the **delay margin** is the largest delay d (periods, ``scenario.delay`` replaced) below
-  which every delay passes: on the torch plant every d in [0, ``delay_max``] is rolled out (one
-  block each of the one batched rollout below), elsewhere a bisection over [0, ``delay_max``]
-  (:func:`largest_passing`) assumes that a delay that fails is followed by failing ones, which
-  is what a loop's phase margin gives;
+  which every delay passes: on the torch plant at fixed steps every d in [0, ``delay_max``] is
+  rolled out (one block each of the one batched rollout below); elsewhere a bisection over
+  [0, ``delay_max``] (:func:`largest_passing`) assumes that a delay that fails is followed by
+  failing ones, which is what a loop's phase margin gives;
 * the **noise sensitivity** is the RMSE per joint at each σ_q of ``margins.noise_q`` (σ_q̇ =
   ``noise_qd_per_q`` · σ_q, the configured noise seed);
 * the **failure rate** is the fraction of rollouts (draws × seeds) over ``margins.draws``
   held-out draws of ``scenario.randomize`` (seed ``margins.seed``) that fail.
 
-Where the plant lets them share a batch (the torch plant), all of these rollouts are blocks of
-one batched rollout of the controller tiled over the blocks (:meth:`Controller.tiled`); the
-numbers are those of one rollout each (tests/test_sim2real.py), at a fraction of the time
-(benchmarks/margins_batch.py).
+Where the plant lets them share a batch (the torch plant at fixed steps), all of these rollouts
+are blocks of one batched rollout of the controller tiled over the blocks
+(:meth:`Controller.tiled`); the numbers are those of one rollout each (tests/test_sim2real.py),
+at a fraction of the time (benchmarks/margins_batch.py).
 """
 
 from __future__ import annotations
@@ -83,9 +83,9 @@ class MarginProbe:
     the torch plant), every rollout of the margins is one block of a single batched rollout of
     the controller tiled over the blocks (:meth:`Controller.tiled`): the delay margin then
     rolls out every d in [0, ``delay_max``] and is the last d before the first failure (no
-    monotonicity assumed). Otherwise (``stack=False``, or MuJoCo) they run one after another
-    and the delay margin is found by bisection (:func:`largest_passing`). Both give the same
-    margin where failure, once reached, persists."""
+    monotonicity assumed). Otherwise (``stack=False``, MuJoCo, adaptive steps) they run one
+    after another and the delay margin is found by bisection (:func:`largest_passing`). Both
+    give the same margin where failure, once reached, persists."""
 
     def __init__(self, exp, controller, batch: int, *, stack: bool = True) -> None:
         config = exp.config

@@ -405,8 +405,9 @@ class RandomizeInfo:
 @dataclass(kw_only=True)
 class DelayMargin:
     """The largest actuation delay d such that at every delay up to d each seed stays finite
-    with each joint's RMSE at most the bound: every d rolled out on the torch plant, by
-    bisection elsewhere (which assumes failure, once reached, persists)."""
+    with each joint's RMSE at most the bound: every d rolled out where the rollouts share a
+    batch (the torch plant at fixed steps), by bisection elsewhere (which assumes failure,
+    once reached, persists)."""
 
     periods: int | None
     """The margin, control periods; null: the controller fails without delay."""
@@ -415,8 +416,8 @@ class DelayMargin:
     censored: bool
     """True: it passed at delay_max, so the margin is at least ``periods``."""
     tried: list[int]
-    """The delays rolled out, periods, in the order tried (every d from 0 on the torch
-    plant)."""
+    """The delays rolled out, periods, in the order tried (every d from 0 where the rollouts
+    share a batch)."""
     worst_rmse: list[float | None]
     """At each tried delay, the largest RMSE over joints and seeds, rad; null: diverged."""
 
