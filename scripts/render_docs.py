@@ -820,20 +820,49 @@ def block_margins_batch(name: str = "margins_batch_panda") -> str:
          str(r["rollouts_one_after_another"]), str(r["blocks_one_batch"]),
          f"{r['median_one_after_another_s']:.1f}", f"{r['median_one_batch_s']:.1f}",
          f"{r['ratio']:.2f}", "yes" if r["same_margin_and_failures"] else "no",
-         sci(r["largest_relative_difference"], 1)]
+         sci(r["largest_relative_difference"], 1) if r["largest_relative_difference"]
+         else "0 (same bits)"]
         for r in d["rows"]
     ]  # fmt: skip
     header = ["controller", "seeds", "horizon (s)", "rollouts, one after another",
               "blocks, one batch", "one after another (s)", "one batch (s)", "ratio",
               "same margin and failures", "largest relative difference"]  # fmt: skip
     repeats = len(next(iter(d["rows"][0]["wall_s"].values())))
+    median = " (the median)" if repeats > 1 else ""
     return table(header, rows) + (
         f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
         f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
         f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
-        f"end. Medians of {repeats} calls of each form, alternated, after a warm-up call of "
-        "each (its compiles done). One after another, the delay margin is a bisection (fewer "
-        "delays than the batch's scan); the difference is over the numbers both forms have.\n"
+        f"end. {repeats} timed call{'s' * (repeats > 1)} of each form{median}, alternated, "
+        "after a warm-up call of each (its compiles done). One after another, the delay margin "
+        "is a bisection (fewer delays than the batch's scan); the difference is over the "
+        "numbers both forms have.\n"
+    )
+
+
+def block_delay_curve(nominal: str, robust: str) -> str:
+    """Each tuned row's worst RMSE against the delay, from the margins' scan (every d kept in
+    metrics.json), nominal- and robust-tuned: where the error grows, whatever the bound."""
+    a, b = metrics(nominal)["controllers"], metrics(robust)["controllers"]
+    tuned = [n for n in a if n.endswith("_tuned") and n in b]
+
+    def curve(entry: dict) -> dict[int, float | None]:
+        delay = (entry.get("margins") or {}).get("delay") or {}
+        return dict(zip(delay.get("tried", []), delay.get("worst_rmse", []), strict=True))
+
+    curves = {(side, n): curve(runs[n]) for side, runs in (("nominal", a), ("robust", b))
+              for n in tuned}  # fmt: skip
+    common = sorted(set.intersection(*(set(c) for c in curves.values())))
+    shown = [d for d in common if d <= 4 or d & (d - 1) == 0 or d == common[-1]]
+    rows = []
+    for (side, name), c in curves.items():
+        label = LABELS.get(name.removesuffix("_tuned"), name).split(" (")[0]
+        cells = [num(c[d], 4) if c[d] is not None else "diverged" for d in shown]
+        rows.append([f"{label}, {side}-tuned", *cells])
+    bound = next(iter(a.values()))["margins"]["rmse_bound"]
+    return table(["tuned controller"] + [f"d = {d}" for d in shown], rows) + (
+        f"\n(The largest joint's RMSE over the seeds, rad, on the deployed scenario at each "
+        f"actuation delay d, control periods; the margins' bound is {bound:g} rad.)\n"
     )
 
 
@@ -870,6 +899,7 @@ def block_robust_findings(nominal: str = "robust_quick_k0", robust: str = "robus
 BLOCKS = {
     "robust_study": block_robust_study,
     "robust_findings": block_robust_findings,
+    "delay_curve": block_delay_curve,
     "discretisation": block_discretisation,
     "friction_convergence": block_friction_convergence,
     "draw_batch": block_draw_batch,
