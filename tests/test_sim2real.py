@@ -609,9 +609,10 @@ def test_the_discretisation_error_is_the_rmse_against_a_finer_numpy_loop():
     assert 0 < max(found.relative_error) < 1e-4  # the paper's arm: RK4 at 1 ms is close
 
 
-def test_evaluate_reports_the_discretisation_error_as_train_does(tmp_path):
-    """The same checkpoints, config and sim.reference_substeps: evaluate's metrics.json carries
-    train's discretisation error, field for field (a table rerun from a run's checkpoints)."""
+def test_evaluate_reports_the_discretisation_error_and_margins_as_train_does(tmp_path):
+    """The same checkpoints, config, sim.reference_substeps and margins: evaluate's
+    metrics.json carries train's discretisation error and margins, field for field (a table
+    rerun from a run's checkpoints); another margins.seed draws other held-out plants."""
     import contextlib
     import io
     import json
@@ -619,7 +620,9 @@ def test_evaluate_reports_the_discretisation_error_as_train_does(tmp_path):
     from arnac_torch.pipeline import evaluate, train
 
     settings = ["sim.T=0.2", "sim.reference_substeps=4", "output.figures=false",
-                "output.tensorboard=false"]  # fmt: skip
+                "output.tensorboard=false", "margins.enabled=true", "margins.delay_max=4",
+                "margins.draws=2", "margins.rmse_bound=0.3", "scenario.randomize.mass=[0.7,1.3]",
+                "scenario.randomize.delay=[0,6]"]  # fmt: skip
     sets = [a for s in settings for a in ("--set", s)]
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         assert train.main(["--config", str(TINY), "--out", str(tmp_path / "t"), "--quiet",
@@ -632,3 +635,14 @@ def test_evaluate_reports_the_discretisation_error_as_train_does(tmp_path):
     for name in ("arnac", "pd"):
         assert evaluated[name]["discretisation"] == trained[name]["discretisation"]
         assert evaluated[name]["discretisation"]["reference_substeps"] == 4
+        mine, theirs = (dict(r[name]["margins"], seconds=None) for r in (evaluated, trained))
+        assert mine == theirs and mine["delay"]["tried"] == [0, 1, 2, 3, 4]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert evaluate.main(["--config", str(TINY), "--checkpoint", checkpoints[1], "--out",
+                              str(tmp_path / "s"), "--quiet", *sets,
+                              "--set", "margins.seed=2000"]) == 0  # fmt: skip
+    other = json.loads((tmp_path / "s" / "metrics.json").read_text())["controllers"]["pd"]
+    before = trained["pd"]["margins"]
+    assert other["margins"]["failure"]["seed"] == 2000
+    assert other["margins"]["failure"]["worst_rmse"] != before["failure"]["worst_rmse"]
+    assert other["margins"]["delay"] == before["delay"]  # the same plant, other draws only

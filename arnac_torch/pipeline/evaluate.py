@@ -10,6 +10,8 @@ scenario and plant (``plant`` section: engine, friction, limits, compare), into 
 with the same config.yaml, metrics.json, results.md, figures and TensorBoard logs as ``train``
 (the same functions write them). A population checkpoint (``rbf_nnbc.pt``: one network per
 seed) runs all its networks. Nothing is trained: the adaptive law adapts online as deployed.
+With ``margins.enabled`` the margins are measured as train measures them, e.g. on other
+held-out draws (``--set margins.seed=2000``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from ..report.tables import summary_table
 from ..report.tensorboard import TensorBoardLog
 from .config import Config, ConfigError
 from .experiment import Experiment
-from .margins import discretisation_error
+from .margins import discretisation_error, margins
 from .results import CheckpointSource, RunMetrics
 from .train import (
     Progress,
@@ -77,6 +79,8 @@ def run(
             rollout = exp.deploy(controller, batch, progress=bar.update if bar else None)
         rollouts[name] = rollout
         metrics.controllers[name] = controller_result(exp, rollout, seeds)
+        if config.margins.enabled:  # as train measures them, e.g. on other held-out draws
+            metrics.controllers[name].margins = margins(exp, controller, batch)
         if config.sim.reference_substeps:  # as train reports it: the same rerun, finer steps
             metrics.controllers[name].discretisation = discretisation_error(
                 exp, controller, batch, rollout
