@@ -17,6 +17,12 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def relative(path: Path) -> str:
+    """``path`` from the repository root where it lies inside it (as a command names it)."""
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 class Run:
     """Started at construction; :meth:`provenance` when the rows are done."""
 

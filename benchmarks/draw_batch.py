@@ -22,18 +22,13 @@ import time
 from pathlib import Path
 
 import torch
-from _provenance import Run
+from _provenance import Run, relative
 
 from arnac_torch.pipeline.experiment import Experiment, load
 
 ROOT = Path(__file__).resolve().parent.parent
 #: (label, population B, gradient)
 CASES = (("J of a population", 50, False), ("J and its gradient", 8, True))
-
-
-def _relative(path: Path) -> str:
-    path = path.resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def one_by_one(problem):
@@ -85,7 +80,7 @@ def main(argv=None) -> int:
     result = {
         "what": "issue 35 item 2: robust pretraining's J over K draws, the K rollouts one after "
         "another against one rollout of population x K robots "
-        f"({_relative(args.config)}'s problem, robot {problem.rollout.robot.name})",
+        f"({relative(args.config)}'s problem, robot {problem.rollout.robot.name})",
         **run.provenance("benchmarks/draw_batch.py", argv, f"1 thread, compile {problem.compile}"),
         "rows": rows,
     }

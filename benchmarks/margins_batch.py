@@ -20,17 +20,12 @@ import time
 from pathlib import Path
 
 import torch
-from _provenance import Run
+from _provenance import Run, relative
 
 from arnac_torch.pipeline.experiment import Experiment, load
 from arnac_torch.pipeline.margins import margins
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _relative(path: Path) -> str:
-    path = path.resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def numbers(m) -> dict[int | str, float]:
@@ -100,7 +95,7 @@ def main(argv=None) -> int:
               f"{rows[-1]['largest_relative_difference']:.1e}", flush=True)  # fmt: skip
     result = {
         "what": "issue 35 item 3: a deployed controller's margins, each rollout one after "
-        f"another against one batched rollout ({_relative(args.config)}'s margins on robot "
+        f"another against one batched rollout ({relative(args.config)}'s margins on robot "
         f"{exp.robot.name}, horizon {args.horizon:g} s)",
         **run.provenance(
             "benchmarks/margins_batch.py", argv, f"1 thread, compile {config.sim.compile}"

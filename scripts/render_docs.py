@@ -791,6 +791,16 @@ def _held_cost(d: dict) -> str:
                              for r in d["rows"] if r["controller"] == first}))  # fmt: skip
 
 
+def _bench_source(name: str, d: dict) -> str:
+    """Where a benchmark table comes from: its JSON, command, date, commit, machine and load."""
+    return (
+        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
+        f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
+        f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
+        "end."
+    )
+
+
 def block_draw_batch(name: str = "draw_batch") -> str:
     """Robust pretraining's J over K draws: one after another against one batch."""
     d = _bench(name)
@@ -804,10 +814,8 @@ def block_draw_batch(name: str = "draw_batch") -> str:
               "one batch (s)", "ratio", "same bits"]  # fmt: skip
     repeats = len(next(iter(d["rows"][0]["wall_s"].values())))
     return table(header, rows) + (
-        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
-        f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
-        f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
-        f"end. Medians of {repeats} calls of each form, alternated, after a warm-up call of "
+        _bench_source(name, d)
+        + f" Medians of {repeats} calls of each form, alternated, after a warm-up call of "
         "each (its compiles done); the gradient rows include the backward pass.\n"
     )
 
@@ -830,10 +838,8 @@ def block_margins_batch(name: str = "margins_batch_panda") -> str:
     repeats = len(next(iter(d["rows"][0]["wall_s"].values())))
     median = " (the median)" if repeats > 1 else ""
     return table(header, rows) + (
-        f"\nFrom [`docs/bench/{name}.json`](../bench/{name}.json) by `{d['command']}`, "
-        f"{d['date_utc']} UTC, commit {d['commit']}: {d['machine']}; load average "
-        f"{d['load_average_start'][0]:.1f} at the start, {d['load_average_end'][0]:.1f} at the "
-        f"end. {repeats} timed call{'s' * (repeats > 1)} of each form{median}, alternated, "
+        _bench_source(name, d)
+        + f" {repeats} timed call{'s' * (repeats > 1)} of each form{median}, alternated, "
         "after a warm-up call of each (its compiles done). One after another, the delay margin "
         "is a bisection (fewer delays than the batch's scan); the difference is over the "
         "numbers both forms have.\n"
