@@ -277,7 +277,8 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
         u0 = _rows_between(disturbance, start, start)[0]
         return friction_mode(robot, q0, qd0, tau, payload, u0, coulomb, viscous, pinned, located)
 
-    def held(q0, qd0, start, end, pinned, mode):  # RK4 of ``mode`` from (q0, q̇0) over [start, end]
+    # RK4 of ``mode`` from (q0, q̇0) over [start, end] (``breakaways``: check its stuck joints)
+    def held(q0, qd0, start, end, pinned, mode, breakaways=True):
         rows = _rows_between(disturbance, start, end)
         stuck, sign, hold0 = mode
         sliding = coulomb * sign
@@ -291,7 +292,7 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
         crossed = ~stuck & (coulomb > 0) & (qd1 * sign < 0)
         event = torch.where(crossed, _crossing(qd0, a0, qd1, h), 1.0)
         broke = torch.zeros_like(stuck)
-        if not eager or bool(stuck.any()):  # the holding torque at the end: did it break?
+        if breakaways and (not eager or bool(stuck.any())):  # the end's holding torque: broke?
             hold1 = holding_torque(*_held_terms(robot, q1, qd1, tau, payload, rows[2], viscous),
                                    sliding, stuck)  # fmt: skip
             broke = stuck & ~pinned & (hold1.abs() > coulomb)
@@ -311,7 +312,8 @@ def rk4_stick_slip_step(robot, q, qd, tau, payload, disturbance, dt, friction):
             return q1, qd1  # no robot has an event in the rest of its step
         first = event.amin(-1, keepdim=True)
         at = start + first * (one - start)  # the first event, as a fraction of the step
-        qa, qda, crossed_a, _, _ = held(q, qd, start, at, pinned, mode)  # the mode that saw it
+        # up to it in the mode that saw it (its holding torque at ``at`` is not needed)
+        qa, qda, crossed_a, _, _ = held(q, qd, start, at, pinned, mode, breakaways=False)
         zeroed = crossed & (event == first)
         # a joint released from rest that turns back at once: held for the rest of the step
         pinned = pinned | (located & zeroed & (qd == 0) & (first == 0))
