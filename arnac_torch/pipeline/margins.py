@@ -83,9 +83,11 @@ class MarginProbe:
     the torch plant), every rollout of the margins is one block of a single batched rollout of
     the controller tiled over the blocks (:meth:`Controller.tiled`): the delay margin then
     rolls out every d in [0, ``delay_max``] and is the last d before the first failure (no
-    monotonicity assumed). Otherwise (``stack=False``, MuJoCo, adaptive steps) they run one
-    after another and the delay margin is found by bisection (:func:`largest_passing`). Both
-    give the same margin where failure, once reached, persists."""
+    monotonicity assumed). Where the whole set cannot, each margin's own cases still share one
+    where they can (the delays and noise levels keep the deployed arm; the held-out draws may
+    be arms that do not stack). Otherwise (``stack=False``, MuJoCo, adaptive steps) they run
+    one after another and the delay margin is found by bisection (:func:`largest_passing`).
+    Both give the same margin where failure, once reached, persists."""
 
     def __init__(self, exp, controller, batch: int, *, stack: bool = True) -> None:
         config = exp.config
